@@ -1,0 +1,27 @@
+"""carom: impact maps of mechanical systems with one-sided constraints.
+
+The jump in velocity when a one-sided constraint becomes active, after V. I. Kirgetov,
+"On the purely elastic impact of material systems" (PMM 24(5), 1960), generalised to a
+coefficient of restitution, computed in Rust over large NumPy batches.
+
+>>> import carom
+>>> r = carom.impact([1.0, 0.0], [-1.0, 1.0], mass=[1.0, 1.0])  # paper §6b
+>>> r.v.tolist()
+[0.0, 1.0]
+"""
+
+from __future__ import annotations
+
+import os as _os
+
+from . import _core, reference
+from ._impact import impact, impact_map
+from ._result import Impact
+from ._status import Status
+
+__all__ = ["Impact", "Status", "impact", "impact_map", "reference"]
+__version__ = "0.1.0"
+
+if hasattr(_os, "register_at_fork"):
+    # rayon's worker threads do not survive fork(): a forked child runs serially.
+    _os.register_at_fork(after_in_child=_core._after_fork)

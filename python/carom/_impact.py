@@ -1,0 +1,196 @@
+"""The public entry points backed by the Rust core."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _core
+from ._inputs import Problem, prepare
+from ._result import Impact
+from ._status import Status
+
+METHODS = ("auto", "reflect", "schur", "kkt")
+PRECISIONS = ("working", "extended")
+
+
+def _check_options(method: str, precision: str, threads) -> int:
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    if threads is None:
+        return 0
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ValueError(f"threads must be a positive integer or None, got {threads!r}")
+    return int(threads)
+
+
+def _mass_of(p: Problem) -> tuple[np.ndarray, bool]:
+    return (p.mass, False) if p.mass is not None else (p.mass_matrix, True)
+
+
+def impact(
+    v,
+    normal,
+    *,
+    mass=None,
+    mass_matrix=None,
+    bilateral=None,
+    restitution=1.0,
+    method: str = "auto",
+    precision: str = "working",
+    admissible_tol: float | None = None,
+    threads: int | None = None,
+) -> Impact:
+    """Velocity jump of a system striking a one-sided constraint (Kirgetov 1960).
+
+    Solves ``M Δv + Gᵀλ + n μ = 0``, ``G Δv = 0``, ``n·v⁺ = −e n·v`` for every impact of a
+    batch: with ``W = M⁻¹ − M⁻¹Gᵀ(GM⁻¹Gᵀ)⁻¹GM⁻¹`` (paper eqs. 2.2–2.4),
+    ``μ = (1+e)(n·v)/(nᵀWn)``, ``Δv = −μ W n``, ``λ = −μ (GM⁻¹Gᵀ)⁻¹ G M⁻¹ n``.
+
+    Parameters
+    ----------
+    v : array_like, shape (..., m)
+        Pre-impact velocities, with ``G v = 0``.
+    normal : array_like, shape (..., m)
+        Gradient ``n = ∂φ/∂q`` of the struck one-sided constraint ``φ(q) ≥ 0``.
+    mass : array_like, shape (..., m), optional
+        Diagonal masses (point masses in Cartesian coordinates).
+    mass_matrix : array_like, shape (..., m, m), optional
+        Symmetric positive definite mass matrix (Lagrangian coordinates). Give exactly one of
+        ``mass`` and ``mass_matrix``.
+    bilateral : array_like, shape (..., k, m), optional
+        Jacobian ``G`` of the bilateral constraints kept through the impact (independent
+        rows, ``k < m``).
+    restitution : float or array_like, shape (...), default 1
+        Coefficient ``e ∈ [0, 1]``; 1 is the purely elastic impact of the paper.
+    method : {"auto", "reflect", "schur", "kkt"}
+        ``"reflect"`` (the default for ``"auto"``): the paper's geometry (§5), an ordered
+        Householder QR in the kinetic metric and a reflection; accurate on stiff cases.
+        ``"schur"``: Cholesky of ``M`` and of ``GM⁻¹Gᵀ``. ``"kkt"``: LU of the saddle-point
+        system. The last two are for comparison and fail on nearly redundant constraints.
+    precision : {"working", "extended"}
+        ``"extended"`` runs the kernel in twice the working precision (double-double for
+        float64, float64 for float32) and rounds once: slower, and accurate to the last bit
+        on ill-conditioned impacts.
+    admissible_tol : float, optional
+        An impact is ``INADMISSIBLE`` when ``|G_j v|`` exceeds this fraction of
+        ``‖L⁻¹G_jᵀ‖ ‖Lᵀv‖`` (``M = LLᵀ``): a cosine in the kinetic metric. Default
+        ``sqrt(eps)`` of the dtype.
+    threads : int, optional
+        Worker threads (default: all cores).
+
+    Returns
+    -------
+    Impact
+        Arrays ``v`` (post-impact), ``dv``, ``mu``, ``lam``, ``status``, ``energy_error``,
+        ``cond`` over the broadcast batch shape. All inputs broadcast over their leading
+        dimensions; operands shared by the whole batch are factored once.
+
+    Notes
+    -----
+    Problems with a single impact never raise: they get a :class:`Status` code, and a
+    flagged impact returns ``v`` unchanged with ``dv = 0``, ``mu = 0``, ``lam = 0``,
+    ``energy_error = 0`` and ``cond = 0``. ``ValueError`` is raised only for what is wrong
+    with the call as a whole (shapes, dtypes, options, restitution outside [0, 1]).
+    float32 inputs give float32 results; integers are converted to float64.
+    """
+    nthreads = _check_options(method, precision, threads)
+    p = prepare(
+        v,
+        normal,
+        mass=mass,
+        mass_matrix=mass_matrix,
+        bilateral=bilateral,
+        restitution=restitution,
+        admissible_tol=admissible_tol,
+    )
+    if method in ("schur", "kkt") and precision == "extended" and p.dtype == np.float64:
+        raise ValueError(
+            f"precision='extended' for float64 (double-double) is available for "
+            f"method='reflect' only, got method={method!r}"
+        )
+    mass_arr, dense = _mass_of(p)
+    run = _core.impact_f32 if p.dtype == np.float32 else _core.impact_f64
+    out = run(
+        p.v,
+        p.normal,
+        mass_arr,
+        dense,
+        p.bilateral,
+        p.restitution.reshape(-1, 1),
+        "reflect" if method == "auto" else method,
+        precision,
+        p.admissible_tol,
+        nthreads,
+    )
+    return _package(p, out)
+
+
+def _package(p: Problem, out) -> Impact:
+    v, dv, mu, lam, status, energy_error, cond = out
+    b = p.batch_shape
+    return Impact(
+        v=v.reshape(b + (p.m,)),
+        dv=dv.reshape(b + (p.m,)),
+        mu=mu.reshape(b),
+        lam=lam.reshape(b + (p.k,)),
+        status=status.reshape(b),
+        energy_error=energy_error.reshape(b),
+        cond=cond.reshape(b),
+    )
+
+
+def impact_map(
+    normal,
+    *,
+    mass=None,
+    mass_matrix=None,
+    bilateral=None,
+    restitution=1.0,
+    return_status: bool = False,
+    threads: int | None = None,
+):
+    """The impact map ``P`` with ``v⁺ = P v`` for every admissible approaching ``v``.
+
+    ``P = I − (1+e) W n nᵀ / (nᵀWn)``; for ``e = 1`` it is a reflection, orthogonal in the
+    kinetic metric (``Pᵀ M P = M`` on the admissible velocities). Arguments as for
+    :func:`impact`, without ``v``.
+
+    Returns
+    -------
+    P : ndarray, shape (..., m, m)
+        The maps, in the dtype of the inputs.
+    status : ndarray of uint8, shape (...)
+        Only with ``return_status=True``: :class:`Status` codes; a flagged problem
+        (``DEGENERATE``, ``BAD_MASS``, ``DEPENDENT``, ``NONFINITE``) gets ``P = I``. Without
+        it, a flagged problem raises ``ValueError`` naming its index and status.
+    """
+    nthreads = _check_options("auto", "working", threads)
+    p = prepare(
+        None,
+        normal,
+        mass=mass,
+        mass_matrix=mass_matrix,
+        bilateral=bilateral,
+        restitution=restitution,
+        need_v=False,
+    )
+    mass_arr, dense = _mass_of(p)
+    run = _core.impact_map_f32 if p.dtype == np.float32 else _core.impact_map_f64
+    pm, status = run(
+        p.normal, mass_arr, dense, p.bilateral, p.restitution.reshape(-1, 1), nthreads
+    )
+    pm = pm.reshape(p.batch_shape + (p.m, p.m))
+    status = status.reshape(p.batch_shape)
+    if return_status:
+        return pm, status
+    bad = np.flatnonzero(status.reshape(-1) != Status.OK)
+    if bad.size:
+        idx = np.unravel_index(bad[0], p.batch_shape) if p.batch_shape else ()
+        raise ValueError(
+            f"impact_map: problem at index {tuple(int(i) for i in idx)} is "
+            f"{Status(int(status.reshape(-1)[bad[0]])).name} ({bad.size} flagged in all); "
+            "pass return_status=True to get P = I there instead"
+        )
+    return pm

@@ -1,0 +1,179 @@
+"""Checking and broadcasting the arguments of an impact call.
+
+Shared by the Rust-backed :func:`carom.impact` and the NumPy oracle :mod:`carom.reference`, so
+both raise the same errors and see the same batch. Every operand comes out as a C-contiguous
+2-D array ``(rows, core)`` whose ``rows`` is either the batch size ``N`` (one entry per impact)
+or 1 (shared by the whole batch, so the core can factor it once).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A validated, flattened batch of impact problems."""
+
+    batch_shape: tuple[int, ...]
+    n: int  # number of impacts, prod(batch_shape)
+    m: int  # degrees of freedom
+    k: int  # bilateral rows
+    dtype: np.dtype
+    v: np.ndarray  # (N|1, m)
+    normal: np.ndarray  # (N|1, m)
+    mass: np.ndarray | None  # (N|1, m) diagonal masses
+    mass_matrix: np.ndarray | None  # (N|1, m*m)
+    bilateral: np.ndarray | None  # (N|1, k*m), None when k == 0
+    restitution: np.ndarray  # (N|1,)
+    admissible_tol: float
+
+
+def _as_array(x, name: str) -> np.ndarray:
+    if x is None:
+        raise ValueError(f"{name} is required")
+    try:
+        a = np.asarray(x)
+    except Exception as exc:  # ragged lists and the like
+        raise ValueError(f"{name} could not be converted to an array: {exc}") from None
+    if a.dtype.kind in "biu":
+        a = a.astype(np.float64)
+    elif a.dtype.kind == "f":
+        if a.dtype.itemsize < 4:
+            a = a.astype(np.float32)
+        elif a.dtype.itemsize > 8:
+            a = a.astype(np.float64)
+    elif a.dtype.kind == "O":
+        try:
+            a = a.astype(np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be real numbers, got objects") from None
+    else:
+        raise ValueError(f"{name} must be a real floating or integer array, got dtype {a.dtype}")
+    return a
+
+
+def _need_ndim(a: np.ndarray, name: str, ndim: int, what: str) -> None:
+    if a.ndim < ndim:
+        raise ValueError(f"{name} must have shape {what}, got shape {a.shape}")
+
+
+def _flatten(a: np.ndarray, core_ndim: int, batch_shape, n: int, dtype) -> np.ndarray:
+    """``a`` (batch..., core...) as a C-contiguous (N|1, prod(core)) array of ``dtype``."""
+    core = a.shape[a.ndim - core_ndim :]
+    size = math.prod(core)
+    if math.prod(a.shape[: a.ndim - core_ndim]) == 1:
+        return np.ascontiguousarray(a.reshape(1, size), dtype=dtype)
+    full = np.broadcast_to(a, tuple(batch_shape) + core).reshape(n, size)
+    return np.ascontiguousarray(full, dtype=dtype)
+
+
+def prepare(
+    v,
+    normal,
+    *,
+    mass=None,
+    mass_matrix=None,
+    bilateral=None,
+    restitution=1.0,
+    admissible_tol=None,
+    need_v: bool = True,
+) -> Problem:
+    """Validate the arguments of an impact call and flatten them to one batch."""
+    if (mass is None) == (mass_matrix is None):
+        raise ValueError(
+            "give exactly one of mass (..., m) or mass_matrix (..., m, m); got "
+            + ("both" if mass is not None else "neither")
+        )
+    arrays: dict[str, np.ndarray] = {}
+    if need_v:
+        arrays["v"] = _as_array(v, "v")
+        _need_ndim(arrays["v"], "v", 1, "(..., m)")
+    arrays["normal"] = _as_array(normal, "normal")
+    _need_ndim(arrays["normal"], "normal", 1, "(..., m)")
+    m = arrays["normal"].shape[-1]
+    if m == 0:
+        raise ValueError("normal must have at least one component (m >= 1), got shape (..., 0)")
+
+    if mass is not None:
+        arrays["mass"] = _as_array(mass, "mass")
+        _need_ndim(arrays["mass"], "mass", 1, "(..., m)")
+        if arrays["mass"].shape[-1] != m:
+            raise ValueError(
+                f"mass has shape {arrays['mass'].shape} but normal has shape "
+                f"{arrays['normal'].shape}: the last dimensions (m) must agree"
+            )
+    else:
+        mm = arrays["mass_matrix"] = _as_array(mass_matrix, "mass_matrix")
+        _need_ndim(mm, "mass_matrix", 2, "(..., m, m)")
+        if mm.shape[-1] != mm.shape[-2] or mm.shape[-1] != m:
+            raise ValueError(
+                f"mass_matrix has shape {mm.shape} but normal has shape "
+                f"{arrays['normal'].shape}: mass_matrix must be (..., m, m) with m = {m}"
+            )
+    if need_v and arrays["v"].shape[-1] != m:
+        raise ValueError(
+            f"v has shape {arrays['v'].shape} but normal has shape {arrays['normal'].shape}: "
+            "the last dimensions (m) must agree"
+        )
+    k = 0
+    if bilateral is not None:
+        g = _as_array(bilateral, "bilateral")
+        _need_ndim(g, "bilateral", 2, "(..., k, m)")
+        if g.shape[-1] != m:
+            raise ValueError(
+                f"bilateral has shape {g.shape} but normal has shape {arrays['normal'].shape}: "
+                f"bilateral must be (..., k, m) with m = {m}"
+            )
+        k = g.shape[-2]
+        if k >= m:
+            raise ValueError(
+                f"bilateral has shape {g.shape}: k = {k} rows leave no freedom for m = {m} "
+                "(need k < m, independent rows)"
+            )
+        if k > 0:
+            arrays["bilateral"] = g
+
+    e = _as_array(restitution, "restitution")
+    if e.size and not np.all((e >= 0) & (e <= 1)):
+        bad = e[~((e >= 0) & (e <= 1))].ravel()[0]
+        raise ValueError(f"restitution must lie in [0, 1], got {bad!r}")
+
+    floats = [a.dtype for a in arrays.values() if a.dtype in _FLOATS]
+    dtype = np.dtype(np.result_type(*floats)) if floats else np.dtype(np.float64)
+
+    core_ndim = {"v": 1, "normal": 1, "mass": 1, "mass_matrix": 2, "bilateral": 2}
+    shapes = {name: a.shape[: a.ndim - core_ndim[name]] for name, a in arrays.items()}
+    shapes["restitution"] = e.shape
+    try:
+        batch_shape = np.broadcast_shapes(*shapes.values())
+    except ValueError:
+        listed = ", ".join(f"{name} {s}" for name, s in shapes.items())
+        raise ValueError(f"the batch dimensions do not broadcast: {listed}") from None
+    n = math.prod(batch_shape)
+
+    flat = {
+        name: _flatten(a, core_ndim[name], batch_shape, n, dtype) for name, a in arrays.items()
+    }
+    tol = float(np.sqrt(np.finfo(dtype).eps)) if admissible_tol is None else float(admissible_tol)
+    if not (tol >= 0 and math.isfinite(tol)):
+        raise ValueError(f"admissible_tol must be a finite number >= 0, got {admissible_tol!r}")
+    return Problem(
+        batch_shape=tuple(batch_shape),
+        n=n,
+        m=m,
+        k=k,
+        dtype=dtype,
+        v=flat.get("v", np.zeros((1, m), dtype)),
+        normal=flat["normal"],
+        mass=flat.get("mass"),
+        mass_matrix=flat.get("mass_matrix"),
+        bilateral=flat.get("bilateral"),
+        restitution=_flatten(e.reshape(e.shape + (1,)), 1, batch_shape, n, dtype).reshape(-1),
+        admissible_tol=tol,
+    )

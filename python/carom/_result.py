@@ -1,0 +1,68 @@
+"""The result of a batch of impacts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._status import Status
+
+
+@dataclass(frozen=True, repr=False, eq=False)
+class Impact:
+    """Result of :func:`carom.impact` (and :func:`carom.reference.impact`).
+
+    All arrays share the batch shape ``B`` of the broadcast inputs.
+
+    Attributes
+    ----------
+    v : ndarray, shape B + (m,)
+        Post-impact velocity ``v⁺ = v + Δv``.
+    dv : ndarray, shape B + (m,)
+        The velocity jump ``Δv = −μ W n``, computed directly (not as ``v⁺ − v``), so it stays
+        accurate for grazing impacts where ``v⁺`` cannot show the change.
+    mu : ndarray, shape B
+        Impulse multiplier of the struck constraint (paper eq. 2.2); negative on an impact.
+    lam : ndarray, shape B + (k,)
+        Impulse multipliers of the bilateral constraints (paper eq. 2.3); ``k = 0`` without
+        bilateral rows. ``M Δv + Gᵀλ + n μ = 0``.
+    status : ndarray of uint8, shape B
+        :class:`carom.Status` codes. A flagged impact returns ``v`` unchanged, ``dv = 0``,
+        ``mu = 0``, ``lam = 0``, ``energy_error = 0``.
+    energy_error : ndarray, shape B
+        ``(T⁺ − T − ΔT_e) / T``: the relative change of kinetic energy beyond the loss
+        ``ΔT_e = −½(1−e)μ(n·v)`` that restitution ``e`` predicts; rounding-level for a good
+        result.
+    cond : ndarray, shape B
+        Estimate of the condition number of the impact: ``‖ñ‖/|r|`` (how close the normal is
+        to the span of the bilateral rows, in the kinetic metric) times the conditioning of
+        the bilateral rows themselves. ``cond · eps`` bounds the relative error to expect.
+        1 for a perfectly conditioned impact; 0 where flagged.
+    """
+
+    v: np.ndarray
+    dv: np.ndarray
+    mu: np.ndarray
+    lam: np.ndarray
+    status: np.ndarray
+    energy_error: np.ndarray
+    cond: np.ndarray
+
+    @property
+    def ok(self) -> np.ndarray:
+        """Boolean mask (shape ``B``) of the impacts that happened (status ``OK``)."""
+        return self.status == Status.OK
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """The batch shape ``B``."""
+        return self.mu.shape
+
+    def __repr__(self) -> str:
+        codes, counts = np.unique(self.status, return_counts=True)
+        tally = ", ".join(f"{Status(int(c)).name}={int(n)}" for c, n in zip(codes, counts))
+        return (
+            f"Impact(shape={self.shape}, m={self.v.shape[-1]}, k={self.lam.shape[-1]}, "
+            f"dtype={self.v.dtype}, status: {tally or 'empty'})"
+        )

@@ -1,0 +1,33 @@
+"""Per-impact status codes (shared by the Rust core and the NumPy reference)."""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+
+class Status(IntEnum):
+    """Outcome of one impact in a batch.
+
+    A flagged impact (anything but ``OK``) never raises and never spoils the rest of the
+    batch: it returns ``v`` unchanged, ``dv = 0``, ``mu = 0`` and ``lam = 0``.
+    When several problems apply, the one listed first below (after ``OK``) wins, except
+    that ``SEPARATING`` is reported only for an otherwise valid impact.
+    """
+
+    #: An impact happened: ``n·v < 0`` and every check passed.
+    OK = 0
+    #: ``n·v >= 0``: the system is not approaching the constraint, no impact.
+    SEPARATING = 1
+    #: The normal lies in the span of the bilateral rows (in the kinetic metric) to working
+    #: precision: the one-sided constraint adds nothing, ``nᵀWn = 0``.
+    DEGENERATE = 2
+    #: A mass is not positive, or the mass matrix is not symmetric positive definite.
+    BAD_MASS = 3
+    #: The bilateral rows are linearly dependent to working precision (paper §2 assumes
+    #: independent constraints).
+    DEPENDENT = 4
+    #: An input of this impact is NaN or infinite.
+    NONFINITE = 5
+    #: The pre-impact velocity violates the bilateral constraints: ``|G v|`` beyond the
+    #: tolerance (by default ``sqrt(eps)`` of the dtype, as a cosine in the kinetic metric).
+    INADMISSIBLE = 6

@@ -1,0 +1,140 @@
+"""The NumPy oracle: the textbook formulas of the paper, vectorised over the batch.
+
+Same signature and result as :func:`carom.impact` (and the same argument checks and status
+rules), written for clarity rather than accuracy or speed: it forms ``M⁻¹`` and the Schur
+complement ``A = G M⁻¹ Gᵀ`` explicitly (eqs. 2.3–2.4), so it shares the Schur method's
+weakness on nearly redundant constraints. Use it to check carom on benign problems; use
+:mod:`carom.stress` (60-digit arithmetic) on hard ones.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._inputs import prepare
+from ._result import Impact
+from ._status import Status
+
+__all__ = ["impact"]
+
+
+def _rank_tol(dtype) -> float:
+    return 64.0 * float(np.finfo(dtype).eps)
+
+
+def impact(
+    v,
+    normal,
+    *,
+    mass=None,
+    mass_matrix=None,
+    bilateral=None,
+    restitution=1.0,
+    method: str = "auto",
+    precision: str = "working",
+    admissible_tol: float | None = None,
+    threads: int | None = None,
+) -> Impact:
+    """Pure-NumPy :func:`carom.impact` (``method``, ``precision``, ``threads`` are ignored)."""
+    p = prepare(
+        v,
+        normal,
+        mass=mass,
+        mass_matrix=mass_matrix,
+        bilateral=bilateral,
+        restitution=restitution,
+        admissible_tol=admissible_tol,
+    )
+    n, m, k, dt = p.n, p.m, p.k, p.dtype
+    b = p.batch_shape
+
+    def full(a, core):
+        return np.broadcast_to(a, (n,) + core).reshape((n,) + core)
+
+    vv = full(p.v, (m,))
+    nn = full(p.normal, (m,))
+    ee = full(p.restitution.reshape(-1, 1), (1,))[:, 0]
+    gg = full(p.bilateral, (k * m,)).reshape(n, k, m) if k else np.zeros((n, 0, m), dt)
+    if p.mass is not None:
+        md = full(p.mass, (m,))
+        mm = md[:, :, None] * np.eye(m, dtype=dt)
+    else:
+        mm = full(p.mass_matrix, (m * m,)).reshape(n, m, m)
+
+    status = np.zeros(n, np.uint8)
+    with np.errstate(all="ignore"):
+        finite = (
+            np.isfinite(vv).all(1)
+            & np.isfinite(nn).all(1)
+            & np.isfinite(mm).all((1, 2))
+            & np.isfinite(gg).all((1, 2))
+            & np.isfinite(ee)
+        )
+        mm_safe = np.where(finite[:, None, None], mm, np.eye(m, dtype=dt))
+        scale = np.abs(mm_safe).max((1, 2))
+        sym = np.abs(mm_safe - mm_safe.transpose(0, 2, 1)).max((1, 2)) <= np.sqrt(
+            np.finfo(dt).eps
+        ) * scale
+        ms = 0.5 * (mm_safe + mm_safe.transpose(0, 2, 1))
+        eig = np.linalg.eigvalsh(ms)
+        spd = sym & (eig[:, 0] > _rank_tol(dt) * eig[:, -1])
+        ms = np.where(spd[:, None, None], ms, np.eye(m, dtype=dt))
+
+        minv = np.linalg.inv(ms)
+        minv_n = np.einsum("nij,nj->ni", minv, nn)
+        nmn = np.einsum("ni,ni->n", nn, minv_n)
+        if k:
+            minv_gt = np.einsum("nij,nlj->nil", minv, gg)  # (n, m, k)
+            a = np.einsum("nlj,njr->nlr", gg, minv_gt)  # eq. (2.3): a_αβ
+            ad = np.einsum("nll->nl", a)
+            # independence of the rows in the metric: cosines via the normalised Gram matrix
+            d = 1.0 / np.sqrt(np.where(ad > 0, ad, 1.0))
+            an = a * d[:, :, None] * d[:, None, :]
+            ev = np.linalg.eigvalsh(an)
+            indep = ev[:, 0] > _rank_tol(dt) ** 2
+            a_safe = np.where(indep[:, None, None], a, np.eye(k, dtype=dt))
+            an_ = np.einsum("nlj,nj->nl", gg, minv_n)  # a_α
+            y = np.linalg.solve(a_safe, an_[..., None])[..., 0]
+            wn = minv_n - np.einsum("nil,nl->ni", minv_gt, y)
+            gv = np.einsum("nlj,nj->nl", gg, vv)
+            vmv = np.einsum("ni,nij,nj->n", vv, ms, vv)
+            adm = (np.abs(gv) <= p.admissible_tol * np.sqrt(ad * vmv[:, None])).all(1)
+        else:
+            indep = np.ones(n, bool)
+            y = np.zeros((n, 0), dt)
+            wn = minv_n
+            adm = np.ones(n, bool)
+        nwn = np.einsum("ni,ni->n", nn, wn)
+        nondeg = nwn > _rank_tol(dt) ** 2 * nmn
+        nv = np.einsum("ni,ni->n", nn, vv)
+        approaching = nv < 0
+
+        status[:] = Status.OK
+        status[~approaching] = Status.SEPARATING
+        status[~adm] = Status.INADMISSIBLE
+        status[~nondeg] = Status.DEGENERATE
+        status[~indep] = Status.DEPENDENT
+        status[~spd] = Status.BAD_MASS
+        status[~finite] = Status.NONFINITE
+        ok = status == Status.OK
+
+        mu = np.where(ok, (1 + ee) * nv / np.where(ok, nwn, 1), 0).astype(dt)
+        dv = (-mu[:, None] * wn).astype(dt)
+        dv[~ok] = 0
+        lam = (-mu[:, None] * y).astype(dt)
+        lam[~ok] = 0
+        vp = np.where(ok[:, None], vv + dv, vv).astype(dt)
+        t0 = np.einsum("ni,nij,nj->n", vv, ms, vv)
+        dt_ = np.einsum("ni,nij,nj->n", vp + vv, ms, dv)
+        energy = np.where(ok, (dt_ + (1 - ee) * mu * nv) / np.where(ok, t0, 1), 0).astype(dt)
+        cond = np.where(ok, np.sqrt(nmn / np.where(ok, nwn, 1)), 0).astype(dt)
+
+    return Impact(
+        v=vp.reshape(b + (m,)),
+        dv=dv.reshape(b + (m,)),
+        mu=mu.reshape(b),
+        lam=lam.reshape(b + (k,)),
+        status=status.reshape(b),
+        energy_error=energy.reshape(b),
+        cond=cond.reshape(b),
+    )

@@ -1,0 +1,414 @@
+//! The batch driver: splits a batch into chunks, gives every worker its own scratch space
+//! (allocated once per chunk, never per impact), loads each impact, runs the chosen kernel,
+//! scales the results back and writes them out. Every impact is computed independently, so
+//! the results are the same bits whatever the thread count or chunking.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
+
+use rayon::prelude::*;
+
+use crate::dd::DoubleDouble;
+use crate::kkt::Kkt;
+use crate::local::Local;
+use crate::real::{dot, dot2, Real};
+use crate::reflect::Reflect;
+use crate::scene::{
+    default_admissible_tol, Error, Mass, Method, Operand, Options, Outcome, Precision, Scene,
+};
+use crate::schur::Schur;
+use crate::status::Status;
+
+/// A per-impact solver with its own scratch space.
+pub trait Kernel<C: Real>: Send {
+    fn new(m: usize, k: usize) -> Self;
+    /// Solve the loaded impact: on `Ok`, `x.dv`, `x.mu`, `x.lam`, `x.cond` hold the results
+    /// in the loaded (scaled) units.
+    fn solve(&mut self, x: &mut Local<C>, admissible_tol: C) -> Status;
+}
+
+impl<C: Real> Kernel<C> for Reflect<C> {
+    fn new(m: usize, k: usize) -> Self {
+        Reflect::new(m, k)
+    }
+    fn solve(&mut self, x: &mut Local<C>, tol: C) -> Status {
+        Reflect::solve(self, x, tol)
+    }
+}
+
+impl<C: Real + nalgebra::RealField> Kernel<C> for Schur<C> {
+    fn new(m: usize, k: usize) -> Self {
+        Schur::new(m, k)
+    }
+    fn solve(&mut self, x: &mut Local<C>, tol: C) -> Status {
+        Schur::solve(self, x, tol)
+    }
+}
+
+impl<C: Real + nalgebra::RealField> Kernel<C> for Kkt<C> {
+    fn new(m: usize, k: usize) -> Self {
+        Kkt::new(m, k)
+    }
+    fn solve(&mut self, x: &mut Local<C>, tol: C) -> Status {
+        Kkt::solve(self, x, tol)
+    }
+}
+
+/// Set in a forked child (rayon's pool does not survive `fork`): run serially there.
+static FORKED: AtomicBool = AtomicBool::new(false);
+
+/// Call in the child after `fork()`; later calls in that process run on one thread.
+pub fn after_fork_in_child() {
+    FORKED.store(true, Ordering::SeqCst);
+}
+
+fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, Error> {
+    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
+    let mut pools = POOLS
+        .get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    if let Some(p) = pools.get(&threads) {
+        return Ok(p.clone());
+    }
+    let p = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| Error::Unsupported(format!("could not start {threads} threads: {e}")))?;
+    let p = Arc::new(p);
+    pools.insert(threads, p.clone());
+    Ok(p)
+}
+
+/// Run `f` on the requested number of threads (0: rayon's default; 1 or a forked child:
+/// the calling thread).
+fn with_threads<R: Send>(threads: usize, f: impl FnOnce(bool) -> R + Send) -> Result<R, Error> {
+    if threads == 1 || FORKED.load(Ordering::Relaxed) {
+        Ok(f(false))
+    } else if threads == 0 {
+        Ok(f(true))
+    } else {
+        Ok(pool(threads)?.install(|| f(true)))
+    }
+}
+
+/// The outputs of one chunk of consecutive impacts.
+struct Chunk<'a, S> {
+    start: usize,
+    len: usize,
+    v: &'a mut [S],
+    dv: &'a mut [S],
+    mu: &'a mut [S],
+    lam: &'a mut [S],
+    status: &'a mut [u8],
+    energy_error: &'a mut [S],
+    cond: &'a mut [S],
+}
+
+fn chunks<S>(out: &mut Outcome<S>, n: usize, m: usize, k: usize, size: usize) -> Vec<Chunk<'_, S>> {
+    let mut res = Vec::with_capacity(n.div_ceil(size.max(1)));
+    let (mut v, mut dv, mut mu, mut lam) = (
+        &mut out.v[..],
+        &mut out.dv[..],
+        &mut out.mu[..],
+        &mut out.lam[..],
+    );
+    let (mut st, mut en, mut co) = (
+        &mut out.status[..],
+        &mut out.energy_error[..],
+        &mut out.cond[..],
+    );
+    let mut start = 0;
+    while start < n {
+        let len = size.min(n - start);
+        macro_rules! take {
+            ($s:ident, $w:expr) => {{
+                let (a, b) = std::mem::take(&mut $s).split_at_mut(len * $w);
+                $s = b;
+                a
+            }};
+        }
+        res.push(Chunk {
+            start,
+            len,
+            v: take!(v, m),
+            dv: take!(dv, m),
+            mu: take!(mu, 1),
+            lam: take!(lam, k),
+            status: take!(st, 1),
+            energy_error: take!(en, 1),
+            cond: take!(co, 1),
+        });
+        start += len;
+    }
+    res
+}
+
+/// Impacts per chunk: enough to amortise the scratch space, small enough to balance.
+fn chunk_size(n: usize, m: usize) -> usize {
+    let target = (16384 / (m * m + 8 * m)).clamp(16, 2048);
+    target.min(n.max(1))
+}
+
+#[inline(always)]
+fn conv<A: Real, B: Real>(x: A) -> B {
+    B::from_f64(x.to_f64())
+}
+
+/// Solve a batch of impacts. `v` holds the pre-impact velocities (rows of `m`).
+pub fn solve<S: Real + nalgebra::RealField>(
+    scene: &Scene<'_, S>,
+    v: &Operand<'_, S>,
+    opts: &Options,
+) -> Result<Outcome<S>, Error>
+where
+    S: Extend,
+{
+    let n = scene.batch_size(v)?;
+    S::dispatch(scene, v, opts, n)
+}
+
+/// The compute types a storage type may use, by precision.
+pub trait Extend: Real + nalgebra::RealField {
+    fn dispatch(
+        scene: &Scene<'_, Self>,
+        v: &Operand<'_, Self>,
+        opts: &Options,
+        n: usize,
+    ) -> Result<Outcome<Self>, Error>;
+}
+
+impl Extend for f64 {
+    fn dispatch(
+        scene: &Scene<'_, f64>,
+        v: &Operand<'_, f64>,
+        opts: &Options,
+        n: usize,
+    ) -> Result<Outcome<f64>, Error> {
+        match (opts.method, opts.precision) {
+            (Method::Reflect, Precision::Working) => {
+                run::<f64, f64, Reflect<f64>>(scene, v, opts, n)
+            }
+            (Method::Reflect, Precision::Extended) => {
+                run::<f64, DoubleDouble, Reflect<DoubleDouble>>(scene, v, opts, n)
+            }
+            (Method::Schur, Precision::Working) => run::<f64, f64, Schur<f64>>(scene, v, opts, n),
+            (Method::Kkt, Precision::Working) => run::<f64, f64, Kkt<f64>>(scene, v, opts, n),
+            (m, _) => Err(Error::Unsupported(format!(
+                "precision='extended' for float64 is double-double arithmetic, available for \
+                 method='reflect' only (got {m:?})"
+            ))),
+        }
+    }
+}
+
+impl Extend for f32 {
+    fn dispatch(
+        scene: &Scene<'_, f32>,
+        v: &Operand<'_, f32>,
+        opts: &Options,
+        n: usize,
+    ) -> Result<Outcome<f32>, Error> {
+        match (opts.method, opts.precision) {
+            (Method::Reflect, Precision::Working) => {
+                run::<f32, f32, Reflect<f32>>(scene, v, opts, n)
+            }
+            (Method::Reflect, Precision::Extended) => {
+                run::<f32, f64, Reflect<f64>>(scene, v, opts, n)
+            }
+            (Method::Schur, Precision::Working) => run::<f32, f32, Schur<f32>>(scene, v, opts, n),
+            (Method::Schur, Precision::Extended) => run::<f32, f64, Schur<f64>>(scene, v, opts, n),
+            (Method::Kkt, Precision::Working) => run::<f32, f32, Kkt<f32>>(scene, v, opts, n),
+            (Method::Kkt, Precision::Extended) => run::<f32, f64, Kkt<f64>>(scene, v, opts, n),
+        }
+    }
+}
+
+fn allocate<S: Real>(n: usize, m: usize, k: usize) -> Outcome<S> {
+    Outcome {
+        v: vec![S::ZERO; n * m],
+        dv: vec![S::ZERO; n * m],
+        mu: vec![S::ZERO; n],
+        lam: vec![S::ZERO; n * k],
+        status: vec![0; n],
+        energy_error: vec![S::ZERO; n],
+        cond: vec![S::ZERO; n],
+    }
+}
+
+fn run<S: Real, C: Real, K: Kernel<C>>(
+    scene: &Scene<'_, S>,
+    v: &Operand<'_, S>,
+    opts: &Options,
+    n: usize,
+) -> Result<Outcome<S>, Error> {
+    let (m, k) = (scene.m, scene.k);
+    let dense = matches!(scene.mass, Mass::Dense(_));
+    let tol = if opts.admissible_tol.is_nan() {
+        default_admissible_tol::<S>()
+    } else {
+        opts.admissible_tol
+    };
+    let tol = C::from_f64(tol);
+    let mut out = allocate::<S>(n, m, k);
+    let size = chunk_size(n, m);
+    let work =
+        |mut ch: Chunk<'_, S>, local: &mut Local<C>, kernel: &mut K, scratch: &mut Vec<C>| {
+            for j in 0..ch.len {
+                one(
+                    scene,
+                    v,
+                    ch.start + j,
+                    j,
+                    &mut ch,
+                    local,
+                    kernel,
+                    scratch,
+                    tol,
+                );
+            }
+        };
+    let init = || (Local::<C>::new(m, k, dense), K::new(m, k), vec![C::ZERO; m]);
+    with_threads(opts.threads, |parallel| {
+        let list = chunks(&mut out, n, m, k, size);
+        if parallel && list.len() > 1 {
+            list.into_par_iter()
+                .for_each_init(init, |(l, kern, s), ch| work(ch, l, kern, s));
+        } else {
+            let (mut l, mut kern, mut s) = init();
+            for ch in list {
+                work(ch, &mut l, &mut kern, &mut s);
+            }
+        }
+    })?;
+    Ok(out)
+}
+
+/// Load, solve and store impact `i` (position `j` within its chunk).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn one<S: Real, C: Real, K: Kernel<C>>(
+    scene: &Scene<'_, S>,
+    v: &Operand<'_, S>,
+    i: usize,
+    j: usize,
+    ch: &mut Chunk<'_, S>,
+    x: &mut Local<C>,
+    kernel: &mut K,
+    scratch: &mut [C],
+    tol: C,
+) {
+    let (m, k) = (scene.m, scene.k);
+    let vi = v.row(i);
+    let mass = scene.mass.operand().row(i);
+    let g = scene.bilateral.as_ref().map(|g| g.row(i));
+    let e = scene.restitution.row(i)[0];
+    let status = match x.load(vi, scene.normal.row(i), mass, g, e) {
+        Err(s) => s,
+        Ok(()) => kernel.solve(x, tol),
+    };
+    let out_v = &mut ch.v[j * m..(j + 1) * m];
+    let out_dv = &mut ch.dv[j * m..(j + 1) * m];
+    let out_lam = &mut ch.lam[j * k..(j + 1) * k];
+    ch.status[j] = status as u8;
+    if status != Status::Ok {
+        out_v.copy_from_slice(vi);
+        out_dv.fill(S::ZERO);
+        out_lam.fill(S::ZERO);
+        ch.mu[j] = S::ZERO;
+        ch.energy_error[j] = S::ZERO;
+        ch.cond[j] = S::ZERO;
+        return;
+    }
+    let sv = x.sv;
+    for t in 0..m {
+        let d = x.dv[t].ldexp(-sv);
+        out_dv[t] = conv(d);
+        out_v[t] = conv(conv::<S, C>(vi[t]) + d);
+    }
+    ch.mu[j] = conv(x.mu.ldexp(x.sn - x.sm - sv));
+    for t in 0..k {
+        out_lam[t] = conv(x.lam[t].ldexp(x.sg[t] - x.sm - sv));
+    }
+    ch.cond[j] = conv(x.cond);
+    // Energy, measured on the values returned, in the loaded units (so that it cannot
+    // overflow): (T⁺ − T − ΔT_e)/T with T⁺ − T = ½(v⁺ + v)ᵀ M Δv and ΔT_e = −½(1−e)μ(n·v).
+    for t in 0..m {
+        x.dv[t] = conv::<S, C>(out_dv[t]).ldexp(sv);
+    }
+    let (t0, dt) = if x.dense {
+        crate::linalg::mul_dense(&x.mass, m, &x.dv, scratch);
+        let mut dt = C::ZERO;
+        for t in 0..m {
+            let vp = conv::<S, C>(out_v[t]).ldexp(sv);
+            dt += (vp + x.v[t]) * scratch[t];
+        }
+        crate::linalg::mul_dense(&x.mass, m, &x.v, scratch);
+        (dot(&x.v, scratch), dt)
+    } else {
+        let mut dt = C::ZERO;
+        let mut t0 = C::ZERO;
+        for t in 0..m {
+            let vp = conv::<S, C>(out_v[t]).ldexp(sv);
+            dt += (vp + x.v[t]) * x.mass[t] * x.dv[t];
+            t0 += x.v[t] * x.mass[t] * x.v[t];
+        }
+        (t0, dt)
+    };
+    let nv = dot2(&x.n, &x.v);
+    let expected = -(C::ONE - x.e) * x.mu * nv;
+    ch.energy_error[j] = conv((dt - expected) / t0);
+}
+
+/// The impact map `P` (rows of m × m) for each problem of the batch, with its status;
+/// a flagged problem gets `P = I`.
+pub fn impact_map<S: Real + Extend>(
+    scene: &Scene<'_, S>,
+    opts: &Options,
+) -> Result<(Vec<S>, Vec<u8>), Error> {
+    let (m, k) = (scene.m, scene.k);
+    let zero_v = vec![S::ZERO; m];
+    let n = scene.batch_size(&Operand::shared(&zero_v))?;
+    let dense = matches!(scene.mass, Mass::Dense(_));
+    let mut p = vec![S::ZERO; n * m * m];
+    let mut st = vec![0u8; n];
+    with_threads(opts.threads, |_| {
+        p.par_chunks_mut(m * m)
+            .zip(st.par_iter_mut())
+            .enumerate()
+            .for_each_init(
+                || {
+                    (
+                        Local::<S>::new(m, k, dense),
+                        Reflect::<S>::new(m, k),
+                        vec![S::ZERO; m * m],
+                    )
+                },
+                |(x, refl, buf), (i, (pi, si))| {
+                    let g = scene.bilateral.as_ref().map(|g| g.row(i));
+                    let e = scene.restitution.row(i)[0];
+                    let status = match x.load(
+                        &zero_v,
+                        scene.normal.row(i),
+                        scene.mass.operand().row(i),
+                        g,
+                        e,
+                    ) {
+                        Err(s) => s,
+                        Ok(()) => refl.map(x, buf),
+                    };
+                    *si = status as u8;
+                    if status == Status::Ok {
+                        pi.copy_from_slice(buf);
+                    } else {
+                        pi.fill(S::ZERO);
+                        for t in 0..m {
+                            pi[t * m + t] = S::ONE;
+                        }
+                    }
+                },
+            );
+    })?;
+    Ok((p, st))
+}

@@ -1,0 +1,228 @@
+//! The Python bindings: the only code that names pyo3 or numpy. Each entry point borrows
+//! the (already validated, C-contiguous) NumPy operands, releases the GIL, runs the core
+//! with panics caught, and hands the result vectors to NumPy without copying.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use numpy::{IntoPyArray, PyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+
+use crate::batch::Extend;
+use crate::real::Real;
+use crate::scene::{Error, Mass, Method, Operand, Options, Outcome, Precision, Scene};
+
+impl From<Error> for PyErr {
+    fn from(e: Error) -> PyErr {
+        PyValueError::new_err(e.to_string())
+    }
+}
+
+/// Run core work without the GIL, turning a panic into a Python exception.
+fn enter<R: Send>(py: Python<'_>, f: impl FnOnce() -> Result<R, Error> + Send) -> PyResult<R> {
+    py.detach(|| catch_unwind(AssertUnwindSafe(f)))
+        .map_err(|p| {
+            let msg = p
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default();
+            PyRuntimeError::new_err(format!("carom internal error (please report): {msg}"))
+        })?
+        .map_err(PyErr::from)
+}
+
+fn slice<'a, T: numpy::Element>(a: &'a PyReadonlyArray2<'_, T>, name: &str) -> PyResult<&'a [T]> {
+    if !a.is_c_contiguous() {
+        return Err(PyValueError::new_err(format!(
+            "{name} must be C-contiguous"
+        )));
+    }
+    a.as_slice()
+        .map_err(|_| PyValueError::new_err(format!("{name} must be C-contiguous")))
+}
+
+fn operand<'a, T: numpy::Element>(
+    a: &'a PyReadonlyArray2<'_, T>,
+    name: &str,
+) -> PyResult<Operand<'a, T>> {
+    let s = slice(a, name)?;
+    let len = a.shape()[1];
+    Ok(Operand::new(s, len)?)
+}
+
+fn method(name: &str) -> PyResult<Method> {
+    match name {
+        "auto" | "reflect" => Ok(Method::Reflect),
+        "schur" => Ok(Method::Schur),
+        "kkt" => Ok(Method::Kkt),
+        _ => Err(PyValueError::new_err(format!(
+            "method must be 'auto', 'reflect', 'schur' or 'kkt', got {name:?}"
+        ))),
+    }
+}
+
+fn precision(name: &str) -> PyResult<Precision> {
+    match name {
+        "working" => Ok(Precision::Working),
+        "extended" => Ok(Precision::Extended),
+        _ => Err(PyValueError::new_err(format!(
+            "precision must be 'working' or 'extended', got {name:?}"
+        ))),
+    }
+}
+
+type Arrays<'py, T> = (
+    Bound<'py, PyArray1<T>>,
+    Bound<'py, PyArray1<T>>,
+    Bound<'py, PyArray1<T>>,
+    Bound<'py, PyArray1<T>>,
+    Bound<'py, PyArray1<u8>>,
+    Bound<'py, PyArray1<T>>,
+    Bound<'py, PyArray1<T>>,
+);
+
+fn to_numpy<T: numpy::Element>(py: Python<'_>, o: Outcome<T>) -> Arrays<'_, T> {
+    (
+        o.v.into_pyarray(py),
+        o.dv.into_pyarray(py),
+        o.mu.into_pyarray(py),
+        o.lam.into_pyarray(py),
+        o.status.into_pyarray(py),
+        o.energy_error.into_pyarray(py),
+        o.cond.into_pyarray(py),
+    )
+}
+
+/// The core's view of the borrowed operands.
+fn scene<'a, T: numpy::Element>(
+    normal: &'a PyReadonlyArray2<'_, T>,
+    mass: &'a PyReadonlyArray2<'_, T>,
+    dense: bool,
+    bilateral: Option<&'a PyReadonlyArray2<'_, T>>,
+    restitution: &'a PyReadonlyArray2<'_, T>,
+) -> PyResult<Scene<'a, T>> {
+    let m = normal.shape()[1];
+    let k = bilateral.map_or(0, |g| g.shape()[1] / m.max(1));
+    Ok(Scene {
+        m,
+        k,
+        normal: operand(normal, "normal")?,
+        mass: if dense {
+            Mass::Dense(operand(mass, "mass_matrix")?)
+        } else {
+            Mass::Diagonal(operand(mass, "mass")?)
+        },
+        bilateral: bilateral.map(|g| operand(g, "bilateral")).transpose()?,
+        restitution: operand(restitution, "restitution")?,
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn impact_generic<'py, T: numpy::Element + Real + Extend>(
+    py: Python<'py>,
+    v: PyReadonlyArray2<'py, T>,
+    normal: PyReadonlyArray2<'py, T>,
+    mass: PyReadonlyArray2<'py, T>,
+    dense: bool,
+    bilateral: Option<PyReadonlyArray2<'py, T>>,
+    restitution: PyReadonlyArray2<'py, T>,
+    method_name: &str,
+    precision_name: &str,
+    admissible_tol: f64,
+    threads: usize,
+) -> PyResult<Arrays<'py, T>> {
+    let opts = Options {
+        method: method(method_name)?,
+        precision: precision(precision_name)?,
+        admissible_tol,
+        threads,
+    };
+    let scene = scene(&normal, &mass, dense, bilateral.as_ref(), &restitution)?;
+    let v = operand(&v, "v")?;
+    let out = enter(py, || crate::batch::solve(&scene, &v, &opts))?;
+    Ok(to_numpy(py, out))
+}
+
+fn map_generic<'py, T: numpy::Element + Real + Extend>(
+    py: Python<'py>,
+    normal: PyReadonlyArray2<'py, T>,
+    mass: PyReadonlyArray2<'py, T>,
+    dense: bool,
+    bilateral: Option<PyReadonlyArray2<'py, T>>,
+    restitution: PyReadonlyArray2<'py, T>,
+    threads: usize,
+) -> PyResult<(Bound<'py, PyArray1<T>>, Bound<'py, PyArray1<u8>>)> {
+    let opts = Options {
+        threads,
+        ..Options::default()
+    };
+    let scene = scene(&normal, &mass, dense, bilateral.as_ref(), &restitution)?;
+    let (p, st) = enter(py, || crate::batch::impact_map(&scene, &opts))?;
+    Ok((p.into_pyarray(py), st.into_pyarray(py)))
+}
+
+macro_rules! entry_points {
+    ($impact:ident, $map:ident, $t:ty) => {
+        /// Solve a flattened batch of impacts (see `carom._inputs.Problem`).
+        #[pyfunction]
+        #[pyo3(signature = (v, normal, mass, dense, bilateral, restitution, method, precision, admissible_tol, threads))]
+        #[allow(clippy::too_many_arguments)]
+        fn $impact<'py>(
+            py: Python<'py>,
+            v: PyReadonlyArray2<'py, $t>,
+            normal: PyReadonlyArray2<'py, $t>,
+            mass: PyReadonlyArray2<'py, $t>,
+            dense: bool,
+            bilateral: Option<PyReadonlyArray2<'py, $t>>,
+            restitution: PyReadonlyArray2<'py, $t>,
+            method: &str,
+            precision: &str,
+            admissible_tol: f64,
+            threads: usize,
+        ) -> PyResult<Arrays<'py, $t>> {
+            impact_generic(
+                py, v, normal, mass, dense, bilateral, restitution, method, precision,
+                admissible_tol, threads,
+            )
+        }
+
+        /// The impact map P of a flattened batch, with statuses.
+        #[pyfunction]
+        #[pyo3(signature = (normal, mass, dense, bilateral, restitution, threads))]
+        fn $map<'py>(
+            py: Python<'py>,
+            normal: PyReadonlyArray2<'py, $t>,
+            mass: PyReadonlyArray2<'py, $t>,
+            dense: bool,
+            bilateral: Option<PyReadonlyArray2<'py, $t>>,
+            restitution: PyReadonlyArray2<'py, $t>,
+            threads: usize,
+        ) -> PyResult<(Bound<'py, PyArray1<$t>>, Bound<'py, PyArray1<u8>>)> {
+            map_generic(py, normal, mass, dense, bilateral, restitution, threads)
+        }
+    };
+}
+
+entry_points!(impact_f64, impact_map_f64, f64);
+entry_points!(impact_f32, impact_map_f32, f32);
+
+/// Call in a forked child: rayon's threads do not survive fork, so run serially there.
+#[pyfunction]
+fn _after_fork() {
+    crate::batch::after_fork_in_child();
+}
+
+/// Number of threads rayon's default pool uses.
+#[pyfunction]
+fn default_threads() -> usize {
+    rayon::current_num_threads()
+}
+
+#[pymodule]
+mod _core {
+    #[pymodule_export]
+    use super::{
+        _after_fork, default_threads, impact_f32, impact_f64, impact_map_f32, impact_map_f64,
+    };
+}

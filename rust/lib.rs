@@ -1,0 +1,31 @@
+//! carom: impact maps of mechanical systems with one-sided constraints, after V. I. Kirgetov,
+//! "On the purely elastic impact of material systems" (PMM 24(5), 1960). The numbers in
+//! comments (eq. 2.3, §5) are the paper's.
+//!
+//! The numerical core is plain Rust (nalgebra for the comparison methods, rayon across the
+//! batch) and knows nothing of Python: `cargo test --no-default-features` builds it alone.
+//! The bindings in [`bindings`] (feature `python`) are the only code that names pyo3.
+//!
+//! Per impact: mass matrix `M` (diagonal or dense SPD), bilateral Jacobian `G` (k × m), the
+//! struck constraint's gradient `n`, pre-impact velocity `v` with `G v = 0`, restitution `e`:
+//! `W = M⁻¹ − M⁻¹Gᵀ(GM⁻¹Gᵀ)⁻¹GM⁻¹`, `μ = (1+e)(n·v)/(nᵀWn)`, `Δv = −μ W n`,
+//! `λ = −μ (GM⁻¹Gᵀ)⁻¹ G M⁻¹ n`, so that `M Δv + Gᵀλ + n μ = 0` (eqs. 2.2–2.4).
+
+pub mod batch;
+pub mod checks;
+pub mod dd;
+pub mod kkt;
+pub mod linalg;
+pub mod local;
+pub mod real;
+pub mod reflect;
+pub mod scene;
+pub mod schur;
+pub mod status;
+
+#[cfg(feature = "python")]
+pub mod bindings;
+
+pub use batch::{after_fork_in_child, impact_map, solve};
+pub use scene::{Error, Mass, Method, Operand, Options, Outcome, Precision, Scene};
+pub use status::Status;

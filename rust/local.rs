@@ -1,0 +1,105 @@
+//! One impact, loaded from the batch into per-thread scratch space in the compute type and
+//! scaled by exact powers of two. The impact map is invariant to scaling `n`, each row of
+//! `G`, and `M` by positive factors (and linear in `v`), so the kernels see every operand
+//! with its largest entry in [1, 2) and no intermediate can overflow; the results are
+//! scaled back exactly at the end.
+
+use crate::real::{max_abs, Real};
+use crate::status::Status;
+
+/// Scratch space and the loaded impact. Allocated once per worker, reused for every impact.
+#[derive(Clone, Debug)]
+pub struct Local<C> {
+    pub m: usize,
+    pub k: usize,
+    pub dense: bool,
+    /// Scaled `v`, `n`, masses (m or m*m), `G` (k*m), restitution.
+    pub v: Vec<C>,
+    pub n: Vec<C>,
+    pub mass: Vec<C>,
+    pub g: Vec<C>,
+    pub e: C,
+    /// Exponents: `v_s = 2^sv v`, `n_s = 2^sn n`, `M_s = 2^sm M`, `G_s,j = 2^sg[j] G_j`.
+    pub sv: i32,
+    pub sn: i32,
+    pub sm: i32,
+    pub sg: Vec<i32>,
+    /// Kernel results in scaled units: `Δv_s`, `μ_s`, `λ_s`, condition estimate.
+    pub dv: Vec<C>,
+    pub mu: C,
+    pub lam: Vec<C>,
+    pub cond: C,
+}
+
+impl<C: Real> Local<C> {
+    pub fn new(m: usize, k: usize, dense: bool) -> Self {
+        Self {
+            m,
+            k,
+            dense,
+            v: vec![C::ZERO; m],
+            n: vec![C::ZERO; m],
+            mass: vec![C::ZERO; if dense { m * m } else { m }],
+            g: vec![C::ZERO; k * m],
+            e: C::ONE,
+            sv: 0,
+            sn: 0,
+            sm: 0,
+            sg: vec![0; k],
+            dv: vec![C::ZERO; m],
+            mu: C::ZERO,
+            lam: vec![C::ZERO; k],
+            cond: C::ZERO,
+        }
+    }
+
+    /// Load one impact (given in the storage type `S`), scaling each operand.
+    /// Returns `NonFinite` if any input is NaN or infinite.
+    pub fn load<S: Real>(
+        &mut self,
+        v: &[S],
+        n: &[S],
+        mass: &[S],
+        g: Option<&[S]>,
+        e: S,
+    ) -> Result<(), Status> {
+        let m = self.m;
+        self.e = C::from_f64(e.to_f64());
+        let ok = e.is_finite();
+        let ok = load_scaled(v, &mut self.v, &mut self.sv) & ok;
+        let ok = load_scaled(n, &mut self.n, &mut self.sn) & ok;
+        let ok = load_scaled(mass, &mut self.mass, &mut self.sm) & ok;
+        let mut ok = ok;
+        if let Some(g) = g {
+            for j in 0..self.k {
+                ok &= load_scaled(
+                    &g[j * m..(j + 1) * m],
+                    &mut self.g[j * m..(j + 1) * m],
+                    &mut self.sg[j],
+                );
+            }
+        }
+        if ok {
+            Ok(())
+        } else {
+            Err(Status::NonFinite)
+        }
+    }
+}
+
+/// Copy `src` into `dst` scaled by the power of two that brings its largest entry into
+/// [1, 2); records the exponent. Returns whether every entry was finite.
+#[inline]
+fn load_scaled<S: Real, C: Real>(src: &[S], dst: &mut [C], s: &mut i32) -> bool {
+    let (mx, finite) = max_abs(src);
+    let e = if mx == S::ZERO || !finite {
+        0
+    } else {
+        -mx.exponent()
+    };
+    *s = e;
+    for (d, x) in dst.iter_mut().zip(src) {
+        *d = C::from_f64(x.to_f64()).ldexp(e);
+    }
+    finite
+}

@@ -1,0 +1,228 @@
+//! The scalar types the kernels are generic over: `f32`, `f64` and the double-double
+//! [`crate::dd::DoubleDouble`] of the precision mode.
+//!
+//! Beside ordinary arithmetic the kernels need error-free transformations (for the
+//! compensated dot product that keeps grazing impacts accurate) and exact power-of-two
+//! scaling (so that no input magnitude overflows an intermediate).
+
+use std::fmt::Debug;
+use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
+
+pub trait Real:
+    Copy
+    + Send
+    + Sync
+    + Debug
+    + PartialOrd
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + SubAssign
+    + MulAssign
+    + DivAssign
+    + 'static
+{
+    const ZERO: Self;
+    const ONE: Self;
+    /// Unit roundoff times two (the gap from 1 to the next number).
+    const EPSILON: Self;
+    /// Exponent range usable for scaling: values are kept within 2^±SAFE_EXP.
+    const MAX_EXP: i32;
+
+    fn from_f64(x: f64) -> Self;
+    fn to_f64(self) -> f64;
+    fn sqrt(self) -> Self;
+    fn abs(self) -> Self;
+    fn is_finite(self) -> bool;
+    /// `a*b` exactly as `p + err` (Dekker/FMA TwoProduct).
+    fn two_prod(a: Self, b: Self) -> (Self, Self);
+    /// `a+b` exactly as `s + err` (Knuth TwoSum).
+    #[inline(always)]
+    fn two_sum(a: Self, b: Self) -> (Self, Self) {
+        let s = a + b;
+        let bb = s - a;
+        (s, (a - (s - bb)) + (b - bb))
+    }
+    /// The binary exponent `e` with `2^e <= |x| < 2^(e+1)` for finite nonzero `x`; 0 for 0.
+    fn exponent(self) -> i32;
+    /// `self * 2^e`, exact unless the result over- or underflows.
+    fn ldexp(self, e: i32) -> Self;
+
+    #[inline(always)]
+    fn max(self, other: Self) -> Self {
+        if other > self {
+            other
+        } else {
+            self
+        }
+    }
+    #[inline(always)]
+    fn min(self, other: Self) -> Self {
+        if other < self {
+            other
+        } else {
+            self
+        }
+    }
+}
+
+macro_rules! impl_real {
+    ($t:ty, $bits:ty, $mant:expr, $bias:expr, $expmask:expr, $maxexp:expr) => {
+        impl Real for $t {
+            const ZERO: Self = 0.0;
+            const ONE: Self = 1.0;
+            const EPSILON: Self = <$t>::EPSILON;
+            const MAX_EXP: i32 = $maxexp;
+
+            #[inline(always)]
+            fn from_f64(x: f64) -> Self {
+                x as $t
+            }
+            #[inline(always)]
+            fn to_f64(self) -> f64 {
+                self as f64
+            }
+            #[inline(always)]
+            fn sqrt(self) -> Self {
+                <$t>::sqrt(self)
+            }
+            #[inline(always)]
+            fn abs(self) -> Self {
+                <$t>::abs(self)
+            }
+            #[inline(always)]
+            fn is_finite(self) -> bool {
+                <$t>::is_finite(self)
+            }
+            #[inline(always)]
+            fn two_prod(a: Self, b: Self) -> (Self, Self) {
+                let p = a * b;
+                (p, a.mul_add(b, -p))
+            }
+            #[inline(always)]
+            fn exponent(self) -> i32 {
+                let bits = self.abs().to_bits();
+                let e = ((bits >> $mant) & $expmask) as i32;
+                if e == 0 {
+                    if bits == 0 {
+                        0
+                    } else {
+                        // subnormal: normalise first
+                        (self * ((1u64 << 60) as $t)).exponent() - 60
+                    }
+                } else {
+                    e - $bias
+                }
+            }
+            #[inline(always)]
+            fn ldexp(self, e: i32) -> Self {
+                // Split so that each factor is a normal power of two.
+                let mut x = self;
+                let mut e = e;
+                let step = $bias - 1;
+                while e > step {
+                    x *= pow2::<$t>(step);
+                    e -= step;
+                }
+                while e < -step {
+                    x *= pow2::<$t>(-step);
+                    e += step;
+                }
+                x * pow2::<$t>(e)
+            }
+        }
+    };
+}
+
+#[inline(always)]
+fn pow2<T: Pow2>(e: i32) -> T {
+    T::pow2(e)
+}
+
+trait Pow2 {
+    fn pow2(e: i32) -> Self;
+}
+impl Pow2 for f64 {
+    #[inline(always)]
+    fn pow2(e: i32) -> f64 {
+        f64::from_bits(((e + 1023) as u64) << 52)
+    }
+}
+impl Pow2 for f32 {
+    #[inline(always)]
+    fn pow2(e: i32) -> f32 {
+        f32::from_bits(((e + 127) as u32) << 23)
+    }
+}
+
+impl_real!(f64, u64, 52, 1023, 0x7ff, 1000);
+impl_real!(f32, u32, 23, 127, 0xff, 120);
+
+/// Dot product with plain accumulation.
+#[inline(always)]
+pub fn dot<T: Real>(a: &[T], b: &[T]) -> T {
+    let mut s = T::ZERO;
+    for (x, y) in a.iter().zip(b) {
+        s += *x * *y;
+    }
+    s
+}
+
+/// Compensated dot product (Ogita, Rump & Oishi 2005, Dot2): as accurate as if computed in
+/// twice the working precision, then rounded. Keeps `n·v` — and with it `μ` and `Δv` —
+/// accurate for grazing impacts, where the terms cancel almost completely.
+#[inline(always)]
+pub fn dot2<T: Real>(a: &[T], b: &[T]) -> T {
+    let mut s = T::ZERO;
+    let mut c = T::ZERO;
+    for (x, y) in a.iter().zip(b) {
+        let (p, ep) = T::two_prod(*x, *y);
+        let (t, es) = T::two_sum(s, p);
+        s = t;
+        c += ep + es;
+    }
+    s + c
+}
+
+/// Largest absolute value, and whether every entry is finite.
+#[inline(always)]
+pub fn max_abs<T: Real>(a: &[T]) -> (T, bool) {
+    let mut mx = T::ZERO;
+    let mut finite = true;
+    for x in a {
+        finite &= x.is_finite();
+        mx = mx.max(x.abs());
+    }
+    (mx, finite)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exponent_and_ldexp_are_exact() {
+        for &x in &[1.0f64, 1.5, 3.0, 1e-300, 1e300, 5e-324, 2.0f64.powi(-1074)] {
+            let e = x.exponent();
+            let y = x.ldexp(-e);
+            assert!((1.0..2.0).contains(&y), "{x} -> {e}, {y}");
+            assert_eq!(y.ldexp(e), x);
+        }
+        assert_eq!(0.0f64.exponent(), 0);
+        assert_eq!(1.0f64.ldexp(2000).ldexp(-2000), 1.0);
+        assert_eq!(3.0f32.exponent(), 1);
+        assert_eq!(1.0f32.ldexp(-149), f32::from_bits(1));
+    }
+
+    #[test]
+    fn dot2_survives_cancellation() {
+        // 1e16 + 1 - 1e16 in f64 loses the 1; Dot2 keeps it.
+        let a = [1e16, 1.0, -1e16];
+        let b = [1.0, 1.0, 1.0];
+        assert_eq!(dot(&a, &b), 0.0);
+        assert_eq!(dot2(&a, &b), 1.0);
+    }
+}

@@ -1,0 +1,214 @@
+//! How a batch of impact problems is described to the core: borrowed, row-major operands,
+//! each either per impact or shared by the whole batch (NumPy broadcasting, stride 0).
+
+use crate::real::Real;
+
+/// One input array: `rows × len`, row-major, where `rows` is the batch size (one row per
+/// impact) or 1 (shared by every impact, factored once).
+#[derive(Clone, Copy, Debug)]
+pub struct Operand<'a, T> {
+    data: &'a [T],
+    len: usize,
+    shared: bool,
+}
+
+impl<'a, T> Operand<'a, T> {
+    /// `data` holds `rows` rows of `len` entries; `rows == 1` means shared.
+    pub fn new(data: &'a [T], len: usize) -> Result<Self, Error> {
+        if len == 0 || data.len() % len != 0 {
+            return Err(Error::Shape(format!(
+                "operand of {} entries is not a whole number of rows of {len}",
+                data.len()
+            )));
+        }
+        Ok(Self {
+            data,
+            len,
+            shared: data.len() == len,
+        })
+    }
+    /// A shared operand (one row for the whole batch).
+    pub fn shared(data: &'a [T]) -> Self {
+        Self {
+            len: data.len(),
+            data,
+            shared: true,
+        }
+    }
+    pub fn rows(&self) -> usize {
+        self.data.len() / self.len
+    }
+    pub fn is_shared(&self) -> bool {
+        self.shared
+    }
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    /// The row of impact `i`.
+    #[inline(always)]
+    pub fn row(&self, i: usize) -> &'a [T] {
+        if self.shared {
+            self.data
+        } else {
+            &self.data[i * self.len..(i + 1) * self.len]
+        }
+    }
+}
+
+/// The kinetic metric `T = ½ vᵀ M v`.
+#[derive(Clone, Copy, Debug)]
+pub enum Mass<'a, T> {
+    /// Point masses in Cartesian coordinates (paper §1–2): `M = diag(mass)`, rows of `m`.
+    Diagonal(Operand<'a, T>),
+    /// Lagrangian coordinates (paper §4): dense SPD `M`, rows of `m*m` (row-major).
+    Dense(Operand<'a, T>),
+}
+
+impl<T> Mass<'_, T> {
+    pub fn operand(&self) -> &Operand<'_, T> {
+        match self {
+            Mass::Diagonal(o) | Mass::Dense(o) => o,
+        }
+    }
+}
+
+/// A batch of impact problems.
+#[derive(Clone, Copy, Debug)]
+pub struct Scene<'a, T> {
+    /// Degrees of freedom.
+    pub m: usize,
+    /// Bilateral rows (0 for none).
+    pub k: usize,
+    pub mass: Mass<'a, T>,
+    /// `G`, rows of `k*m` (row-major k × m); `None` when `k == 0`.
+    pub bilateral: Option<Operand<'a, T>>,
+    /// `n = ∂φ/∂q`, rows of `m`.
+    pub normal: Operand<'a, T>,
+    /// Restitution `e ∈ [0, 1]`, rows of 1.
+    pub restitution: Operand<'a, T>,
+}
+
+impl<T> Scene<'_, T> {
+    /// The batch size implied by the operands (with the velocities `v`), or a shape error.
+    pub fn batch_size(&self, v: &Operand<'_, T>) -> Result<usize, Error> {
+        let mut n: Option<usize> = None;
+        let mut add = |o: &Operand<'_, T>, name: &str, want: usize| -> Result<(), Error> {
+            if o.len() != want {
+                return Err(Error::Shape(format!(
+                    "{name} has rows of {} entries, expected {want}",
+                    o.len()
+                )));
+            }
+            if !o.is_shared() {
+                match n {
+                    Some(n0) if n0 != o.rows() => {
+                        return Err(Error::Shape(format!(
+                            "{name} has {} rows but another operand has {n0}",
+                            o.rows()
+                        )))
+                    }
+                    _ => n = Some(o.rows()),
+                }
+            }
+            Ok(())
+        };
+        let (m, k) = (self.m, self.k);
+        add(v, "v", m)?;
+        add(&self.normal, "normal", m)?;
+        match &self.mass {
+            Mass::Diagonal(o) => add(o, "mass", m)?,
+            Mass::Dense(o) => add(o, "mass_matrix", m * m)?,
+        }
+        match (&self.bilateral, k) {
+            (None, 0) => {}
+            (Some(g), k) if k > 0 => add(g, "bilateral", k * m)?,
+            _ => return Err(Error::Shape("bilateral rows and k disagree".into())),
+        }
+        add(&self.restitution, "restitution", 1)?;
+        if k >= m {
+            return Err(Error::Shape(format!(
+                "k = {k} bilateral rows need m > k, m = {m}"
+            )));
+        }
+        Ok(n.unwrap_or(1))
+    }
+}
+
+/// Which algorithm solves each impact.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// Metric transform, ordered Householder QR of `[L⁻¹Gᵀ | L⁻¹n]`, reflection (paper §5).
+    Reflect,
+    /// Range-space solve of eqs. (2.3)–(2.4): Cholesky of `M` and of `GM⁻¹Gᵀ`.
+    Schur,
+    /// The saddle-point system `[M Gᵀ n; G 0 0; nᵀ 0 0]` by pivoted LU.
+    Kkt,
+}
+
+/// Arithmetic used inside the kernel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Precision {
+    /// The input dtype's own arithmetic.
+    Working,
+    /// Twice the working precision (double-double for f64, f64 for f32), rounded at the end.
+    Extended,
+}
+
+/// Options that apply to a whole call.
+#[derive(Clone, Copy, Debug)]
+pub struct Options {
+    pub method: Method,
+    pub precision: Precision,
+    /// INADMISSIBLE when `|G_j v| > admissible_tol · ‖L⁻¹G_jᵀ‖ ‖Lᵀv‖` for a row `j`.
+    pub admissible_tol: f64,
+    /// Worker threads; 0 = rayon's default pool.
+    pub threads: usize,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            method: Method::Reflect,
+            precision: Precision::Working,
+            admissible_tol: f64::NAN, // NaN: the dtype's sqrt(eps)
+            threads: 0,
+        }
+    }
+}
+
+/// Results of a batch, row-major, `n` impacts.
+#[derive(Clone, Debug, Default)]
+pub struct Outcome<T> {
+    pub v: Vec<T>,
+    pub dv: Vec<T>,
+    pub mu: Vec<T>,
+    pub lam: Vec<T>,
+    pub status: Vec<u8>,
+    pub energy_error: Vec<T>,
+    pub cond: Vec<T>,
+}
+
+/// Whole-call problems (never per-impact ones, which are statuses).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Error {
+    Shape(String),
+    Unsupported(String),
+}
+
+impl std::fmt::Display for Error {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Error::Shape(s) | Error::Unsupported(s) => f.write_str(s),
+        }
+    }
+}
+
+impl std::error::Error for Error {}
+
+/// The default admissibility tolerance of a scalar type: `sqrt(eps)`.
+pub fn default_admissible_tol<T: Real>() -> f64 {
+    T::EPSILON.to_f64().sqrt()
+}

@@ -1,0 +1,33 @@
+//! Per-impact status codes. The numbering is part of the Python API (`carom.Status`).
+
+/// Outcome of one impact. A flagged impact (anything but `Ok`) leaves `v` unchanged and
+/// returns zero `dv`, `mu`, `lam`.
+#[repr(u8)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Status {
+    Ok = 0,
+    /// `n·v ≥ 0`: not approaching, no impact.
+    Separating = 1,
+    /// The normal is in the span of the bilateral rows (kinetic metric) to working precision.
+    Degenerate = 2,
+    /// A non-positive mass, or a mass matrix that is not symmetric positive definite.
+    BadMass = 3,
+    /// The bilateral rows are dependent to working precision.
+    Dependent = 4,
+    /// NaN or Inf among the inputs.
+    NonFinite = 5,
+    /// `|G v|` beyond the admissibility tolerance.
+    Inadmissible = 6,
+}
+
+impl Status {
+    pub const ALL: [Status; 7] = [
+        Status::Ok,
+        Status::Separating,
+        Status::Degenerate,
+        Status::BadMass,
+        Status::Dependent,
+        Status::NonFinite,
+        Status::Inadmissible,
+    ];
+}
