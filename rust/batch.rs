@@ -12,10 +12,12 @@ use rayon::prelude::*;
 use crate::dd::DoubleDouble;
 use crate::kkt::Kkt;
 use crate::local::Local;
+use crate::particle;
 use crate::real::{dot, dot2, Real};
 use crate::reflect::Reflect;
 use crate::scene::{
-    default_admissible_tol, Error, Mass, Method, Operand, Options, Outcome, Precision, Scene,
+    default_admissible_tol, Error, Mass, Method, Operand, Options, Outcome, Outputs, Precision,
+    Scene,
 };
 use crate::schur::Schur;
 use crate::status::Status;
@@ -124,7 +126,9 @@ fn chunks<S>(out: &mut Outcome<S>, n: usize, m: usize, k: usize, size: usize) ->
         let len = size.min(n - start);
         macro_rules! take {
             ($s:ident, $w:expr) => {{
-                let (a, b) = std::mem::take(&mut $s).split_at_mut(len * $w);
+                // An output not asked for is empty and stays empty in every chunk.
+                let cut = if $s.is_empty() { 0 } else { len * $w };
+                let (a, b) = std::mem::take(&mut $s).split_at_mut(cut);
                 $s = b;
                 a
             }};
@@ -225,16 +229,82 @@ impl Extend for f32 {
     }
 }
 
-fn allocate<S: Real>(n: usize, m: usize, k: usize) -> Outcome<S> {
+fn allocate<S: Real>(n: usize, m: usize, k: usize, want: &Outputs) -> Outcome<S> {
+    let opt = |on: bool, len: usize| if on { vec![S::ZERO; len] } else { Vec::new() };
     Outcome {
         v: vec![S::ZERO; n * m],
-        dv: vec![S::ZERO; n * m],
+        dv: opt(want.dv, n * m),
         mu: vec![S::ZERO; n],
-        lam: vec![S::ZERO; n * k],
+        lam: opt(want.lam, n * k),
         status: vec![0; n],
-        energy_error: vec![S::ZERO; n],
-        cond: vec![S::ZERO; n],
+        energy_error: opt(want.energy_error, n),
+        cond: opt(want.cond, n),
     }
+}
+
+/// One impact's results in the storage type, assembled in scratch space and then written
+/// to the outputs that were asked for.
+struct Row<S> {
+    v: Vec<S>,
+    dv: Vec<S>,
+    lam: Vec<S>,
+    mu: S,
+    status: Status,
+    energy_error: S,
+    cond: S,
+}
+
+impl<S: Real> Row<S> {
+    fn new(m: usize, k: usize) -> Self {
+        Self {
+            v: vec![S::ZERO; m],
+            dv: vec![S::ZERO; m],
+            lam: vec![S::ZERO; k],
+            mu: S::ZERO,
+            status: Status::Ok,
+            energy_error: S::ZERO,
+            cond: S::ZERO,
+        }
+    }
+
+    /// A flagged impact: `v` unchanged, everything else zero.
+    fn flagged(&mut self, v: &[S], status: Status) {
+        self.v.copy_from_slice(v);
+        self.dv.fill(S::ZERO);
+        self.lam.fill(S::ZERO);
+        self.mu = S::ZERO;
+        self.status = status;
+        self.energy_error = S::ZERO;
+        self.cond = S::ZERO;
+    }
+
+    #[inline(always)]
+    fn store(&self, ch: &mut Chunk<'_, S>, j: usize) {
+        let (m, k) = (self.v.len(), self.lam.len());
+        ch.v[j * m..(j + 1) * m].copy_from_slice(&self.v);
+        if !ch.dv.is_empty() {
+            ch.dv[j * m..(j + 1) * m].copy_from_slice(&self.dv);
+        }
+        if !ch.lam.is_empty() {
+            ch.lam[j * k..(j + 1) * k].copy_from_slice(&self.lam);
+        }
+        ch.mu[j] = self.mu;
+        ch.status[j] = self.status as u8;
+        if !ch.energy_error.is_empty() {
+            ch.energy_error[j] = self.energy_error;
+        }
+        if !ch.cond.is_empty() {
+            ch.cond[j] = self.cond;
+        }
+    }
+}
+
+/// Per-worker state: the loaded impact, the kernel's scratch, a result row.
+struct Worker<S, C, K> {
+    x: Local<C>,
+    kernel: K,
+    row: Row<S>,
+    scratch: Vec<C>,
 }
 
 fn run<S: Real, C: Real, K: Kernel<C>>(
@@ -250,98 +320,128 @@ fn run<S: Real, C: Real, K: Kernel<C>>(
     } else {
         opts.admissible_tol
     };
+    let tol_s = S::from_f64(tol);
     let tol = C::from_f64(tol);
-    let mut out = allocate::<S>(n, m, k);
+    // The particle fast paths apply to the default method in working precision.
+    let fast =
+        !dense && k <= 1 && opts.method == Method::Reflect && opts.precision == Precision::Working;
+    let want_energy = opts.outputs.energy_error;
+    let mut out = allocate::<S>(n, m, k, &opts.outputs);
     let size = chunk_size(n, m);
-    let work =
-        |mut ch: Chunk<'_, S>, local: &mut Local<C>, kernel: &mut K, scratch: &mut Vec<C>| {
-            for j in 0..ch.len {
-                one(
-                    scene,
-                    v,
-                    ch.start + j,
-                    j,
-                    &mut ch,
-                    local,
-                    kernel,
-                    scratch,
-                    tol,
-                );
+    let work = |mut ch: Chunk<'_, S>, w: &mut Worker<S, C, K>| {
+        for j in 0..ch.len {
+            let i = ch.start + j;
+            if fast && fast_one(scene, v, i, tol_s, &mut w.row) {
+                w.row.store(&mut ch, j);
+                continue;
             }
-        };
-    let init = || (Local::<C>::new(m, k, dense), K::new(m, k), vec![C::ZERO; m]);
+            one(scene, v, i, w, tol, want_energy);
+            w.row.store(&mut ch, j);
+        }
+    };
+    let init = || Worker {
+        x: Local::<C>::new(m, k, dense),
+        kernel: K::new(m, k),
+        row: Row::new(m, k),
+        scratch: vec![C::ZERO; m],
+    };
     with_threads(opts.threads, |parallel| {
         let list = chunks(&mut out, n, m, k, size);
         if parallel && list.len() > 1 {
             list.into_par_iter()
-                .for_each_init(init, |(l, kern, s), ch| work(ch, l, kern, s));
+                .for_each_init(init, |w, ch| work(ch, w));
         } else {
-            let (mut l, mut kern, mut s) = init();
+            let mut w = init();
             for ch in list {
-                work(ch, &mut l, &mut kern, &mut s);
+                work(ch, &mut w);
             }
         }
     })?;
     Ok(out)
 }
 
-/// Load, solve and store impact `i` (position `j` within its chunk).
-#[allow(clippy::too_many_arguments)]
+/// Try the particle fast path for impact `i`; `false` if it declined.
+#[inline(always)]
+fn fast_one<S: Real>(
+    scene: &Scene<'_, S>,
+    v: &Operand<'_, S>,
+    i: usize,
+    tol: S,
+    row: &mut Row<S>,
+) -> bool {
+    let vi = v.row(i);
+    let ni = scene.normal.row(i);
+    let mi = scene.mass.operand().row(i);
+    let e = scene.restitution.row(i)[0];
+    let solved = match &scene.bilateral {
+        None => particle::solve_k0(vi, ni, mi, e, &mut row.v, &mut row.dv),
+        Some(g) => particle::solve_k1(vi, ni, mi, g.row(i), e, tol, &mut row.v, &mut row.dv),
+    };
+    match solved {
+        Some(s) => {
+            row.mu = s.mu;
+            if let Some(l) = row.lam.first_mut() {
+                *l = s.lam;
+            }
+            row.status = Status::Ok;
+            row.energy_error = s.energy_error;
+            row.cond = s.cond;
+            true
+        }
+        None => false,
+    }
+}
+
+/// Load, solve and scale back impact `i` through the general path into `w.row`.
 #[inline]
 fn one<S: Real, C: Real, K: Kernel<C>>(
     scene: &Scene<'_, S>,
     v: &Operand<'_, S>,
     i: usize,
-    j: usize,
-    ch: &mut Chunk<'_, S>,
-    x: &mut Local<C>,
-    kernel: &mut K,
-    scratch: &mut [C],
+    w: &mut Worker<S, C, K>,
     tol: C,
+    want_energy: bool,
 ) {
     let (m, k) = (scene.m, scene.k);
+    let (x, row) = (&mut w.x, &mut w.row);
     let vi = v.row(i);
     let mass = scene.mass.operand().row(i);
     let g = scene.bilateral.as_ref().map(|g| g.row(i));
     let e = scene.restitution.row(i)[0];
     let status = match x.load(vi, scene.normal.row(i), mass, g, e) {
         Err(s) => s,
-        Ok(()) => kernel.solve(x, tol),
+        Ok(()) => w.kernel.solve(x, tol),
     };
-    let out_v = &mut ch.v[j * m..(j + 1) * m];
-    let out_dv = &mut ch.dv[j * m..(j + 1) * m];
-    let out_lam = &mut ch.lam[j * k..(j + 1) * k];
-    ch.status[j] = status as u8;
     if status != Status::Ok {
-        out_v.copy_from_slice(vi);
-        out_dv.fill(S::ZERO);
-        out_lam.fill(S::ZERO);
-        ch.mu[j] = S::ZERO;
-        ch.energy_error[j] = S::ZERO;
-        ch.cond[j] = S::ZERO;
+        row.flagged(vi, status);
         return;
     }
+    row.status = status;
     let sv = x.sv;
     for t in 0..m {
         let d = x.dv[t].ldexp(-sv);
-        out_dv[t] = conv(d);
-        out_v[t] = conv(conv::<S, C>(vi[t]) + d);
+        row.dv[t] = conv(d);
+        row.v[t] = conv(conv::<S, C>(vi[t]) + d);
     }
-    ch.mu[j] = conv(x.mu.ldexp(x.sn - x.sm - sv));
+    row.mu = conv(x.mu.ldexp(x.sn - x.sm - sv));
     for t in 0..k {
-        out_lam[t] = conv(x.lam[t].ldexp(x.sg[t] - x.sm - sv));
+        row.lam[t] = conv(x.lam[t].ldexp(x.sg[t] - x.sm - sv));
     }
-    ch.cond[j] = conv(x.cond);
+    row.cond = conv(x.cond);
+    if !want_energy {
+        return;
+    }
     // Energy, measured on the values returned, in the loaded units (so that it cannot
     // overflow): (T⁺ − T − ΔT_e)/T with T⁺ − T = ½(v⁺ + v)ᵀ M Δv and ΔT_e = −½(1−e)μ(n·v).
+    let scratch = &mut w.scratch;
     for t in 0..m {
-        x.dv[t] = conv::<S, C>(out_dv[t]).ldexp(sv);
+        x.dv[t] = conv::<S, C>(row.dv[t]).ldexp(sv);
     }
     let (t0, dt) = if x.dense {
         crate::linalg::mul_dense(&x.mass, m, &x.dv, scratch);
         let mut dt = C::ZERO;
         for t in 0..m {
-            let vp = conv::<S, C>(out_v[t]).ldexp(sv);
+            let vp = conv::<S, C>(row.v[t]).ldexp(sv);
             dt += (vp + x.v[t]) * scratch[t];
         }
         crate::linalg::mul_dense(&x.mass, m, &x.v, scratch);
@@ -350,7 +450,7 @@ fn one<S: Real, C: Real, K: Kernel<C>>(
         let mut dt = C::ZERO;
         let mut t0 = C::ZERO;
         for t in 0..m {
-            let vp = conv::<S, C>(out_v[t]).ldexp(sv);
+            let vp = conv::<S, C>(row.v[t]).ldexp(sv);
             dt += (vp + x.v[t]) * x.mass[t] * x.dv[t];
             t0 += x.v[t] * x.mass[t] * x.v[t];
         }
@@ -358,7 +458,7 @@ fn one<S: Real, C: Real, K: Kernel<C>>(
     };
     let nv = dot2(&x.n, &x.v);
     let expected = -(C::ONE - x.e) * x.mu * nv;
-    ch.energy_error[j] = conv((dt - expected) / t0);
+    row.energy_error = conv((dt - expected) / t0);
 }
 
 /// The impact map `P` (rows of m × m) for each problem of the batch, with its status;

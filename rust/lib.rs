@@ -17,6 +17,7 @@ pub mod dd;
 pub mod kkt;
 pub mod linalg;
 pub mod local;
+pub mod particle;
 pub mod real;
 pub mod reflect;
 pub mod scene;
@@ -27,5 +28,5 @@ pub mod status;
 pub mod bindings;
 
 pub use batch::{after_fork_in_child, impact_map, solve};
-pub use scene::{Error, Mass, Method, Operand, Options, Outcome, Precision, Scene};
+pub use scene::{Error, Mass, Method, Operand, Options, Outcome, Outputs, Precision, Scene};
 pub use status::Status;

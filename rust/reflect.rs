@@ -275,13 +275,25 @@ impl<C: Real> Reflect<C> {
             if !(nv < C::ZERO) {
                 return Status::Separating;
             }
-            // μ = (1+e)(n·v)/|ñ|², Δv = −μ L⁻ᵀñ: the fewest roundings (the paper's formula).
-            let r2 = dot(&self.a[..m], &self.a[..m]);
-            x.mu = one_e * nv / r2;
-            for i in 0..m {
-                x.dv[i] = -x.mu * self.a[i];
+            // μ = (1+e)(n·v)/|ñ|², Δv = −μ L⁻ᵀñ: the fewest roundings (the paper's formula);
+            // for diagonal masses in the form Σ nᵢ²/mᵢ, Δvᵢ = −μ nᵢ/mᵢ, as the fast path.
+            if x.dense {
+                let r2 = dot(&self.a[..m], &self.a[..m]);
+                x.mu = one_e * nv / r2;
+                for i in 0..m {
+                    x.dv[i] = -x.mu * self.a[i];
+                }
+                self.metric_solve_t(true, &mut x.dv);
+            } else {
+                let mut r2 = C::ZERO;
+                for i in 0..m {
+                    r2 += x.n[i] * (x.n[i] / x.mass[i]);
+                }
+                x.mu = one_e * nv / r2;
+                for i in 0..m {
+                    x.dv[i] = -x.mu * (x.n[i] / x.mass[i]);
+                }
             }
-            self.metric_solve_t(x.dense, &mut x.dv);
             x.cond = C::ONE;
             return Status::Ok;
         }

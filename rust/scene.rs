@@ -166,6 +166,29 @@ pub struct Options {
     pub admissible_tol: f64,
     /// Worker threads; 0 = rayon's default pool.
     pub threads: usize,
+    /// Which optional outputs to compute and return.
+    pub outputs: Outputs,
+}
+
+/// The optional outputs (`v`, `mu` and `status` are always returned). An output not asked
+/// for is neither computed nor stored: its vector in [`Outcome`] is empty.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Outputs {
+    pub dv: bool,
+    pub lam: bool,
+    pub energy_error: bool,
+    pub cond: bool,
+}
+
+impl Default for Outputs {
+    fn default() -> Self {
+        Self {
+            dv: true,
+            lam: true,
+            energy_error: true,
+            cond: true,
+        }
+    }
 }
 
 impl Default for Options {
@@ -175,6 +198,7 @@ impl Default for Options {
             precision: Precision::Working,
             admissible_tol: f64::NAN, // NaN: the dtype's sqrt(eps)
             threads: 0,
+            outputs: Outputs::default(),
         }
     }
 }

@@ -11,6 +11,25 @@ from ._status import Status
 
 METHODS = ("auto", "reflect", "schur", "kkt")
 PRECISIONS = ("working", "extended")
+OPTIONAL_OUTPUTS = ("dv", "lam", "energy_error", "cond")
+_STATUS = list(Status)
+
+
+def _check_outputs(outputs) -> tuple[bool, bool, bool, bool]:
+    if outputs is None:
+        return (True, True, True, True)
+    if isinstance(outputs, str):
+        outputs = (outputs,)
+    names = set(outputs)
+    unknown = names - set(OPTIONAL_OUTPUTS) - {"v", "mu", "status"}
+    if unknown:
+        raise ValueError(
+            f"outputs must name some of {OPTIONAL_OUTPUTS} (v, mu and status are always "
+            f"returned), got {sorted(unknown)}"
+        )
+    return tuple(name in names for name in OPTIONAL_OUTPUTS)  # type: ignore[return-value]
+
+
 
 
 def _check_options(method: str, precision: str, threads) -> int:
@@ -41,6 +60,7 @@ def impact(
     precision: str = "working",
     admissible_tol: float | None = None,
     threads: int | None = None,
+    outputs=None,
 ) -> Impact:
     """Velocity jump of a system striking a one-sided constraint (Kirgetov 1960).
 
@@ -79,6 +99,10 @@ def impact(
         ``sqrt(eps)`` of the dtype.
     threads : int, optional
         Worker threads (default: all cores).
+    outputs : sequence of str, optional
+        The optional outputs to compute, among ``"dv"``, ``"lam"``, ``"energy_error"``,
+        ``"cond"`` (default: all). ``v``, ``mu`` and ``status`` are always returned; an
+        output not asked for is ``None`` and costs neither time nor memory bandwidth.
 
     Returns
     -------
@@ -95,7 +119,16 @@ def impact(
     with the call as a whole (shapes, dtypes, options, restitution outside [0, 1]).
     float32 inputs give float32 results; integers are converted to float64.
     """
+    if outputs is None and threads is None and admissible_tol is None:
+        # One float64 impact: straight to the core (None: needs the general path).
+        one = _core.impact_one(
+            v, normal, mass, mass_matrix, bilateral, float(restitution), method, precision
+        ) if type(restitution) is float else None
+        if one is not None:
+            vp, dv, mu, lam, status, energy, cond = one
+            return Impact(vp, dv, mu, lam, _STATUS[status], energy, cond)
     nthreads = _check_options(method, precision, threads)
+    want = _check_outputs(outputs)
     p = prepare(
         v,
         normal,
@@ -123,21 +156,29 @@ def impact(
         precision,
         p.admissible_tol,
         nthreads,
+        want,
     )
-    return _package(p, out)
+    return _package(p, out, want)
 
 
-def _package(p: Problem, out) -> Impact:
+def _package(p: Problem, out, want=(True, True, True, True)) -> Impact:
     v, dv, mu, lam, status, energy_error, cond = out
     b = p.batch_shape
+
+    def shaped(a, core=(), on=True):
+        if not on:
+            return None
+        a = a.reshape(b + core)
+        return a.item() if a.ndim == 0 else a  # one impact: Python scalars
+
     return Impact(
         v=v.reshape(b + (p.m,)),
-        dv=dv.reshape(b + (p.m,)),
-        mu=mu.reshape(b),
-        lam=lam.reshape(b + (p.k,)),
-        status=status.reshape(b),
-        energy_error=energy_error.reshape(b),
-        cond=cond.reshape(b),
+        dv=shaped(dv, (p.m,), want[0]),
+        mu=shaped(mu),
+        lam=shaped(lam, (p.k,), want[1]),
+        status=Status(status.item()) if not b else status.reshape(b),
+        energy_error=shaped(energy_error, (), want[2]),
+        cond=shaped(cond, (), want[3]),
     )
 
 

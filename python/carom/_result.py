@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from ._status import Status
 
 
-@dataclass(frozen=True, repr=False, eq=False)
-class Impact:
+class Impact(NamedTuple):
     """Result of :func:`carom.impact` (and :func:`carom.reference.impact`).
 
-    All arrays share the batch shape ``B`` of the broadcast inputs.
+    An immutable named tuple (so ``v, dv, mu, lam, status, energy_error, cond = result``
+    works). All arrays share the batch shape ``B`` of the broadcast inputs. For a single
+    impact (``B = ()``) the per-impact scalars are Python scalars (``mu``,
+    ``energy_error``, ``cond`` floats; ``status`` a :class:`Status`). Optional outputs not asked for (``outputs=`` of :func:`carom.impact`)
+    are ``None``.
 
     Attributes
     ----------
@@ -42,27 +45,27 @@ class Impact:
     """
 
     v: np.ndarray
-    dv: np.ndarray
-    mu: np.ndarray
-    lam: np.ndarray
-    status: np.ndarray
-    energy_error: np.ndarray
-    cond: np.ndarray
+    dv: np.ndarray | None
+    mu: np.ndarray | float
+    lam: np.ndarray | None
+    status: np.ndarray | Status
+    energy_error: np.ndarray | float | None
+    cond: np.ndarray | float | None
 
     @property
     def ok(self) -> np.ndarray:
         """Boolean mask (shape ``B``) of the impacts that happened (status ``OK``)."""
-        return self.status == Status.OK
+        return np.asarray(self.status) == Status.OK
 
     @property
     def shape(self) -> tuple[int, ...]:
         """The batch shape ``B``."""
-        return self.mu.shape
+        return np.shape(self.mu)
 
     def __repr__(self) -> str:
-        codes, counts = np.unique(self.status, return_counts=True)
+        codes, counts = np.unique(np.asarray(self.status), return_counts=True)
         tally = ", ".join(f"{Status(int(c)).name}={int(n)}" for c, n in zip(codes, counts))
         return (
-            f"Impact(shape={self.shape}, m={self.v.shape[-1]}, k={self.lam.shape[-1]}, "
+            f"Impact(shape={self.shape}, m={self.v.shape[-1]}, "
             f"dtype={self.v.dtype}, status: {tally or 'empty'})"
         )

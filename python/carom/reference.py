@@ -129,12 +129,16 @@ def impact(
         energy = np.where(ok, (dt_ + (1 - ee) * mu * nv) / np.where(ok, t0, 1), 0).astype(dt)
         cond = np.where(ok, np.sqrt(nmn / np.where(ok, nwn, 1)), 0).astype(dt)
 
+    def shaped(a, core=()):
+        a = a.reshape(b + core)
+        return a.item() if a.ndim == 0 else a
+
     return Impact(
         v=vp.reshape(b + (m,)),
         dv=dv.reshape(b + (m,)),
-        mu=mu.reshape(b),
+        mu=shaped(mu),
         lam=lam.reshape(b + (k,)),
-        status=status.reshape(b),
-        energy_error=energy.reshape(b),
-        cond=cond.reshape(b),
+        status=Status(status.item()) if not b else status.reshape(b),
+        energy_error=shaped(energy),
+        cond=shaped(cond),
     )

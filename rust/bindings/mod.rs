@@ -4,13 +4,16 @@
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use numpy::{IntoPyArray, PyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray2,
+    PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::batch::Extend;
 use crate::real::Real;
-use crate::scene::{Error, Mass, Method, Operand, Options, Outcome, Precision, Scene};
+use crate::scene::{Error, Mass, Method, Operand, Options, Outcome, Outputs, Precision, Scene};
 
 impl From<Error> for PyErr {
     fn from(e: Error) -> PyErr {
@@ -131,12 +134,19 @@ fn impact_generic<'py, T: numpy::Element + Real + Extend>(
     precision_name: &str,
     admissible_tol: f64,
     threads: usize,
+    outputs: (bool, bool, bool, bool),
 ) -> PyResult<Arrays<'py, T>> {
     let opts = Options {
         method: method(method_name)?,
         precision: precision(precision_name)?,
         admissible_tol,
         threads,
+        outputs: Outputs {
+            dv: outputs.0,
+            lam: outputs.1,
+            energy_error: outputs.2,
+            cond: outputs.3,
+        },
     };
     let scene = scene(&normal, &mass, dense, bilateral.as_ref(), &restitution)?;
     let v = operand(&v, "v")?;
@@ -166,7 +176,7 @@ macro_rules! entry_points {
     ($impact:ident, $map:ident, $t:ty) => {
         /// Solve a flattened batch of impacts (see `carom._inputs.Problem`).
         #[pyfunction]
-        #[pyo3(signature = (v, normal, mass, dense, bilateral, restitution, method, precision, admissible_tol, threads))]
+        #[pyo3(signature = (v, normal, mass, dense, bilateral, restitution, method, precision, admissible_tol, threads, outputs))]
         #[allow(clippy::too_many_arguments)]
         fn $impact<'py>(
             py: Python<'py>,
@@ -180,10 +190,11 @@ macro_rules! entry_points {
             precision: &str,
             admissible_tol: f64,
             threads: usize,
+            outputs: (bool, bool, bool, bool),
         ) -> PyResult<Arrays<'py, $t>> {
             impact_generic(
                 py, v, normal, mass, dense, bilateral, restitution, method, precision,
-                admissible_tol, threads,
+                admissible_tol, threads, outputs,
             )
         }
 
@@ -207,6 +218,122 @@ macro_rules! entry_points {
 entry_points!(impact_f64, impact_map_f64, f64);
 entry_points!(impact_f32, impact_map_f32, f32);
 
+/// The fast path of `carom.impact` for one impact given as float64 NumPy arrays (1-D `v`,
+/// `normal`, `mass` or 2-D `mass_matrix`, optional 2-D `bilateral`), skipping the batch
+/// machinery of the Python layer. Returns `None` for anything else (other types, shapes,
+/// layouts, options), which the general path then handles — including raising the errors.
+#[pyfunction]
+#[pyo3(signature = (v, normal, mass, mass_matrix, bilateral, restitution, method_name, precision_name))]
+#[allow(clippy::too_many_arguments)]
+fn impact_one<'py>(
+    py: Python<'py>,
+    v: &Bound<'py, PyAny>,
+    normal: &Bound<'py, PyAny>,
+    mass: &Bound<'py, PyAny>,
+    mass_matrix: &Bound<'py, PyAny>,
+    bilateral: &Bound<'py, PyAny>,
+    restitution: f64,
+    method_name: &str,
+    precision_name: &str,
+) -> PyResult<Option<OneResult<'py>>> {
+    let (Ok(method), Ok(precision)) = (method(method_name), precision(precision_name)) else {
+        return Ok(None);
+    };
+    if !(0.0..=1.0).contains(&restitution)
+        || (method != Method::Reflect && precision == Precision::Extended)
+    {
+        return Ok(None);
+    }
+    let (Ok(v), Ok(normal)) = (v.cast::<PyArray1<f64>>(), normal.cast::<PyArray1<f64>>()) else {
+        return Ok(None);
+    };
+    let m = v.len();
+    if m == 0 || normal.len() != m {
+        return Ok(None);
+    }
+    let (metric, dense) = match (mass.is_none(), mass_matrix.is_none()) {
+        (false, true) => match mass.cast::<PyArray1<f64>>() {
+            Ok(a) if a.len() == m => (a.as_untyped().clone(), false),
+            _ => return Ok(None),
+        },
+        (true, false) => match mass_matrix.cast::<PyArray2<f64>>() {
+            Ok(a) if a.shape() == [m, m] => (a.as_untyped().clone(), true),
+            _ => return Ok(None),
+        },
+        _ => return Ok(None),
+    };
+    let g = if bilateral.is_none() {
+        None
+    } else {
+        match bilateral.cast::<PyArray2<f64>>() {
+            Ok(a) if a.shape()[1] == m && a.shape()[0] < m => Some(a.clone()),
+            _ => return Ok(None),
+        }
+    };
+    let contiguous = v.is_c_contiguous()
+        && normal.is_c_contiguous()
+        && metric.is_c_contiguous()
+        && g.as_ref().is_none_or(|g| g.is_c_contiguous());
+    if !contiguous {
+        return Ok(None);
+    }
+    let (v, normal) = (v.readonly(), normal.readonly());
+    let metric = metric.cast_into::<PyArrayDyn<f64>>()?.readonly();
+    let g = g.map(|g| g.readonly());
+    let (Ok(vs), Ok(ns), Ok(ms)) = (v.as_slice(), normal.as_slice(), metric.as_slice()) else {
+        return Ok(None);
+    };
+    let gs = match &g {
+        Some(g) => match g.as_slice() {
+            Ok(s) => Some(s),
+            Err(_) => return Ok(None),
+        },
+        None => None,
+    };
+    let k = gs.map_or(0, |g| g.len() / m);
+    let e = [restitution];
+    let scene = Scene {
+        m,
+        k,
+        mass: if dense {
+            Mass::Dense(Operand::shared(ms))
+        } else {
+            Mass::Diagonal(Operand::shared(ms))
+        },
+        bilateral: gs.filter(|g| !g.is_empty()).map(Operand::shared),
+        normal: Operand::shared(ns),
+        restitution: Operand::shared(&e),
+    };
+    let opts = Options {
+        method,
+        precision,
+        threads: 1,
+        ..Options::default()
+    };
+    let vo = Operand::shared(vs);
+    let o = catch_unwind(AssertUnwindSafe(|| crate::batch::solve(&scene, &vo, &opts)))
+        .map_err(|_| PyRuntimeError::new_err("carom internal error (please report)"))??;
+    Ok(Some((
+        o.v.into_pyarray(py),
+        o.dv.into_pyarray(py),
+        o.mu[0],
+        o.lam.into_pyarray(py),
+        o.status[0],
+        o.energy_error[0],
+        o.cond[0],
+    )))
+}
+
+type OneResult<'py> = (
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    f64,
+    Bound<'py, PyArray1<f64>>,
+    u8,
+    f64,
+    f64,
+);
+
 /// Call in a forked child: rayon's threads do not survive fork, so run serially there.
 #[pyfunction]
 fn _after_fork() {
@@ -224,5 +351,6 @@ mod _core {
     #[pymodule_export]
     use super::{
         _after_fork, default_threads, impact_f32, impact_f64, impact_map_f32, impact_map_f64,
+        impact_one,
     };
 }

@@ -1,0 +1,73 @@
+"""Type stubs for the compiled core (``carom._core``). Private: use :func:`carom.impact`."""
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "_after_fork",
+    "default_threads",
+    "impact_f32",
+    "impact_f64",
+    "impact_map_f32",
+    "impact_map_f64",
+    "impact_one",
+]
+
+_F64 = NDArray[np.float64]
+_F32 = NDArray[np.float32]
+_U8 = NDArray[np.uint8]
+
+def impact_f64(
+    v: _F64,
+    normal: _F64,
+    mass: _F64,
+    dense: bool,
+    bilateral: _F64 | None,
+    restitution: _F64,
+    method: str,
+    precision: str,
+    admissible_tol: float,
+    threads: int,
+    outputs: tuple[bool, bool, bool, bool],
+) -> tuple[_F64, _F64, _F64, _F64, _U8, _F64, _F64]: ...
+def impact_f32(
+    v: _F32,
+    normal: _F32,
+    mass: _F32,
+    dense: bool,
+    bilateral: _F32 | None,
+    restitution: _F32,
+    method: str,
+    precision: str,
+    admissible_tol: float,
+    threads: int,
+    outputs: tuple[bool, bool, bool, bool],
+) -> tuple[_F32, _F32, _F32, _F32, _U8, _F32, _F32]: ...
+def impact_map_f64(
+    normal: _F64,
+    mass: _F64,
+    dense: bool,
+    bilateral: _F64 | None,
+    restitution: _F64,
+    threads: int,
+) -> tuple[_F64, _U8]: ...
+def impact_map_f32(
+    normal: _F32,
+    mass: _F32,
+    dense: bool,
+    bilateral: _F32 | None,
+    restitution: _F32,
+    threads: int,
+) -> tuple[_F32, _U8]: ...
+def _after_fork() -> None: ...
+def default_threads() -> int: ...
+def impact_one(
+    v: object,
+    normal: object,
+    mass: object,
+    mass_matrix: object,
+    bilateral: object,
+    restitution: float,
+    method_name: str,
+    precision_name: str,
+) -> tuple[_F64, _F64, float, _F64, int, float, float] | None: ...
