@@ -12,30 +12,30 @@ use rayon::prelude::*;
 use crate::dd::DoubleDouble;
 use crate::kkt::Kkt;
 use crate::local::Local;
-use crate::particle;
-use crate::real::{dot, dot2, Real};
+use crate::real::Real;
 use crate::reflect::Reflect;
 use crate::scene::{
     default_admissible_tol, Error, Mass, Method, Operand, Options, Outcome, Outputs, Precision,
     Scene,
 };
 use crate::schur::Schur;
+use crate::shared::Shared;
 use crate::status::Status;
 
 /// A per-impact solver with its own scratch space.
 pub trait Kernel<C: Real>: Send {
     fn new(m: usize, k: usize) -> Self;
-    /// Solve the loaded impact: on `Ok`, `x.dv`, `x.mu`, `x.lam`, `x.cond` hold the results
-    /// in the loaded (scaled) units.
-    fn solve(&mut self, x: &mut Local<C>, admissible_tol: C) -> Status;
+    /// Solve the loaded impact: on `Ok`, `x.out` holds the results in the loaded (scaled)
+    /// units, the energy error measured on them rounded to the storage type `S`.
+    fn solve<S: Real>(&mut self, x: &mut Local<C>, admissible_tol: C) -> Status;
 }
 
 impl<C: Real> Kernel<C> for Reflect<C> {
     fn new(m: usize, k: usize) -> Self {
         Reflect::new(m, k)
     }
-    fn solve(&mut self, x: &mut Local<C>, tol: C) -> Status {
-        Reflect::solve(self, x, tol)
+    fn solve<S: Real>(&mut self, x: &mut Local<C>, tol: C) -> Status {
+        Reflect::solve::<S>(self, x, tol)
     }
 }
 
@@ -43,8 +43,12 @@ impl<C: Real + nalgebra::RealField> Kernel<C> for Schur<C> {
     fn new(m: usize, k: usize) -> Self {
         Schur::new(m, k)
     }
-    fn solve(&mut self, x: &mut Local<C>, tol: C) -> Status {
-        Schur::solve(self, x, tol)
+    fn solve<S: Real>(&mut self, x: &mut Local<C>, tol: C) -> Status {
+        let s = Schur::solve(self, x, tol);
+        if s == Status::Ok {
+            x.out.energy_error = x.energy_error::<S>();
+        }
+        s
     }
 }
 
@@ -52,8 +56,12 @@ impl<C: Real + nalgebra::RealField> Kernel<C> for Kkt<C> {
     fn new(m: usize, k: usize) -> Self {
         Kkt::new(m, k)
     }
-    fn solve(&mut self, x: &mut Local<C>, tol: C) -> Status {
-        Kkt::solve(self, x, tol)
+    fn solve<S: Real>(&mut self, x: &mut Local<C>, tol: C) -> Status {
+        let s = Kkt::solve(self, x, tol);
+        if s == Status::Ok {
+            x.out.energy_error = x.energy_error::<S>();
+        }
+        s
     }
 }
 
@@ -175,6 +183,8 @@ where
 
 /// The compute types a storage type may use, by precision.
 pub trait Extend: Real + nalgebra::RealField {
+    /// Twice the precision: double-double for f64, f64 for f32.
+    type Wide: Real;
     fn dispatch(
         scene: &Scene<'_, Self>,
         v: &Operand<'_, Self>,
@@ -184,6 +194,7 @@ pub trait Extend: Real + nalgebra::RealField {
 }
 
 impl Extend for f64 {
+    type Wide = DoubleDouble;
     fn dispatch(
         scene: &Scene<'_, f64>,
         v: &Operand<'_, f64>,
@@ -191,10 +202,13 @@ impl Extend for f64 {
         n: usize,
     ) -> Result<Outcome<f64>, Error> {
         match (opts.method, opts.precision) {
-            (Method::Reflect, Precision::Working) => {
+            (Method::Auto | Method::Reflect, Precision::Working) if broadcast(scene, n) => {
+                run_shared(scene, v, opts, n)
+            }
+            (Method::Auto | Method::Reflect, Precision::Working) => {
                 run::<f64, f64, Reflect<f64>>(scene, v, opts, n)
             }
-            (Method::Reflect, Precision::Extended) => {
+            (Method::Auto | Method::Reflect, Precision::Extended) => {
                 run::<f64, DoubleDouble, Reflect<DoubleDouble>>(scene, v, opts, n)
             }
             (Method::Schur, Precision::Working) => run::<f64, f64, Schur<f64>>(scene, v, opts, n),
@@ -208,6 +222,7 @@ impl Extend for f64 {
 }
 
 impl Extend for f32 {
+    type Wide = f64;
     fn dispatch(
         scene: &Scene<'_, f32>,
         v: &Operand<'_, f32>,
@@ -215,10 +230,13 @@ impl Extend for f32 {
         n: usize,
     ) -> Result<Outcome<f32>, Error> {
         match (opts.method, opts.precision) {
-            (Method::Reflect, Precision::Working) => {
+            (Method::Auto | Method::Reflect, Precision::Working) if broadcast(scene, n) => {
+                run_shared(scene, v, opts, n)
+            }
+            (Method::Auto | Method::Reflect, Precision::Working) => {
                 run::<f32, f32, Reflect<f32>>(scene, v, opts, n)
             }
-            (Method::Reflect, Precision::Extended) => {
+            (Method::Auto | Method::Reflect, Precision::Extended) => {
                 run::<f32, f64, Reflect<f64>>(scene, v, opts, n)
             }
             (Method::Schur, Precision::Working) => run::<f32, f32, Schur<f32>>(scene, v, opts, n),
@@ -278,6 +296,29 @@ impl<S: Real> Row<S> {
         self.cond = S::ZERO;
     }
 
+    /// The results of a solved impact in `x.out` (loaded units), scaled back to the input's
+    /// units and rounded to `S`; or, for a flagged impact, `v` unchanged.
+    #[inline(always)]
+    fn finish<C: Real>(&mut self, x: &Local<C>, v: &[S], status: Status) {
+        if status != Status::Ok {
+            self.flagged(v, status);
+            return;
+        }
+        self.status = status;
+        let sv = x.sv;
+        for (t, &d) in x.out.dv.iter().enumerate() {
+            let d = d.ldexp(-sv);
+            self.dv[t] = conv(d);
+            self.v[t] = conv(conv::<S, C>(v[t]) + d);
+        }
+        self.mu = conv(x.out.mu.ldexp(x.sn - x.sm - sv));
+        for (t, &l) in x.out.lam.iter().enumerate() {
+            self.lam[t] = conv(l.ldexp(x.sg[t] - x.sm - sv));
+        }
+        self.cond = conv(x.out.cond);
+        self.energy_error = conv(x.out.energy_error);
+    }
+
     #[inline(always)]
     fn store(&self, ch: &mut Chunk<'_, S>, j: usize) {
         let (m, k) = (self.v.len(), self.lam.len());
@@ -299,15 +340,53 @@ impl<S: Real> Row<S> {
     }
 }
 
-/// Per-worker state: the loaded impact, the kernel's scratch, a result row.
-struct Worker<S, C, K> {
+/// Per-worker state: the loaded impact, the kernel's scratch, a result row, and (for
+/// `Method::Auto`) the twice-precision kernel that redoes ill-conditioned impacts.
+struct Worker<S: Extend, C, K> {
     x: Local<C>,
     kernel: K,
     row: Row<S>,
-    scratch: Vec<C>,
+    wide: Option<Wide<S::Wide>>,
 }
 
-fn run<S: Real, C: Real, K: Kernel<C>>(
+/// The reflection kernel in twice the working precision.
+struct Wide<W> {
+    x: Local<W>,
+    kernel: Reflect<W>,
+}
+
+impl<W: Real> Wide<W> {
+    fn new(m: usize, k: usize, dense: bool) -> Self {
+        Self {
+            x: Local::new(m, k, dense),
+            kernel: Reflect::new(m, k),
+        }
+    }
+}
+
+/// `Method::Auto`: an impact solved in working precision whose condition estimate says
+/// that half the digits may be lost (`cond > 1/sqrt(eps)`) is solved again in twice the
+/// precision. Rare on ordinary scenes; it is what keeps the default right on the hard ones.
+#[inline(always)]
+fn escalate<S: Extend>(
+    wide: &mut Option<Wide<S::Wide>>,
+    scene: &Scene<'_, S>,
+    v: &Operand<'_, S>,
+    i: usize,
+    row: &mut Row<S>,
+    tol: f64,
+) {
+    if let Some(w) = wide {
+        if row.status == Status::Ok
+            && row.cond * Real::sqrt(<S as Real>::EPSILON) > <S as Real>::ONE
+        {
+            let tol = S::Wide::from_f64(tol);
+            one(scene, v, i, &mut w.x, &mut w.kernel, row, tol);
+        }
+    }
+}
+
+fn run<S: Extend, C: Real, K: Kernel<C>>(
     scene: &Scene<'_, S>,
     v: &Operand<'_, S>,
     opts: &Options,
@@ -315,27 +394,16 @@ fn run<S: Real, C: Real, K: Kernel<C>>(
 ) -> Result<Outcome<S>, Error> {
     let (m, k) = (scene.m, scene.k);
     let dense = matches!(scene.mass, Mass::Dense(_));
-    let tol = if opts.admissible_tol.is_nan() {
-        default_admissible_tol::<S>()
-    } else {
-        opts.admissible_tol
-    };
-    let tol_s = S::from_f64(tol);
-    let tol = C::from_f64(tol);
-    // The particle fast paths apply to the default method in working precision.
-    let fast =
-        !dense && k <= 1 && opts.method == Method::Reflect && opts.precision == Precision::Working;
-    let want_energy = opts.outputs.energy_error;
+    let tol_s = admissible_tol::<S>(opts);
+    let tol = C::from_f64(tol_s.to_f64());
+    let auto = opts.method == Method::Auto && opts.precision == Precision::Working;
     let mut out = allocate::<S>(n, m, k, &opts.outputs);
     let size = chunk_size(n, m);
     let work = |mut ch: Chunk<'_, S>, w: &mut Worker<S, C, K>| {
         for j in 0..ch.len {
             let i = ch.start + j;
-            if fast && fast_one(scene, v, i, tol_s, &mut w.row) {
-                w.row.store(&mut ch, j);
-                continue;
-            }
-            one(scene, v, i, w, tol, want_energy);
+            one(scene, v, i, &mut w.x, &mut w.kernel, &mut w.row, tol);
+            escalate(&mut w.wide, scene, v, i, &mut w.row, tol_s.to_f64());
             w.row.store(&mut ch, j);
         }
     };
@@ -343,7 +411,7 @@ fn run<S: Real, C: Real, K: Kernel<C>>(
         x: Local::<C>::new(m, k, dense),
         kernel: K::new(m, k),
         row: Row::new(m, k),
-        scratch: vec![C::ZERO; m],
+        wide: auto.then(|| Wide::new(m, k, dense)),
     };
     with_threads(opts.threads, |parallel| {
         let list = chunks(&mut out, n, m, k, size);
@@ -360,105 +428,93 @@ fn run<S: Real, C: Real, K: Kernel<C>>(
     Ok(out)
 }
 
-/// Try the particle fast path for impact `i`; `false` if it declined.
-#[inline(always)]
-fn fast_one<S: Real>(
-    scene: &Scene<'_, S>,
-    v: &Operand<'_, S>,
-    i: usize,
-    tol: S,
-    row: &mut Row<S>,
-) -> bool {
-    let vi = v.row(i);
-    let ni = scene.normal.row(i);
-    let mi = scene.mass.operand().row(i);
-    let e = scene.restitution.row(i)[0];
-    let solved = match &scene.bilateral {
-        None => particle::solve_k0(vi, ni, mi, e, &mut row.v, &mut row.dv),
-        Some(g) => particle::solve_k1(vi, ni, mi, g.row(i), e, tol, &mut row.v, &mut row.dv),
-    };
-    match solved {
-        Some(s) => {
-            row.mu = s.mu;
-            if let Some(l) = row.lam.first_mut() {
-                *l = s.lam;
-            }
-            row.status = Status::Ok;
-            row.energy_error = s.energy_error;
-            row.cond = s.cond;
-            true
-        }
-        None => false,
-    }
+/// `M`, `G` and `n` shared by a batch of several impacts: factor them once.
+fn broadcast<S>(scene: &Scene<'_, S>, n: usize) -> bool {
+    n > 1
+        && scene.mass.operand().is_shared()
+        && scene.normal.is_shared()
+        && scene.bilateral.as_ref().is_none_or(|g| g.is_shared())
 }
 
-/// Load, solve and scale back impact `i` through the general path into `w.row`.
+fn admissible_tol<S: Real>(opts: &Options) -> S {
+    S::from_f64(if opts.admissible_tol.is_nan() {
+        default_admissible_tol::<S>()
+    } else {
+        opts.admissible_tol
+    })
+}
+
+/// The broadcast path (see [`crate::shared`]).
+fn run_shared<S: Extend>(
+    scene: &Scene<'_, S>,
+    v: &Operand<'_, S>,
+    opts: &Options,
+    n: usize,
+) -> Result<Outcome<S>, Error> {
+    let (m, k) = (scene.m, scene.k);
+    let dense = matches!(scene.mass, Mass::Dense(_));
+    let tol = admissible_tol::<S>(opts);
+    let shared = Shared::<S>::new(
+        m,
+        k,
+        dense,
+        scene.mass.operand().row(0),
+        scene.bilateral.as_ref().map(|g| g.row(0)),
+        scene.normal.row(0),
+    );
+    let auto = opts.method == Method::Auto;
+    let mut out = allocate::<S>(n, m, k, &opts.outputs);
+    let size = chunk_size(n, m);
+    let work = |mut ch: Chunk<'_, S>, state: &mut (Local<S>, Row<S>, Option<Wide<S::Wide>>)| {
+        let (x, row, wide) = state;
+        for j in 0..ch.len {
+            let i = ch.start + j;
+            let vi = v.row(i);
+            let status = shared.solve(vi, scene.restitution.row(i)[0], tol, x);
+            row.finish(x, vi, status);
+            escalate(wide, scene, v, i, row, tol.to_f64());
+            row.store(&mut ch, j);
+        }
+    };
+    let init = || {
+        let wide = auto.then(|| Wide::new(m, k, dense));
+        (Local::<S>::new(m, k, dense), Row::new(m, k), wide)
+    };
+    with_threads(opts.threads, |parallel| {
+        let list = chunks(&mut out, n, m, k, size);
+        if parallel && list.len() > 1 {
+            list.into_par_iter()
+                .for_each_init(init, |w, ch| work(ch, w));
+        } else {
+            let mut w = init();
+            for ch in list {
+                work(ch, &mut w);
+            }
+        }
+    })?;
+    Ok(out)
+}
+
+/// Load, solve and scale back impact `i` through the per-impact path into `row`.
 #[inline]
 fn one<S: Real, C: Real, K: Kernel<C>>(
     scene: &Scene<'_, S>,
     v: &Operand<'_, S>,
     i: usize,
-    w: &mut Worker<S, C, K>,
+    x: &mut Local<C>,
+    kernel: &mut K,
+    row: &mut Row<S>,
     tol: C,
-    want_energy: bool,
 ) {
-    let (m, k) = (scene.m, scene.k);
-    let (x, row) = (&mut w.x, &mut w.row);
     let vi = v.row(i);
     let mass = scene.mass.operand().row(i);
     let g = scene.bilateral.as_ref().map(|g| g.row(i));
     let e = scene.restitution.row(i)[0];
     let status = match x.load(vi, scene.normal.row(i), mass, g, e) {
         Err(s) => s,
-        Ok(()) => w.kernel.solve(x, tol),
+        Ok(()) => kernel.solve::<S>(x, tol),
     };
-    if status != Status::Ok {
-        row.flagged(vi, status);
-        return;
-    }
-    row.status = status;
-    let sv = x.sv;
-    for t in 0..m {
-        let d = x.dv[t].ldexp(-sv);
-        row.dv[t] = conv(d);
-        row.v[t] = conv(conv::<S, C>(vi[t]) + d);
-    }
-    row.mu = conv(x.mu.ldexp(x.sn - x.sm - sv));
-    for t in 0..k {
-        row.lam[t] = conv(x.lam[t].ldexp(x.sg[t] - x.sm - sv));
-    }
-    row.cond = conv(x.cond);
-    if !want_energy {
-        return;
-    }
-    // Energy, measured on the values returned, in the loaded units (so that it cannot
-    // overflow): (T⁺ − T − ΔT_e)/T with T⁺ − T = ½(v⁺ + v)ᵀ M Δv and ΔT_e = −½(1−e)μ(n·v).
-    let scratch = &mut w.scratch;
-    for t in 0..m {
-        x.dv[t] = conv::<S, C>(row.dv[t]).ldexp(sv);
-    }
-    let (t0, dt) = if x.dense {
-        crate::linalg::mul_dense(&x.mass, m, &x.dv, scratch);
-        let mut dt = C::ZERO;
-        for t in 0..m {
-            let vp = conv::<S, C>(row.v[t]).ldexp(sv);
-            dt += (vp + x.v[t]) * scratch[t];
-        }
-        crate::linalg::mul_dense(&x.mass, m, &x.v, scratch);
-        (dot(&x.v, scratch), dt)
-    } else {
-        let mut dt = C::ZERO;
-        let mut t0 = C::ZERO;
-        for t in 0..m {
-            let vp = conv::<S, C>(row.v[t]).ldexp(sv);
-            dt += (vp + x.v[t]) * x.mass[t] * x.dv[t];
-            t0 += x.v[t] * x.mass[t] * x.v[t];
-        }
-        (t0, dt)
-    };
-    let nv = dot2(&x.n, &x.v);
-    let expected = -(C::ONE - x.e) * x.mu * nv;
-    row.energy_error = conv((dt - expected) / t0);
+    row.finish(x, vi, status);
 }
 
 /// The impact map `P` (rows of m × m) for each problem of the batch, with its status;
@@ -473,42 +529,44 @@ pub fn impact_map<S: Real + Extend>(
     let dense = matches!(scene.mass, Mass::Dense(_));
     let mut p = vec![S::ZERO; n * m * m];
     let mut st = vec![0u8; n];
-    with_threads(opts.threads, |_| {
-        p.par_chunks_mut(m * m)
-            .zip(st.par_iter_mut())
-            .enumerate()
-            .for_each_init(
-                || {
-                    (
-                        Local::<S>::new(m, k, dense),
-                        Reflect::<S>::new(m, k),
-                        vec![S::ZERO; m * m],
-                    )
-                },
-                |(x, refl, buf), (i, (pi, si))| {
-                    let g = scene.bilateral.as_ref().map(|g| g.row(i));
-                    let e = scene.restitution.row(i)[0];
-                    let status = match x.load(
-                        &zero_v,
-                        scene.normal.row(i),
-                        scene.mass.operand().row(i),
-                        g,
-                        e,
-                    ) {
-                        Err(s) => s,
-                        Ok(()) => refl.map(x, buf),
-                    };
-                    *si = status as u8;
-                    if status == Status::Ok {
-                        pi.copy_from_slice(buf);
-                    } else {
-                        pi.fill(S::ZERO);
-                        for t in 0..m {
-                            pi[t * m + t] = S::ONE;
-                        }
-                    }
-                },
-            );
+    let init = || {
+        (
+            Local::<S>::new(m, k, dense),
+            Reflect::<S>::new(m, k),
+            vec![S::ZERO; m * m],
+        )
+    };
+    type State<S> = (Local<S>, Reflect<S>, Vec<S>);
+    let one_map = |(x, refl, buf): &mut State<S>, (i, (pi, si)): (usize, (&mut [S], &mut u8))| {
+        let g = scene.bilateral.as_ref().map(|g| g.row(i));
+        let e = scene.restitution.row(i)[0];
+        let normal = scene.normal.row(i);
+        let status = match x.load(&zero_v, normal, scene.mass.operand().row(i), g, e) {
+            Err(s) => s,
+            Ok(()) => refl.map(x, buf),
+        };
+        *si = status as u8;
+        if status == Status::Ok {
+            pi.copy_from_slice(buf);
+        } else {
+            pi.fill(S::ZERO);
+            for t in 0..m {
+                pi[t * m + t] = S::ONE;
+            }
+        }
+    };
+    with_threads(opts.threads, |parallel| {
+        if parallel && n > 1 {
+            p.par_chunks_mut(m * m)
+                .zip(st.par_iter_mut())
+                .enumerate()
+                .for_each_init(init, one_map);
+        } else {
+            let mut state = init();
+            for item in p.chunks_mut(m * m).zip(st.iter_mut()).enumerate() {
+                one_map(&mut state, item);
+            }
+        }
     })?;
     Ok((p, st))
 }

@@ -68,8 +68,7 @@ impl Mul for DoubleDouble {
     type Output = Self;
     #[inline(always)]
     fn mul(self, b: Self) -> Self {
-        let p = self.hi * b.hi;
-        let e = self.hi.mul_add(b.hi, -p);
+        let (p, e) = <f64 as Real>::two_prod(self.hi, b.hi);
         quick_two_sum(p, e + (self.hi * b.lo + self.lo * b.hi))
     }
 }

@@ -15,9 +15,9 @@ pub struct Kkt<C> {
 }
 
 impl<C: Real + RealField> Kkt<C> {
-    pub fn new(m: usize, _k: usize) -> Self {
+    pub fn new(m: usize, k: usize) -> Self {
         Self {
-            checks: Checks::new(m),
+            checks: Checks::new(m, k),
         }
     }
 
@@ -66,13 +66,13 @@ impl<C: Real + RealField> Kkt<C> {
             return Status::Separating;
         }
         for i in 0..m {
-            x.dv[i] = sol[i];
+            x.out.dv[i] = sol[i];
         }
         for j in 0..k {
-            x.lam[j] = sol[m + j];
+            x.out.lam[j] = sol[m + j];
         }
-        x.mu = sol[m + k];
-        x.cond = C::ONE;
+        x.out.mu = sol[m + k];
+        x.out.cond = C::ONE;
         Status::Ok
     }
 }

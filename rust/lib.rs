@@ -17,11 +17,11 @@ pub mod dd;
 pub mod kkt;
 pub mod linalg;
 pub mod local;
-pub mod particle;
 pub mod real;
 pub mod reflect;
 pub mod scene;
 pub mod schur;
+pub mod shared;
 pub mod status;
 
 #[cfg(feature = "python")]

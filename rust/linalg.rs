@@ -6,16 +6,20 @@
 
 use crate::real::Real;
 
-/// Euclidean norm without overflow or harmful underflow: the entries are scaled by the
-/// power of two nearest their largest magnitude before squaring (exact).
+/// Euclidean norm without overflow or harmful underflow: the plain sum of squares when it
+/// is safely in range, else the entries scaled by a power of two first (exact).
 #[inline]
 pub fn norm2<T: Real>(x: &[T]) -> T {
     let mut mx = T::ZERO;
+    let mut s = T::ZERO;
     for &xi in x {
         mx = mx.max(xi.abs());
+        s += xi * xi;
     }
-    if mx == T::ZERO {
-        return T::ZERO;
+    let lo = T::ONE.ldexp(-T::MAX_EXP / 2);
+    let hi = T::ONE.ldexp(T::MAX_EXP / 2);
+    if mx == T::ZERO || (mx > lo && mx < hi && s.is_finite()) {
+        return s.sqrt();
     }
     let e = mx.exponent();
     let mut s = T::ZERO;
@@ -50,48 +54,49 @@ pub fn is_symmetric<T: Real>(a: &[T], m: usize, tol: T) -> bool {
 pub fn cholesky<T: Real>(a: &mut [T], m: usize, tol: T) -> bool {
     for j in 0..m {
         let ajj = a[j * m + j];
-        let mut d = ajj;
-        for p in 0..j {
-            let l = a[j * m + p];
-            d -= l * l;
-        }
+        let d = ajj - crate::real::dot(&a[j * m..j * m + j], &a[j * m..j * m + j]);
         if !(d > tol * ajj) || !(ajj > T::ZERO) {
             return false;
         }
         let d = d.sqrt();
         a[j * m + j] = d;
+        let dinv = T::ONE / d;
         for i in j + 1..m {
-            let mut s = a[i * m + j];
-            for p in 0..j {
-                s -= a[i * m + p] * a[j * m + p];
-            }
-            a[i * m + j] = s / d;
+            let (upper, lower) = a.split_at(i * m);
+            let s = lower[j] - crate::real::dot(&lower[..j], &upper[j * m..j * m + j]);
+            a[i * m + j] = s * dinv;
         }
     }
     true
 }
 
-/// Solve `L x = b` in place (`L` lower, row-major, from [`cholesky`]).
+/// Solve `L x = b` in place (`L` lower, row-major, from [`cholesky`]; `dinv` the
+/// reciprocals of its diagonal, so that no division sits on the dependency chain).
 #[inline]
-pub fn solve_lower<T: Real>(l: &[T], m: usize, x: &mut [T]) {
+pub fn solve_lower<T: Real>(l: &[T], dinv: &[T], m: usize, x: &mut [T]) {
     for i in 0..m {
-        let mut s = x[i];
-        for p in 0..i {
-            s -= l[i * m + p] * x[p];
-        }
-        x[i] = s / l[i * m + i];
+        let s = x[i] - crate::real::dot(&l[i * m..i * m + i], &x[..i]);
+        x[i] = s * dinv[i];
     }
 }
 
 /// Solve `Lᵀ x = b` in place.
 #[inline]
-pub fn solve_lower_t<T: Real>(l: &[T], m: usize, x: &mut [T]) {
+pub fn solve_lower_t<T: Real>(l: &[T], dinv: &[T], m: usize, x: &mut [T]) {
     for i in (0..m).rev() {
         let mut s = x[i];
         for p in i + 1..m {
             s -= l[p * m + i] * x[p];
         }
-        x[i] = s / l[i * m + i];
+        x[i] = s * dinv[i];
+    }
+}
+
+/// The reciprocals of the diagonal of `l` (m × m).
+#[inline]
+pub fn inv_diag<T: Real>(l: &[T], m: usize, dinv: &mut [T]) {
+    for i in 0..m {
+        dinv[i] = T::ONE / l[i * m + i];
     }
 }
 
@@ -134,8 +139,10 @@ mod tests {
         let mut a = [4.0f64, 2.0, 2.0, 3.0];
         assert!(cholesky(&mut a, 2, 1e-14));
         let mut x = [2.0, 5.0];
-        solve_lower(&a, 2, &mut x);
-        solve_lower_t(&a, 2, &mut x);
+        let mut dinv = [0.0; 2];
+        inv_diag(&a, 2, &mut dinv);
+        solve_lower(&a, &dinv, 2, &mut x);
+        solve_lower_t(&a, &dinv, 2, &mut x);
         // A x = [2, 5] -> x = [-0.5, 2]
         assert!((x[0] + 0.5).abs() < 1e-15 && (x[1] - 2.0).abs() < 1e-15);
         let mut bad = [1.0f64, 2.0, 2.0, 1.0];

@@ -4,7 +4,8 @@
 //! with its largest entry in [1, 2) and no intermediate can overflow; the results are
 //! scaled back exactly at the end.
 
-use crate::real::{max_abs, Real};
+use crate::real::{dot, dot2, max_abs, Real};
+use crate::reflect::Applied;
 use crate::status::Status;
 
 /// Scratch space and the loaded impact. Allocated once per worker, reused for every impact.
@@ -24,11 +25,8 @@ pub struct Local<C> {
     pub sn: i32,
     pub sm: i32,
     pub sg: Vec<i32>,
-    /// Kernel results in scaled units: `Δv_s`, `μ_s`, `λ_s`, condition estimate.
-    pub dv: Vec<C>,
-    pub mu: C,
-    pub lam: Vec<C>,
-    pub cond: C,
+    /// Kernel results in the loaded units.
+    pub out: Applied<C>,
 }
 
 impl<C: Real> Local<C> {
@@ -46,10 +44,7 @@ impl<C: Real> Local<C> {
             sn: 0,
             sm: 0,
             sg: vec![0; k],
-            dv: vec![C::ZERO; m],
-            mu: C::ZERO,
-            lam: vec![C::ZERO; k],
-            cond: C::ZERO,
+            out: Applied::new(m, k),
         }
     }
 
@@ -87,6 +82,39 @@ impl<C: Real> Local<C> {
     }
 }
 
+impl<C: Real> Local<C> {
+    /// Load only a new pre-impact velocity (for a batch sharing `M`, `G`, `n`): scaled
+    /// copy into `v`, its exponent into `sv`. `false` if not finite.
+    pub fn load_v<S: Real>(&mut self, v: &[S]) -> bool {
+        load_scaled(v, &mut self.v, &mut self.sv)
+    }
+
+    /// `(T⁺ − T − ΔT_e)/T` of `out.dv` applied to `v`, measured on the results rounded to
+    /// the storage type `S` (for the kernels that do not produce it themselves).
+    pub fn energy_error<S: Real>(&self) -> C {
+        let m = self.m;
+        let round = |t: C| C::from_f64(S::from_f64(t.to_f64()).to_f64());
+        let mut dt = C::ZERO;
+        let mut t0 = C::ZERO;
+        if self.dense {
+            for i in 0..m {
+                let mdv = dot(&self.mass[i * m..(i + 1) * m], &self.out.dv);
+                let vp = round(self.v[i] + self.out.dv[i]);
+                dt += (vp + self.v[i]) * mdv;
+                t0 += self.v[i] * dot(&self.mass[i * m..(i + 1) * m], &self.v);
+            }
+        } else {
+            for i in 0..m {
+                let vp = round(self.v[i] + self.out.dv[i]);
+                dt += (vp + self.v[i]) * self.mass[i] * self.out.dv[i];
+                t0 += self.v[i] * self.mass[i] * self.v[i];
+            }
+        }
+        let nv = dot2(&self.n, &self.v);
+        (dt + (C::ONE - self.e) * self.out.mu * nv) / t0
+    }
+}
+
 /// Copy `src` into `dst` scaled by the power of two that brings its largest entry into
 /// [1, 2); records the exponent. Returns whether every entry was finite.
 #[inline]
@@ -99,7 +127,8 @@ fn load_scaled<S: Real, C: Real>(src: &[S], dst: &mut [C], s: &mut i32) -> bool 
     };
     *s = e;
     for (d, x) in dst.iter_mut().zip(src) {
-        *d = C::from_f64(x.to_f64()).ldexp(e);
+        *d = C::from_f64(x.to_f64());
     }
+    crate::real::scale(dst, e);
     finite
 }

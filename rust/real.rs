@@ -100,7 +100,28 @@ macro_rules! impl_real {
             #[inline(always)]
             fn two_prod(a: Self, b: Self) -> (Self, Self) {
                 let p = a * b;
-                (p, a.mul_add(b, -p))
+                if cfg!(target_feature = "fma") {
+                    (p, a.mul_add(b, -p))
+                } else {
+                    // Dekker's TwoProduct with Veltkamp splitting: no FMA needed.
+                    const SPLIT: $t = ((1u64 << (($mant + 2) / 2)) + 1) as $t;
+                    let split = |x: $t| {
+                        let c = SPLIT * x;
+                        let h = c - (c - x);
+                        (h, x - h)
+                    };
+                    let (ah, al) = split(a);
+                    let (bh, bl) = split(b);
+                    (p, al * bl - (((p - ah * bh) - al * bh) - ah * bl))
+                }
+            }
+            #[inline(always)]
+            fn max(self, other: Self) -> Self {
+                <$t>::max(self, other)
+            }
+            #[inline(always)]
+            fn min(self, other: Self) -> Self {
+                <$t>::min(self, other)
             }
             #[inline(always)]
             fn exponent(self) -> i32 {
@@ -161,42 +182,86 @@ impl Pow2 for f32 {
 impl_real!(f64, u64, 52, 1023, 0x7ff, 1000);
 impl_real!(f32, u32, 23, 127, 0xff, 120);
 
-/// Dot product with plain accumulation.
+/// Dot product, with four interleaved accumulators (shorter dependency chains; a fixed
+/// order, so the result is deterministic).
 #[inline(always)]
 pub fn dot<T: Real>(a: &[T], b: &[T]) -> T {
-    let mut s = T::ZERO;
-    for (x, y) in a.iter().zip(b) {
-        s += *x * *y;
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut s = [T::ZERO; 4];
+    let mut ca = a.chunks_exact(4);
+    let mut cb = b.chunks_exact(4);
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        s[0] += x[0] * y[0];
+        s[1] += x[1] * y[1];
+        s[2] += x[2] * y[2];
+        s[3] += x[3] * y[3];
     }
-    s
+    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
+        s[0] += *x * *y;
+    }
+    (s[0] + s[1]) + (s[2] + s[3])
 }
 
 /// Compensated dot product (Ogita, Rump & Oishi 2005, Dot2): as accurate as if computed in
 /// twice the working precision, then rounded. Keeps `n·v` — and with it `μ` and `Δv` —
-/// accurate for grazing impacts, where the terms cancel almost completely.
+/// accurate for grazing impacts, where the terms cancel almost completely. Two interleaved
+/// error-free chains, joined error-free at the end.
 #[inline(always)]
 pub fn dot2<T: Real>(a: &[T], b: &[T]) -> T {
-    let mut s = T::ZERO;
-    let mut c = T::ZERO;
-    for (x, y) in a.iter().zip(b) {
-        let (p, ep) = T::two_prod(*x, *y);
-        let (t, es) = T::two_sum(s, p);
-        s = t;
-        c += ep + es;
+    let n = a.len().min(b.len());
+    let (mut s0, mut c0, mut s1, mut c1) = (T::ZERO, T::ZERO, T::ZERO, T::ZERO);
+    let mut i = 0;
+    while i + 1 < n {
+        let (p, ep) = T::two_prod(a[i], b[i]);
+        let (t, es) = T::two_sum(s0, p);
+        s0 = t;
+        c0 += ep + es;
+        let (p, ep) = T::two_prod(a[i + 1], b[i + 1]);
+        let (t, es) = T::two_sum(s1, p);
+        s1 = t;
+        c1 += ep + es;
+        i += 2;
     }
-    s + c
+    if i < n {
+        let (p, ep) = T::two_prod(a[i], b[i]);
+        let (t, es) = T::two_sum(s0, p);
+        s0 = t;
+        c0 += ep + es;
+    }
+    let (s, e) = T::two_sum(s0, s1);
+    s + ((c0 + c1) + e)
 }
 
-/// Largest absolute value, and whether every entry is finite.
+/// `x ← x · 2^e` for every entry, exact unless an entry over- or underflows.
+#[inline(always)]
+pub fn scale<T: Real>(x: &mut [T], e: i32) {
+    if e == 0 {
+        return;
+    }
+    if e.abs() < 1000 {
+        let f = T::ONE.ldexp(e);
+        for xi in x.iter_mut() {
+            *xi *= f;
+        }
+    } else {
+        for xi in x.iter_mut() {
+            *xi = xi.ldexp(e);
+        }
+    }
+}
+
+/// Largest absolute value, and whether every entry is finite (`x − x` is 0 for a finite
+/// `x` and NaN otherwise, so one branch-free pass decides both).
 #[inline(always)]
 pub fn max_abs<T: Real>(a: &[T]) -> (T, bool) {
     let mut mx = T::ZERO;
-    let mut finite = true;
-    for x in a {
-        finite &= x.is_finite();
+    let mut probe = T::ZERO;
+    for &x in a {
+        probe += x - x;
         mx = mx.max(x.abs());
     }
-    (mx, finite)
+    (mx, probe == T::ZERO)
 }
 
 #[cfg(test)]
@@ -212,7 +277,8 @@ mod tests {
             assert_eq!(y.ldexp(e), x);
         }
         assert_eq!(0.0f64.exponent(), 0);
-        assert_eq!(1.0f64.ldexp(2000).ldexp(-2000), 1.0);
+        assert_eq!(1.0f64.ldexp(-1000).ldexp(2000), 1.0f64.ldexp(1000));
+        assert_eq!(1.0f64.ldexp(-1074), f64::from_bits(1));
         assert_eq!(3.0f32.exponent(), 1);
         assert_eq!(1.0f32.ldexp(-149), f32::from_bits(1));
     }

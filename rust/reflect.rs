@@ -9,7 +9,7 @@
 //! is paid. The rows of `A` are ordered by decreasing size first (Powell & Reid), which
 //! keeps large mass ratios harmless.
 
-use crate::linalg::{cholesky, is_symmetric, mul_lower_t, norm2, solve_lower, solve_lower_t};
+use crate::linalg::{cholesky, inv_diag, is_symmetric, norm2, solve_lower, solve_lower_t};
 use crate::local::Local;
 use crate::real::{dot, dot2, Real};
 use crate::status::Status;
@@ -19,8 +19,10 @@ use crate::status::Status;
 pub struct Reflect<C> {
     m: usize,
     k: usize,
-    /// `L` (dense, row-major lower) or `sqrt(mass)` (diagonal).
+    /// `L` (dense, row-major lower) or `sqrt(mass)` (diagonal), and the reciprocals of its
+    /// diagonal.
     l: Vec<C>,
+    dinv: Vec<C>,
     /// `A` column-major, (k+1) columns of m; overwritten by the Householder vectors and R.
     a: Vec<C>,
     /// Column norms of `A` before the factorisation.
@@ -31,13 +33,72 @@ pub struct Reflect<C> {
     /// Row order (Powell–Reid): position `p` of the factorised matrix holds row `perm[p]`.
     perm: Vec<usize>,
     rowkey: Vec<C>,
-    /// `u = Lᵀ v`, and scratch vectors.
-    u: Vec<C>,
+    /// Scratch.
     w: Vec<C>,
     /// `q` in the original coordinate order.
     pub q: Vec<C>,
     /// `r = R[k,k]` (signed) after [`Reflect::geometry`].
     pub r: C,
+    /// What every impact with this `M`, `G`, `n` has in common (after `geometry`): the jump
+    /// direction `W n`, `M W n`, `nᵀWn`, `(GM⁻¹Gᵀ)⁻¹GM⁻¹n` (λ = −μ c), `‖ñ‖/|r|`, and the
+    /// condition estimate.
+    dir: Vec<C>,
+    mdir: Vec<C>,
+    c: Vec<C>,
+    r2: C,
+    kappa: C,
+    cond: C,
+}
+
+/// One impact's results from [`Reflect::apply`], in the loaded units.
+#[derive(Clone, Debug)]
+pub struct Applied<C> {
+    pub dv: Vec<C>,
+    pub lam: Vec<C>,
+    pub mu: C,
+    pub energy_error: C,
+    pub cond: C,
+}
+
+impl<C: Real> Applied<C> {
+    pub fn new(m: usize, k: usize) -> Self {
+        Self {
+            dv: vec![C::ZERO; m],
+            lam: vec![C::ZERO; k],
+            mu: C::ZERO,
+            energy_error: C::ZERO,
+            cond: C::ZERO,
+        }
+    }
+}
+
+/// How to size and aim the reflection, from `a1 = q·u` (keeps `|u⁺| = |u|` exactly),
+/// `a2 = (n·v)/r` (keeps `n·v⁺ = −e n·v` exactly; the accurate one when grazing, since `n·v`
+/// is computed compensated) and `uu = |u|²`. They differ only by rounding amplified by the
+/// conditioning (`q` is accurate to ~eps·cond). Returns `(a, γ, β)`: the jump is
+/// `Δu = −(1+e) a q′` with `q′ = γ q + β u`.
+///
+/// Nearer head-on (`a1² ≥ |u − a1 q|²`) the size `a1` has the smaller relative error:
+/// `(a1, 1, 0)`. Nearer grazing, `a2` does, and `q` is turned in the plane of `q` and `u` to
+/// `q′` with `|q′| = 1` and `q′·u = a2`, so that energy and `n·v⁺` are both exact and the
+/// turn is no larger than the error already in `q` (relative to the tangential speed).
+#[inline(always)]
+pub fn reflection_size<C: Real>(a1: C, a2: C, uu: C) -> (C, C, C) {
+    let tt = uu - a1 * a1; // |u − a1 q|², accurate in the grazing branch
+    if a1 * a1 >= tt || !(tt > C::ZERO) || a1 == a2 {
+        return (a1, C::ONE, C::ZERO);
+    }
+    let g2 = C::ONE + (a1 - a2) * (a1 + a2) / tt;
+    let gamma = if g2 > C::ZERO { g2.sqrt() } else { C::ZERO };
+    let beta = (a2 - gamma * a1) / uu;
+    (a2, gamma, beta)
+}
+
+/// Quantities within these bounds cannot have overflowed or lost digits to underflow.
+#[inline(always)]
+fn in_range<C: Real>(x: C) -> bool {
+    let a = x.abs();
+    a > C::ONE.ldexp(-C::MAX_EXP / 2) && a < C::ONE.ldexp(C::MAX_EXP / 2)
 }
 
 /// How far the returned result can be trusted is judged from the factorisation itself.
@@ -52,16 +113,22 @@ impl<C: Real> Reflect<C> {
             m,
             k,
             l: vec![C::ZERO; m * m],
+            dinv: vec![C::ZERO; m],
             a: vec![C::ZERO; (k + 1) * m],
             cn: vec![C::ZERO; k + 1],
             beta: vec![C::ZERO; k + 1],
             rdiag: vec![C::ZERO; k + 1],
             perm: (0..m).collect(),
             rowkey: vec![C::ZERO; m],
-            u: vec![C::ZERO; m],
             w: vec![C::ZERO; m],
             q: vec![C::ZERO; m],
             r: C::ZERO,
+            dir: vec![C::ZERO; m],
+            mdir: vec![C::ZERO; m],
+            c: vec![C::ZERO; k],
+            r2: C::ZERO,
+            kappa: C::ONE,
+            cond: C::ONE,
         }
     }
 
@@ -76,6 +143,7 @@ impl<C: Real> Reflect<C> {
             if !cholesky(&mut self.l, m, rank_tol::<C>()) {
                 return Err(Status::BadMass);
             }
+            inv_diag(&self.l, m, &mut self.dinv);
         } else {
             for i in 0..m {
                 let mi = x.mass[i];
@@ -83,6 +151,7 @@ impl<C: Real> Reflect<C> {
                     return Err(Status::BadMass);
                 }
                 self.l[i] = mi.sqrt();
+                self.dinv[i] = C::ONE / self.l[i];
             }
         }
         Ok(())
@@ -92,10 +161,10 @@ impl<C: Real> Reflect<C> {
     #[inline]
     fn metric_solve(&self, dense: bool, y: &mut [C]) {
         if dense {
-            solve_lower(&self.l, self.m, y);
+            solve_lower(&self.l, &self.dinv, self.m, y);
         } else {
-            for (yi, di) in y.iter_mut().zip(&self.l[..self.m]) {
-                *yi /= *di;
+            for (yi, di) in y.iter_mut().zip(&self.dinv) {
+                *yi *= *di;
             }
         }
     }
@@ -104,10 +173,10 @@ impl<C: Real> Reflect<C> {
     #[inline]
     fn metric_solve_t(&self, dense: bool, y: &mut [C]) {
         if dense {
-            solve_lower_t(&self.l, self.m, y);
+            solve_lower_t(&self.l, &self.dinv, self.m, y);
         } else {
-            for (yi, di) in y.iter_mut().zip(&self.l[..self.m]) {
-                *yi /= *di;
+            for (yi, di) in y.iter_mut().zip(&self.dinv) {
+                *yi *= *di;
             }
         }
     }
@@ -118,6 +187,16 @@ impl<C: Real> Reflect<C> {
     pub fn geometry(&mut self, x: &mut Local<C>) -> Result<(), Status> {
         let (m, k) = (self.m, self.k);
         self.metric(x)?;
+        if !x.dense && k == 0 {
+            if let Some(r) = self.point_masses_free(x) {
+                return r;
+            }
+        }
+        if !x.dense && k == 1 {
+            if let Some(r) = self.point_masses_one_row(x) {
+                return r;
+            }
+        }
         // Columns of A: L⁻¹ G_jᵀ, then L⁻¹ n.
         for j in 0..=k {
             let col = &mut self.a[j * m..(j + 1) * m];
@@ -139,30 +218,33 @@ impl<C: Real> Reflect<C> {
             if mx > C::ZERO {
                 let s = -mx.exponent();
                 if s != 0 {
-                    for c in col.iter_mut() {
-                        *c = c.ldexp(s);
-                    }
+                    crate::real::scale(col, s);
                     let (src, sc) = if j < k {
                         (&mut x.g[j * m..(j + 1) * m], &mut x.sg[j])
                     } else {
                         (&mut x.n[..], &mut x.sn)
                     };
-                    for c in src.iter_mut() {
-                        *c = c.ldexp(s);
-                    }
+                    crate::real::scale(src, s);
                     *sc += s;
                 }
             }
             self.cn[j] = norm2(col);
         }
         if k == 0 {
-            // No bilateral rows: no QR, the normal itself is the direction of the jump.
+            // No bilateral rows (dense M): W = M⁻¹, the jump is along L⁻ᵀñ, and M W n = n.
             self.r = self.cn[0];
-            return if self.r > C::ZERO {
-                Ok(())
-            } else {
-                Err(Status::Degenerate)
-            };
+            if !(self.r > C::ZERO) {
+                return Err(Status::Degenerate);
+            }
+            let mut dir = std::mem::take(&mut self.dir);
+            dir.copy_from_slice(&self.a[..m]);
+            self.metric_solve_t(x.dense, &mut dir);
+            self.dir = dir;
+            self.mdir.copy_from_slice(&x.n);
+            self.r2 = dot(&self.a[..m], &self.a[..m]);
+            self.kappa = C::ONE;
+            self.cond = self.metric_condition(x.dense);
+            return Ok(());
         }
         // Powell–Reid: rows by decreasing size.
         for i in 0..m {
@@ -237,7 +319,98 @@ impl<C: Real> Reflect<C> {
         for p in 0..m {
             self.q[self.perm[p]] = self.w[p];
         }
+        // W n = L⁻ᵀ(r q), M W n = L (r q), nᵀWn = r², and c = R11⁻¹ R12.
+        for i in 0..m {
+            self.w[i] = self.r * self.q[i];
+        }
+        self.dir.copy_from_slice(&self.w);
+        let mut dir = std::mem::take(&mut self.dir);
+        self.metric_solve_t(x.dense, &mut dir);
+        self.dir = dir;
+        if x.dense {
+            for i in 0..m {
+                self.mdir[i] = dot(&self.l[i * m..i * m + i + 1], &self.w[..i + 1]);
+            }
+        } else {
+            for i in 0..m {
+                self.mdir[i] = self.l[i] * self.w[i];
+            }
+        }
+        for i in (0..k).rev() {
+            let mut s = self.a[k * m + i];
+            for j in i + 1..k {
+                s -= self.a[j * m + i] * self.c[j];
+            }
+            self.c[i] = s / self.rdiag[i];
+        }
+        self.r2 = self.r * self.r;
+        self.kappa = self.cn[k] / self.r.abs();
+        self.cond = self.condition(x.dense);
         Ok(())
+    }
+
+    /// Point masses, no bilateral rows: `W n = M⁻¹n`, `nᵀWn = Σ nᵢ²/mᵢ`, no square roots.
+    /// `None` when the scaled quantities are out of the safe range (then the general
+    /// construction, with its column scaling, takes over).
+    fn point_masses_free(&mut self, x: &Local<C>) -> Option<Result<(), Status>> {
+        let mut r2 = C::ZERO;
+        for i in 0..self.m {
+            self.dir[i] = x.n[i] / x.mass[i];
+            r2 += x.n[i] * self.dir[i];
+        }
+        if !in_range(r2) {
+            return None;
+        }
+        self.mdir.copy_from_slice(&x.n);
+        self.r2 = r2;
+        self.kappa = C::ONE;
+        self.cond = C::ONE;
+        Some(Ok(()))
+    }
+
+    /// Point masses, one bilateral row `g`: the normal projected off `g` in the inverse
+    /// metric `⟨x, y⟩ = Σ xᵢyᵢ/mᵢ`, twice (classical Gram–Schmidt with reorthogonalisation:
+    /// for a single row as good as Householder, `⟨p, g⟩ = 0` to rounding whatever the angle).
+    fn point_masses_one_row(&mut self, x: &Local<C>) -> Option<Result<(), Status>> {
+        let m = self.m;
+        let (g, n, mass) = (&x.g[..m], &x.n, &x.mass);
+        let (mut gg, mut gn, mut nn) = (C::ZERO, C::ZERO, C::ZERO);
+        for i in 0..m {
+            let wi = g[i] / mass[i];
+            gg += g[i] * wi;
+            gn += n[i] * wi;
+            nn += n[i] * (n[i] / mass[i]);
+        }
+        if !(in_range(gg) && in_range(nn)) {
+            return None;
+        }
+        let c1 = gn / gg;
+        let mut gp = C::ZERO;
+        for i in 0..m {
+            gp += (n[i] - c1 * g[i]) * (g[i] / mass[i]);
+        }
+        let c2 = gp / gg;
+        let mut pp = C::ZERO;
+        for i in 0..m {
+            let pi = (n[i] - c1 * g[i]) - c2 * g[i];
+            self.mdir[i] = pi;
+            self.dir[i] = pi / mass[i];
+            pp += pi * self.dir[i];
+        }
+        self.cn[0] = gg.sqrt();
+        let tol = rank_tol::<C>();
+        if !(pp > tol * tol * nn) {
+            return Some(Err(Status::Degenerate));
+        }
+        if !in_range(pp) {
+            return None;
+        }
+        // M Δv + g λ + n μ = 0 with Δv = −μ M⁻¹(n − (c₁+c₂) g)  ⇒  λ = −μ (c₁ + c₂).
+        self.c[0] = c1 + c2;
+        self.r2 = pp;
+        self.kappa = (nn / pp).sqrt();
+        self.cond = self.kappa;
+        Some(Ok(()))
     }
 
     /// `w ← H_j w`.
@@ -251,10 +424,29 @@ impl<C: Real> Reflect<C> {
         }
     }
 
-    /// Condition estimate: `‖ñ‖/|r|` times `max_j ‖B_j‖/|R_jj|`.
-    fn condition(&self) -> C {
+    /// Conditioning of a dense mass matrix, `(max L_ii / min L_ii)²` (a lower estimate of
+    /// `cond(M)`); 1 for diagonal masses, whose ratios never hurt (Stewart 1989).
+    fn metric_condition(&self, dense: bool) -> C {
+        if !dense {
+            return C::ONE;
+        }
+        let m = self.m;
+        let (mut lo, mut hi) = (self.l[0], self.l[0]);
+        for i in 1..m {
+            lo = lo.min(self.l[i * m + i]);
+            hi = hi.max(self.l[i * m + i]);
+        }
+        let r = hi / lo;
+        r * r
+    }
+
+    /// Condition estimate: `‖ñ‖/|r|` times `max_j ‖B_j‖/|R_jj|` times that of `M`.
+    fn condition(&self, dense: bool) -> C {
         let k = self.k;
-        let mut c = self.cn[k] / self.r.abs();
+        if k == 0 {
+            return self.metric_condition(dense);
+        }
+        let mut c = self.cn[k] / self.r.abs() * self.metric_condition(dense);
         let mut cg = C::ONE;
         for j in 0..k {
             cg = cg.max(self.cn[j] / self.rdiag[j].abs());
@@ -263,94 +455,111 @@ impl<C: Real> Reflect<C> {
         c
     }
 
-    /// Solve one loaded impact; writes `x.dv`, `x.mu`, `x.lam`, `x.cond` (scaled units).
-    pub fn solve(&mut self, x: &mut Local<C>, admissible_tol: C) -> Status {
+    /// Solve one loaded impact: [`Reflect::geometry`], then [`Reflect::apply`] to `x.v`.
+    /// Writes `x.dv`, `x.mu`, `x.lam`, `x.cond`, `x.energy_error` (loaded units); the
+    /// energy is measured on the results rounded to the storage type `S`.
+    pub fn solve<S: Real>(&mut self, x: &mut Local<C>, admissible_tol: C) -> Status {
         if let Err(s) = self.geometry(x) {
             return s;
         }
+        let mut out = std::mem::replace(&mut x.out, Applied::new(0, 0));
+        let status = self.apply::<S>(x, &x.v, x.e, admissible_tol, &mut out);
+        x.out = out;
+        status
+    }
+
+    /// `Inadmissible` if `|G_j v| > tol · ‖L⁻¹G_jᵀ‖ ‖Lᵀv‖` for a row (the cosine of the
+    /// angle between `u` and a row, in the metric); else `(vᵀMv, Σ c_j G_j v)`.
+    #[inline]
+    pub fn admissible(&self, x: &Local<C>, v: &[C], admissible_tol: C) -> Result<(C, C), Status> {
         let (m, k) = (self.m, self.k);
-        let one_e = C::ONE + x.e;
-        if k == 0 {
-            let nv = dot2(&x.n, &x.v);
-            if !(nv < C::ZERO) {
-                return Status::Separating;
-            }
-            // μ = (1+e)(n·v)/|ñ|², Δv = −μ L⁻ᵀñ: the fewest roundings (the paper's formula);
-            // for diagonal masses in the form Σ nᵢ²/mᵢ, Δvᵢ = −μ nᵢ/mᵢ, as the fast path.
-            if x.dense {
-                let r2 = dot(&self.a[..m], &self.a[..m]);
-                x.mu = one_e * nv / r2;
-                for i in 0..m {
-                    x.dv[i] = -x.mu * self.a[i];
-                }
-                self.metric_solve_t(true, &mut x.dv);
-            } else {
-                let mut r2 = C::ZERO;
-                for i in 0..m {
-                    r2 += x.n[i] * (x.n[i] / x.mass[i]);
-                }
-                x.mu = one_e * nv / r2;
-                for i in 0..m {
-                    x.dv[i] = -x.mu * (x.n[i] / x.mass[i]);
-                }
-            }
-            x.cond = C::ONE;
-            return Status::Ok;
-        }
-        // u = Lᵀ v.
-        if x.dense {
-            mul_lower_t(&self.l, m, &x.v, &mut self.u);
-        } else {
+        // 2T = vᵀMv = |Lᵀv|².
+        let uu = if x.dense {
+            let mut s = C::ZERO;
             for i in 0..m {
-                self.u[i] = self.l[i] * x.v[i];
+                let mut ui = C::ZERO;
+                for p in i..m {
+                    ui += self.l[p * m + i] * v[p];
+                }
+                s += ui * ui;
             }
-        }
-        let unorm = norm2(&self.u);
-        // Admissibility: the cosine of the angle between u and each row, in the metric.
+            s
+        } else {
+            let mut s = C::ZERO;
+            for i in 0..m {
+                s += x.mass[i] * v[i] * v[i];
+            }
+            s
+        };
+        let unorm = uu.sqrt();
+        let mut cgv = C::ZERO;
         for j in 0..k {
-            let gv = dot(&x.g[j * m..(j + 1) * m], &x.v);
+            let gv = dot(&x.g[j * m..(j + 1) * m], v);
             if gv.abs() > admissible_tol * self.cn[j] * unorm {
-                return Status::Inadmissible;
+                return Err(Status::Inadmissible);
             }
+            cgv += self.c[j] * gv;
         }
-        let nv = dot2(&x.n, &x.v);
+        Ok((uu, cgv))
+    }
+
+    /// One impact with pre-impact velocity `v` (loaded units) and restitution `e`, given the
+    /// geometry of `x`'s `M`, `G`, `n`. The same arithmetic whether the geometry is the
+    /// impact's own or shared by a batch, so an impact gets the same bits either way.
+    #[inline]
+    pub fn apply<S: Real>(
+        &self,
+        x: &Local<C>,
+        v: &[C],
+        e: C,
+        admissible_tol: C,
+        out: &mut Applied<C>,
+    ) -> Status {
+        let k = self.k;
+        let (uu, cgv) = match self.admissible(x, v, admissible_tol) {
+            Ok(t) => t,
+            Err(s) => return s,
+        };
+        let m = self.m;
+        let nv = dot2(&x.n, v);
         if !(nv < C::ZERO) {
             return Status::Separating;
         }
-        let r = self.r;
-        // Two ways to size the reflection: a1 = q·u keeps |u⁺| = |u| exactly, a2 = (n·v)/r
-        // keeps n·v⁺ = −e n·v and is accurate when n·v is tiny (grazing). Take the one with
-        // the smaller error bound: eps·|u| for a1, eps·cond·|a| for a2.
-        let a2 = nv / r;
-        let kappa = self.cn[k] / r.abs();
-        let a = if kappa * a2.abs() <= unorm {
-            a2
+        // Size and aim of the reflection (see `reflection_size`), in v-space: with
+        // r² = nᵀWn, q·u = (M W n)·v / r and L⁻ᵀ(γ q + β u) = γ W n / r + β v.
+        let (a_r, gamma, beta_r, a1_r) = if k == 0 {
+            (nv, C::ONE, C::ZERO, nv)
         } else {
-            dot(&self.q, &self.u)
+            // (M W n)·v = r q·u misses the part of n·v along the rows, Σ c_j G_j v, which
+            // is not zero when v is admissible only to the tolerance: add it back, so that
+            // the two sizes differ by rounding alone and v⁺ = P v.
+            let a1_r = dot(&self.mdir, v) + cgv;
+            let (a, g, b) = reflection_size(a1_r, nv, uu * self.r2);
+            (a, g, b * self.r2, a1_r)
         };
-        // Δu = −(1+e) a q;  Δv = L⁻ᵀ Δu.
+        let one_e = C::ONE + e;
+        let mu = one_e * a_r / self.r2;
+        let round = |t: C| C::from_f64(S::from_f64(t.to_f64()).to_f64());
+        // (v⁺ + v)ᵀ M Δv with M Δv = −μ (γ M W n + β M v), on the rounded results.
+        let mut dt = C::ZERO;
         for i in 0..m {
-            x.dv[i] = -(one_e * a) * self.q[i];
+            let d = -mu * (gamma * self.dir[i] + beta_r * v[i]);
+            out.dv[i] = d;
+            let vp = round(v[i] + d);
+            dt += (vp + v[i]) * (gamma * self.mdir[i]);
         }
-        self.metric_solve_t(x.dense, &mut x.dv);
-        x.mu = one_e * a / r;
-        // λ = −μ R11⁻¹ R12 (eq. 2.3 through the triangular factor).
-        if k > 0 {
-            for i in 0..k {
-                x.lam[i] = self.a[k * m + i];
-            }
-            for i in (0..k).rev() {
-                let mut s = x.lam[i];
-                for j in i + 1..k {
-                    s -= self.a[j * m + i] * x.lam[j];
-                }
-                x.lam[i] = s / self.rdiag[i];
-            }
-            for l in x.lam.iter_mut() {
-                *l = -x.mu * *l;
-            }
+        dt = -mu * dt;
+        if beta_r != C::ZERO {
+            // (v⁺ + v)ᵀ M v = 2 vᵀMv + Δvᵀ M v, from the scalars at hand.
+            let vmv = uu + uu - mu * (gamma * a1_r + beta_r * uu);
+            dt -= mu * beta_r * vmv;
         }
-        x.cond = self.condition();
+        for j in 0..k {
+            out.lam[j] = -mu * self.c[j];
+        }
+        out.mu = mu;
+        out.energy_error = (dt + (C::ONE - e) * mu * nv) / uu;
+        out.cond = self.cond;
         Status::Ok
     }
 
@@ -361,22 +570,13 @@ impl<C: Real> Reflect<C> {
             return s;
         }
         let m = self.m;
-        let mut w = std::mem::take(&mut self.w);
-        let f = if self.k == 0 {
-            w.copy_from_slice(&self.a[..m]);
-            (C::ONE + x.e) / dot(&w, &w)
-        } else {
-            w.copy_from_slice(&self.q);
-            (C::ONE + x.e) / self.r
-        };
-        self.metric_solve_t(x.dense, &mut w);
+        let f = (C::ONE + x.e) / self.r2;
         for i in 0..m {
             for j in 0..m {
                 let id = if i == j { C::ONE } else { C::ZERO };
-                p[i * m + j] = id - f * w[i] * x.n[j];
+                p[i * m + j] = id - f * self.dir[i] * x.n[j];
             }
         }
-        self.w = w;
         Status::Ok
     }
 }

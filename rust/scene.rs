@@ -140,6 +140,9 @@ impl<T> Scene<'_, T> {
 /// Which algorithm solves each impact.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Method {
+    /// `Reflect`, with the impacts whose condition estimate exceeds `1/sqrt(eps)` solved
+    /// again in twice the working precision (the default).
+    Auto,
     /// Metric transform, ordered Householder QR of `[L⁻¹Gᵀ | L⁻¹n]`, reflection (paper §5).
     Reflect,
     /// Range-space solve of eqs. (2.3)–(2.4): Cholesky of `M` and of `GM⁻¹Gᵀ`.
@@ -194,7 +197,7 @@ impl Default for Outputs {
 impl Default for Options {
     fn default() -> Self {
         Self {
-            method: Method::Reflect,
+            method: Method::Auto,
             precision: Precision::Working,
             admissible_tol: f64::NAN, // NaN: the dtype's sqrt(eps)
             threads: 0,

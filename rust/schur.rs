@@ -16,9 +16,9 @@ pub struct Schur<C> {
 }
 
 impl<C: Real + RealField> Schur<C> {
-    pub fn new(m: usize, _k: usize) -> Self {
+    pub fn new(m: usize, k: usize) -> Self {
         Self {
-            checks: Checks::new(m),
+            checks: Checks::new(m, k),
         }
     }
 
@@ -75,13 +75,13 @@ impl<C: Real + RealField> Schur<C> {
         }
         let mu = (C::ONE + x.e) * nv / nwn;
         for i in 0..m {
-            x.dv[i] = -mu * wn[i];
+            x.out.dv[i] = -mu * wn[i];
         }
         for j in 0..k {
-            x.lam[j] = -mu * y[j];
+            x.out.lam[j] = -mu * y[j];
         }
-        x.mu = mu;
-        x.cond = Real::sqrt(nmn / nwn);
+        x.out.mu = mu;
+        x.out.cond = Real::sqrt(nmn / nwn);
         Status::Ok
     }
 }

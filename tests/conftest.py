@@ -16,6 +16,15 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
+
+def pytest_configure(config):
+    # hypothesis' failure explanation imports a module that warns about a third-party
+    # deprecation; with filterwarnings = error that would hide the actual failure
+    config.addinivalue_line(
+        "filterwarnings", "ignore:mypy_extensions.TypedDict is deprecated:DeprecationWarning"
+    )
+
+
 settings.register_profile(
     "dev", max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )
@@ -250,6 +259,20 @@ def assert_bits_equal(a, b, what=""):
     assert not np.any(bad), f"{what}: {int(np.sum(bad))} entries differ, first at " + str(
         np.argwhere(bad)[0]
     )
+
+
+def assert_same_as_single(batch_value, single_value, what=""):
+    """A batch element against the result of the same impact solved alone: same bits. For a
+    single impact the per-impact scalars may come back as Python/NumPy scalars (or a Status);
+    they are compared after an exact conversion to the batch's dtype."""
+    a = np.asarray(batch_value)
+    b = np.asarray(single_value)
+    if b.ndim == 0 and b.dtype != a.dtype:
+        c = b.astype(a.dtype)
+        if b.dtype.kind == "f" and not (np.isnan(b) and np.isnan(c)):
+            assert c.astype(b.dtype) == b, f"{what}: {b!r} not exactly a {a.dtype}"
+        b = c
+    assert_bits_equal(a, b, what)
 
 
 RESULT_FIELDS = ("v", "dv", "mu", "lam", "status", "energy_error", "cond")

@@ -4,12 +4,11 @@ about free rigid rotation axes."""
 
 from __future__ import annotations
 
+import carom
 import numpy as np
 import pytest
-from conftest import full_mass
-
-import carom
 from carom import Status
+from conftest import full_mass
 
 # ---------------------------------------------------------------------------------------
 # §6b: equal masses on a smooth fixed axis exchange velocities

@@ -3,8 +3,10 @@ truth: every kind of scene, broadcasting, dtype, method and precision."""
 
 from __future__ import annotations
 
+import carom
 import numpy as np
 import pytest
+from carom import Status, reference, truth
 from conftest import (
     METHODS,
     Scene,
@@ -17,9 +19,6 @@ from conftest import (
     solve_one,
     spd,
 )
-
-import carom
-from carom import Status, reference, truth
 
 # Tolerances (normwise relative) on well-conditioned random scenes.
 TOL64 = 1e-10

@@ -784,6 +784,39 @@ def _pinocchio_problem(n: int, seed: int) -> _PinProblem:
     return _PinProblem(model, data, qs, jac, scene)
 
 
+def _pinocchio_impls(pp: _PinProblem) -> dict:
+    """Timed loops over Pinocchio's impulseDynamics, one call per impact."""
+    import pinocchio as pin
+
+    model, data, qs, jac, vs = pp.model, pp.data, pp.q, pp.jac, pp.scene.v
+    n = vs.shape[0]
+    out_v = np.empty_like(vs)
+    out_imp = np.empty((n, jac.shape[1]))
+
+    def full():
+        for i in range(n):
+            out_v[i] = pin.impulseDynamics(model, data, qs[i], vs[i], jac[i], 1.0, 0.0)
+            out_imp[i] = data.impulse_c
+        # M Δv = Jᵀ impulse, carom's M Δv + Gᵀλ + n μ = 0: impulse = −(λ, μ)
+        return {"v": out_v, "lam": -out_imp[:, :-1], "mu": -out_imp[:, -1]}
+
+    def crba():
+        for i in range(n):
+            pin.crba(model, data, qs[i])
+
+    def given():
+        # the variant that takes M from an earlier crba: one configuration, n calls
+        pin.crba(model, data, qs[0])
+        for _ in range(n):
+            pin.impulseDynamics(model, data, vs[0], jac[0], 1.0, 0.0)
+
+    return {
+        "pinocchio impulseDynamics(q, ...)": full,
+        "  of which crba(q)": crba,
+        "pinocchio impulseDynamics(M given)": given,
+    }
+
+
 # ---- carom's own split: Python layer against core
 
 
@@ -851,14 +884,35 @@ def _supports_outputs() -> bool:
 
 
 def _peer_modules() -> dict:
-    """Which peers are importable (without importing the heavy ones yet)."""
+    """Which peers are importable (without importing the heavy ones yet). The environment
+    variable ``CAROM_BENCH_DISABLE`` (comma-separated names) treats peers as absent."""
     import importlib.util
 
+    off = {x.strip() for x in os.environ.get("CAROM_BENCH_DISABLE", "").split(",")}
     return {
-        "numba": importlib.util.find_spec("numba") is not None,
-        "jax": importlib.util.find_spec("jax") is not None,
-        "pinocchio": importlib.util.find_spec("pinocchio") is not None,
+        name: name not in off and importlib.util.find_spec(name) is not None
+        for name in ("numba", "jax", "pinocchio")
     }
+
+
+def _interleaved(impls: dict, repeat: int, budget: float, first: Callable) -> dict:
+    """Best time of each implementation, timed round-robin (one run of each per round), so
+    that a change of load on a shared machine hits every implementation alike. After its
+    first run each result goes to ``first(name, result)`` and is then dropped. Stops after
+    ``repeat`` rounds, or after 2 once ``budget`` seconds are spent."""
+    best = dict.fromkeys(impls, math.inf)
+    start = time.perf_counter()
+    for r in range(max(1, repeat)):
+        for name, fn in impls.items():
+            t = time.perf_counter()
+            out = fn()
+            best[name] = min(best[name], time.perf_counter() - t)
+            if r == 0:
+                first(name, out)
+            del out
+        if r >= 1 and time.perf_counter() - start > budget:
+            break
+    return best
 
 
 def peers_table(args) -> list[dict]:
@@ -869,12 +923,15 @@ def peers_table(args) -> list[dict]:
     q = args.quick
     f = 50 if q else 1
     repeat = args.repeat or (2 if q else 5)
-    budget = 1.0 if q else 6.0
+    budget = 2.0 if q else 30.0
     seed = args.seed
     threads = args.threads
     have = _peer_modules()
-    print(f"\n== peers (one process, best of {repeat} runs; ratios = peer time / carom time)")
-    notes = [f"{name}: not installed, skipped" for name, ok in have.items() if not ok]
+    print(
+        f"\n== peers (one process; each implementation timed round-robin with the others, "
+        f"best of {repeat} rounds)"
+    )
+    notes = [f"{name}: not installed (or disabled), skipped" for name, ok in have.items() if not ok]
 
     bw = copy_bandwidth(64 if q else 512, 3 if q else 5)
     print(f"memory-copy bandwidth (np.copyto, read + write): {bw / 1e9:.1f} GB/s")
@@ -925,6 +982,7 @@ def peers_table(args) -> list[dict]:
             3.0,
             0.30,
         ),
+        _Case("m32", "robot-like dense M m=32 k=6", lambda: None),
     ]
     outputs_ok = _supports_outputs()
     records: list[dict] = []
@@ -932,22 +990,21 @@ def peers_table(args) -> list[dict]:
     split_rows: list[list[str]] = []
     verdicts: list[tuple[str, str, str, bool | None]] = []
 
-    def add(case_label, n, impl, sec, agree, share=None, ratio=None, extra=None):
-        rec = {
-            "table": "peers",
-            "scene": case_label,
-            "impl": impl,
-            "n": n,
-            "seconds": sec,
-            "ns_per_impact": sec / n * 1e9,
-            "mimpacts_per_s": n / sec / 1e6,
-            "carom_speedup": ratio,
-            "bandwidth_share": share,
-            "agreement": agree,
-        }
-        if extra:
-            rec.update(extra)
-        records.append(rec)
+    def add(case_label, n, impl, sec, agree=None, share=None, ratio=None):
+        records.append(
+            {
+                "table": "peers",
+                "scene": case_label,
+                "impl": impl,
+                "n": n,
+                "seconds": sec,
+                "ns_per_impact": sec / n * 1e9,
+                "mimpacts_per_s": n / sec / 1e6,
+                "carom_speedup": ratio,
+                "bandwidth_share": share,
+                "agreement": agree,
+            }
+        )
         rows.append(
             [
                 case_label,
@@ -962,206 +1019,131 @@ def peers_table(args) -> list[dict]:
         )
 
     for case in cases:
-        scene = case.make()
+        label = case.label
+        pp = None
+        if case.key == "m32":
+            npin = 4000 // (10 if q else 1)
+            if have["pinocchio"]:
+                pp = _pinocchio_problem(npin, seed)
+                scene = pp.scene
+            else:
+                scene = _scenes.robot(npin, 32, 6, seed)
+                label += " (planar chain)"
+        else:
+            scene = case.make()
         n = scene.n
 
         def call_carom(scene=scene):
             return carom.impact(scene.v, **scene.kwargs, threads=threads)
 
-        t_c, ours = _best(call_carom, repeat, budget)
+        impls: dict[str, Callable] = {"carom": call_carom}
         core = _core_only(call_carom)
-        t_core = _best(core, repeat, budget)[0] if core else math.nan
-        share = _bytes_per_impact(scene) * n / t_c / bw
-        add(case.label, n, "carom", t_c, None, share, 1.0)
-        split_rows.append(
-            [
-                case.label,
-                _fmt_ns(t_c / n),
-                _fmt_ns(t_core / n) if core else "-",
-                _fmt_ns((t_c - t_core) / n) if core else "-",
-                f"{_bytes_per_impact(scene)}",
-            ]
-        )
+        if core is not None:
+            impls["carom core call alone"] = core
+        sub = ("dv", "lam")
         if outputs_ok:
-            sub = ("dv", "lam")
 
             def call_sub(scene=scene, sub=sub):
                 return carom.impact(scene.v, **scene.kwargs, threads=threads, outputs=sub)
 
-            t_s, _ = _best(call_sub, repeat, budget)
-            add(
-                case.label,
-                n,
-                "carom outputs=v,dv,mu,lam",
-                t_s,
-                None,
-                _bytes_per_impact(scene, sub) * n / t_s / bw,
-                t_c / t_s,
-            )
-        # hand-vectorised NumPy
-        t_np, res = _best(lambda scene=scene: numpy_formula(scene), repeat, budget)
-        add(
-            case.label,
-            n,
-            "numpy (vectorised formula)",
-            t_np,
-            _agreement(ours, res),
-            None,
-            t_np / t_c,
-        )
-        del res
-        # the oracle, on at most 1e5 impacts
-        sub_n = min(n, 20_000 if q else 100_000)
-        small = scene.take(slice(0, sub_n))
-        t_ref, res = _best(lambda s=small: reference.impact(s.v, **s.kwargs), 2, budget)
-        t_ref_full = t_ref * n / sub_n
-        add(
-            case.label,
-            sub_n,
-            "carom.reference (oracle)",
-            t_ref,
-            _rel_rows(res.dv, np.asarray(ours.dv)[:sub_n]),
-            None,
-            t_ref_full / t_c,
-        )
-        del res
-        t_nb = None
+            impls["carom outputs=v,dv,mu,lam"] = call_sub
+        impls["numpy (vectorised formula)"] = lambda scene=scene: numpy_formula(scene)
         if nb is not None:
             fn = _numba_runner(nb, scene)
             if fn is not None:
-                warm = _numba_runner(nb, scene.take(slice(0, min(n, 64))))
-                warm()  # compile
-                t_nb, res = _best(fn, repeat, budget)
-                add(
-                    case.label,
-                    n,
-                    f"numba prange ({nb['threads']} threads)",
-                    t_nb,
-                    _agreement(ours, res),
-                    None,
-                    t_nb / t_c,
-                )
-                del res
-        if jx is not None:
+                _numba_runner(nb, scene.take(slice(0, min(n, 64))))()  # compile
+                impls[f"numba prange ({nb['threads']} threads)"] = fn
+        if jx is not None and case.key != "m32":
             fn = _jax_runner(jx, scene)
-            fn()  # compile for this shape
-            t_jx, res = _best(fn, repeat, budget)
-            add(case.label, n, "jax jit(vmap)", t_jx, _agreement(ours, res), None, t_jx / t_c)
+            fn()  # compile for these shapes
+            impls["jax jit(vmap)"] = fn
+        if pp is not None:
+            impls.update(_pinocchio_impls(pp))
+
+        agree: dict[str, float | None] = {}
+        keep: dict = {}
+
+        def first(name, out, agree=agree, keep=keep):
+            if name == "carom":
+                keep["ours"] = out
+            elif isinstance(out, dict) and "ours" in keep:
+                agree[name] = _agreement(keep["ours"], out)
+
+        best = _interleaved(impls, repeat, budget, first)
+        ours = keep.pop("ours")
+        # the oracle (slow): on at most 1e5 impacts, timed apart
+        if case.key != "m32":
+            sub_n = min(n, 20_000 if q else 100_000)
+            small = scene.take(slice(0, sub_n))
+            t_ref, res = _best(lambda s=small: reference.impact(s.v, **s.kwargs), 2, budget)
+            ref_agree = _rel_rows(res.dv, np.asarray(ours.dv)[:sub_n])
             del res
         del ours
+
+        t_c = best["carom"]
+        share = _bytes_per_impact(scene) * n / t_c / bw
+        add(label, n, "carom", t_c, None, share, 1.0)
+        t_core = best.get("carom core call alone", math.nan)
+        split_rows.append(
+            [
+                label,
+                _fmt_ns(t_c / n),
+                _fmt_ns(t_core / n),
+                _fmt_ns((t_c - t_core) / n),
+                f"{_bytes_per_impact(scene)}",
+            ]
+        )
+        for name, sec in best.items():
+            if name in ("carom", "carom core call alone"):
+                continue
+            shr = None
+            if name.startswith("carom outputs"):
+                shr = _bytes_per_impact(scene, sub) * n / sec / bw
+            add(label, n, name, sec, agree.get(name), shr, sec / t_c)
+        if case.key != "m32":
+            add(
+                label,
+                sub_n,
+                "carom.reference (oracle)",
+                t_ref,
+                ref_agree,
+                None,
+                t_ref * n / sub_n / t_c,
+            )
         rows.append([""] * 8)
+
         # verdicts
+        t_np = best["numpy (vectorised formula)"]
+        t_nb = next((t for k, t in best.items() if k.startswith("numba")), None)
         if case.np_ratio is not None:
             r = t_np / t_c
             verdicts.append(
-                (case.label, f">= {case.np_ratio:g}x NumPy", _fmt_ratio(r), r >= case.np_ratio)
+                (label, f">= {case.np_ratio:g}x NumPy", _fmt_ratio(r), r >= case.np_ratio)
             )
         if case.vs_numba:
             if t_nb is None:
-                verdicts.append((case.label, "not slower than numba", "numba absent", None))
+                verdicts.append((label, "not slower than numba", "numba absent", None))
             else:
                 r = t_nb / t_c
-                verdicts.append((case.label, "not slower than numba", _fmt_ratio(r), r >= 1.0))
+                verdicts.append((label, "not slower than numba", _fmt_ratio(r), r >= 1.0))
         if case.bw_share is not None:
             verdicts.append(
                 (
-                    case.label,
+                    label,
                     f">= {100 * case.bw_share:.0f}% of copy bandwidth",
                     f"{100 * share:.0f}%",
                     share >= case.bw_share,
                 )
             )
-
-    # ---- m = 32 k = 6 against Pinocchio
-    label = "robot-like dense M m=32 k=6"
-    npin = 4000 // (10 if q else 1)
-    if have["pinocchio"]:
-        pp = _pinocchio_problem(npin, seed)
-        scene = pp.scene
-    else:
-        pp = None
-        scene = _scenes.robot(npin, 32, 6, seed)
-        label += " (planar chain)"
-    n = scene.n
-
-    def call_carom32(scene=scene):
-        return carom.impact(scene.v, **scene.kwargs, threads=threads)
-
-    t_c, ours = _best(call_carom32, repeat, budget)
-    core = _core_only(call_carom32)
-    t_core = _best(core, repeat, budget)[0] if core else math.nan
-    add(label, n, "carom", t_c, None, _bytes_per_impact(scene) * n / t_c / bw, 1.0)
-    split_rows.append(
-        [
-            label,
-            _fmt_ns(t_c / n),
-            _fmt_ns(t_core / n) if core else "-",
-            _fmt_ns((t_c - t_core) / n) if core else "-",
-            f"{_bytes_per_impact(scene)}",
-        ]
-    )
-    t_np, res = _best(lambda: numpy_formula(scene), repeat, budget)
-    add(label, n, "numpy (vectorised formula)", t_np, _agreement(ours, res), None, t_np / t_c)
-    del res
-    if nb is not None:
-        fn = _numba_runner(nb, scene)
-        _numba_runner(nb, scene.take(slice(0, 16)))()
-        t_nb, res = _best(fn, repeat, budget)
-        add(
-            label,
-            n,
-            f"numba prange ({nb['threads']} threads)",
-            t_nb,
-            _agreement(ours, res),
-            None,
-            t_nb / t_c,
-        )
-        del res
-    if pp is not None:
-        import pinocchio as pin
-
-        model, data, qs, jac = pp.model, pp.data, pp.q, pp.jac
-        vs = scene.v
-        out = np.empty_like(vs)
-        imp = np.empty((n, 7))
-
-        def pin_full():
-            for i in range(n):
-                out[i] = pin.impulseDynamics(model, data, qs[i], vs[i], jac[i], 1.0, 0.0)
-                imp[i] = data.impulse_c
-            return out
-
-        def pin_crba_only():
-            for i in range(n):
-                pin.crba(model, data, qs[i])
-
-        def pin_no_crba():
-            # the variant that takes M from a previous crba: one configuration, timed alone
-            for _ in range(n):
-                pin.impulseDynamics(model, data, vs[0], jac[0], 1.0, 0.0)
-
-        t_pf, _ = _best(pin_full, repeat, budget)
-        agree = max(
-            _rel_rows(out, ours.v),
-            _rel_rows(imp[:, :6], -np.asarray(ours.lam)),
-            _rel_rows(imp[:, 6], -np.asarray(ours.mu)),
-        )
-        t_crba, _ = _best(pin_crba_only, repeat, budget)
-        pin.crba(model, data, qs[0])
-        t_pn, _ = _best(pin_no_crba, repeat, budget)
-        add(label, n, "pinocchio impulseDynamics(q, ...)", t_pf, agree, None, t_pf / t_c)
-        add(label, n, "  of which crba(q)", t_crba, None, None, t_crba / t_c)
-        add(label, n, "pinocchio impulseDynamics(M given)", t_pn, None, None, t_pn / t_c)
-        verdicts.append(
-            (label, ">= 2x Pinocchio (M given)", _fmt_ratio(t_pn / t_c), t_pn / t_c >= 2)
-        )
-        verdicts.append(
-            (label, "   (vs impulseDynamics with crba)", _fmt_ratio(t_pf / t_c), t_pf / t_c >= 2)
-        )
-    else:
-        verdicts.append((label, ">= 2x Pinocchio", "pinocchio absent", None))
-    del ours
-    rows.append([""] * 8)
+        if case.key == "m32":
+            if pp is None:
+                verdicts.append((label, ">= 2x Pinocchio", "pinocchio absent", None))
+            else:
+                r = best["pinocchio impulseDynamics(M given)"] / t_c
+                verdicts.append((label, ">= 2x Pinocchio (M given)", _fmt_ratio(r), r >= 2))
+                r = best["pinocchio impulseDynamics(q, ...)"] / t_c
+                verdicts.append((label, "   (vs impulseDynamics with crba)", _fmt_ratio(r), r >= 2))
+        del scene, impls, pp
 
     # ---- one impact from Python
     label = "one impact from Python m=6"
@@ -1177,8 +1159,8 @@ def peers_table(args) -> list[dict]:
     core1 = _core_only(call_one)
     t1c = _per_call(core1) if core1 else math.nan
     add(label, 1, "carom.impact (1-D arrays)", t1, None, None, 1.0)
-    add(label, 1, "  of which the core call", t1c, None, None, None)
-    split_rows.append([label, _fmt_ns(t1), _fmt_ns(t1c) if core1 else "-", _fmt_ns(t1 - t1c), ""])
+    add(label, 1, "  of which the core call", t1c)
+    split_rows.append([label, _fmt_ns(t1), _fmt_ns(t1c), _fmt_ns(t1 - t1c), ""])
     lists = (v1.tolist(), n1.tolist(), m1.tolist())
     t1l = _per_call(lambda: carom.impact(lists[0], lists[1], mass=lists[2]))
     add(label, 1, "carom.impact (Python lists)", t1l, None, None, t1l / t1)
@@ -1188,7 +1170,7 @@ def peers_table(args) -> list[dict]:
     verdicts.append((label, "<= 3 µs per call", f"{t1 * 1e6:.2f} µs", t1 <= 3e-6))
 
     header = ["scene", "implementation", "N", "ns/impact", "M/s", "carom x", "copy bw", "agree"]
-    print(_table(rows[:-1], header, right={2, 3, 4, 5, 6, 7}))
+    print(_table(rows, header, right={2, 3, 4, 5, 6, 7}))
     print(
         "(carom x: how many times faster carom is than that row; copy bw: carom's bytes in + "
         "out per impact × impacts/s as a share of the copy bandwidth; agree: max relative "
@@ -1239,21 +1221,45 @@ _RSS_SCRIPT = textwrap.dedent(
     import numpy as np
     import carom
     from carom import scenes
+
+    def rss_now():
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * resource.getpagesize()
+
+    def rss_peak():
+        # VmHWM: this process image's own high-water mark. (getrusage's ru_maxrss would do,
+        # but Linux carries the parent's RSS at fork over into the child's ru_maxrss.)
+        try:
+            with open("/proc/self/status") as f:
+                for line in f:
+                    if line.startswith("VmHWM:"):
+                        return int(line.split()[1]) * 1024
+        except OSError:
+            pass
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
     n, reps = int(sys.argv[1]), int(sys.argv[2])
     base = scenes.particles(n // reps, 6, 0, 0)
-    v = np.tile(base.v, (reps, 1))
-    normal = np.tile(base.kwargs["normal"], (reps, 1))
-    mass = np.tile(base.kwargs["mass"], (reps, 1))
-    del base
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    arrays = {}
+    for key, a in (("v", base.v), ("normal", base.kwargs["normal"]),
+                   ("mass", base.kwargs["mass"])):
+        big = np.empty((n, 6))
+        for i in range(reps):  # filled in place: no temporaries of the full size
+            big[i * a.shape[0]:(i + 1) * a.shape[0]] = a
+        arrays[key] = big
+    del base, a
+    before = rss_now()
+    peak_before = rss_peak()
     t = time.perf_counter()
-    r = carom.impact(v, normal, mass=mass)
+    r = carom.impact(arrays["v"], arrays["normal"], mass=arrays["mass"])
     sec = time.perf_counter() - t
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    peak = rss_peak()
+    maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     out = sum(a.nbytes for a in (r.v, r.dv, r.mu, r.lam, r.status, r.energy_error, r.cond)
               if a is not None)
-    print(json.dumps({"n": n, "seconds": sec, "rss_before": before, "rss_peak": peak,
-                      "inputs": v.nbytes + normal.nbytes + mass.nbytes, "outputs": out}))
+    print(json.dumps({"n": n, "seconds": sec, "rss_before": before,
+                      "rss_peak_before": peak_before, "rss_peak": peak, "ru_maxrss": maxrss,
+                      "inputs": sum(a.nbytes for a in arrays.values()), "outputs": out}))
     """
 )
 
@@ -1329,7 +1335,14 @@ def scaling_table(args) -> list[dict]:
             {"table": "scaling-n", "n": n, "seconds": sec, "ns_per_impact": sec / n * 1e9}
         )
         del scene
+    one = base.take(slice(0, 1))
+    v1, kw1 = one.problem(0)
+    kw1 = {key: np.ascontiguousarray(val) for key, val in kw1.items() if key != "restitution"}
+    sec = _per_call(lambda: carom.impact(np.ascontiguousarray(v1), **kw1), repeat=repeat)
+    rows.insert(1, ["1 (1-D)", _fmt_ns(sec), f"{1 / sec / 1e6:.2f}", f"{sec * 1e6:.1f}"])
+    records.append({"table": "scaling-n", "n": 1, "one_d": True, "seconds": sec})
     print(_table(rows, ["N", "ns/impact", "M impacts/s", "µs/call"], right={0, 1, 2, 3}))
+    print("(N = 1 is a batch of shape (1, 6); 1 (1-D) passes 1-D arrays, the single-impact path)")
 
     # ---- threads
     scene = base
@@ -1351,7 +1364,7 @@ def scaling_table(args) -> list[dict]:
 
     # ---- peak memory of a big batch, in a fresh process
     n = 10**5 if q else 10**7
-    reps = 1 if q else 10
+    reps = 1 if q else 100  # a base batch of 1e5, tiled: the generator's temporaries stay small
     try:
         res = subprocess.run(
             [sys.executable, "-c", _RSS_SCRIPT, str(n), str(reps)],
@@ -1362,12 +1375,16 @@ def scaling_table(args) -> list[dict]:
         )
         info = json.loads(res.stdout.strip().splitlines()[-1])
         gb = 1e9
+        extra = info["rss_peak"] - info["rss_before"]
+        if info["rss_peak_before"] >= info["rss_peak"]:  # the high-water mark predates the call
+            extra = math.nan
         print(
-            f"\npeak RSS, {n} impacts m=6 (fresh process): {info['rss_peak'] / gb:.2f} GB "
-            f"(before the call {info['rss_before'] / gb:.2f} GB; inputs "
-            f"{info['inputs'] / gb:.2f} GB + outputs {info['outputs'] / gb:.2f} GB = "
-            f"{(info['inputs'] + info['outputs']) / gb:.2f} GB); the call took "
-            f"{info['seconds']:.2f} s = {info['seconds'] / n * 1e9:.0f} ns/impact"
+            f"\npeak RSS, {n} impacts m=6 (fresh process): {info['rss_peak'] / gb:.2f} GB; "
+            f"RSS before the call {info['rss_before'] / gb:.2f} GB (inputs "
+            f"{info['inputs'] / gb:.2f} GB), so the call added "
+            + (f"{extra / gb:.2f} GB" if math.isfinite(extra) else "(hidden by an earlier peak)")
+            + f" for {info['outputs'] / gb:.2f} GB of outputs; it took {info['seconds']:.2f} s = "
+            f"{info['seconds'] / n * 1e9:.0f} ns/impact"
         )
         info["table"] = "rss"
         records.append(info)

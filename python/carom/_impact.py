@@ -30,8 +30,6 @@ def _check_outputs(outputs) -> tuple[bool, bool, bool, bool]:
     return tuple(name in names for name in OPTIONAL_OUTPUTS)  # type: ignore[return-value]
 
 
-
-
 def _check_options(method: str, precision: str, threads) -> int:
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -85,8 +83,10 @@ def impact(
     restitution : float or array_like, shape (...), default 1
         Coefficient ``e ∈ [0, 1]``; 1 is the purely elastic impact of the paper.
     method : {"auto", "reflect", "schur", "kkt"}
-        ``"reflect"`` (the default for ``"auto"``): the paper's geometry (§5), an ordered
-        Householder QR in the kinetic metric and a reflection; accurate on stiff cases.
+        ``"reflect"``: the paper's geometry (§5), an ordered Householder QR in the kinetic
+        metric and a reflection; accurate on stiff cases. ``"auto"`` (default):
+        ``"reflect"``, and an impact whose condition estimate ``cond`` exceeds
+        ``1/sqrt(eps)`` is solved again with ``precision="extended"``.
         ``"schur"``: Cholesky of ``M`` and of ``GM⁻¹Gᵀ``. ``"kkt"``: LU of the saddle-point
         system. The last two are for comparison and fail on nearly redundant constraints.
     precision : {"working", "extended"}
@@ -121,9 +121,13 @@ def impact(
     """
     if outputs is None and threads is None and admissible_tol is None:
         # One float64 impact: straight to the core (None: needs the general path).
-        one = _core.impact_one(
-            v, normal, mass, mass_matrix, bilateral, float(restitution), method, precision
-        ) if type(restitution) is float else None
+        one = (
+            _core.impact_one(
+                v, normal, mass, mass_matrix, bilateral, restitution, method, precision
+            )
+            if type(restitution) is float and type(method) is str and type(precision) is str
+            else None
+        )
         if one is not None:
             vp, dv, mu, lam, status, energy, cond = one
             return Impact(vp, dv, mu, lam, _STATUS[status], energy, cond)
@@ -152,7 +156,7 @@ def impact(
         dense,
         p.bilateral,
         p.restitution.reshape(-1, 1),
-        "reflect" if method == "auto" else method,
+        method,
         precision,
         p.admissible_tol,
         nthreads,
@@ -219,9 +223,7 @@ def impact_map(
     )
     mass_arr, dense = _mass_of(p)
     run = _core.impact_map_f32 if p.dtype == np.float32 else _core.impact_map_f64
-    pm, status = run(
-        p.normal, mass_arr, dense, p.bilateral, p.restitution.reshape(-1, 1), nthreads
-    )
+    pm, status = run(p.normal, mass_arr, dense, p.bilateral, p.restitution.reshape(-1, 1), nthreads)
     pm = pm.reshape(p.batch_shape + (p.m, p.m))
     status = status.reshape(p.batch_shape)
     if return_status:

@@ -122,6 +122,7 @@ def prepare(
             "the last dimensions (m) must agree"
         )
     k = 0
+    empty_rows_batch: tuple[int, ...] = ()
     if bilateral is not None:
         g = _as_array(bilateral, "bilateral")
         _need_ndim(g, "bilateral", 2, "(..., k, m)")
@@ -131,6 +132,7 @@ def prepare(
                 f"bilateral must be (..., k, m) with m = {m}"
             )
         k = g.shape[-2]
+        empty_rows_batch = g.shape[:-2]  # k = 0 rows still take part in broadcasting
         if k >= m:
             raise ValueError(
                 f"bilateral has shape {g.shape}: k = {k} rows leave no freedom for m = {m} "
@@ -150,6 +152,8 @@ def prepare(
     core_ndim = {"v": 1, "normal": 1, "mass": 1, "mass_matrix": 2, "bilateral": 2}
     shapes = {name: a.shape[: a.ndim - core_ndim[name]] for name, a in arrays.items()}
     shapes["restitution"] = e.shape
+    if k == 0 and empty_rows_batch:
+        shapes["bilateral"] = empty_rows_batch
     try:
         batch_shape = np.broadcast_shapes(*shapes.values())
     except ValueError:
@@ -160,6 +164,10 @@ def prepare(
     flat = {
         name: _flatten(a, core_ndim[name], batch_shape, n, dtype) for name, a in arrays.items()
     }
+    if n != 1 and all(a.shape[0] == 1 for a in flat.values()) and e.size == 1:
+        # Only an empty operand (bilateral with k = 0 rows) carries the batch shape.
+        key = "v" if need_v else "normal"
+        flat[key] = np.ascontiguousarray(np.broadcast_to(flat[key], (n, m)))
     tol = float(np.sqrt(np.finfo(dtype).eps)) if admissible_tol is None else float(admissible_tol)
     if not (tol >= 0 and math.isfinite(tol)):
         raise ValueError(f"admissible_tol must be a finite number >= 0, got {admissible_tol!r}")

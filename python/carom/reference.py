@@ -57,7 +57,8 @@ def impact(
     gg = full(p.bilateral, (k * m,)).reshape(n, k, m) if k else np.zeros((n, 0, m), dt)
     if p.mass is not None:
         md = full(p.mass, (m,))
-        mm = md[:, :, None] * np.eye(m, dtype=dt)
+        mm = np.zeros((n, m, m), dt)
+        mm[:, np.arange(m), np.arange(m)] = md
     else:
         mm = full(p.mass_matrix, (m * m,)).reshape(n, m, m)
 
@@ -71,14 +72,34 @@ def impact(
             & np.isfinite(ee)
         )
         mm_safe = np.where(finite[:, None, None], mm, np.eye(m, dtype=dt))
-        scale = np.abs(mm_safe).max((1, 2))
-        sym = np.abs(mm_safe - mm_safe.transpose(0, 2, 1)).max((1, 2)) <= np.sqrt(
-            np.finfo(dt).eps
-        ) * scale
-        ms = 0.5 * (mm_safe + mm_safe.transpose(0, 2, 1))
-        eig = np.linalg.eigvalsh(ms)
-        spd = sym & (eig[:, 0] > _rank_tol(dt) * eig[:, -1])
-        ms = np.where(spd[:, None, None], ms, np.eye(m, dtype=dt))
+        if p.mass is not None:
+            spd = (np.where(finite[:, None], md, 1) > 0).all(1)
+        else:
+            scale = np.abs(mm_safe).max((1, 2))
+            asym = np.abs(mm_safe - mm_safe.transpose(0, 2, 1)).max((1, 2))
+            sym = asym <= np.sqrt(np.finfo(dt).eps) * scale
+            eig = np.linalg.eigvalsh(0.5 * (mm_safe + mm_safe.transpose(0, 2, 1)))
+            spd = sym & (eig[:, 0] > _rank_tol(dt) * eig[:, -1])
+        ms = np.where(spd[:, None, None], mm_safe, np.eye(m, dtype=dt))
+        ms = 0.5 * (ms + ms.transpose(0, 2, 1))
+
+        # Independence of the rows and degeneracy of the normal are judged as the paper's
+        # geometry does (§5): the QR factor of [L⁻¹Gᵀ | L⁻¹n] with unit columns.
+        chol = np.linalg.cholesky(ms)
+        nn_safe = np.where(finite[:, None], nn, 1)
+        gg_safe = np.where(finite[:, None, None], gg, 0)
+        a = np.linalg.solve(
+            chol, np.concatenate([gg_safe.transpose(0, 2, 1), nn_safe[..., None]], 2)
+        )
+        norms = np.linalg.norm(a, axis=1)
+        rdiag = np.abs(
+            np.diagonal(
+                np.linalg.qr(a / np.where(norms > 0, norms, 1)[:, None, :])[1], axis1=1, axis2=2
+            )
+        )
+        rdiag = np.where(norms > 0, rdiag, 0)
+        indep = (rdiag[:, :k] > _rank_tol(dt)).all(1)
+        nondeg = rdiag[:, k] > _rank_tol(dt)
 
         minv = np.linalg.inv(ms)
         minv_n = np.einsum("nij,nj->ni", minv, nn)
@@ -87,25 +108,18 @@ def impact(
             minv_gt = np.einsum("nij,nlj->nil", minv, gg)  # (n, m, k)
             a = np.einsum("nlj,njr->nlr", gg, minv_gt)  # eq. (2.3): a_αβ
             ad = np.einsum("nll->nl", a)
-            # independence of the rows in the metric: cosines via the normalised Gram matrix
-            d = 1.0 / np.sqrt(np.where(ad > 0, ad, 1.0))
-            an = a * d[:, :, None] * d[:, None, :]
-            ev = np.linalg.eigvalsh(an)
-            indep = ev[:, 0] > _rank_tol(dt) ** 2
             a_safe = np.where(indep[:, None, None], a, np.eye(k, dtype=dt))
             an_ = np.einsum("nlj,nj->nl", gg, minv_n)  # a_α
             y = np.linalg.solve(a_safe, an_[..., None])[..., 0]
             wn = minv_n - np.einsum("nil,nl->ni", minv_gt, y)
             gv = np.einsum("nlj,nj->nl", gg, vv)
             vmv = np.einsum("ni,nij,nj->n", vv, ms, vv)
-            adm = (np.abs(gv) <= p.admissible_tol * np.sqrt(ad * vmv[:, None])).all(1)
+            adm = (np.abs(gv) <= p.admissible_tol * np.sqrt(np.abs(ad) * vmv[:, None])).all(1)
         else:
-            indep = np.ones(n, bool)
             y = np.zeros((n, 0), dt)
             wn = minv_n
             adm = np.ones(n, bool)
         nwn = np.einsum("ni,ni->n", nn, wn)
-        nondeg = nwn > _rank_tol(dt) ** 2 * nmn
         nv = np.einsum("ni,ni->n", nn, vv)
         approaching = nv < 0
 

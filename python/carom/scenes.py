@@ -5,8 +5,8 @@ arguments (``normal``, ``mass`` or ``mass_matrix``, ``bilateral``, ``restitution
 :func:`carom.impact`, built from a mechanical model rather than from random matrices, so that
 the conditioning is that of real systems. Every impact of a scene is *admissible*
 (``G v = 0`` to rounding: the velocities are projected onto the null space of the bilateral
-rows by an orthogonal factorisation) and *approaching* (``n·v < 0``, by at least a fixed
-fraction of ``|n| |v|``, never grazing). The same ``seed`` gives the same bits.
+rows by an orthogonal factorisation) and *approaching* (``n·v <= -0.4 |Pn| |v|`` with ``Pn``
+the normal projected onto that null space: never grazing). The same ``seed`` gives the same bits.
 
 >>> import carom
 >>> from carom import scenes
@@ -37,8 +37,9 @@ __all__ = ["Scene", "broadcast", "particles", "rigid_bodies", "robot"]
 #: Core number of dimensions of each keyword operand of :func:`carom.impact`.
 _CORE_NDIM = {"normal": 1, "mass": 1, "mass_matrix": 2, "bilateral": 2, "restitution": 0}
 
-#: Every generated impact has ``n·v <= -_APPROACH · |n| |v|``.
-_APPROACH = 0.25
+#: Every generated impact has ``n·v <= -_APPROACH · |Pn| |v|`` (``P``: the projector onto
+#: the null space of the bilateral rows, so ``Pn = n`` without them).
+_APPROACH = 0.4
 
 
 @dataclass(frozen=True, repr=False, eq=False)
@@ -119,9 +120,10 @@ def _admissible_approaching(
     """Random velocities (N, m) with ``G v = 0`` to rounding and ``n·v < 0`` clearly.
 
     ``normal`` is (N, m) or (m,); ``g`` is (N, k, m), (k, m) or None. The null-space projector
-    comes from a Householder QR of ``Gᵀ`` (so ``|G v| ~ eps |G| |v|`` whatever G's
-    conditioning); the velocity is then tilted along the projected normal until
-    ``n·v = -_APPROACH |n| |v₀|``.
+    ``P`` comes from a Householder QR of ``Gᵀ`` (so ``|G v| ~ eps |G| |v|`` whatever G's
+    conditioning). A random ``v₀ = P w`` is split along ``û = Pn/|Pn|`` (``n·v = |Pn| û·v``,
+    since ``n − Pn`` is orthogonal to the null space) and its ``û`` component made negative
+    and at least half the rest, so that ``n·v <= -_APPROACH |Pn| |v|``.
     """
     normal = np.asarray(normal, dtype=np.float64)
     n_imp = normal.shape[0] if normal.ndim == 2 else None
@@ -132,7 +134,8 @@ def _admissible_approaching(
     m = normal.shape[-1]
     nn = np.broadcast_to(normal, (n_imp, m))
     w = rng.standard_normal((n_imp, m)) * scale
-    if g is not None and g.shape[-2] > 0:
+    has_g = g is not None and g.shape[-2] > 0
+    if has_g:
         q, _ = np.linalg.qr(np.swapaxes(g, -1, -2))  # (.., m, k), orthonormal columns
 
         def proj(x):
@@ -147,12 +150,12 @@ def _admissible_approaching(
         pn = proj(np.array(nn))
     else:
         v0, pn = w, nn
-    nv = np.einsum("ni,ni->n", nn, v0)
-    target = -_APPROACH * np.linalg.norm(nn, axis=1) * np.linalg.norm(v0, axis=1)
-    pnn = np.einsum("ni,ni->n", nn, pn)  # = |pn|² > 0
-    shift = np.where(nv > target, (nv - target) / pnn, 0.0)
-    v = v0 - shift[:, None] * pn
-    if g is not None and g.shape[-2] > 0:
+    u = pn / np.linalg.norm(pn, axis=1, keepdims=True)
+    a = np.einsum("ni,ni->n", u, v0)
+    rest = v0 - a[:, None] * u
+    a_new = -np.maximum(np.abs(a), 2 * _APPROACH * np.linalg.norm(rest, axis=1))
+    v = rest + a_new[:, None] * u
+    if has_g:
         v = proj(v)
     return np.ascontiguousarray(v)
 

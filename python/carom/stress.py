@@ -24,14 +24,18 @@ Errors (see :class:`StressResult`), all relative and evaluated in high precision
 ``mu_error``, ``lam_error``
     of the impulse multipliers (``|μ−μ*|/|μ*|``, ``‖λ−λ*‖/‖λ*‖``);
 ``energy``
-    ``|T(v⁺) − T⁺*| / T`` from the returned ``v⁺`` (``T⁺* = T`` for ``e = 1``).
+    ``(T(v⁺) − T⁺*) / T`` from the returned ``v⁺`` (``T⁺* = T`` for ``e = 1``, else
+    ``T − ½(1−e)μ*(n·v)``): signed, summarised by its largest magnitude.
+
+:data:`SUITE` names the cases with the parameters the accuracy targets are stated for;
+``python -m carom precision`` runs every method over it.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from fractions import Fraction
 
 import mpmath
@@ -127,10 +131,11 @@ class StressResult:
     """Errors of one method on a :class:`StressCase`.
 
     Per-truth-impact arrays (length ``len(case.truth_index)``; NaN where the impact was
-    flagged): ``error``, ``mu_error``, ``lam_error`` (see the module docstring), ``energy``
-    (signed: ``(T(v⁺) − T⁺*)/T``), ``energy_field`` (carom's own ``energy_error`` output), ``cond`` (carom's
-    ``cond`` output), ``status``. ``batch_status`` holds the status of every impact of the
-    batch and ``nonfinite`` counts the impacts with an Inf or NaN anywhere in the output.
+    flagged): ``error``, ``mu_error``, ``lam_error`` (see the module docstring); ``energy``,
+    signed, ``(T(v⁺) − T⁺*)/T``; ``energy_field``, carom's own ``energy_error`` output;
+    ``cond``, carom's ``cond`` output; ``status``. ``batch_status`` holds the status of every
+    impact of the batch and ``nonfinite`` counts the impacts with an Inf or NaN anywhere in
+    the output.
     """
 
     case: str
@@ -177,7 +182,7 @@ class StressResult:
             "nonfinite": self.nonfinite,
             "statuses": {
                 Status(int(c)).name: int(n)
-                for c, n in zip(*np.unique(self.batch_status, return_counts=True))
+                for c, n in zip(*np.unique(self.batch_status, return_counts=True), strict=True)
             },
         }
 
@@ -218,7 +223,9 @@ def exact_dot(a, b) -> np.ndarray:
 
 
 def _frac_dot(a, b) -> Fraction:
-    return sum((Fraction(float(x)) * Fraction(float(y)) for x, y in zip(a, b)), Fraction(0))
+    return sum(
+        (Fraction(float(x)) * Fraction(float(y)) for x, y in zip(a, b, strict=True)), Fraction(0)
+    )
 
 
 def _mp(x) -> mpmath.mpf:
@@ -233,7 +240,7 @@ def _quad(x, mass=None, mass_matrix=None) -> mpmath.mpf:
 def _quad_mp(xs, mass=None, mass_matrix=None) -> mpmath.mpf:
     """``xᵀ M x`` for a list of mpf ``xs``."""
     if mass is not None:
-        return mpmath.fsum(_mp(mi) * a * a for mi, a in zip(mass, xs))
+        return mpmath.fsum(_mp(mi) * a * a for mi, a in zip(mass, xs, strict=True))
     mm = np.asarray(mass_matrix, np.float64)
     return mpmath.fsum(
         _mp(mm[i, j]) * xs[i] * xs[j] for i in range(len(xs)) for j in range(len(xs))
@@ -745,17 +752,7 @@ def make(name: str, seed: int = 0, size: int = 64, **params) -> StressCase:
     """Build a case by generator name (:data:`CASES`) or suite label (:data:`SUITE`)."""
     if name in SUITE and name not in CASES:
         gen, base = SUITE[name]
-        case = CASES[gen](seed, size, **{**base, **params})
-        return StressCase(
-            name=name,
-            params=case.params,
-            inputs=case.inputs,
-            truth_index=case.truth_index,
-            truth=case.truth,
-            truth_inputs=case.truth_inputs,
-            exponents=case.exponents,
-            targets=case.targets,
-        )
+        return replace(CASES[gen](seed, size, **{**base, **params}), name=name)
     if name not in CASES:
         raise ValueError(f"unknown case {name!r}; known: {sorted(set(CASES) | set(SUITE))}")
     return CASES[name](seed, size, **params)
@@ -785,47 +782,48 @@ def run(
 ) -> StressResult:
     """Errors of ``method`` on ``case`` against the truth (see :class:`StressResult`).
 
-    ``result``: an :class:`carom.Impact` already computed for ``case`` (to time and measure
-    one run).
+    Parameters
+    ----------
+    case : StressCase
+    method : {"auto", "reflect", "schur", "kkt", "reference"}
+        A :func:`carom.impact` method, or ``"reference"`` for :func:`carom.reference.impact`.
+    precision : {"working", "extended"}
+    threads : int, optional
+        Passed to :func:`carom.impact`.
+    result : Impact, optional
+        The result of ``method`` on ``case``, already computed (e.g. while timing it).
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     r = solve(case, method, precision, threads) if result is None else result
-    idx = case.truth_index
-    t = len(idx)
-    ex = case.exponents
-    ti = case.truth_inputs
-    tr = case.truth
-    status = r.status[idx].copy()
+    idx, ex, ti, tr = case.truth_index, case.exponents, case.truth_inputs, case.truth
     outs = [r.v, r.dv, r.mu, r.lam, r.energy_error, r.cond]
-    nonfinite = int(
-        np.sum(~np.all(np.isfinite(np.column_stack([a.reshape(case.size, -1) for a in outs])), 1))
-    )
+    finite = np.all(np.isfinite(np.column_stack([np.reshape(a, (case.size, -1)) for a in outs])), 1)
+    status = np.asarray(r.status)[idx]
     # back to the units of the truth, exactly
     dv = np.ldexp(r.dv[idx].astype(np.float64), -ex["v"][:, None])
     vp = np.ldexp(r.v[idx].astype(np.float64), -ex["v"][:, None])
     mu = np.ldexp(r.mu[idx].astype(np.float64), -ex["mu"])
     lam = np.ldexp(r.lam[idx].astype(np.float64), -ex["lam"])
 
-    nan = np.full(t, np.nan)
-    err, mu_err, lam_err, energy = nan.copy(), nan.copy(), nan.copy(), nan.copy()
+    t = len(idx)
+    err, mu_err, lam_err, energy = (np.full(t, np.nan) for _ in range(4))
     with mpmath.workdps(_DPS):
-        for i in range(t):
-            if status[i] != Status.OK:
-                continue
+        for i in np.flatnonzero(status == Status.OK):
             mk = {"mass": ti["mass"][i]} if "mass" in ti else {"mass_matrix": ti["mass_matrix"][i]}
-            d = [_mp(a) - _mp(b) for a, b in zip(dv[i], tr["dv"][i])]
-            num = mpmath.sqrt(_quad_mp(d, **mk))
-            den = _mp(tr["dv_energy_norm"][i])
-            err[i] = float(num / den) if den else float(num)
-            mu_err[i] = _rel(mu[i], tr["mu"][i])
-            lam_err[i] = _rel_vec(lam[i], tr["lam"][i]) if lam.shape[1] else 0.0
+            d = [_mp(a) - _mp(b) for a, b in zip(dv[i], tr["dv"][i], strict=True)]
+            err[i] = _ratio(mpmath.sqrt(_quad_mp(d, **mk)), tr["dv_energy_norm"][i])
+            mu_err[i] = _ratio(abs(_mp(mu[i]) - _mp(tr["mu"][i])), abs(tr["mu"][i]))
+            dl = [_mp(a) - _mp(b) for a, b in zip(lam[i], tr["lam"][i], strict=True)]
+            lam_err[i] = _ratio(mpmath.norm(dl), mpmath.norm([_mp(b) for b in tr["lam"][i]]))
+            # T⁺* = T − ½(1−e)μ*(n·v): exact for e = 1, as G v = 0 exactly
             t0 = _quad(ti["v"][i], **mk) / 2
-            t1 = _quad(vp[i], **mk) / 2
-            nv = mpmath.fsum(_mp(a) * _mp(b) for a, b in zip(ti["normal"][i], ti["v"][i]))
-            e = _mp(ti["restitution"][i])
-            t_star = t0 - (1 - e) * _mp(tr["mu"][i]) * nv / 2
-            energy[i] = float((t1 - t_star) / t0)
+            nv = mpmath.fsum(
+                _mp(a) * _mp(b) for a, b in zip(ti["normal"][i], ti["v"][i], strict=True)
+            )
+            t_star = t0 - (1 - _mp(ti["restitution"][i])) * _mp(tr["mu"][i]) * nv / 2
+            energy[i] = float((_quad(vp[i], **mk) / 2 - t_star) / t0)
+    ok = status == Status.OK
     return StressResult(
         case=case.name,
         method=method,
@@ -835,20 +833,14 @@ def run(
         mu_error=mu_err,
         lam_error=lam_err,
         energy=energy,
-        energy_field=np.where(status == Status.OK, r.energy_error[idx].astype(np.float64), np.nan),
-        cond=np.where(status == Status.OK, r.cond[idx].astype(np.float64), np.nan),
+        energy_field=np.where(ok, np.asarray(r.energy_error)[idx].astype(np.float64), np.nan),
+        cond=np.where(ok, np.asarray(r.cond)[idx].astype(np.float64), np.nan),
         batch_status=np.asarray(r.status).reshape(-1),
-        nonfinite=nonfinite,
+        nonfinite=int(np.sum(~finite)),
     )
 
 
-def _rel(a, b) -> float:
-    if b == 0:
-        return abs(float(a))
-    return float(abs(_mp(a) - _mp(b)) / abs(_mp(b)))
-
-
-def _rel_vec(a, b) -> float:
-    num = mpmath.sqrt(mpmath.fsum((_mp(x) - _mp(y)) ** 2 for x, y in zip(a, b)))
-    den = mpmath.sqrt(mpmath.fsum(_mp(y) ** 2 for y in b))
+def _ratio(num, den) -> float:
+    """``num/den`` (absolute ``num`` when ``den`` is 0), as a float."""
+    den = _mp(den) if not isinstance(den, mpmath.mpf) else den
     return float(num / den) if den else float(num)

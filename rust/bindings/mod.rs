@@ -56,7 +56,8 @@ fn operand<'a, T: numpy::Element>(
 
 fn method(name: &str) -> PyResult<Method> {
     match name {
-        "auto" | "reflect" => Ok(Method::Reflect),
+        "auto" => Ok(Method::Auto),
+        "reflect" => Ok(Method::Reflect),
         "schur" => Ok(Method::Schur),
         "kkt" => Ok(Method::Kkt),
         _ => Err(PyValueError::new_err(format!(
@@ -240,7 +241,7 @@ fn impact_one<'py>(
         return Ok(None);
     };
     if !(0.0..=1.0).contains(&restitution)
-        || (method != Method::Reflect && precision == Precision::Extended)
+        || (matches!(method, Method::Schur | Method::Kkt) && precision == Precision::Extended)
     {
         return Ok(None);
     }

@@ -1,0 +1,135 @@
+"""``python -m carom bench``: the table prints, the JSON records parse; peers are optional."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from carom import _bench, scenes
+
+
+def _run(*argv, timeout=120, disable=None):
+    env = dict(os.environ)
+    if disable:
+        env["CAROM_BENCH_DISABLE"] = disable
+    return subprocess.run(
+        [sys.executable, "-m", "carom", "bench", *argv],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        check=False,
+    )
+
+
+def test_bench_quick_prints_table_and_writes_json(tmp_path):
+    path = tmp_path / "bench.json"
+    res = _run("--quick", "--json", str(path))
+    assert res.returncode == 0, res.stderr
+    out = res.stdout
+    assert "ns/impact" in out and "err median" in out
+    for scene in ("particles m=6 k=0", "particles m=6 k=1", "rigid bodies", "robot m=12 k=4"):
+        assert scene in out
+    for method in ("reflect", "schur", "kkt", "reflect+extended", "numpy reference"):
+        assert method in out
+    doc = json.loads(path.read_text())
+    assert set(doc) == {"meta", "records"}
+    recs = [r for r in doc["records"] if r["table"] == "methods"]
+    assert len(recs) == 5 * 5
+    for r in recs:
+        assert r["ns_per_impact"] > 0 and r["mimpacts_per_s"] > 0
+        assert r["err_max"] is not None and r["err_max"] < 1e-12  # benign scenes
+        assert r["ok_fraction"] == 1.0
+        assert r["n_truth"] >= 1
+    ref = [r for r in recs if r["method"] == "numpy reference"]
+    assert all(abs(r["speedup_vs_numpy_reference"] - 1) < 1e-12 for r in ref)
+
+
+def test_bench_options_threads_size():
+    res = _run("--quick", "--threads", "1", "--size", "300", "--truth", "2", "--repeat", "1")
+    assert res.returncode == 0, res.stderr
+    assert "carom threads 1" in res.stdout
+    assert " 300 " in res.stdout
+
+
+def test_main_entry_point_in_process(capsys):
+    from carom.__main__ import main
+
+    assert main(["bench", "--quick", "--size", "200", "--truth", "1", "--repeat", "1"]) == 0
+    assert "reflect+extended" in capsys.readouterr().out
+
+
+def test_numpy_formula_agrees_with_carom():
+    import carom
+
+    for s in (
+        scenes.particles(300),
+        scenes.particles(300, k=1),
+        scenes.particles(300, m=9, k=3),
+        scenes.rigid_bodies(300),
+        scenes.robot(100),
+        scenes.broadcast(300),
+    ):
+        r = carom.impact(s.v, **s.kwargs)
+        assert _bench._agreement(r, _bench.numpy_formula(s)) < 1e-10, s.name
+
+
+def test_bytes_per_impact():
+    s = scenes.particles(10)
+    # v, normal, mass in; v, dv, mu, energy_error, cond out (8 bytes each) + status byte
+    assert _bench._bytes_per_impact(s) == 8 * 18 + 8 * 15 + 1
+    b = scenes.broadcast(10)  # shared M, G, n: only v is read per impact
+    assert _bench._bytes_per_impact(b) == 8 * 12 + 8 * (2 * 12 + 4 + 3) + 1
+
+
+def test_copy_bandwidth_is_plausible():
+    bw = _bench.copy_bandwidth(8, 2)
+    assert 1e8 < bw < 1e12
+
+
+@pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba not installed")
+def test_numba_kernels_agree():
+    import carom
+
+    nb = _bench._numba_kernels()
+    # (the dense kernel, np.linalg inside prange, takes ~15 s to compile: left to --peers)
+    for s in (scenes.particles(200), scenes.particles(200, k=1), scenes.broadcast(100)):
+        r = carom.impact(s.v, **s.kwargs)
+        out = _bench._numba_runner(nb, s)()
+        assert _bench._agreement(r, out) < 1e-10, s.name
+
+
+@pytest.mark.skipif(importlib.util.find_spec("jax") is None, reason="jax not installed")
+def test_jax_funcs_agree():
+    import carom
+
+    jx = _bench._jax_funcs()
+    for s in (scenes.particles(200), scenes.particles(200, k=1), scenes.broadcast(100)):
+        r = carom.impact(s.v, **s.kwargs)
+        out = _bench._jax_runner(jx, s)()
+        out = {k: np.asarray(v) for k, v in out.items()}
+        assert _bench._agreement(r, out) < 1e-10, s.name
+
+
+def test_peers_quick_runs_without_peers(tmp_path):
+    """The --peers report runs, and notes the skipped peers, when none is installed."""
+    path = tmp_path / "peers.json"
+    res = _run("--peers", "--quick", "--json", str(path), disable="numba,jax,pinocchio")
+    assert res.returncode == 0, res.stderr
+    assert "copy bandwidth" in res.stdout and "targets" in res.stdout
+    for name in ("numba", "jax", "pinocchio"):
+        assert f"{name}: not installed" in res.stdout
+    doc = json.loads(path.read_text())
+    tables = {r["table"] for r in doc["records"]}
+    assert {"peers", "targets", "bandwidth", "split"} <= tables
+    impls = {r["impl"] for r in doc["records"] if r["table"] == "peers"}
+    assert "carom" in impls and "numpy (vectorised formula)" in impls
+    assert not any("numba" in i or "jax" in i or "pinocchio" in i for i in impls)
+    for r in doc["records"]:
+        if r["table"] == "peers" and r["agreement"] is not None:
+            assert r["agreement"] < 1e-9, r
