@@ -169,14 +169,11 @@ fn conv<A: Real, B: Real>(x: A) -> B {
 }
 
 /// Solve a batch of impacts. `v` holds the pre-impact velocities (rows of `m`).
-pub fn solve<S: Real + nalgebra::RealField>(
+pub fn solve<S: Extend>(
     scene: &Scene<'_, S>,
     v: &Operand<'_, S>,
     opts: &Options,
-) -> Result<Outcome<S>, Error>
-where
-    S: Extend,
-{
+) -> Result<Outcome<S>, Error> {
     let n = scene.batch_size(v)?;
     S::dispatch(scene, v, opts, n)
 }
@@ -465,7 +462,8 @@ fn run_shared<S: Extend>(
     let auto = opts.method == Method::Auto;
     let mut out = allocate::<S>(n, m, k, &opts.outputs);
     let size = chunk_size(n, m);
-    let work = |mut ch: Chunk<'_, S>, state: &mut (Local<S>, Row<S>, Option<Wide<S::Wide>>)| {
+    type State<S> = (Local<S>, Row<S>, Option<Wide<<S as Extend>::Wide>>);
+    let work = |mut ch: Chunk<'_, S>, state: &mut State<S>| {
         let (x, row, wide) = state;
         for j in 0..ch.len {
             let i = ch.start + j;

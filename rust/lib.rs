@@ -11,6 +11,11 @@
 //! `W = M⁻¹ − M⁻¹Gᵀ(GM⁻¹Gᵀ)⁻¹GM⁻¹`, `μ = (1+e)(n·v)/(nᵀWn)`, `Δv = −μ W n`,
 //! `λ = −μ (GM⁻¹Gᵀ)⁻¹ G M⁻¹ n`, so that `M Δv + Gᵀλ + n μ = 0` (eqs. 2.2–2.4).
 
+// `!(a < b)` is deliberate throughout: it is true for NaN, which must take the safe branch.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Index loops over several arrays at once read like the formulas they implement.
+#![allow(clippy::needless_range_loop)]
+
 pub mod batch;
 pub mod checks;
 pub mod dd;

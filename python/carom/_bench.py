@@ -231,6 +231,7 @@ def _call_kwargs(scene: _scenes.Scene, **opts) -> dict:
 
 #: (label, method, precision); None marks the NumPy oracle.
 METHODS: list[tuple[str, str | None, str | None]] = [
+    ("auto (default)", "auto", "working"),
     ("reflect", "reflect", "working"),
     ("schur", "schur", "working"),
     ("kkt", "kkt", "working"),

@@ -161,9 +161,7 @@ def prepare(
         raise ValueError(f"the batch dimensions do not broadcast: {listed}") from None
     n = math.prod(batch_shape)
 
-    flat = {
-        name: _flatten(a, core_ndim[name], batch_shape, n, dtype) for name, a in arrays.items()
-    }
+    flat = {name: _flatten(a, core_ndim[name], batch_shape, n, dtype) for name, a in arrays.items()}
     if n != 1 and all(a.shape[0] == 1 for a in flat.values()) and e.size == 1:
         # Only an empty operand (bilateral with k = 0 rows) carries the batch shape.
         key = "v" if need_v else "normal"

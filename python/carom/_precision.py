@@ -1,6 +1,7 @@
 """``python -m carom precision``: error against run time for every method on the stress suite.
 
-Runs reflect, schur, kkt, reflect with ``precision="extended"`` and the NumPy reference
+Runs auto (the default: reflect, escalating ill-conditioned impacts to extended precision),
+reflect, schur, kkt, reflect with ``precision="extended"`` and the NumPy reference
 (:mod:`carom.reference`) over every case of :data:`carom.stress.SUITE`, times each on a large
 batch (best of a few repeats) and measures its errors against 60-digit truth on a subsample,
 then writes ``DIR/work_precision.json`` (one record per case and method),
@@ -21,6 +22,7 @@ from . import stress
 
 #: label → (method for :func:`carom.stress.run`, precision)
 METHODS: dict[str, tuple[str, str]] = {
+    "auto (default)": ("auto", "working"),
     "reflect": ("reflect", "working"),
     "schur": ("schur", "working"),
     "kkt": ("kkt", "working"),
@@ -29,6 +31,7 @@ METHODS: dict[str, tuple[str, str]] = {
 }
 
 _STYLE = {
+    "auto (default)": ("tab:red", "*"),
     "reflect": ("tab:blue", "o"),
     "schur": ("tab:orange", "s"),
     "kkt": ("tab:green", "^"),

@@ -15,8 +15,8 @@ class Impact(NamedTuple):
     An immutable named tuple (so ``v, dv, mu, lam, status, energy_error, cond = result``
     works). All arrays share the batch shape ``B`` of the broadcast inputs. For a single
     impact (``B = ()``) the per-impact scalars are Python scalars (``mu``,
-    ``energy_error``, ``cond`` floats; ``status`` a :class:`Status`). Optional outputs not asked for (``outputs=`` of :func:`carom.impact`)
-    are ``None``.
+    ``energy_error``, ``cond`` floats; ``status`` a :class:`Status`). Optional outputs
+    not asked for (``outputs=`` of :func:`carom.impact`) are ``None``.
 
     Attributes
     ----------
@@ -64,7 +64,9 @@ class Impact(NamedTuple):
 
     def __repr__(self) -> str:
         codes, counts = np.unique(np.asarray(self.status), return_counts=True)
-        tally = ", ".join(f"{Status(int(c)).name}={int(n)}" for c, n in zip(codes, counts))
+        tally = ", ".join(
+            f"{Status(int(c)).name}={int(n)}" for c, n in zip(codes, counts, strict=True)
+        )
         return (
             f"Impact(shape={self.shape}, m={self.v.shape[-1]}, "
             f"dtype={self.v.dtype}, status: {tally or 'empty'})"

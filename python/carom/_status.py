@@ -10,8 +10,9 @@ class Status(IntEnum):
 
     A flagged impact (anything but ``OK``) never raises and never spoils the rest of the
     batch: it returns ``v`` unchanged, ``dv = 0``, ``mu = 0`` and ``lam = 0``.
-    When several problems apply, the one listed first below (after ``OK``) wins, except
-    that ``SEPARATING`` is reported only for an otherwise valid impact.
+    When several problems apply, the first of NONFINITE, BAD_MASS, DEPENDENT, DEGENERATE,
+    INADMISSIBLE, SEPARATING wins (SEPARATING is reported only for an otherwise valid
+    impact).
     """
 
     #: An impact happened: ``n·v < 0`` and every check passed.

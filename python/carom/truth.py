@@ -72,9 +72,7 @@ def exact(v, normal, *, mass=None, mass_matrix=None, bilateral=None, restitution
         dv = [sol[i] for i in range(m)]
         lam = [sol[m + r] for r in range(k)]
         mu = sol[m + k]
-        en = mpmath.sqrt(
-            mpmath.fsum(dv[i] * mm[i, j] * dv[j] for i in range(m) for j in range(m))
-        )
+        en = mpmath.sqrt(mpmath.fsum(dv[i] * mm[i, j] * dv[j] for i in range(m) for j in range(m)))
         return Truth(
             v=np.array([float(v_[i] + dv[i]) for i in range(m)]),
             dv=np.array([float(x) for x in dv]),
@@ -88,7 +86,7 @@ def energy_norm_error(dv, truth: Truth, *, mass=None, mass_matrix=None) -> float
     """Relative error of a computed jump in the kinetic-energy norm:
     ``sqrt((Δv−Δv*)ᵀ M (Δv−Δv*)) / sqrt(Δv*ᵀ M Δv*)``, evaluated in 60 digits."""
     with mpmath.workdps(60):
-        d = [mpmath.mpf(float(a)) - mpmath.mpf(float(b)) for a, b in zip(dv, truth.dv)]
+        d = [mpmath.mpf(float(a)) - mpmath.mpf(float(b)) for a, b in zip(dv, truth.dv, strict=True)]
         m = len(d)
         if mass is not None:
             md = np.asarray(mass, dtype=np.float64)

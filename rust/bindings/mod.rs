@@ -86,6 +86,8 @@ type Arrays<'py, T> = (
     Bound<'py, PyArray1<T>>,
 );
 
+type MapArrays<'py, T> = (Bound<'py, PyArray1<T>>, Bound<'py, PyArray1<u8>>);
+
 fn to_numpy<T: numpy::Element>(py: Python<'_>, o: Outcome<T>) -> Arrays<'_, T> {
     (
         o.v.into_pyarray(py),
@@ -163,7 +165,7 @@ fn map_generic<'py, T: numpy::Element + Real + Extend>(
     bilateral: Option<PyReadonlyArray2<'py, T>>,
     restitution: PyReadonlyArray2<'py, T>,
     threads: usize,
-) -> PyResult<(Bound<'py, PyArray1<T>>, Bound<'py, PyArray1<u8>>)> {
+) -> PyResult<MapArrays<'py, T>> {
     let opts = Options {
         threads,
         ..Options::default()
@@ -210,7 +212,7 @@ macro_rules! entry_points {
             bilateral: Option<PyReadonlyArray2<'py, $t>>,
             restitution: PyReadonlyArray2<'py, $t>,
             threads: usize,
-        ) -> PyResult<(Bound<'py, PyArray1<$t>>, Bound<'py, PyArray1<u8>>)> {
+        ) -> PyResult<MapArrays<'py, $t>> {
             map_generic(py, normal, mass, dense, bilateral, restitution, threads)
         }
     };

@@ -1,3 +1,4 @@
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
 //! Integration tests of the numerical core (`cargo test --no-default-features`): the public
 //! `carom::solve` / `carom::impact_map` against an independent dense formula (nalgebra
 //! inverses), every status code, shared vs per-impact operands, threads and chunking,
