@@ -11,9 +11,9 @@ use rayon::prelude::*;
 
 use crate::dd::DoubleDouble;
 use crate::kkt::Kkt;
-use crate::local::Local;
+use crate::local::{Local, View};
 use crate::real::Real;
-use crate::reflect::Reflect;
+use crate::reflect::{Applied, Reflect};
 use crate::scene::{
     default_admissible_tol, Error, Mass, Method, Operand, Options, Outcome, Outputs, Precision,
     Scene,
@@ -157,10 +157,12 @@ fn chunks<S>(out: &mut Outcome<S>, n: usize, m: usize, k: usize, size: usize) ->
     res
 }
 
-/// Impacts per chunk: enough to amortise the scratch space, small enough to balance.
+/// Impacts per chunk: enough to amortise the scheduling and the scratch space, small enough
+/// to balance the threads (the results do not depend on it).
 fn chunk_size(n: usize, m: usize) -> usize {
-    let target = (16384 / (m * m + 8 * m)).clamp(16, 2048);
-    target.min(n.max(1))
+    let threads = rayon::current_num_threads().max(1);
+    let cap = (1 << 20) / (m * m + 8 * m).max(1);
+    (n / (8 * threads)).clamp(64, cap.max(64)).min(n.max(1))
 }
 
 #[inline(always)]
@@ -202,6 +204,9 @@ impl Extend for f64 {
             (Method::Auto | Method::Reflect, Precision::Working) if broadcast(scene, n) => {
                 run_shared(scene, v, opts, n)
             }
+            (Method::Auto | Method::Reflect, Precision::Working) if points(scene) => {
+                run_points(scene, v, opts, n)
+            }
             (Method::Auto | Method::Reflect, Precision::Working) => {
                 run::<f64, f64, Reflect<f64>>(scene, v, opts, n)
             }
@@ -229,6 +234,9 @@ impl Extend for f32 {
         match (opts.method, opts.precision) {
             (Method::Auto | Method::Reflect, Precision::Working) if broadcast(scene, n) => {
                 run_shared(scene, v, opts, n)
+            }
+            (Method::Auto | Method::Reflect, Precision::Working) if points(scene) => {
+                run_points(scene, v, opts, n)
             }
             (Method::Auto | Method::Reflect, Precision::Working) => {
                 run::<f32, f32, Reflect<f32>>(scene, v, opts, n)
@@ -314,6 +322,25 @@ impl<S: Real> Row<S> {
         }
         self.cond = conv(x.out.cond);
         self.energy_error = conv(x.out.energy_error);
+    }
+
+    /// As [`Row::finish`] for results computed in the input's own units (the fast path):
+    /// the same operations with every exponent zero, so the same bits.
+    #[inline(always)]
+    fn finish_unscaled(&mut self, out: &Applied<S>, v: &[S], status: Status) {
+        if status != Status::Ok {
+            self.flagged(v, status);
+            return;
+        }
+        self.status = status;
+        for (t, &d) in out.dv.iter().enumerate() {
+            self.dv[t] = d;
+            self.v[t] = v[t] + d;
+        }
+        self.mu = out.mu;
+        self.lam.copy_from_slice(&out.lam);
+        self.cond = out.cond;
+        self.energy_error = out.energy_error;
     }
 
     #[inline(always)]
@@ -409,6 +436,114 @@ fn run<S: Extend, C: Real, K: Kernel<C>>(
         kernel: K::new(m, k),
         row: Row::new(m, k),
         wide: auto.then(|| Wide::new(m, k, dense)),
+    };
+    with_threads(opts.threads, |parallel| {
+        let list = chunks(&mut out, n, m, k, size);
+        if parallel && list.len() > 1 {
+            list.into_par_iter()
+                .for_each_init(init, |w, ch| work(ch, w));
+        } else {
+            let mut w = init();
+            for ch in list {
+                work(ch, &mut w);
+            }
+        }
+    })?;
+    Ok(out)
+}
+
+/// Point masses with no or one bilateral row, per impact: the fast path applies.
+fn points<S>(scene: &Scene<'_, S>) -> bool {
+    matches!(scene.mass, Mass::Diagonal(_)) && scene.k <= 1
+}
+
+/// Every entry zero or of magnitude in [2^-200, 2^200] (so finite): then no product of a
+/// few of them can over- or underflow, and computing in the input's own units gives the
+/// same bits as the scaled general path.
+#[inline(always)]
+fn safe_range<S: Real>(x: &[S]) -> bool {
+    let lo = S::ONE.ldexp(-200);
+    let hi = S::ONE.ldexp(200);
+    let mut ok = true;
+    for &xi in x {
+        let a = xi.abs();
+        ok &= (a >= lo && a <= hi) || a == S::ZERO;
+    }
+    ok
+}
+
+/// The particle path: point masses, no or one bilateral row, per-impact operands. Each
+/// impact in a safe range is solved straight from the batch (no copy, no scaling); the rest
+/// go through the general path. Bandwidth-bound for cheap scenes.
+fn run_points<S: Extend>(
+    scene: &Scene<'_, S>,
+    v: &Operand<'_, S>,
+    opts: &Options,
+    n: usize,
+) -> Result<Outcome<S>, Error> {
+    let (m, k) = (scene.m, scene.k);
+    let tol = admissible_tol::<S>(opts);
+    let auto = opts.method == Method::Auto;
+    let mut out = allocate::<S>(n, m, k, &opts.outputs);
+    let size = chunk_size(n, m);
+    struct State<S: Extend> {
+        w: Worker<S, S, Reflect<S>>,
+        fast: Reflect<S>,
+        res: Applied<S>,
+    }
+    let work = |mut ch: Chunk<'_, S>, st: &mut State<S>| {
+        for j in 0..ch.len {
+            let i = ch.start + j;
+            let vi = v.row(i);
+            let ni = scene.normal.row(i);
+            let mi = scene.mass.operand().row(i);
+            let gi = scene.bilateral.as_ref().map_or(&[][..], |g| g.row(i));
+            let e = scene.restitution.row(i)[0];
+            let view = View {
+                n: ni,
+                mass: mi,
+                g: gi,
+                dense: false,
+            };
+            let fast = e.is_finite()
+                && safe_range(vi)
+                && safe_range(ni)
+                && safe_range(mi)
+                && safe_range(gi);
+            let geometry = if fast {
+                st.fast.point_geometry(&view)
+            } else {
+                None
+            };
+            match geometry {
+                Some(Ok(())) => {
+                    let status = st.fast.apply::<S>(&view, vi, e, tol, &mut st.res);
+                    st.w.row.finish_unscaled(&st.res, vi, status);
+                }
+                Some(Err(s)) => st.w.row.flagged(vi, s),
+                None => one(
+                    scene,
+                    v,
+                    i,
+                    &mut st.w.x,
+                    &mut st.w.kernel,
+                    &mut st.w.row,
+                    tol,
+                ),
+            }
+            escalate(&mut st.w.wide, scene, v, i, &mut st.w.row, tol.to_f64());
+            st.w.row.store(&mut ch, j);
+        }
+    };
+    let init = || State {
+        w: Worker {
+            x: Local::<S>::new(m, k, false),
+            kernel: Reflect::new(m, k),
+            row: Row::new(m, k),
+            wide: auto.then(|| Wide::new(m, k, false)),
+        },
+        fast: Reflect::new(m, k),
+        res: Applied::new(m, k),
     };
     with_threads(opts.threads, |parallel| {
         let list = chunks(&mut out, n, m, k, size);

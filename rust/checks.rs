@@ -22,7 +22,7 @@ impl<C: Real> Checks<C> {
 
     pub fn run(&mut self, x: &mut Local<C>, admissible_tol: C) -> Result<(), Status> {
         self.geometry.geometry(x)?;
-        self.geometry.admissible(x, &x.v, admissible_tol)?;
+        self.geometry.admissible(&x.view(), &x.v, admissible_tol)?;
         Ok(())
     }
 }

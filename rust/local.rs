@@ -82,7 +82,27 @@ impl<C: Real> Local<C> {
     }
 }
 
+/// The shared-by-geometry part of one impact (`n`, masses, `G`), borrowed either from a
+/// loaded [`Local`] or, on the fast path, straight from the batch.
+#[derive(Clone, Copy, Debug)]
+pub struct View<'a, C> {
+    pub n: &'a [C],
+    pub mass: &'a [C],
+    pub g: &'a [C],
+    pub dense: bool,
+}
+
 impl<C: Real> Local<C> {
+    /// The loaded `n`, masses, `G`.
+    pub fn view(&self) -> View<'_, C> {
+        View {
+            n: &self.n,
+            mass: &self.mass,
+            g: &self.g,
+            dense: self.dense,
+        }
+    }
+
     /// Load only a new pre-impact velocity (for a batch sharing `M`, `G`, `n`): scaled
     /// copy into `v`, its exponent into `sv`. `false` if not finite.
     pub fn load_v<S: Real>(&mut self, v: &[S]) -> bool {

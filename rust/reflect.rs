@@ -10,7 +10,7 @@
 //! keeps large mass ratios harmless.
 
 use crate::linalg::{cholesky, inv_diag, is_symmetric, norm2, solve_lower, solve_lower_t};
-use crate::local::Local;
+use crate::local::{Local, View};
 use crate::real::{dot, dot2, Real};
 use crate::status::Status;
 
@@ -132,29 +132,56 @@ impl<C: Real> Reflect<C> {
         }
     }
 
-    /// The metric factor `L` of the loaded (scaled) masses; `BadMass` if not SPD.
-    fn metric(&mut self, x: &Local<C>) -> Result<(), Status> {
+    /// The metric factor `L` of the loaded (scaled) masses (for diagonal masses only the
+    /// positivity check: `sqrt(mass)` is made by [`Reflect::diagonal_factor`] when needed);
+    /// `BadMass` if not SPD.
+    fn metric(&mut self, mass: &[C], dense: bool) -> Result<(), Status> {
         let m = self.m;
-        if x.dense {
-            if !is_symmetric(&x.mass, m, C::EPSILON.sqrt()) {
+        if dense {
+            if !is_symmetric(mass, m, C::EPSILON.sqrt()) {
                 return Err(Status::BadMass);
             }
-            self.l.copy_from_slice(&x.mass);
+            self.l.copy_from_slice(mass);
             if !cholesky(&mut self.l, m, rank_tol::<C>()) {
                 return Err(Status::BadMass);
             }
             inv_diag(&self.l, m, &mut self.dinv);
         } else {
-            for i in 0..m {
-                let mi = x.mass[i];
-                if !(mi > C::ZERO) {
-                    return Err(Status::BadMass);
-                }
-                self.l[i] = mi.sqrt();
-                self.dinv[i] = C::ONE / self.l[i];
+            let mut pos = true;
+            for &mi in mass {
+                pos &= mi > C::ZERO;
+            }
+            if !pos {
+                return Err(Status::BadMass);
             }
         }
         Ok(())
+    }
+
+    /// `L = diag(sqrt(mass))` and its reciprocals.
+    fn diagonal_factor(&mut self, mass: &[C]) {
+        for i in 0..self.m {
+            self.l[i] = mass[i].sqrt();
+            self.dinv[i] = C::ONE / self.l[i];
+        }
+    }
+
+    /// Point masses with no or one bilateral row: the metric check and the geometry without
+    /// square roots or QR, straight on `view` (whose entries must be in a safe range).
+    /// `None`: not such a scene, or out of range; use [`Reflect::geometry`] on scaled data.
+    #[inline]
+    pub fn point_geometry(&mut self, view: &View<'_, C>) -> Option<Result<(), Status>> {
+        if view.dense || self.k > 1 {
+            return None;
+        }
+        if let Err(s) = self.metric(view.mass, false) {
+            return Some(Err(s));
+        }
+        if self.k == 0 {
+            self.point_masses_free(view.n, view.mass)
+        } else {
+            self.point_masses_one_row(view.n, view.mass, view.g)
+        }
     }
 
     /// `y ← L⁻¹ y`.
@@ -186,16 +213,12 @@ impl<C: Real> Reflect<C> {
     /// `x.n` rescaled to match) so that their norms cannot overflow.
     pub fn geometry(&mut self, x: &mut Local<C>) -> Result<(), Status> {
         let (m, k) = (self.m, self.k);
-        self.metric(x)?;
-        if !x.dense && k == 0 {
-            if let Some(r) = self.point_masses_free(x) {
-                return r;
-            }
+        if let Some(r) = self.point_geometry(&x.view()) {
+            return r;
         }
-        if !x.dense && k == 1 {
-            if let Some(r) = self.point_masses_one_row(x) {
-                return r;
-            }
+        self.metric(&x.mass, x.dense)?;
+        if !x.dense {
+            self.diagonal_factor(&x.mass);
         }
         // Columns of A: L⁻¹ G_jᵀ, then L⁻¹ n.
         for j in 0..=k {
@@ -352,16 +375,16 @@ impl<C: Real> Reflect<C> {
     /// Point masses, no bilateral rows: `W n = M⁻¹n`, `nᵀWn = Σ nᵢ²/mᵢ`, no square roots.
     /// `None` when the scaled quantities are out of the safe range (then the general
     /// construction, with its column scaling, takes over).
-    fn point_masses_free(&mut self, x: &Local<C>) -> Option<Result<(), Status>> {
+    fn point_masses_free(&mut self, n: &[C], mass: &[C]) -> Option<Result<(), Status>> {
         let mut r2 = C::ZERO;
         for i in 0..self.m {
-            self.dir[i] = x.n[i] / x.mass[i];
-            r2 += x.n[i] * self.dir[i];
+            self.dir[i] = n[i] / mass[i];
+            r2 += n[i] * self.dir[i];
         }
         if !in_range(r2) {
             return None;
         }
-        self.mdir.copy_from_slice(&x.n);
+        self.mdir.copy_from_slice(n);
         self.r2 = r2;
         self.kappa = C::ONE;
         self.cond = C::ONE;
@@ -371,9 +394,9 @@ impl<C: Real> Reflect<C> {
     /// Point masses, one bilateral row `g`: the normal projected off `g` in the inverse
     /// metric `⟨x, y⟩ = Σ xᵢyᵢ/mᵢ`, twice (classical Gram–Schmidt with reorthogonalisation:
     /// for a single row as good as Householder, `⟨p, g⟩ = 0` to rounding whatever the angle).
-    fn point_masses_one_row(&mut self, x: &Local<C>) -> Option<Result<(), Status>> {
+    fn point_masses_one_row(&mut self, n: &[C], mass: &[C], g: &[C]) -> Option<Result<(), Status>> {
         let m = self.m;
-        let (g, n, mass) = (&x.g[..m], &x.n, &x.mass);
+        let g = &g[..m];
         let (mut gg, mut gn, mut nn) = (C::ZERO, C::ZERO, C::ZERO);
         for i in 0..m {
             let wi = g[i] / mass[i];
@@ -463,7 +486,7 @@ impl<C: Real> Reflect<C> {
             return s;
         }
         let mut out = std::mem::replace(&mut x.out, Applied::new(0, 0));
-        let status = self.apply::<S>(x, &x.v, x.e, admissible_tol, &mut out);
+        let status = self.apply::<S>(&x.view(), &x.v, x.e, admissible_tol, &mut out);
         x.out = out;
         status
     }
@@ -471,7 +494,12 @@ impl<C: Real> Reflect<C> {
     /// `Inadmissible` if `|G_j v| > tol · ‖L⁻¹G_jᵀ‖ ‖Lᵀv‖` for a row (the cosine of the
     /// angle between `u` and a row, in the metric); else `(vᵀMv, Σ c_j G_j v)`.
     #[inline]
-    pub fn admissible(&self, x: &Local<C>, v: &[C], admissible_tol: C) -> Result<(C, C), Status> {
+    pub fn admissible(
+        &self,
+        x: &View<'_, C>,
+        v: &[C],
+        admissible_tol: C,
+    ) -> Result<(C, C), Status> {
         let (m, k) = (self.m, self.k);
         // 2T = vᵀMv = |Lᵀv|².
         let uu = if x.dense {
@@ -509,7 +537,7 @@ impl<C: Real> Reflect<C> {
     #[inline]
     pub fn apply<S: Real>(
         &self,
-        x: &Local<C>,
+        x: &View<'_, C>,
         v: &[C],
         e: C,
         admissible_tol: C,
@@ -521,7 +549,7 @@ impl<C: Real> Reflect<C> {
             Err(s) => return s,
         };
         let m = self.m;
-        let nv = dot2(&x.n, v);
+        let nv = dot2(x.n, v);
         if !(nv < C::ZERO) {
             return Status::Separating;
         }

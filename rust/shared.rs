@@ -52,7 +52,7 @@ impl<C: Real> Shared<C> {
         let mut out = std::mem::replace(&mut local.out, Applied::new(0, 0));
         let status = self
             .refl
-            .apply::<S>(&self.x, &local.v, local.e, tol, &mut out);
+            .apply::<S>(&self.x.view(), &local.v, local.e, tol, &mut out);
         local.out = out;
         status
     }

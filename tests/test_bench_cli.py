@@ -40,7 +40,7 @@ def test_bench_quick_prints_table_and_writes_json(tmp_path):
     doc = json.loads(path.read_text())
     assert set(doc) == {"meta", "records"}
     recs = [r for r in doc["records"] if r["table"] == "methods"]
-    assert len(recs) == 5 * 5
+    assert len(recs) == 5 * 6
     for r in recs:
         assert r["ns_per_impact"] > 0 and r["mimpacts_per_s"] > 0
         assert r["err_max"] is not None and r["err_max"] < 1e-12  # benign scenes
