@@ -253,17 +253,52 @@ impl Extend for f32 {
 }
 
 fn allocate<S: Real>(n: usize, m: usize, k: usize, want: &Outputs) -> Outcome<S> {
-    let opt = |on: bool, len: usize| if on { vec![S::ZERO; len] } else { Vec::new() };
+    let opt = |on: bool, len: usize| if on { zeroed(len) } else { Vec::new() };
     Outcome {
-        v: vec![S::ZERO; n * m],
+        v: zeroed(n * m),
         dv: opt(want.dv, n * m),
-        mu: vec![S::ZERO; n],
+        mu: zeroed(n),
         lam: opt(want.lam, n * k),
-        status: vec![0; n],
+        status: zeroed(n),
         energy_error: opt(want.energy_error, n),
         cond: opt(want.cond, n),
     }
 }
+
+/// A zeroed output vector. A large one comes from fresh pages (calloc does not touch
+/// them), so before the first write they are marked for transparent huge pages: a batch
+/// of millions otherwise spends more time in page faults than in arithmetic.
+fn zeroed<T: Clone + Default>(len: usize) -> Vec<T> {
+    let v = vec![T::default(); len];
+    huge_pages(&v);
+    v
+}
+
+#[cfg(target_os = "linux")]
+fn huge_pages<T>(v: &[T]) {
+    const HUGE: usize = 2 << 20;
+    const MADV_HUGEPAGE: i32 = 14;
+    extern "C" {
+        fn madvise(addr: *mut std::ffi::c_void, len: usize, advice: i32) -> i32;
+    }
+    let bytes = std::mem::size_of_val(v);
+    if bytes < 4 * HUGE {
+        return;
+    }
+    let start = v.as_ptr() as usize;
+    let aligned = start.div_ceil(HUGE) * HUGE;
+    let end = (start + bytes) / HUGE * HUGE;
+    if end > aligned {
+        // SAFETY: advice only, on whole pages inside the vector's own allocation; failure
+        // (e.g. huge pages disabled) changes nothing but speed.
+        unsafe {
+            madvise(aligned as *mut std::ffi::c_void, end - aligned, MADV_HUGEPAGE);
+        }
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn huge_pages<T>(_: &[T]) {}
 
 /// One impact's results in the storage type, assembled in scratch space and then written
 /// to the outputs that were asked for.
@@ -467,7 +502,7 @@ fn safe_range<S: Real>(x: &[S]) -> bool {
     let mut ok = true;
     for &xi in x {
         let a = xi.abs();
-        ok &= (a >= lo && a <= hi) || a == S::ZERO;
+        ok &= ((a >= lo) & (a <= hi)) | (a == S::ZERO);
     }
     ok
 }

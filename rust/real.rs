@@ -10,6 +10,7 @@ use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssi
 
 pub trait Real:
     Copy
+    + Default
     + Send
     + Sync
     + Debug
@@ -199,6 +200,17 @@ pub fn dot<T: Real>(a: &[T], b: &[T]) -> T {
     }
     for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
         s[0] += *x * *y;
+    }
+    (s[0] + s[1]) + (s[2] + s[3])
+}
+
+/// `Σ aᵢ bᵢ cᵢ`, with four interleaved accumulators like [`dot`].
+#[inline(always)]
+pub fn dot3<T: Real>(a: &[T], b: &[T], c: &[T]) -> T {
+    let n = a.len().min(b.len()).min(c.len());
+    let mut s = [T::ZERO; 4];
+    for i in 0..n {
+        s[i & 3] += a[i] * b[i] * c[i];
     }
     (s[0] + s[1]) + (s[2] + s[3])
 }

@@ -376,11 +376,10 @@ impl<C: Real> Reflect<C> {
     /// `None` when the scaled quantities are out of the safe range (then the general
     /// construction, with its column scaling, takes over).
     fn point_masses_free(&mut self, n: &[C], mass: &[C]) -> Option<Result<(), Status>> {
-        let mut r2 = C::ZERO;
         for i in 0..self.m {
             self.dir[i] = n[i] / mass[i];
-            r2 += n[i] * self.dir[i];
         }
+        let r2 = dot(n, &self.dir);
         if !in_range(r2) {
             return None;
         }
@@ -513,11 +512,7 @@ impl<C: Real> Reflect<C> {
             }
             s
         } else {
-            let mut s = C::ZERO;
-            for i in 0..m {
-                s += x.mass[i] * v[i] * v[i];
-            }
-            s
+            crate::real::dot3(x.mass, v, v)
         };
         let unorm = uu.sqrt();
         let mut cgv = C::ZERO;
@@ -569,13 +564,14 @@ impl<C: Real> Reflect<C> {
         let mu = one_e * a_r / self.r2;
         let round = |t: C| C::from_f64(S::from_f64(t.to_f64()).to_f64());
         // (v⁺ + v)ᵀ M Δv with M Δv = −μ (γ M W n + β M v), on the rounded results.
-        let mut dt = C::ZERO;
+        let mut acc = [C::ZERO; 4];
         for i in 0..m {
             let d = -mu * (gamma * self.dir[i] + beta_r * v[i]);
             out.dv[i] = d;
             let vp = round(v[i] + d);
-            dt += (vp + v[i]) * (gamma * self.mdir[i]);
+            acc[i & 3] += (vp + v[i]) * (gamma * self.mdir[i]);
         }
+        let mut dt = (acc[0] + acc[1]) + (acc[2] + acc[3]);
         dt = -mu * dt;
         if beta_r != C::ZERO {
             // (v⁺ + v)ᵀ M v = 2 vᵀMv + Δvᵀ M v, from the scalars at hand.
