@@ -292,7 +292,11 @@ fn huge_pages<T>(v: &[T]) {
         // SAFETY: advice only, on whole pages inside the vector's own allocation; failure
         // (e.g. huge pages disabled) changes nothing but speed.
         unsafe {
-            madvise(aligned as *mut std::ffi::c_void, end - aligned, MADV_HUGEPAGE);
+            madvise(
+                aligned as *mut std::ffi::c_void,
+                end - aligned,
+                MADV_HUGEPAGE,
+            );
         }
     }
 }
@@ -492,13 +496,13 @@ fn points<S>(scene: &Scene<'_, S>) -> bool {
     matches!(scene.mass, Mass::Diagonal(_)) && scene.k <= 1
 }
 
-/// Every entry zero or of magnitude in [2^-200, 2^200] (so finite): then no product of a
-/// few of them can over- or underflow, and computing in the input's own units gives the
-/// same bits as the scaled general path.
+/// Every entry zero or of magnitude in [2^-200, 2^200] (f64; [2^-24, 2^24] for f32), so
+/// finite: then no product of a few of them can over- or underflow, and computing in the
+/// input's own units gives the same bits as the scaled general path.
 #[inline(always)]
 fn safe_range<S: Real>(x: &[S]) -> bool {
-    let lo = S::ONE.ldexp(-200);
-    let hi = S::ONE.ldexp(200);
+    let lo = S::ONE.ldexp(-S::MAX_EXP / 5);
+    let hi = S::ONE.ldexp(S::MAX_EXP / 5);
     let mut ok = true;
     for &xi in x {
         let a = xi.abs();

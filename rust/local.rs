@@ -4,7 +4,7 @@
 //! with its largest entry in [1, 2) and no intermediate can overflow; the results are
 //! scaled back exactly at the end.
 
-use crate::real::{dot, dot2, max_abs, Real};
+use crate::real::{dot, dot2, Real};
 use crate::reflect::Applied;
 use crate::status::Status;
 
@@ -136,19 +136,26 @@ impl<C: Real> Local<C> {
 }
 
 /// Copy `src` into `dst` scaled by the power of two that brings its largest entry into
-/// [1, 2); records the exponent. Returns whether every entry was finite.
+/// [1, 2); records the exponent. Returns whether every entry was finite. Every operand is
+/// normalised this way, so multiplying an input by a power of two changes no bit of the
+/// result (beyond the exact rescaling), and no intermediate can overflow.
 #[inline]
+#[allow(clippy::eq_op)]
 fn load_scaled<S: Real, C: Real>(src: &[S], dst: &mut [C], s: &mut i32) -> bool {
-    let (mx, finite) = max_abs(src);
+    let mut mx = S::ZERO;
+    let mut probe = S::ZERO;
+    for (d, &x) in dst.iter_mut().zip(src) {
+        probe += x - x;
+        mx = mx.max(x.abs());
+        *d = C::from_f64(x.to_f64());
+    }
+    let finite = probe == S::ZERO;
     let e = if mx == S::ZERO || !finite {
         0
     } else {
         -mx.exponent()
     };
     *s = e;
-    for (d, x) in dst.iter_mut().zip(src) {
-        *d = C::from_f64(x.to_f64());
-    }
     crate::real::scale(dst, e);
     finite
 }

@@ -21,6 +21,7 @@ KINDS = [(m, k) for m in (1, 2, 3, 5, 8) for k in range(min(4, m - 1) + 1)]
 
 # |ΔT|/T for e = 1, measured exactly from v, v⁺ and M, on benign scenes
 # extended: v is admissible only to rounding, and the exact map then moves T by ~eps too
+KINEMATIC_TOL = {"reflect": 1e-14, "extended": 1e-14, "schur": 1e-13, "kkt": 1e-13}
 ENERGY_TOL = {"reflect": 1e-14, "extended": 1e-14, "schur": 1e-12, "kkt": 1e-12}
 
 
@@ -77,12 +78,13 @@ def test_kinematic_conditions_and_impulse_balance(rng, m, k, dense, method):
         nv = float(exact_dot(n, v))
         scale = np.linalg.norm(n) * np.linalg.norm(v)
         # the constraint is left at the reversed normal speed: n·v⁺ = −e n·v < ... ≥ 0
-        assert abs(float(exact_dot(n, vp)) + e * nv) <= 1e-14 * scale
+        # (the textbook methods, LU/Cholesky of the whole system, earn a 10× looser bound)
+        assert abs(float(exact_dot(n, vp)) + e * nv) <= KINEMATIC_TOL[method] * scale
         assert float(exact_dot(n, vp)) >= -1e-14 * scale  # kinematically admissible (§2)
         # the bilateral constraints are kept
         for j in range(k):
             gv = float(exact_dot(g[i, j], vp))
-            assert abs(gv) <= 1e-14 * np.linalg.norm(g[i, j]) * np.linalg.norm(v)
+            assert abs(gv) <= KINEMATIC_TOL[method] * np.linalg.norm(g[i, j]) * np.linalg.norm(v)
         # M Δv + Gᵀλ + n μ = 0 (eq. 2.2)
         terms = [mm[i] @ r.dv[i], g[i].T @ r.lam[i], n * r.mu[i]]
         residual = np.abs(sum(terms)).max()
