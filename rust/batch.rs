@@ -409,7 +409,8 @@ struct Worker<S: Extend, C, K> {
     x: Local<C>,
     kernel: K,
     row: Row<S>,
-    wide: Option<Wide<S::Wide>>,
+    /// `None`: no escalation; `Some(None)`: escalation on, kernel not made yet.
+    wide: Option<Option<Wide<S::Wide>>>,
 }
 
 /// The reflection kernel in twice the working precision.
@@ -432,20 +433,20 @@ impl<W: Real> Wide<W> {
 /// precision. Rare on ordinary scenes; it is what keeps the default right on the hard ones.
 #[inline(always)]
 fn escalate<S: Extend>(
-    wide: &mut Option<Wide<S::Wide>>,
+    wide: &mut Option<Option<Wide<S::Wide>>>,
     scene: &Scene<'_, S>,
     v: &Operand<'_, S>,
     i: usize,
     row: &mut Row<S>,
     tol: f64,
 ) {
-    if let Some(w) = wide {
-        if row.status == Status::Ok
-            && row.cond * Real::sqrt(<S as Real>::EPSILON) > <S as Real>::ONE
-        {
-            let tol = S::Wide::from_f64(tol);
-            one(scene, v, i, &mut w.x, &mut w.kernel, row, tol);
-        }
+    let Some(wide) = wide else { return };
+    if row.status == Status::Ok && row.cond * Real::sqrt(<S as Real>::EPSILON) > <S as Real>::ONE {
+        // Made on first use: most batches never need it.
+        let dense = matches!(scene.mass, Mass::Dense(_));
+        let w = wide.get_or_insert_with(|| Wide::new(scene.m, scene.k, dense));
+        let tol = S::Wide::from_f64(tol);
+        one(scene, v, i, &mut w.x, &mut w.kernel, row, tol);
     }
 }
 
@@ -474,7 +475,7 @@ fn run<S: Extend, C: Real, K: Kernel<C>>(
         x: Local::<C>::new(m, k, dense),
         kernel: K::new(m, k),
         row: Row::new(m, k),
-        wide: auto.then(|| Wide::new(m, k, dense)),
+        wide: auto.then_some(None),
     };
     with_threads(opts.threads, |parallel| {
         let list = chunks(&mut out, n, m, k, size);
@@ -526,9 +527,12 @@ fn run_points<S: Extend>(
     let mut out = allocate::<S>(n, m, k, &opts.outputs);
     let size = chunk_size(n, m);
     struct State<S: Extend> {
-        w: Worker<S, S, Reflect<S>>,
+        /// The general path, made on first use (for impacts out of the safe range).
+        general: Option<(Local<S>, Reflect<S>)>,
         fast: Reflect<S>,
         res: Applied<S>,
+        row: Row<S>,
+        wide: Option<Option<Wide<S::Wide>>>,
     }
     let work = |mut ch: Chunk<'_, S>, st: &mut State<S>| {
         for j in 0..ch.len {
@@ -557,32 +561,26 @@ fn run_points<S: Extend>(
             match geometry {
                 Some(Ok(())) => {
                     let status = st.fast.apply::<S>(&view, vi, e, tol, &mut st.res);
-                    st.w.row.finish_unscaled(&st.res, vi, status);
+                    st.row.finish_unscaled(&st.res, vi, status);
                 }
-                Some(Err(s)) => st.w.row.flagged(vi, s),
-                None => one(
-                    scene,
-                    v,
-                    i,
-                    &mut st.w.x,
-                    &mut st.w.kernel,
-                    &mut st.w.row,
-                    tol,
-                ),
+                Some(Err(s)) => st.row.flagged(vi, s),
+                None => {
+                    let (x, kernel) = st
+                        .general
+                        .get_or_insert_with(|| (Local::new(m, k, false), Reflect::new(m, k)));
+                    one(scene, v, i, x, kernel, &mut st.row, tol);
+                }
             }
-            escalate(&mut st.w.wide, scene, v, i, &mut st.w.row, tol.to_f64());
-            st.w.row.store(&mut ch, j);
+            escalate(&mut st.wide, scene, v, i, &mut st.row, tol.to_f64());
+            st.row.store(&mut ch, j);
         }
     };
     let init = || State {
-        w: Worker {
-            x: Local::<S>::new(m, k, false),
-            kernel: Reflect::new(m, k),
-            row: Row::new(m, k),
-            wide: auto.then(|| Wide::new(m, k, false)),
-        },
+        general: None,
         fast: Reflect::new(m, k),
         res: Applied::new(m, k),
+        row: Row::new(m, k),
+        wide: auto.then_some(None),
     };
     with_threads(opts.threads, |parallel| {
         let list = chunks(&mut out, n, m, k, size);
@@ -636,7 +634,7 @@ fn run_shared<S: Extend>(
     let auto = opts.method == Method::Auto;
     let mut out = allocate::<S>(n, m, k, &opts.outputs);
     let size = chunk_size(n, m);
-    type State<S> = (Local<S>, Row<S>, Option<Wide<<S as Extend>::Wide>>);
+    type State<S> = (Local<S>, Row<S>, Option<Option<Wide<<S as Extend>::Wide>>>);
     let work = |mut ch: Chunk<'_, S>, state: &mut State<S>| {
         let (x, row, wide) = state;
         for j in 0..ch.len {
@@ -649,8 +647,11 @@ fn run_shared<S: Extend>(
         }
     };
     let init = || {
-        let wide = auto.then(|| Wide::new(m, k, dense));
-        (Local::<S>::new(m, k, dense), Row::new(m, k), wide)
+        (
+            Local::<S>::new(m, k, dense),
+            Row::new(m, k),
+            auto.then_some(None),
+        )
     };
     with_threads(opts.threads, |parallel| {
         let list = chunks(&mut out, n, m, k, size);
