@@ -350,8 +350,14 @@ impl<S: Real> Row<S> {
         }
         self.status = status;
         let sv = x.sv;
+        // 2^-sv is a normal or subnormal number for any finite v: one exact multiply.
+        let back = if sv.abs() < 1000 {
+            Some(C::ONE.ldexp(-sv))
+        } else {
+            None
+        };
         for (t, &d) in x.out.dv.iter().enumerate() {
-            let d = d.ldexp(-sv);
+            let d = back.map_or_else(|| d.ldexp(-sv), |f| d * f);
             self.dv[t] = conv(d);
             self.v[t] = conv(conv::<S, C>(v[t]) + d);
         }

@@ -22,6 +22,7 @@ pub struct Reflect<C> {
     /// `L` (dense, row-major lower) or `sqrt(mass)` (diagonal), and the reciprocals of its
     /// diagonal.
     l: Vec<C>,
+    lt: Vec<C>,
     dinv: Vec<C>,
     /// `A` column-major, (k+1) columns of m; overwritten by the Householder vectors and R.
     a: Vec<C>,
@@ -113,6 +114,7 @@ impl<C: Real> Reflect<C> {
             m,
             k,
             l: vec![C::ZERO; m * m],
+            lt: vec![C::ZERO; m * m],
             dinv: vec![C::ZERO; m],
             a: vec![C::ZERO; (k + 1) * m],
             cn: vec![C::ZERO; k + 1],
@@ -146,6 +148,12 @@ impl<C: Real> Reflect<C> {
                 return Err(Status::BadMass);
             }
             inv_diag(&self.l, m, &mut self.dinv);
+            // Lᵀ row by row, so that |Lᵀv|² runs over contiguous memory.
+            for i in 0..m {
+                for p in i..m {
+                    self.lt[i * m + p] = self.l[p * m + i];
+                }
+            }
         } else {
             let mut pos = true;
             for &mi in mass {
@@ -504,10 +512,7 @@ impl<C: Real> Reflect<C> {
         let uu = if x.dense {
             let mut s = C::ZERO;
             for i in 0..m {
-                let mut ui = C::ZERO;
-                for p in i..m {
-                    ui += self.l[p * m + i] * v[p];
-                }
+                let ui = dot(&self.lt[i * m + i..(i + 1) * m], &v[i..]);
                 s += ui * ui;
             }
             s
