@@ -100,26 +100,6 @@ pub fn inv_diag<T: Real>(l: &[T], m: usize, dinv: &mut [T]) {
     }
 }
 
-/// `out = Lᵀ x`.
-#[inline]
-pub fn mul_lower_t<T: Real>(l: &[T], m: usize, x: &[T], out: &mut [T]) {
-    for i in 0..m {
-        let mut s = T::ZERO;
-        for p in i..m {
-            s += l[p * m + i] * x[p];
-        }
-        out[i] = s;
-    }
-}
-
-/// `out = A x` for a dense m × m row-major `A`.
-#[inline]
-pub fn mul_dense<T: Real>(a: &[T], m: usize, x: &[T], out: &mut [T]) {
-    for i in 0..m {
-        out[i] = crate::real::dot(&a[i * m..(i + 1) * m], x);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -263,20 +263,6 @@ pub fn scale<T: Real>(x: &mut [T], e: i32) {
     }
 }
 
-/// Largest absolute value, and whether every entry is finite (`x − x` is 0 for a finite
-/// `x` and NaN otherwise, so one branch-free pass decides both).
-#[inline(always)]
-#[allow(clippy::eq_op)]
-pub fn max_abs<T: Real>(a: &[T]) -> (T, bool) {
-    let mut mx = T::ZERO;
-    let mut probe = T::ZERO;
-    for &x in a {
-        probe += x - x;
-        mx = mx.max(x.abs());
-    }
-    (mx, probe == T::ZERO)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
