@@ -157,6 +157,33 @@ fn chunks<S>(out: &mut Outcome<S>, n: usize, m: usize, k: usize, size: usize) ->
     res
 }
 
+/// Allocate the outputs' chunks and run `work` over them, each worker with its own state
+/// from `init`: across the pool, or on the calling thread (one thread, one chunk, or a
+/// forked child).
+fn drive<S: Send, W>(
+    threads: usize,
+    out: &mut Outcome<S>,
+    n: usize,
+    m: usize,
+    k: usize,
+    init: impl Fn() -> W + Sync + Send,
+    work: impl Fn(Chunk<'_, S>, &mut W) + Sync + Send,
+) -> Result<(), Error> {
+    let size = chunk_size(n, m);
+    with_threads(threads, |parallel| {
+        let list = chunks(out, n, m, k, size);
+        if parallel && list.len() > 1 {
+            list.into_par_iter()
+                .for_each_init(init, |w, ch| work(ch, w));
+        } else {
+            let mut w = init();
+            for ch in list {
+                work(ch, &mut w);
+            }
+        }
+    })
+}
+
 /// Impacts per chunk: enough to amortise the scheduling and the scratch space, small enough
 /// to balance the threads (the results do not depend on it).
 fn chunk_size(n: usize, m: usize) -> usize {
@@ -468,7 +495,6 @@ fn run<S: Extend, C: Real, K: Kernel<C>>(
     let tol = C::from_f64(tol_s.to_f64());
     let auto = opts.method == Method::Auto && opts.precision == Precision::Working;
     let mut out = allocate::<S>(n, m, k, &opts.outputs);
-    let size = chunk_size(n, m);
     let work = |mut ch: Chunk<'_, S>, w: &mut Worker<S, C, K>| {
         for j in 0..ch.len {
             let i = ch.start + j;
@@ -483,18 +509,7 @@ fn run<S: Extend, C: Real, K: Kernel<C>>(
         row: Row::new(m, k),
         wide: auto.then_some(None),
     };
-    with_threads(opts.threads, |parallel| {
-        let list = chunks(&mut out, n, m, k, size);
-        if parallel && list.len() > 1 {
-            list.into_par_iter()
-                .for_each_init(init, |w, ch| work(ch, w));
-        } else {
-            let mut w = init();
-            for ch in list {
-                work(ch, &mut w);
-            }
-        }
-    })?;
+    drive(opts.threads, &mut out, n, m, k, init, work)?;
     Ok(out)
 }
 
@@ -531,7 +546,6 @@ fn run_points<S: Extend>(
     let tol = admissible_tol::<S>(opts);
     let auto = opts.method == Method::Auto;
     let mut out = allocate::<S>(n, m, k, &opts.outputs);
-    let size = chunk_size(n, m);
     struct State<S: Extend> {
         /// The general path, made on first use (for impacts out of the safe range).
         general: Option<(Local<S>, Reflect<S>)>,
@@ -588,18 +602,7 @@ fn run_points<S: Extend>(
         row: Row::new(m, k),
         wide: auto.then_some(None),
     };
-    with_threads(opts.threads, |parallel| {
-        let list = chunks(&mut out, n, m, k, size);
-        if parallel && list.len() > 1 {
-            list.into_par_iter()
-                .for_each_init(init, |w, ch| work(ch, w));
-        } else {
-            let mut w = init();
-            for ch in list {
-                work(ch, &mut w);
-            }
-        }
-    })?;
+    drive(opts.threads, &mut out, n, m, k, init, work)?;
     Ok(out)
 }
 
@@ -639,7 +642,6 @@ fn run_shared<S: Extend>(
     );
     let auto = opts.method == Method::Auto;
     let mut out = allocate::<S>(n, m, k, &opts.outputs);
-    let size = chunk_size(n, m);
     type State<S> = (Local<S>, Row<S>, Option<Option<Wide<<S as Extend>::Wide>>>);
     let work = |mut ch: Chunk<'_, S>, state: &mut State<S>| {
         let (x, row, wide) = state;
@@ -659,18 +661,7 @@ fn run_shared<S: Extend>(
             auto.then_some(None),
         )
     };
-    with_threads(opts.threads, |parallel| {
-        let list = chunks(&mut out, n, m, k, size);
-        if parallel && list.len() > 1 {
-            list.into_par_iter()
-                .for_each_init(init, |w, ch| work(ch, w));
-        } else {
-            let mut w = init();
-            for ch in list {
-                work(ch, &mut w);
-            }
-        }
-    })?;
+    drive(opts.threads, &mut out, n, m, k, init, work)?;
     Ok(out)
 }
 
