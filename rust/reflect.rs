@@ -519,8 +519,11 @@ impl<C: Real> Reflect<C> {
         } else {
             crate::real::dot3(x.mass, v, v)
         };
-        let unorm = uu.sqrt();
         let mut cgv = C::ZERO;
+        if k == 0 {
+            return Ok((uu, cgv));
+        }
+        let unorm = uu.sqrt();
         for j in 0..k {
             let gv = dot(&x.g[j * m..(j + 1) * m], v);
             if gv.abs() > admissible_tol * self.cn[j] * unorm {
