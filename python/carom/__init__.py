@@ -19,8 +19,27 @@ from ._impact import impact, impact_map
 from ._result import Impact
 from ._status import Status
 
-__all__ = ["Impact", "Status", "impact", "impact_map", "reference"]
+__all__ = [
+    "Impact",
+    "Status",
+    "impact",
+    "impact_map",
+    "reference",
+    "scenes",
+    "stress",
+    "truth",
+]
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    # The heavier submodules (mpmath behind them) load on first use: carom.stress etc.
+    if name in ("scenes", "stress", "truth"):
+        import importlib
+
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'carom' has no attribute {name!r}")
+
 
 if hasattr(_os, "register_at_fork"):
     # rayon's worker threads do not survive fork(): a forked child runs serially.
