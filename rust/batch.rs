@@ -15,8 +15,8 @@ use crate::local::{Local, View};
 use crate::real::Real;
 use crate::reflect::{Applied, Reflect};
 use crate::scene::{
-    default_admissible_tol, Error, Mass, Method, Operand, Options, Outcome, Outputs, Precision,
-    Scene,
+    default_admissible_tol, Error, Mass, Method, Operand, Options, Outcome, OutcomeMut, Outputs,
+    Precision, Scene,
 };
 use crate::schur::Schur;
 use crate::shared::Shared;
@@ -116,19 +116,23 @@ struct Chunk<'a, S> {
     cond: &'a mut [S],
 }
 
-fn chunks<S>(out: &mut Outcome<S>, n: usize, m: usize, k: usize, size: usize) -> Vec<Chunk<'_, S>> {
+fn chunks<S>(
+    out: OutcomeMut<'_, S>,
+    n: usize,
+    m: usize,
+    k: usize,
+    size: usize,
+) -> Vec<Chunk<'_, S>> {
     let mut res = Vec::with_capacity(n.div_ceil(size.max(1)));
-    let (mut v, mut dv, mut mu, mut lam) = (
-        &mut out.v[..],
-        &mut out.dv[..],
-        &mut out.mu[..],
-        &mut out.lam[..],
-    );
-    let (mut st, mut en, mut co) = (
-        &mut out.status[..],
-        &mut out.energy_error[..],
-        &mut out.cond[..],
-    );
+    let OutcomeMut {
+        mut v,
+        mut dv,
+        mut mu,
+        mut lam,
+        status: mut st,
+        energy_error: mut en,
+        cond: mut co,
+    } = out;
     let mut start = 0;
     while start < n {
         let len = size.min(n - start);
@@ -162,7 +166,7 @@ fn chunks<S>(out: &mut Outcome<S>, n: usize, m: usize, k: usize, size: usize) ->
 /// forked child).
 fn drive<S: Send, W>(
     threads: usize,
-    out: &mut Outcome<S>,
+    out: OutcomeMut<'_, S>,
     n: usize,
     m: usize,
     k: usize,
@@ -204,7 +208,22 @@ pub fn solve<S: Extend>(
     opts: &Options,
 ) -> Result<Outcome<S>, Error> {
     let n = scene.batch_size(v)?;
-    S::dispatch(scene, v, opts, n)
+    let mut out = allocate::<S>(n, scene.m, scene.k, &opts.outputs);
+    S::dispatch(scene, v, opts, n, out.as_mut())?;
+    Ok(out)
+}
+
+/// As [`solve`], writing into the caller's buffers (reused across calls, they spare the
+/// page faults of fresh memory). Buffers of outputs not asked for must be empty.
+pub fn solve_into<S: Extend>(
+    scene: &Scene<'_, S>,
+    v: &Operand<'_, S>,
+    opts: &Options,
+    out: OutcomeMut<'_, S>,
+) -> Result<(), Error> {
+    let n = scene.batch_size(v)?;
+    out.check(n, scene.m, scene.k, &opts.outputs)?;
+    S::dispatch(scene, v, opts, n, out)
 }
 
 /// The compute types a storage type may use, by precision.
@@ -216,7 +235,8 @@ pub trait Extend: Real + nalgebra::RealField {
         v: &Operand<'_, Self>,
         opts: &Options,
         n: usize,
-    ) -> Result<Outcome<Self>, Error>;
+        out: OutcomeMut<'_, Self>,
+    ) -> Result<(), Error>;
 }
 
 impl Extend for f64 {
@@ -226,22 +246,25 @@ impl Extend for f64 {
         v: &Operand<'_, f64>,
         opts: &Options,
         n: usize,
-    ) -> Result<Outcome<f64>, Error> {
+        out: OutcomeMut<'_, f64>,
+    ) -> Result<(), Error> {
         match (opts.method, opts.precision) {
             (Method::Auto | Method::Reflect, Precision::Working) if broadcast(scene, n) => {
-                run_shared(scene, v, opts, n)
+                run_shared(scene, v, opts, n, out)
             }
             (Method::Auto | Method::Reflect, Precision::Working) if points(scene) => {
-                run_points(scene, v, opts, n)
+                run_points(scene, v, opts, n, out)
             }
             (Method::Auto | Method::Reflect, Precision::Working) => {
-                run::<f64, f64, Reflect<f64>>(scene, v, opts, n)
+                run::<f64, f64, Reflect<f64>>(scene, v, opts, n, out)
             }
             (Method::Auto | Method::Reflect, Precision::Extended) => {
-                run::<f64, DoubleDouble, Reflect<DoubleDouble>>(scene, v, opts, n)
+                run::<f64, DoubleDouble, Reflect<DoubleDouble>>(scene, v, opts, n, out)
             }
-            (Method::Schur, Precision::Working) => run::<f64, f64, Schur<f64>>(scene, v, opts, n),
-            (Method::Kkt, Precision::Working) => run::<f64, f64, Kkt<f64>>(scene, v, opts, n),
+            (Method::Schur, Precision::Working) => {
+                run::<f64, f64, Schur<f64>>(scene, v, opts, n, out)
+            }
+            (Method::Kkt, Precision::Working) => run::<f64, f64, Kkt<f64>>(scene, v, opts, n, out),
             (m, _) => Err(Error::Unsupported(format!(
                 "precision='extended' for float64 is double-double arithmetic, available for \
                  method='reflect' only (got {m:?})"
@@ -257,24 +280,29 @@ impl Extend for f32 {
         v: &Operand<'_, f32>,
         opts: &Options,
         n: usize,
-    ) -> Result<Outcome<f32>, Error> {
+        out: OutcomeMut<'_, f32>,
+    ) -> Result<(), Error> {
         match (opts.method, opts.precision) {
             (Method::Auto | Method::Reflect, Precision::Working) if broadcast(scene, n) => {
-                run_shared(scene, v, opts, n)
+                run_shared(scene, v, opts, n, out)
             }
             (Method::Auto | Method::Reflect, Precision::Working) if points(scene) => {
-                run_points(scene, v, opts, n)
+                run_points(scene, v, opts, n, out)
             }
             (Method::Auto | Method::Reflect, Precision::Working) => {
-                run::<f32, f32, Reflect<f32>>(scene, v, opts, n)
+                run::<f32, f32, Reflect<f32>>(scene, v, opts, n, out)
             }
             (Method::Auto | Method::Reflect, Precision::Extended) => {
-                run::<f32, f64, Reflect<f64>>(scene, v, opts, n)
+                run::<f32, f64, Reflect<f64>>(scene, v, opts, n, out)
             }
-            (Method::Schur, Precision::Working) => run::<f32, f32, Schur<f32>>(scene, v, opts, n),
-            (Method::Schur, Precision::Extended) => run::<f32, f64, Schur<f64>>(scene, v, opts, n),
-            (Method::Kkt, Precision::Working) => run::<f32, f32, Kkt<f32>>(scene, v, opts, n),
-            (Method::Kkt, Precision::Extended) => run::<f32, f64, Kkt<f64>>(scene, v, opts, n),
+            (Method::Schur, Precision::Working) => {
+                run::<f32, f32, Schur<f32>>(scene, v, opts, n, out)
+            }
+            (Method::Schur, Precision::Extended) => {
+                run::<f32, f64, Schur<f64>>(scene, v, opts, n, out)
+            }
+            (Method::Kkt, Precision::Working) => run::<f32, f32, Kkt<f32>>(scene, v, opts, n, out),
+            (Method::Kkt, Precision::Extended) => run::<f32, f64, Kkt<f64>>(scene, v, opts, n, out),
         }
     }
 }
@@ -488,13 +516,13 @@ fn run<S: Extend, C: Real, K: Kernel<C>>(
     v: &Operand<'_, S>,
     opts: &Options,
     n: usize,
-) -> Result<Outcome<S>, Error> {
+    out: OutcomeMut<'_, S>,
+) -> Result<(), Error> {
     let (m, k) = (scene.m, scene.k);
     let dense = matches!(scene.mass, Mass::Dense(_));
     let tol_s = admissible_tol::<S>(opts);
     let tol = C::from_f64(tol_s.to_f64());
     let auto = opts.method == Method::Auto && opts.precision == Precision::Working;
-    let mut out = allocate::<S>(n, m, k, &opts.outputs);
     let work = |mut ch: Chunk<'_, S>, w: &mut Worker<S, C, K>| {
         for j in 0..ch.len {
             let i = ch.start + j;
@@ -509,8 +537,7 @@ fn run<S: Extend, C: Real, K: Kernel<C>>(
         row: Row::new(m, k),
         wide: auto.then_some(None),
     };
-    drive(opts.threads, &mut out, n, m, k, init, work)?;
-    Ok(out)
+    drive(opts.threads, out, n, m, k, init, work)
 }
 
 /// Point masses with no or one bilateral row, per impact: the fast path applies.
@@ -541,11 +568,11 @@ fn run_points<S: Extend>(
     v: &Operand<'_, S>,
     opts: &Options,
     n: usize,
-) -> Result<Outcome<S>, Error> {
+    out: OutcomeMut<'_, S>,
+) -> Result<(), Error> {
     let (m, k) = (scene.m, scene.k);
     let tol = admissible_tol::<S>(opts);
     let auto = opts.method == Method::Auto;
-    let mut out = allocate::<S>(n, m, k, &opts.outputs);
     struct State<S: Extend> {
         /// The general path, made on first use (for impacts out of the safe range).
         general: Option<(Local<S>, Reflect<S>)>,
@@ -602,8 +629,7 @@ fn run_points<S: Extend>(
         row: Row::new(m, k),
         wide: auto.then_some(None),
     };
-    drive(opts.threads, &mut out, n, m, k, init, work)?;
-    Ok(out)
+    drive(opts.threads, out, n, m, k, init, work)
 }
 
 /// `M`, `G` and `n` shared by a batch of several impacts: factor them once.
@@ -628,7 +654,8 @@ fn run_shared<S: Extend>(
     v: &Operand<'_, S>,
     opts: &Options,
     n: usize,
-) -> Result<Outcome<S>, Error> {
+    out: OutcomeMut<'_, S>,
+) -> Result<(), Error> {
     let (m, k) = (scene.m, scene.k);
     let dense = matches!(scene.mass, Mass::Dense(_));
     let tol = admissible_tol::<S>(opts);
@@ -641,7 +668,6 @@ fn run_shared<S: Extend>(
         scene.normal.row(0),
     );
     let auto = opts.method == Method::Auto;
-    let mut out = allocate::<S>(n, m, k, &opts.outputs);
     type State<S> = (Local<S>, Row<S>, Option<Option<Wide<<S as Extend>::Wide>>>);
     let work = |mut ch: Chunk<'_, S>, state: &mut State<S>| {
         let (x, row, wide) = state;
@@ -661,8 +687,7 @@ fn run_shared<S: Extend>(
             auto.then_some(None),
         )
     };
-    drive(opts.threads, &mut out, n, m, k, init, work)?;
-    Ok(out)
+    drive(opts.threads, out, n, m, k, init, work)
 }
 
 /// Load, solve and scale back impact `i` through the per-impact path into `row`.

@@ -32,6 +32,8 @@ pub mod status;
 #[cfg(feature = "python")]
 pub mod bindings;
 
-pub use batch::{after_fork_in_child, impact_map, solve};
-pub use scene::{Error, Mass, Method, Operand, Options, Outcome, Outputs, Precision, Scene};
+pub use batch::{after_fork_in_child, impact_map, solve, solve_into};
+pub use scene::{
+    Error, Mass, Method, Operand, Options, Outcome, OutcomeMut, Outputs, Precision, Scene,
+};
 pub use status::Status;

@@ -218,6 +218,62 @@ pub struct Outcome<T> {
     pub cond: Vec<T>,
 }
 
+/// Borrowed output buffers (for writing a batch into arrays the caller reuses), row-major
+/// like [`Outcome`]; an output not asked for is an empty slice.
+#[derive(Debug)]
+pub struct OutcomeMut<'a, T> {
+    pub v: &'a mut [T],
+    pub dv: &'a mut [T],
+    pub mu: &'a mut [T],
+    pub lam: &'a mut [T],
+    pub status: &'a mut [u8],
+    pub energy_error: &'a mut [T],
+    pub cond: &'a mut [T],
+}
+
+impl<T> Outcome<T> {
+    pub fn as_mut(&mut self) -> OutcomeMut<'_, T> {
+        OutcomeMut {
+            v: &mut self.v,
+            dv: &mut self.dv,
+            mu: &mut self.mu,
+            lam: &mut self.lam,
+            status: &mut self.status,
+            energy_error: &mut self.energy_error,
+            cond: &mut self.cond,
+        }
+    }
+}
+
+impl<T> OutcomeMut<'_, T> {
+    /// A shape error unless the buffers fit `n` impacts of `m` coordinates and `k` rows
+    /// with the optional outputs `want`.
+    pub fn check(&self, n: usize, m: usize, k: usize, want: &Outputs) -> Result<(), Error> {
+        let fits = |name: &str, len: usize, on: bool, need: usize| {
+            if len == if on { need } else { 0 } || (!on && len == need) {
+                Ok(())
+            } else {
+                Err(Error::Shape(format!(
+                    "output {name} has {len} entries, expected {}",
+                    if on { need } else { 0 }
+                )))
+            }
+        };
+        fits("v", self.v.len(), true, n * m)?;
+        fits("dv", self.dv.len(), want.dv, n * m)?;
+        fits("mu", self.mu.len(), true, n)?;
+        fits("lam", self.lam.len(), want.lam, n * k)?;
+        fits("status", self.status.len(), true, n)?;
+        fits(
+            "energy_error",
+            self.energy_error.len(),
+            want.energy_error,
+            n,
+        )?;
+        fits("cond", self.cond.len(), want.cond, n)
+    }
+}
+
 /// Whole-call problems (never per-impact ones, which are statuses).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Error {

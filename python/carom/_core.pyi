@@ -8,6 +8,8 @@ __all__ = [
     "default_threads",
     "impact_f32",
     "impact_f64",
+    "impact_into_f32",
+    "impact_into_f64",
     "impact_map_f32",
     "impact_map_f64",
     "impact_one",
@@ -71,3 +73,29 @@ def impact_one(
     method_name: str,
     precision_name: str,
 ) -> tuple[_F64, _F64, float, _F64, int, float, float] | None: ...
+def impact_into_f64(
+    v: _F64,
+    normal: _F64,
+    mass: _F64,
+    dense: bool,
+    bilateral: _F64 | None,
+    restitution: _F64,
+    method: str,
+    precision: str,
+    admissible_tol: float,
+    threads: int,
+    out: tuple[_F64, _F64 | None, _F64, _F64 | None, _U8, _F64 | None, _F64 | None],
+) -> None: ...
+def impact_into_f32(
+    v: _F32,
+    normal: _F32,
+    mass: _F32,
+    dense: bool,
+    bilateral: _F32 | None,
+    restitution: _F32,
+    method: str,
+    precision: str,
+    admissible_tol: float,
+    threads: int,
+    out: tuple[_F32, _F32 | None, _F32, _F32 | None, _U8, _F32 | None, _F32 | None],
+) -> None: ...

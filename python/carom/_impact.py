@@ -59,6 +59,7 @@ def impact(
     admissible_tol: float | None = None,
     threads: int | None = None,
     outputs=None,
+    out: Impact | None = None,
 ) -> Impact:
     """Velocity jump of a system striking a one-sided constraint (Kirgetov 1960).
 
@@ -103,6 +104,12 @@ def impact(
         The optional outputs to compute, among ``"dv"``, ``"lam"``, ``"energy_error"``,
         ``"cond"`` (default: all). ``v``, ``mu`` and ``status`` are always returned; an
         output not asked for is ``None`` and costs neither time nor memory bandwidth.
+    out : Impact, optional
+        Write the results into these arrays (e.g. the result of an earlier call with the
+        same shapes, reused across a Monte Carlo loop: fresh memory costs page faults that
+        can exceed the arithmetic). Its arrays must be C-contiguous, writeable, of the
+        result's dtype and shapes; its ``None`` fields are not computed. Returns an
+        :class:`Impact` holding those same arrays.
 
     Returns
     -------
@@ -119,7 +126,7 @@ def impact(
     with the call as a whole (shapes, dtypes, options, restitution outside [0, 1]).
     float32 inputs give float32 results; integers are converted to float64.
     """
-    if outputs is None and threads is None and admissible_tol is None:
+    if outputs is None and threads is None and admissible_tol is None and out is None:
         # One float64 impact: straight to the core (None: needs the general path).
         one = (
             _core.impact_one(
@@ -148,8 +155,7 @@ def impact(
             f"method='reflect' only, got method={method!r}"
         )
     mass_arr, dense = _mass_of(p)
-    run = _core.impact_f32 if p.dtype == np.float32 else _core.impact_f64
-    out = run(
+    args = (
         p.v,
         p.normal,
         mass_arr,
@@ -160,9 +166,55 @@ def impact(
         precision,
         p.admissible_tol,
         nthreads,
-        want,
     )
-    return _package(p, out, want)
+    if out is not None:
+        return _into(p, args, out, want)
+    run = _core.impact_f32 if p.dtype == np.float32 else _core.impact_f64
+    return _package(p, run(*args, want), want)
+
+
+def _into(p: Problem, args, out, want) -> Impact:
+    """Solve into the caller's arrays (see ``out`` of :func:`impact`)."""
+    if not isinstance(out, Impact):
+        raise ValueError(f"out must be a carom.Impact, got {type(out).__name__}")
+    b = p.batch_shape
+    shapes = {
+        "v": b + (p.m,),
+        "dv": b + (p.m,),
+        "mu": b,
+        "lam": b + (p.k,),
+        "status": b,
+        "energy_error": b,
+        "cond": b,
+    }
+    flat = {}
+    for name, shape in shapes.items():
+        a = getattr(out, name)
+        asked = name in ("v", "mu", "status") or want[OPTIONAL_OUTPUTS.index(name)]
+        if a is None or not asked:
+            if name in ("v", "mu", "status"):
+                raise ValueError(f"out.{name} is required")
+            flat[name] = None
+            continue
+        dtype = np.dtype(np.uint8) if name == "status" else p.dtype
+        if (
+            not isinstance(a, np.ndarray)
+            or a.shape != shape
+            or a.dtype != dtype
+            or not a.flags.c_contiguous
+            or not a.flags.writeable
+        ):
+            got = f"{a.dtype} {a.shape}" if isinstance(a, np.ndarray) else type(a).__name__
+            raise ValueError(
+                f"out.{name} must be a writeable C-contiguous {dtype} array of shape "
+                f"{shape}, got {got}"
+            )
+        flat[name] = a.reshape(-1)
+    run = _core.impact_into_f32 if p.dtype == np.float32 else _core.impact_into_f64
+    run(*args, tuple(flat.values()))
+    return Impact(
+        **{name: getattr(out, name) if flat[name] is not None else None for name in shapes}
+    )
 
 
 def _package(p: Problem, out, want=(True, True, True, True)) -> Impact:

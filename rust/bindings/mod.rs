@@ -6,14 +6,16 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray2,
-    PyUntypedArrayMethods,
+    PyReadwriteArray1, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::batch::Extend;
 use crate::real::Real;
-use crate::scene::{Error, Mass, Method, Operand, Options, Outcome, Outputs, Precision, Scene};
+use crate::scene::{
+    Error, Mass, Method, Operand, Options, Outcome, OutcomeMut, Outputs, Precision, Scene,
+};
 
 impl From<Error> for PyErr {
     fn from(e: Error) -> PyErr {
@@ -157,6 +159,71 @@ fn impact_generic<'py, T: numpy::Element + Real + Extend>(
     Ok(to_numpy(py, out))
 }
 
+type OutBuffers<'py, T> = (
+    PyReadwriteArray1<'py, T>,
+    Option<PyReadwriteArray1<'py, T>>,
+    PyReadwriteArray1<'py, T>,
+    Option<PyReadwriteArray1<'py, T>>,
+    PyReadwriteArray1<'py, u8>,
+    Option<PyReadwriteArray1<'py, T>>,
+    Option<PyReadwriteArray1<'py, T>>,
+);
+
+fn buffer<'a, T: numpy::Element>(
+    a: &'a mut Option<PyReadwriteArray1<'_, T>>,
+    name: &str,
+) -> PyResult<&'a mut [T]> {
+    match a {
+        Some(a) => a
+            .as_slice_mut()
+            .map_err(|_| PyValueError::new_err(format!("out.{name} must be C-contiguous"))),
+        None => Ok(&mut []),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn impact_into_generic<'py, T: numpy::Element + Real + Extend>(
+    py: Python<'py>,
+    v: PyReadonlyArray2<'py, T>,
+    normal: PyReadonlyArray2<'py, T>,
+    mass: PyReadonlyArray2<'py, T>,
+    dense: bool,
+    bilateral: Option<PyReadonlyArray2<'py, T>>,
+    restitution: PyReadonlyArray2<'py, T>,
+    method_name: &str,
+    precision_name: &str,
+    admissible_tol: f64,
+    threads: usize,
+    out: OutBuffers<'py, T>,
+) -> PyResult<()> {
+    let (mut ov, mut odv, mut omu, mut olam, mut ost, mut oen, mut oco) = out;
+    let opts = Options {
+        method: method(method_name)?,
+        precision: precision(precision_name)?,
+        admissible_tol,
+        threads,
+        outputs: Outputs {
+            dv: odv.is_some(),
+            lam: olam.is_some(),
+            energy_error: oen.is_some(),
+            cond: oco.is_some(),
+        },
+    };
+    let scene = scene(&normal, &mass, dense, bilateral.as_ref(), &restitution)?;
+    let v = operand(&v, "v")?;
+    let contiguous = |name: &str| PyValueError::new_err(format!("out.{name} must be C-contiguous"));
+    let bufs = OutcomeMut {
+        v: ov.as_slice_mut().map_err(|_| contiguous("v"))?,
+        dv: buffer(&mut odv, "dv")?,
+        mu: omu.as_slice_mut().map_err(|_| contiguous("mu"))?,
+        lam: buffer(&mut olam, "lam")?,
+        status: ost.as_slice_mut().map_err(|_| contiguous("status"))?,
+        energy_error: buffer(&mut oen, "energy_error")?,
+        cond: buffer(&mut oco, "cond")?,
+    };
+    enter(py, || crate::batch::solve_into(&scene, &v, &opts, bufs))
+}
+
 fn map_generic<'py, T: numpy::Element + Real + Extend>(
     py: Python<'py>,
     normal: PyReadonlyArray2<'py, T>,
@@ -176,7 +243,31 @@ fn map_generic<'py, T: numpy::Element + Real + Extend>(
 }
 
 macro_rules! entry_points {
-    ($impact:ident, $map:ident, $t:ty) => {
+    ($impact:ident, $into:ident, $map:ident, $t:ty) => {
+        /// Solve a flattened batch into the caller's (flat, C-contiguous) output arrays.
+        #[pyfunction]
+        #[pyo3(signature = (v, normal, mass, dense, bilateral, restitution, method, precision, admissible_tol, threads, out))]
+        #[allow(clippy::too_many_arguments)]
+        fn $into<'py>(
+            py: Python<'py>,
+            v: PyReadonlyArray2<'py, $t>,
+            normal: PyReadonlyArray2<'py, $t>,
+            mass: PyReadonlyArray2<'py, $t>,
+            dense: bool,
+            bilateral: Option<PyReadonlyArray2<'py, $t>>,
+            restitution: PyReadonlyArray2<'py, $t>,
+            method: &str,
+            precision: &str,
+            admissible_tol: f64,
+            threads: usize,
+            out: OutBuffers<'py, $t>,
+        ) -> PyResult<()> {
+            impact_into_generic(
+                py, v, normal, mass, dense, bilateral, restitution, method, precision,
+                admissible_tol, threads, out,
+            )
+        }
+
         /// Solve a flattened batch of impacts (see `carom._inputs.Problem`).
         #[pyfunction]
         #[pyo3(signature = (v, normal, mass, dense, bilateral, restitution, method, precision, admissible_tol, threads, outputs))]
@@ -218,8 +309,8 @@ macro_rules! entry_points {
     };
 }
 
-entry_points!(impact_f64, impact_map_f64, f64);
-entry_points!(impact_f32, impact_map_f32, f32);
+entry_points!(impact_f64, impact_into_f64, impact_map_f64, f64);
+entry_points!(impact_f32, impact_into_f32, impact_map_f32, f32);
 
 /// The fast path of `carom.impact` for one impact given as float64 NumPy arrays (1-D `v`,
 /// `normal`, `mass` or 2-D `mass_matrix`, optional 2-D `bilateral`), skipping the batch
@@ -353,7 +444,7 @@ fn default_threads() -> usize {
 mod _core {
     #[pymodule_export]
     use super::{
-        _after_fork, default_threads, impact_f32, impact_f64, impact_map_f32, impact_map_f64,
-        impact_one,
+        _after_fork, default_threads, impact_f32, impact_f64, impact_into_f32, impact_into_f64,
+        impact_map_f32, impact_map_f64, impact_one,
     };
 }

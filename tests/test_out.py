@@ -1,0 +1,71 @@
+"""``out=``: writing a batch into the caller's arrays, reused across calls."""
+
+import carom
+import numpy as np
+import pytest
+from conftest import random_scene
+
+FIELDS = ("v", "dv", "mu", "lam", "status", "energy_error", "cond")
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize(("k", "dense"), [(0, False), (1, False), (2, True)])
+def test_out_reuses_arrays_and_gives_the_same_bits(rng, dtype, k, dense):
+    s = random_scene(rng, (40,), m=5, k=k, dense=dense)
+    kw = {name: np.asarray(a, dtype) for name, a in s.kwargs().items()}
+    v, n = s.v.astype(dtype), s.normal.astype(dtype)
+    fresh = carom.impact(v, n, **kw)
+    buf = carom.impact(v[::-1].copy(), n[::-1].copy(), **kw)  # other values, same shapes
+    r = carom.impact(v, n, out=buf, **kw)
+    for name in FIELDS:
+        assert getattr(r, name) is getattr(buf, name), name
+        np.testing.assert_array_equal(getattr(r, name), getattr(fresh, name), err_msg=name)
+
+
+def test_out_fields_left_none_are_not_computed(rng):
+    s = random_scene(rng, (30,), m=4, k=1, dense=False)
+    full = carom.impact(s.v, s.normal, **s.kwargs())
+    buf = full._replace(v=np.zeros_like(full.v), dv=None, lam=None, energy_error=None)
+    r = carom.impact(s.v, s.normal, out=buf, **s.kwargs())
+    assert r.dv is None and r.lam is None and r.energy_error is None
+    np.testing.assert_array_equal(r.v, full.v)
+    np.testing.assert_array_equal(r.cond, full.cond)
+
+
+def test_out_follows_broadcast_batch_shapes(rng):
+    s = random_scene(rng, (6,), m=3, k=0, dense=True)
+    m0 = s.mass_matrix[0]
+    v = np.broadcast_to(s.v, (2, 6, 3)).copy()
+    n = s.normal[None]  # (1, 6, 3): broadcasts against v
+    fresh = carom.impact(v, n, mass_matrix=m0)
+    buf = carom.impact(v, n, mass_matrix=m0)
+    r = carom.impact(v, n, mass_matrix=m0, out=buf)
+    np.testing.assert_array_equal(r.v, fresh.v)
+    assert r.v.shape == (2, 6, 3)
+
+
+@pytest.mark.parametrize(
+    ("field", "bad"),
+    [
+        ("v", lambda a: a[:, :-1].copy()),  # wrong shape
+        ("dv", lambda a: a.astype(np.float32)),  # wrong dtype
+        ("mu", lambda a: np.stack([a, a], 1)[:, 0]),  # strided: not contiguous
+        ("status", lambda a: a.astype(np.int64)),
+        ("lam", lambda a: np.broadcast_to(a[:1], a.shape)),  # read-only view
+    ],
+)
+def test_bad_out_arrays_are_named(rng, field, bad):
+    s = random_scene(rng, (10,), m=4, k=1, dense=False)
+    buf = carom.impact(s.v, s.normal, **s.kwargs())
+    buf = buf._replace(**{field: bad(getattr(buf, field))})
+    with pytest.raises(ValueError, match=f"out.{field}"):
+        carom.impact(s.v, s.normal, out=buf, **s.kwargs())
+
+
+def test_out_must_be_an_impact_with_the_required_arrays(rng):
+    s = random_scene(rng, (4,), m=3, k=0, dense=False)
+    buf = carom.impact(s.v, s.normal, **s.kwargs())
+    with pytest.raises(ValueError, match="out must be a carom.Impact"):
+        carom.impact(s.v, s.normal, out=dict(buf._asdict()), **s.kwargs())
+    with pytest.raises(ValueError, match="out.mu is required"):
+        carom.impact(s.v, s.normal, out=buf._replace(mu=None), **s.kwargs())
