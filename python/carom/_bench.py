@@ -1048,6 +1048,13 @@ def peers_table(args) -> list[dict]:
                 return carom.impact(scene.v, **scene.kwargs, threads=threads, outputs=sub)
 
             impls["carom outputs=v,dv,mu,lam"] = call_sub
+        if n > 1 and "out" in inspect.signature(carom.impact).parameters:
+            reused = call_carom()  # buffers reused across calls, as in a Monte Carlo loop
+
+            def call_out(scene=scene, reused=reused):
+                return carom.impact(scene.v, **scene.kwargs, threads=threads, out=reused)
+
+            impls["carom out= (reused buffers)"] = call_out
         impls["numpy (vectorised formula)"] = lambda scene=scene: numpy_formula(scene)
         if nb is not None:
             fn = _numba_runner(nb, scene)
