@@ -1,7 +1,11 @@
 //! The batch driver: splits a batch into chunks, gives every worker its own scratch space
-//! (allocated once per chunk, never per impact), loads each impact, runs the chosen kernel,
-//! scales the results back and writes them out. Every impact is computed independently, so
-//! the results are the same bits whatever the thread count or chunking.
+//! (allocated once per worker, never per impact), runs the chosen kernel on each impact and
+//! writes the results out. Three paths, one arithmetic: point masses with no or one
+//! bilateral row straight from the batch (`run_points`), operands shared by the batch
+//! factored once (`run_shared`), and the general per-impact path (`run`), which loads and
+//! scales each impact. `Method::Auto` re-solves ill-conditioned impacts in twice the
+//! precision (`escalate`). Every impact is computed independently, so the results are the
+//! same bits whatever the thread count, chunking, or batch it came in.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};

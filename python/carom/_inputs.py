@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 _FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+_SQRT_EPS = {d: float(np.sqrt(np.finfo(d).eps)) for d in _FLOATS}
 
 
 @dataclass(frozen=True)
@@ -67,8 +68,11 @@ def _flatten(a: np.ndarray, core_ndim: int, batch_shape, n: int, dtype) -> np.nd
     """``a`` (batch..., core...) as a C-contiguous (N|1, prod(core)) array of ``dtype``."""
     core = a.shape[a.ndim - core_ndim :]
     size = math.prod(core)
-    if math.prod(a.shape[: a.ndim - core_ndim]) == 1:
+    own = a.shape[: a.ndim - core_ndim]
+    if math.prod(own) == 1:
         return np.ascontiguousarray(a.reshape(1, size), dtype=dtype)
+    if own == tuple(batch_shape):  # the common case: no broadcasting needed
+        return np.ascontiguousarray(a.reshape(n, size), dtype=dtype)
     full = np.broadcast_to(a, tuple(batch_shape) + core).reshape(n, size)
     return np.ascontiguousarray(full, dtype=dtype)
 
@@ -142,7 +146,10 @@ def prepare(
             arrays["bilateral"] = g
 
     e = _as_array(restitution, "restitution")
-    if e.size and not np.all((e >= 0) & (e <= 1)):
+    if e.ndim == 0:
+        if not 0.0 <= float(e) <= 1.0:
+            raise ValueError(f"restitution must lie in [0, 1], got {float(e)!r}")
+    elif e.size and not np.all((e >= 0) & (e <= 1)):
         bad = e[~((e >= 0) & (e <= 1))].ravel()[0]
         raise ValueError(f"restitution must lie in [0, 1], got {bad!r}")
 
@@ -155,7 +162,11 @@ def prepare(
     if k == 0 and empty_rows_batch:
         shapes["bilateral"] = empty_rows_batch
     try:
-        batch_shape = np.broadcast_shapes(*shapes.values())
+        distinct = set(shapes.values()) - {()}
+        if len(distinct) <= 1:  # all equal (or scalar): nothing to work out
+            batch_shape = distinct.pop() if distinct else ()
+        else:
+            batch_shape = np.broadcast_shapes(*shapes.values())
     except ValueError:
         listed = ", ".join(f"{name} {s}" for name, s in shapes.items())
         raise ValueError(f"the batch dimensions do not broadcast: {listed}") from None
@@ -166,7 +177,7 @@ def prepare(
         # Only an empty operand (bilateral with k = 0 rows) carries the batch shape.
         key = "v" if need_v else "normal"
         flat[key] = np.ascontiguousarray(np.broadcast_to(flat[key], (n, m)))
-    tol = float(np.sqrt(np.finfo(dtype).eps)) if admissible_tol is None else float(admissible_tol)
+    tol = _SQRT_EPS[dtype] if admissible_tol is None else float(admissible_tol)
     if not (tol >= 0 and math.isfinite(tol)):
         raise ValueError(f"admissible_tol must be a finite number >= 0, got {admissible_tol!r}")
     return Problem(
