@@ -30,7 +30,8 @@ pub trait Real:
     const ONE: Self;
     /// Unit roundoff times two (the gap from 1 to the next number).
     const EPSILON: Self;
-    /// Exponent range usable for scaling: values are kept within 2^±SAFE_EXP.
+    /// A little under the largest binary exponent (1000 for f64, 120 for f32): safe ranges
+    /// are fractions of it (`2^±MAX_EXP/2` for sums of squares, `/5` for inputs used unscaled).
     const MAX_EXP: i32;
 
     fn from_f64(x: f64) -> Self;
