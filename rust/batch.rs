@@ -243,6 +243,23 @@ pub trait Extend: Real + nalgebra::RealField {
     ) -> Result<(), Error>;
 }
 
+/// The reflection method, the same for every storage type: the broadcast, particle or
+/// general path in working precision, or the general path in twice the precision.
+fn run_reflect<S: Extend>(
+    scene: &Scene<'_, S>,
+    v: &Operand<'_, S>,
+    opts: &Options,
+    n: usize,
+    out: OutcomeMut<'_, S>,
+) -> Result<(), Error> {
+    match opts.precision {
+        Precision::Working if broadcast(scene, n) => run_shared(scene, v, opts, n, out),
+        Precision::Working if points(scene) => run_points(scene, v, opts, n, out),
+        Precision::Working => run::<S, S, Reflect<S>>(scene, v, opts, n, out),
+        Precision::Extended => run::<S, S::Wide, Reflect<S::Wide>>(scene, v, opts, n, out),
+    }
+}
+
 impl Extend for f64 {
     type Wide = DoubleDouble;
     fn dispatch(
@@ -253,18 +270,7 @@ impl Extend for f64 {
         out: OutcomeMut<'_, f64>,
     ) -> Result<(), Error> {
         match (opts.method, opts.precision) {
-            (Method::Auto | Method::Reflect, Precision::Working) if broadcast(scene, n) => {
-                run_shared(scene, v, opts, n, out)
-            }
-            (Method::Auto | Method::Reflect, Precision::Working) if points(scene) => {
-                run_points(scene, v, opts, n, out)
-            }
-            (Method::Auto | Method::Reflect, Precision::Working) => {
-                run::<f64, f64, Reflect<f64>>(scene, v, opts, n, out)
-            }
-            (Method::Auto | Method::Reflect, Precision::Extended) => {
-                run::<f64, DoubleDouble, Reflect<DoubleDouble>>(scene, v, opts, n, out)
-            }
+            (Method::Auto | Method::Reflect, _) => run_reflect(scene, v, opts, n, out),
             (Method::Schur, Precision::Working) => {
                 run::<f64, f64, Schur<f64>>(scene, v, opts, n, out)
             }
@@ -287,18 +293,7 @@ impl Extend for f32 {
         out: OutcomeMut<'_, f32>,
     ) -> Result<(), Error> {
         match (opts.method, opts.precision) {
-            (Method::Auto | Method::Reflect, Precision::Working) if broadcast(scene, n) => {
-                run_shared(scene, v, opts, n, out)
-            }
-            (Method::Auto | Method::Reflect, Precision::Working) if points(scene) => {
-                run_points(scene, v, opts, n, out)
-            }
-            (Method::Auto | Method::Reflect, Precision::Working) => {
-                run::<f32, f32, Reflect<f32>>(scene, v, opts, n, out)
-            }
-            (Method::Auto | Method::Reflect, Precision::Extended) => {
-                run::<f32, f64, Reflect<f64>>(scene, v, opts, n, out)
-            }
+            (Method::Auto | Method::Reflect, _) => run_reflect(scene, v, opts, n, out),
             (Method::Schur, Precision::Working) => {
                 run::<f32, f32, Schur<f32>>(scene, v, opts, n, out)
             }

@@ -78,6 +78,23 @@ fn precision(name: &str) -> PyResult<Precision> {
     }
 }
 
+/// The whole-call options from the Python layer's arguments.
+fn options(
+    method_name: &str,
+    precision_name: &str,
+    admissible_tol: f64,
+    threads: usize,
+    outputs: Outputs,
+) -> PyResult<Options> {
+    Ok(Options {
+        method: method(method_name)?,
+        precision: precision(precision_name)?,
+        admissible_tol,
+        threads,
+        outputs,
+    })
+}
+
 type Arrays<'py, T> = (
     Bound<'py, PyArray1<T>>,
     Bound<'py, PyArray1<T>>,
@@ -141,18 +158,13 @@ fn impact_generic<'py, T: numpy::Element + Real + Extend>(
     threads: usize,
     outputs: (bool, bool, bool, bool),
 ) -> PyResult<Arrays<'py, T>> {
-    let opts = Options {
-        method: method(method_name)?,
-        precision: precision(precision_name)?,
-        admissible_tol,
-        threads,
-        outputs: Outputs {
-            dv: outputs.0,
-            lam: outputs.1,
-            energy_error: outputs.2,
-            cond: outputs.3,
-        },
+    let want = Outputs {
+        dv: outputs.0,
+        lam: outputs.1,
+        energy_error: outputs.2,
+        cond: outputs.3,
     };
+    let opts = options(method_name, precision_name, admissible_tol, threads, want)?;
     let scene = scene(&normal, &mass, dense, bilateral.as_ref(), &restitution)?;
     let v = operand(&v, "v")?;
     let out = enter(py, || crate::batch::solve(&scene, &v, &opts))?;
@@ -197,18 +209,13 @@ fn impact_into_generic<'py, T: numpy::Element + Real + Extend>(
     out: OutBuffers<'py, T>,
 ) -> PyResult<()> {
     let (mut ov, mut odv, mut omu, mut olam, mut ost, mut oen, mut oco) = out;
-    let opts = Options {
-        method: method(method_name)?,
-        precision: precision(precision_name)?,
-        admissible_tol,
-        threads,
-        outputs: Outputs {
-            dv: odv.is_some(),
-            lam: olam.is_some(),
-            energy_error: oen.is_some(),
-            cond: oco.is_some(),
-        },
+    let want = Outputs {
+        dv: odv.is_some(),
+        lam: olam.is_some(),
+        energy_error: oen.is_some(),
+        cond: oco.is_some(),
     };
+    let opts = options(method_name, precision_name, admissible_tol, threads, want)?;
     let scene = scene(&normal, &mass, dense, bilateral.as_ref(), &restitution)?;
     let v = operand(&v, "v")?;
     let contiguous = |name: &str| PyValueError::new_err(format!("out.{name} must be C-contiguous"));
