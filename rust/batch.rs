@@ -16,6 +16,7 @@ use rayon::prelude::*;
 use crate::dd::DoubleDouble;
 use crate::kkt::Kkt;
 use crate::local::{Local, View};
+use crate::points::{Block, HANDBACK};
 use crate::real::Real;
 use crate::reflect::{Applied, Reflect};
 use crate::scene::{
@@ -108,16 +109,16 @@ fn with_threads<R: Send>(threads: usize, f: impl FnOnce(bool) -> R + Send) -> Re
 }
 
 /// The outputs of one chunk of consecutive impacts.
-struct Chunk<'a, S> {
-    start: usize,
-    len: usize,
-    v: &'a mut [S],
-    dv: &'a mut [S],
-    mu: &'a mut [S],
-    lam: &'a mut [S],
-    status: &'a mut [u8],
-    energy_error: &'a mut [S],
-    cond: &'a mut [S],
+pub(crate) struct Chunk<'a, S> {
+    pub(crate) start: usize,
+    pub(crate) len: usize,
+    pub(crate) v: &'a mut [S],
+    pub(crate) dv: &'a mut [S],
+    pub(crate) mu: &'a mut [S],
+    pub(crate) lam: &'a mut [S],
+    pub(crate) status: &'a mut [u8],
+    pub(crate) energy_error: &'a mut [S],
+    pub(crate) cond: &'a mut [S],
 }
 
 fn chunks<S>(
@@ -245,7 +246,7 @@ pub trait Extend: Real + nalgebra::RealField {
 
 /// The reflection method, the same for every storage type: the broadcast, particle or
 /// general path in working precision, or the general path in twice the precision.
-fn run_reflect<S: Extend>(
+fn run_reflect<S: Extend, const L: usize>(
     scene: &Scene<'_, S>,
     v: &Operand<'_, S>,
     opts: &Options,
@@ -254,7 +255,7 @@ fn run_reflect<S: Extend>(
 ) -> Result<(), Error> {
     match opts.precision {
         Precision::Working if broadcast(scene, n) => run_shared(scene, v, opts, n, out),
-        Precision::Working if points(scene) => run_points(scene, v, opts, n, out),
+        Precision::Working if points(scene) => run_points::<S, L>(scene, v, opts, n, out),
         Precision::Working => run::<S, S, Reflect<S>>(scene, v, opts, n, out),
         Precision::Extended => run::<S, S::Wide, Reflect<S::Wide>>(scene, v, opts, n, out),
     }
@@ -270,7 +271,7 @@ impl Extend for f64 {
         out: OutcomeMut<'_, f64>,
     ) -> Result<(), Error> {
         match (opts.method, opts.precision) {
-            (Method::Auto | Method::Reflect, _) => run_reflect(scene, v, opts, n, out),
+            (Method::Auto | Method::Reflect, _) => run_reflect::<f64, 8>(scene, v, opts, n, out),
             (Method::Schur, Precision::Working) => {
                 run::<f64, f64, Schur<f64>>(scene, v, opts, n, out)
             }
@@ -293,7 +294,7 @@ impl Extend for f32 {
         out: OutcomeMut<'_, f32>,
     ) -> Result<(), Error> {
         match (opts.method, opts.precision) {
-            (Method::Auto | Method::Reflect, _) => run_reflect(scene, v, opts, n, out),
+            (Method::Auto | Method::Reflect, _) => run_reflect::<f32, 16>(scene, v, opts, n, out),
             (Method::Schur, Precision::Working) => {
                 run::<f32, f32, Schur<f32>>(scene, v, opts, n, out)
             }
@@ -559,10 +560,12 @@ fn safe_range<S: Real>(x: &[S]) -> bool {
     ok
 }
 
-/// The particle path: point masses, no or one bilateral row, per-impact operands. Each
-/// impact in a safe range is solved straight from the batch (no copy, no scaling); the rest
-/// go through the general path. Bandwidth-bound for cheap scenes.
-fn run_points<S: Extend>(
+/// The particle path: point masses, no or one bilateral row, per-impact operands. Blocks
+/// of `L` impacts go through the batch-major kernel ([`crate::points`]); the impacts it
+/// hands back, and a chunk's tail, are solved one by one: straight from the batch (no
+/// copy, no scaling) when in a safe range, else through the general path. The same bits
+/// either way. Bandwidth-bound for cheap scenes.
+fn run_points<S: Extend, const L: usize>(
     scene: &Scene<'_, S>,
     v: &Operand<'_, S>,
     opts: &Options,
@@ -572,63 +575,83 @@ fn run_points<S: Extend>(
     let (m, k) = (scene.m, scene.k);
     let tol = admissible_tol::<S>(opts);
     let auto = opts.method == Method::Auto;
-    struct State<S: Extend> {
-        /// The general path, made on first use (for impacts out of the safe range).
-        general: Option<(Local<S>, Reflect<S>)>,
-        fast: Reflect<S>,
-        res: Applied<S>,
-        row: Row<S>,
-        wide: Option<Option<Wide<S::Wide>>>,
-    }
-    let work = |mut ch: Chunk<'_, S>, st: &mut State<S>| {
-        for j in 0..ch.len {
-            let i = ch.start + j;
-            let vi = v.row(i);
-            let ni = scene.normal.row(i);
-            let mi = scene.mass.operand().row(i);
-            let gi = scene.bilateral.as_ref().map_or(&[][..], |g| g.row(i));
-            let e = scene.restitution.row(i)[0];
-            let view = View {
-                n: ni,
-                mass: mi,
-                g: gi,
-                dense: false,
-            };
-            let fast = e.is_finite()
-                && safe_range(vi)
-                && safe_range(ni)
-                && safe_range(mi)
-                && safe_range(gi);
-            let geometry = if fast {
-                st.fast.point_geometry(&view)
-            } else {
-                None
-            };
-            match geometry {
-                Some(Ok(())) => {
-                    let status = st.fast.apply::<S>(&view, vi, e, tol, &mut st.res);
-                    st.row.finish_unscaled(&st.res, vi, status);
-                }
-                Some(Err(s)) => st.row.flagged(vi, s),
-                None => {
-                    let (x, kernel) = st
-                        .general
-                        .get_or_insert_with(|| (Local::new(m, k, false), Reflect::new(m, k)));
-                    one(scene, v, i, x, kernel, &mut st.row, tol);
+    let work = |mut ch: Chunk<'_, S>, (block, st): &mut (Block<S, L>, Point<S>)| {
+        let mut j = 0;
+        while j + L <= ch.len {
+            block.run(scene, v, &mut ch, j, tol, auto);
+            for l in 0..L {
+                if block.status[l] == HANDBACK {
+                    st.solve(scene, v, ch.start + j + l, tol);
+                    st.row.store(&mut ch, j + l);
                 }
             }
-            escalate(&mut st.wide, scene, v, i, &mut st.row, tol.to_f64());
+            j += L;
+        }
+        for j in j..ch.len {
+            st.solve(scene, v, ch.start + j, tol);
             st.row.store(&mut ch, j);
         }
     };
-    let init = || State {
-        general: None,
-        fast: Reflect::new(m, k),
-        res: Applied::new(m, k),
-        row: Row::new(m, k),
-        wide: auto.then_some(None),
+    let init = || {
+        let point = Point {
+            general: None,
+            fast: Reflect::new(m, k),
+            res: Applied::new(m, k),
+            row: Row::new(m, k),
+            wide: auto.then_some(None),
+        };
+        (Block::new(m, k), point)
     };
     drive(opts.threads, out, n, m, k, init, work)
+}
+
+/// The particle path one impact at a time.
+struct Point<S: Extend> {
+    /// The general path, made on first use (for impacts out of the safe range).
+    general: Option<(Local<S>, Reflect<S>)>,
+    fast: Reflect<S>,
+    res: Applied<S>,
+    row: Row<S>,
+    wide: Option<Option<Wide<S::Wide>>>,
+}
+
+impl<S: Extend> Point<S> {
+    /// Solve impact `i` into `self.row`.
+    fn solve(&mut self, scene: &Scene<'_, S>, v: &Operand<'_, S>, i: usize, tol: S) {
+        let (m, k) = (scene.m, scene.k);
+        let vi = v.row(i);
+        let ni = scene.normal.row(i);
+        let mi = scene.mass.operand().row(i);
+        let gi = scene.bilateral.as_ref().map_or(&[][..], |g| g.row(i));
+        let e = scene.restitution.row(i)[0];
+        let view = View {
+            n: ni,
+            mass: mi,
+            g: gi,
+            dense: false,
+        };
+        let fast =
+            e.is_finite() && safe_range(vi) && safe_range(ni) && safe_range(mi) && safe_range(gi);
+        let geometry = if fast {
+            self.fast.point_geometry(&view)
+        } else {
+            None
+        };
+        match geometry {
+            Some(Ok(())) => {
+                let status = self.fast.apply::<S>(&view, vi, e, tol, &mut self.res);
+                self.row.finish_unscaled(&self.res, vi, status);
+            }
+            Some(Err(s)) => self.row.flagged(vi, s),
+            None => {
+                let (x, kernel) = self
+                    .general
+                    .get_or_insert_with(|| (Local::new(m, k, false), Reflect::new(m, k)));
+                one(scene, v, i, x, kernel, &mut self.row, tol);
+            }
+        }
+        escalate(&mut self.wide, scene, v, i, &mut self.row, tol.to_f64());
+    }
 }
 
 /// `M`, `G` and `n` shared by a batch of several impacts: factor them once.

@@ -22,6 +22,7 @@ pub mod dd;
 pub mod kkt;
 pub mod linalg;
 pub mod local;
+mod points;
 pub mod real;
 pub mod reflect;
 pub mod scene;

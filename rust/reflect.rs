@@ -97,14 +97,14 @@ pub fn reflection_size<C: Real>(a1: C, a2: C, uu: C) -> (C, C, C) {
 
 /// Quantities within these bounds cannot have overflowed or lost digits to underflow.
 #[inline(always)]
-fn in_range<C: Real>(x: C) -> bool {
+pub(crate) fn in_range<C: Real>(x: C) -> bool {
     let a = x.abs();
     a > C::ONE.ldexp(-C::MAX_EXP / 2) && a < C::ONE.ldexp(C::MAX_EXP / 2)
 }
 
 /// How far the returned result can be trusted is judged from the factorisation itself.
 #[inline]
-fn rank_tol<C: Real>() -> C {
+pub(crate) fn rank_tol<C: Real>() -> C {
     C::from_f64(64.0) * C::EPSILON
 }
 

@@ -1036,3 +1036,100 @@ fn power_of_two_scaling_is_exact() {
         }
     }
 }
+
+// ------------------------------------------------------------------------------------------
+// The batch-major particle kernel against one impact at a time
+
+/// A particle impact (diagonal masses, `k ≤ 1`) of a kind picked by `kind`: benign, or one of
+/// the cases the block kernel must flag or hand back exactly as the per-impact path does.
+fn particle(rng: &mut Rng, m: usize, k: usize, kind: u64) -> Problem {
+    let mut p = random_problem(rng, m, k, false);
+    let tiny = |x: &mut f64| *x *= 1e-250;
+    match kind {
+        0..=5 => {}
+        6 => p.n.iter_mut().for_each(|x| *x = -*x), // separating
+        7 => p.mass[m - 1] = if rng.uniform() > 0.0 { 0.0 } else { -1.0 },
+        8 => p.v[0] = f64::INFINITY,
+        9 => p.e = f64::NAN,
+        10 => tiny(&mut p.n[0]),   // out of the unscaled range: handed back
+        11 => p.v[m - 1] *= 1e260, // too
+        12 => p.mass.iter_mut().for_each(|x| *x *= 2f64.powi(-700)), // r² out of range
+        13 => p.n[0] = 0.0,
+        14 => p.n[m - 1] = -0.0,
+        15 => {
+            // grazing: n·v tiny against |n||v| (the turned reflection of `reflection_size`)
+            let nv: f64 = p.n.iter().zip(&p.v).map(|(a, b)| a * b).sum();
+            let vv: f64 = p.v.iter().map(|x| x * x).sum();
+            let s = (nv - 1e-9 * vv.sqrt()) / vv;
+            for i in 0..m {
+                p.n[i] -= s * p.v[i];
+            }
+        }
+        16 if k == 1 => {
+            // normal nearly in the span of g: cond huge (Method::Auto escalates) or degenerate
+            let eps = if rng.uniform() > 0.0 { 1e-9 } else { 1e-17 };
+            for i in 0..m {
+                p.n[i] = p.g[i] + eps * p.n[i];
+            }
+        }
+        17 if k == 1 => p.v[0] += 1e-3, // inadmissible
+        18 if k == 1 => p.g.iter_mut().for_each(|x| *x *= 1e-160), // g·g out of range
+        _ => p.e = 0.0,
+    }
+    p
+}
+
+#[test]
+fn particle_blocks_give_the_bits_of_single_impacts() {
+    let mut rng = Rng(61);
+    for k in [0, 1] {
+        for m in ((k + 1)..=9).chain([13]) {
+            let ps: Vec<Problem> = (0..203)
+                .map(|i| particle(&mut rng, m, k, (i * 7 + m as u64) % 20))
+                .collect();
+            let b = Batch::of(&ps);
+            for method in [Method::Auto, Method::Reflect] {
+                let o = opts(method, Precision::Working);
+                let all = b.solve(&o);
+                let mut seen = std::collections::HashSet::new();
+                for (i, p) in ps.iter().enumerate() {
+                    let one = Batch::of(std::slice::from_ref(p)).solve(&o);
+                    assert_same_bits(&row(&all, i, m, k), &one, &format!("m={m} k={k} #{i}"));
+                    seen.insert(all.status[i]);
+                }
+                assert!(seen.len() >= if k == 0 { 4 } else { 6 }, "{seen:?}");
+                // f32: the same kernel with twice the lanes
+                let f = |x: &[f64]| -> Vec<f32> { x.iter().map(|&y| y as f32).collect() };
+                let (v, n, mass, g, e) = (f(&b.v), f(&b.n), f(&b.mass), f(&b.g), f(&b.e));
+                let scene = scene_of(m, k, false, &mass, &g, &n, &e);
+                let all = solve(&scene, &operand(&v, m), &o).unwrap();
+                for i in 0..ps.len() {
+                    let r = |a: &[f32], w: usize| a[i * w..(i + 1) * w].to_vec();
+                    let (mi, gi, ni, ei) = (r(&mass, m), r(&g, k * m), r(&n, m), r(&e, 1));
+                    let s1 = scene_of(m, k, false, &mi, &gi, &ni, &ei);
+                    let one = solve(&s1, &operand(&r(&v, m), m), &o).unwrap();
+                    let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&all.v[i * m..(i + 1) * m]), bits(&one.v), "f32 v #{i}");
+                    assert_eq!(
+                        bits(&all.dv[i * m..(i + 1) * m]),
+                        bits(&one.dv),
+                        "f32 dv #{i}"
+                    );
+                    assert_eq!(
+                        bits(&all.lam[i * k..(i + 1) * k]),
+                        bits(&one.lam),
+                        "f32 lam"
+                    );
+                    assert_eq!(all.mu[i].to_bits(), one.mu[0].to_bits(), "f32 mu #{i}");
+                    assert_eq!(all.status[i], one.status[0], "f32 status #{i}");
+                    assert_eq!(all.cond[i].to_bits(), one.cond[0].to_bits(), "f32 cond");
+                    assert_eq!(
+                        all.energy_error[i].to_bits(),
+                        one.energy_error[0].to_bits(),
+                        "f32 energy_error #{i}"
+                    );
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,578 @@
+//! The particle kernel, batch-major: point masses with no or one bilateral row — the
+//! cheapest scenes, where the memory traffic should be the only cost — solved `L` impacts at
+//! a time. Every quantity is held as `[T; L]` (impact `l` in lane `l`), so each step of the
+//! formulas becomes a few vector instructions over `L` impacts instead of a scalar chain per
+//! impact, and branches become per-lane selects.
+//!
+//! Each lane runs exactly the scalar operations of [`Reflect::point_geometry`] followed by
+//! [`Reflect::apply`], in the same order (same summation orders, same compensated `n·v`,
+//! same [`reflection_size`]): an impact gets the same bits in a block as alone. A lane the
+//! block cannot finish — an operand outside the range that is safe unscaled, or an
+//! ill-conditioned impact to be solved again in twice the precision — is marked
+//! [`HANDBACK`] for the per-impact path.
+//!
+//! [`Reflect::point_geometry`]: crate::reflect::Reflect::point_geometry
+//! [`Reflect::apply`]: crate::reflect::Reflect::apply
+//! [`reflection_size`]: crate::reflect::reflection_size
+
+use crate::batch::Chunk;
+use crate::real::Real;
+use crate::reflect::{in_range, rank_tol};
+use crate::scene::{Operand, Scene};
+use crate::status::Status;
+
+/// The status code of a lane handed back to the per-impact path.
+pub const HANDBACK: u8 = u8::MAX;
+
+/// The number of coordinates: known to the compiler ([`Fixed`]) for the common small
+/// systems, so that every loop over the coordinates unrolls and the accumulators stay in
+/// registers; or not ([`Any`]).
+trait Dim: Copy {
+    fn m(self) -> usize;
+}
+
+#[derive(Clone, Copy)]
+struct Fixed<const M: usize>;
+
+impl<const M: usize> Dim for Fixed<M> {
+    #[inline(always)]
+    fn m(self) -> usize {
+        M
+    }
+}
+
+#[derive(Clone, Copy)]
+struct Any(usize);
+
+impl Dim for Any {
+    #[inline(always)]
+    fn m(self) -> usize {
+        self.0
+    }
+}
+
+/// `[expr; L]` over the lane index.
+macro_rules! lanes {
+    ($l:ident => $e:expr) => {{
+        let mut o = [Default::default(); L];
+        for $l in 0..L {
+            o[$l] = $e;
+        }
+        o
+    }};
+}
+
+/// [`crate::real::dot`] lane by lane: four interleaved accumulators, the tail into the first.
+#[inline(always)]
+fn dot<T: Real, const L: usize>(a: &[[T; L]], b: &[[T; L]]) -> [T; L] {
+    let full = a.len() / 4 * 4;
+    let mut s = [[T::ZERO; L]; 4];
+    for i in 0..a.len() {
+        let acc = if i < full { i & 3 } else { 0 };
+        for l in 0..L {
+            s[acc][l] += a[i][l] * b[i][l];
+        }
+    }
+    lanes!(l => (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]))
+}
+
+/// [`crate::real::dot3`] lane by lane.
+#[inline(always)]
+fn dot3<T: Real, const L: usize>(a: &[[T; L]], b: &[[T; L]], c: &[[T; L]]) -> [T; L] {
+    let mut s = [[T::ZERO; L]; 4];
+    for i in 0..a.len() {
+        for l in 0..L {
+            s[i & 3][l] += a[i][l] * b[i][l] * c[i][l];
+        }
+    }
+    lanes!(l => (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]))
+}
+
+/// [`crate::real::dot2`] (compensated) lane by lane: two error-free chains over the even
+/// and odd entries (an odd tail into the first), joined error-free.
+#[inline(always)]
+fn dot2<T: Real, const L: usize>(a: &[[T; L]], b: &[[T; L]]) -> [T; L] {
+    let mut s = [[T::ZERO; L]; 2];
+    let mut c = [[T::ZERO; L]; 2];
+    let pairs = a.len() / 2 * 2;
+    for i in 0..a.len() {
+        let chain = if i < pairs { i & 1 } else { 0 };
+        for l in 0..L {
+            let (p, ep) = T::two_prod(a[i][l], b[i][l]);
+            let (t, es) = T::two_sum(s[chain][l], p);
+            s[chain][l] = t;
+            c[chain][l] += ep + es;
+        }
+    }
+    lanes!(l => {
+        let (t, e) = T::two_sum(s[0][l], s[1][l]);
+        t + ((c[0][l] + c[1][l]) + e)
+    })
+}
+
+/// `dst[t][l] = src[t]`: one impact's row into lane `l`.
+#[inline(always)]
+fn gather<T: Real, const L: usize>(m: usize, l: usize, src: &[T], dst: &mut [[T; L]]) {
+    let (src, dst) = (&src[..m], &mut dst[..m]);
+    for t in 0..m {
+        dst[t][l] = src[t];
+    }
+}
+
+/// `dst[t] = src[t][l]`: lane `l` out to one impact's row.
+#[inline(always)]
+fn scatter<T: Real, const L: usize>(m: usize, l: usize, src: &[[T; L]], dst: &mut [T]) {
+    let (src, dst) = (&src[..m], &mut dst[..m]);
+    for t in 0..m {
+        dst[t] = src[t][l];
+    }
+}
+
+/// The range of the lanes' entries: the largest magnitude, the smallest nonzero one, and
+/// `Σ 0·x` (NaN if any entry is not finite) — arithmetic only, no per-entry branches.
+#[derive(Clone, Copy)]
+struct Span<T, const L: usize> {
+    hi: [T; L],
+    lo: [T; L],
+    probe: [T; L],
+}
+
+impl<T: Real, const L: usize> Span<T, L> {
+    fn new() -> Self {
+        Self {
+            hi: [T::ZERO; L],
+            lo: [T::ONE; L],
+            probe: [T::ZERO; L],
+        }
+    }
+
+    #[inline(always)]
+    fn add(&mut self, x: &[[T; L]]) {
+        for xi in x {
+            for l in 0..L {
+                let a = xi[l].abs();
+                self.probe[l] += a * T::ZERO;
+                self.hi[l] = if a > self.hi[l] { a } else { self.hi[l] };
+                let b = if a == T::ZERO { T::ONE } else { a };
+                self.lo[l] = if b < self.lo[l] { b } else { self.lo[l] };
+            }
+        }
+    }
+
+    /// Every entry zero or of magnitude in `[2^-MAX_EXP/5, 2^MAX_EXP/5]`, as
+    /// `batch::safe_range`.
+    #[inline(always)]
+    fn safe(&self, l: usize) -> bool {
+        self.probe[l] == T::ZERO
+            && self.hi[l] <= T::ONE.ldexp(T::MAX_EXP / 5)
+            && self.lo[l] >= T::ONE.ldexp(-T::MAX_EXP / 5)
+    }
+}
+
+/// `out = a / b` entry by entry.
+#[inline(always)]
+fn quotient<T: Real, const L: usize>(a: &[[T; L]], b: &[[T; L]], out: &mut [[T; L]]) {
+    for ((o, a), b) in out.iter_mut().zip(a).zip(b) {
+        for l in 0..L {
+            o[l] = a[l] / b[l];
+        }
+    }
+}
+
+/// The jump of `Reflect::apply`: `Δv = −μ (γ W n + β v)`, `v⁺ = v + Δv`, and
+/// `Σ (v⁺ + v)ᵢ (γ M W n)ᵢ` with four interleaved accumulators (for the energy).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn jump<T: Real, const L: usize>(
+    v: &[[T; L]],
+    dir: &[[T; L]],
+    mdir: &[[T; L]],
+    mu: &[T; L],
+    gamma: &[T; L],
+    beta_r: &[T; L],
+    dv: &mut [[T; L]],
+    vp: &mut [[T; L]],
+) -> [T; L] {
+    let mut acc = [[T::ZERO; L]; 4];
+    for i in 0..v.len() {
+        for l in 0..L {
+            let d = -mu[l] * (gamma[l] * dir[i][l] + beta_r[l] * v[i][l]);
+            dv[i][l] = d;
+            let p = v[i][l] + d;
+            vp[i][l] = p;
+            acc[i & 3][l] += (p + v[i][l]) * (gamma[l] * mdir[i][l]);
+        }
+    }
+    lanes!(l => (acc[0][l] + acc[1][l]) + (acc[2][l] + acc[3][l]))
+}
+
+/// The point-mass geometry with one bilateral row `g` (`Reflect::point_masses_one_row`):
+/// writes `p = n − (c₁+c₂) g` (= `M W n`) and `p/mass` (= `W n`); returns
+/// `(gg, nn, pp, c₁ + c₂)`.
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+fn one_row_geometry<T: Real, const L: usize>(
+    n: &[[T; L]],
+    mass: &[[T; L]],
+    g: &[[T; L]],
+    mdir: &mut [[T; L]],
+    dir: &mut [[T; L]],
+) -> ([T; L], [T; L], [T; L], [T; L]) {
+    let m = n.len();
+    let (g, mass) = (&g[..m], &mass[..m]);
+    let (mut gg, mut gn, mut nn) = ([T::ZERO; L], [T::ZERO; L], [T::ZERO; L]);
+    for i in 0..m {
+        for l in 0..L {
+            let w = g[i][l] / mass[i][l];
+            gg[l] += g[i][l] * w;
+            gn[l] += n[i][l] * w;
+            nn[l] += n[i][l] * (n[i][l] / mass[i][l]);
+        }
+    }
+    let c1: [T; L] = lanes!(l => gn[l] / gg[l]);
+    let mut gp = [T::ZERO; L];
+    for i in 0..m {
+        for l in 0..L {
+            gp[l] += (n[i][l] - c1[l] * g[i][l]) * (g[i][l] / mass[i][l]);
+        }
+    }
+    let c2: [T; L] = lanes!(l => gp[l] / gg[l]);
+    let mut pp = [T::ZERO; L];
+    for i in 0..m {
+        for l in 0..L {
+            let p = (n[i][l] - c1[l] * g[i][l]) - c2[l] * g[i][l];
+            mdir[i][l] = p;
+            let d = p / mass[i][l];
+            dir[i][l] = d;
+            pp[l] += p * d;
+        }
+    }
+    (gg, nn, pp, lanes!(l => c1[l] + c2[l]))
+}
+
+/// One block's per-impact results (lane `l`).
+struct Results<T, const L: usize> {
+    mu: [T; L],
+    lam: [T; L],
+    energy_error: [T; L],
+    cond: [T; L],
+    /// `Status` as `u8`, or [`HANDBACK`].
+    status: [u8; L],
+}
+
+/// Scratch space for one block of `L` impacts (entry `t` of lane `l` at `[t][l]`).
+/// Allocated once per worker.
+pub struct Block<T, const L: usize> {
+    m: usize,
+    k: usize,
+    v: Vec<[T; L]>,
+    n: Vec<[T; L]>,
+    mass: Vec<[T; L]>,
+    g: Vec<[T; L]>,
+    dir: Vec<[T; L]>,
+    mdir: Vec<[T; L]>,
+    dv: Vec<[T; L]>,
+    vp: Vec<[T; L]>,
+    e: [T; L],
+    /// The statuses of the last block: `Status` as `u8`, or [`HANDBACK`].
+    pub status: [u8; L],
+}
+
+impl<T: Real, const L: usize> Block<T, L> {
+    /// For scenes of `m` coordinates and `k ≤ 1` bilateral rows.
+    pub fn new(m: usize, k: usize) -> Self {
+        assert!(
+            k <= 1,
+            "the particle kernel takes at most one bilateral row"
+        );
+        let col = || vec![[T::ZERO; L]; m];
+        Self {
+            m,
+            k,
+            v: col(),
+            n: col(),
+            mass: col(),
+            g: col(),
+            dir: col(),
+            mdir: col(),
+            dv: col(),
+            vp: col(),
+            e: [T::ZERO; L],
+            status: [0; L],
+        }
+    }
+
+    /// Solve impacts `ch.start + j ..` `+ L` of the scene and write them to the chunk, but
+    /// for those marked [`HANDBACK`] in `self.status`. `admissible_tol` as in
+    /// [`crate::reflect::Reflect::admissible`]; `auto`: hand back the impacts that
+    /// `Method::Auto` solves again in twice the precision.
+    pub fn run(
+        &mut self,
+        scene: &Scene<'_, T>,
+        v: &Operand<'_, T>,
+        ch: &mut Chunk<'_, T>,
+        j: usize,
+        admissible_tol: T,
+        auto: bool,
+    ) {
+        macro_rules! fixed {
+            ($($m:literal)*) => {
+                match self.m {
+                    $($m => self.run_in(Fixed::<$m>, scene, v, ch, j, admissible_tol, auto),)*
+                    m => self.run_in(Any(m), scene, v, ch, j, admissible_tol, auto),
+                }
+            };
+        }
+        fixed!(1 2 3 4 5 6 7 8 9 10 11 12)
+    }
+
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    fn run_in<D: Dim>(
+        &mut self,
+        d: D,
+        scene: &Scene<'_, T>,
+        v: &Operand<'_, T>,
+        ch: &mut Chunk<'_, T>,
+        j: usize,
+        admissible_tol: T,
+        auto: bool,
+    ) {
+        let safe = self.load(d, scene, v, ch.start + j);
+        let m = d.m();
+        let pos: [bool; L] = lanes!(l => {
+            let mut p = true;
+            for mi in &self.mass[..m] {
+                p &= mi[l] > T::ZERO;
+            }
+            p
+        });
+        let mut res = if self.k == 0 {
+            self.free(d, &safe, &pos)
+        } else {
+            self.one_row(d, &safe, &pos, admissible_tol)
+        };
+        if auto {
+            for l in 0..L {
+                // `batch::escalate`'s test, `cond · sqrt(eps) > 1`.
+                if res.status[l] == Status::Ok as u8 && res.cond[l] * T::EPSILON.sqrt() > T::ONE {
+                    res.status[l] = HANDBACK;
+                }
+            }
+        }
+        self.store(d, &res, ch, j);
+        self.status = res.status;
+    }
+
+    /// Gather impacts `start..start + L` into the lanes; which are in the safe range.
+    #[inline(always)]
+    fn load<D: Dim>(
+        &mut self,
+        d: D,
+        scene: &Scene<'_, T>,
+        v: &Operand<'_, T>,
+        start: usize,
+    ) -> [bool; L] {
+        let m = d.m();
+        let mass = scene.mass.operand();
+        for l in 0..L {
+            let i = start + l;
+            self.e[l] = scene.restitution.row(i)[0];
+            gather(m, l, v.row(i), &mut self.v);
+            gather(m, l, scene.normal.row(i), &mut self.n);
+            gather(m, l, mass.row(i), &mut self.mass);
+            if let Some(g) = &scene.bilateral {
+                gather(m, l, g.row(i), &mut self.g);
+            }
+        }
+        let mut span = Span::new();
+        span.add(&self.v[..m]);
+        span.add(&self.n[..m]);
+        span.add(&self.mass[..m]);
+        if scene.bilateral.is_some() {
+            span.add(&self.g[..m]);
+        }
+        lanes!(l => self.e[l].is_finite() && span.safe(l))
+    }
+
+    /// No bilateral rows (`Reflect::point_masses_free`, then `apply` with `k = 0`).
+    #[inline(always)]
+    fn free<D: Dim>(&mut self, d: D, safe: &[bool; L], pos: &[bool; L]) -> Results<T, L> {
+        let m = d.m();
+        let (v, n, mass) = (&self.v[..m], &self.n[..m], &self.mass[..m]);
+        quotient(n, mass, &mut self.dir[..m]);
+        let dir = &self.dir[..m];
+        let r2 = dot(n, dir);
+        let uu = dot3(mass, v, v);
+        let nv = dot2(n, v);
+        // a = n·v, γ = 1, β = 0; M W n = n.
+        let mu: [T; L] = lanes!(l => (T::ONE + self.e[l]) * nv[l] / r2[l]);
+        let (gamma, beta_r) = ([T::ONE; L], [T::ZERO; L]);
+        let dt = jump(
+            v,
+            dir,
+            n,
+            &mu,
+            &gamma,
+            &beta_r,
+            &mut self.dv[..m],
+            &mut self.vp[..m],
+        );
+        Results {
+            mu,
+            lam: [T::ZERO; L],
+            energy_error: lanes!(l => (-mu[l] * dt[l] + (T::ONE - self.e[l]) * mu[l] * nv[l]) / uu[l]),
+            cond: [T::ONE; L],
+            status: lanes!(l => if !safe[l] {
+                HANDBACK
+            } else if !pos[l] {
+                Status::BadMass as u8
+            } else if !in_range(r2[l]) {
+                HANDBACK
+            } else if !(nv[l] < T::ZERO) {
+                Status::Separating as u8
+            } else {
+                Status::Ok as u8
+            }),
+        }
+    }
+
+    /// One bilateral row `g` (`Reflect::point_masses_one_row`, `admissible`, then `apply`
+    /// with `k = 1`).
+    #[inline(always)]
+    fn one_row<D: Dim>(
+        &mut self,
+        d: D,
+        safe: &[bool; L],
+        pos: &[bool; L],
+        admissible_tol: T,
+    ) -> Results<T, L> {
+        let m = d.m();
+        let (v, n, mass, g) = (&self.v[..m], &self.n[..m], &self.mass[..m], &self.g[..m]);
+        let (gg, nn, pp, c) = one_row_geometry(n, mass, g, &mut self.mdir[..m], &mut self.dir[..m]);
+        let (dir, mdir) = (&self.dir[..m], &self.mdir[..m]);
+        let tol = rank_tol::<T>();
+        let cn: [T; L] = lanes!(l => gg[l].sqrt());
+        let kappa: [T; L] = lanes!(l => (nn[l] / pp[l]).sqrt());
+        // admissible: 2T = vᵀMv, |G v| against ‖L⁻¹gᵀ‖ ‖Lᵀv‖.
+        let uu = dot3(mass, v, v);
+        let gv = dot(g, v);
+        let inadmissible: [bool; L] =
+            lanes!(l => gv[l].abs() > admissible_tol * cn[l] * uu[l].sqrt());
+        let nv = dot2(n, v);
+        let a1_r: [T; L] = {
+            let mv = dot(mdir, v);
+            lanes!(l => mv[l] + (T::ZERO + c[l] * gv[l]))
+        };
+        // `reflection_size(a1_r, nv, uu r²)`, both branches computed, one selected.
+        let mut a_r = [T::ZERO; L];
+        let mut gamma = [T::ZERO; L];
+        let mut beta_r = [T::ZERO; L];
+        for l in 0..L {
+            let (a1, a2, uur) = (a1_r[l], nv[l], uu[l] * pp[l]);
+            let tt = uur - a1 * a1;
+            let head = a1 * a1 >= tt || !(tt > T::ZERO) || a1 == a2;
+            let g2 = T::ONE + (a1 - a2) * (a1 + a2) / tt;
+            let gm = if g2 > T::ZERO { g2.sqrt() } else { T::ZERO };
+            let b = (a2 - gm * a1) / uur;
+            let (a, gm, b) = if head {
+                (a1, T::ONE, T::ZERO)
+            } else {
+                (a2, gm, b)
+            };
+            (a_r[l], gamma[l], beta_r[l]) = (a, gm, b * pp[l]);
+        }
+        let mu: [T; L] = lanes!(l => (T::ONE + self.e[l]) * a_r[l] / pp[l]);
+        let acc = jump(
+            v,
+            dir,
+            mdir,
+            &mu,
+            &gamma,
+            &beta_r,
+            &mut self.dv[..m],
+            &mut self.vp[..m],
+        );
+        let energy_error = lanes!(l => {
+            let mut dt = -mu[l] * acc[l];
+            if beta_r[l] != T::ZERO {
+                let vmv = uu[l] + uu[l] - mu[l] * (gamma[l] * a1_r[l] + beta_r[l] * uu[l]);
+                dt -= mu[l] * beta_r[l] * vmv;
+            }
+            (dt + (T::ONE - self.e[l]) * mu[l] * nv[l]) / uu[l]
+        });
+        Results {
+            mu,
+            lam: lanes!(l => -mu[l] * c[l]),
+            energy_error,
+            cond: kappa,
+            status: lanes!(l => if !safe[l] {
+                HANDBACK
+            } else if !pos[l] {
+                Status::BadMass as u8
+            } else if !(in_range(gg[l]) && in_range(nn[l])) {
+                HANDBACK
+            } else if !(pp[l] > tol * tol * nn[l]) {
+                Status::Degenerate as u8
+            } else if !in_range(pp[l]) {
+                HANDBACK
+            } else if inadmissible[l] {
+                Status::Inadmissible as u8
+            } else if !(nv[l] < T::ZERO) {
+                Status::Separating as u8
+            } else {
+                Status::Ok as u8
+            }),
+        }
+    }
+
+    /// Write the lanes not handed back to impacts `j..j + L` of the chunk: a solved impact's
+    /// results, or a flagged one (`v` unchanged, everything else zero), as `Row::store`.
+    #[inline(always)]
+    fn store<D: Dim>(&self, d: D, res: &Results<T, L>, ch: &mut Chunk<'_, T>, j: usize) {
+        let (m, k) = (d.m(), self.k);
+        let zero = T::ZERO;
+        let Chunk {
+            v,
+            dv,
+            mu,
+            lam,
+            status,
+            energy_error,
+            cond,
+            ..
+        } = ch;
+        for l in 0..L {
+            let st = res.status[l];
+            if st == HANDBACK {
+                continue;
+            }
+            let r = j + l;
+            let ok = st == Status::Ok as u8;
+            let row = r * m..(r + 1) * m;
+            if ok {
+                scatter(m, l, &self.vp, &mut v[row.clone()]);
+            } else {
+                scatter(m, l, &self.v, &mut v[row.clone()]);
+            }
+            if !dv.is_empty() {
+                if ok {
+                    scatter(m, l, &self.dv, &mut dv[row]);
+                } else {
+                    dv[row].fill(zero);
+                }
+            }
+            if k == 1 && !lam.is_empty() {
+                lam[r] = if ok { res.lam[l] } else { zero };
+            }
+            mu[r] = if ok { res.mu[l] } else { zero };
+            status[r] = st;
+            if !energy_error.is_empty() {
+                energy_error[r] = if ok { res.energy_error[l] } else { zero };
+            }
+            if !cond.is_empty() {
+                cond[r] = if ok { res.cond[l] } else { zero };
+            }
+        }
+    }
+}
