@@ -15,8 +15,9 @@ use rayon::prelude::*;
 
 use crate::dd::DoubleDouble;
 use crate::kkt::Kkt;
+use crate::lanes::HANDBACK;
 use crate::local::{Local, View};
-use crate::points::{Block, HANDBACK};
+use crate::points::Block;
 use crate::real::Real;
 use crate::reflect::{Applied, Reflect};
 use crate::scene::{
@@ -24,7 +25,7 @@ use crate::scene::{
     Precision, Scene,
 };
 use crate::schur::Schur;
-use crate::shared::Shared;
+use crate::shared::{Block as SharedBlock, Shared};
 use crate::status::Status;
 
 /// A per-impact solver with its own scratch space.
@@ -254,7 +255,7 @@ fn run_reflect<S: Extend, const L: usize>(
     out: OutcomeMut<'_, S>,
 ) -> Result<(), Error> {
     match opts.precision {
-        Precision::Working if broadcast(scene, n) => run_shared(scene, v, opts, n, out),
+        Precision::Working if broadcast(scene, n) => run_shared::<S, L>(scene, v, opts, n, out),
         Precision::Working if points(scene) => run_points::<S, L>(scene, v, opts, n, out),
         Precision::Working => run::<S, S, Reflect<S>>(scene, v, opts, n, out),
         Precision::Extended => run::<S, S::Wide, Reflect<S::Wide>>(scene, v, opts, n, out),
@@ -670,8 +671,9 @@ fn admissible_tol<S: Real>(opts: &Options) -> S {
     })
 }
 
-/// The broadcast path (see [`crate::shared`]).
-fn run_shared<S: Extend>(
+/// The broadcast path (see [`crate::shared`]): blocks of `L` velocities batch-major, the
+/// impacts handed back and a chunk's tail one by one; the same bits either way.
+fn run_shared<S: Extend, const L: usize>(
     scene: &Scene<'_, S>,
     v: &Operand<'_, S>,
     opts: &Options,
@@ -690,20 +692,40 @@ fn run_shared<S: Extend>(
         scene.normal.row(0),
     );
     let auto = opts.method == Method::Auto;
-    type State<S> = (Local<S>, Row<S>, Option<Option<Wide<<S as Extend>::Wide>>>);
-    let work = |mut ch: Chunk<'_, S>, state: &mut State<S>| {
-        let (x, row, wide) = state;
-        for j in 0..ch.len {
+    let blocks = shared.blocks(auto);
+    type State<S, const L: usize> = (
+        SharedBlock<S, L>,
+        Local<S>,
+        Row<S>,
+        Option<Option<Wide<<S as Extend>::Wide>>>,
+    );
+    let work = |mut ch: Chunk<'_, S>, state: &mut State<S, L>| {
+        let (block, x, row, wide) = state;
+        let mut one = |ch: &mut Chunk<'_, S>, j: usize| {
             let i = ch.start + j;
             let vi = v.row(i);
             let status = shared.solve(vi, scene.restitution.row(i)[0], tol, x);
             row.finish(x, vi, status);
             escalate(wide, scene, v, i, row, tol.to_f64());
-            row.store(&mut ch, j);
+            row.store(ch, j);
+        };
+        let mut j = 0;
+        while blocks && j + L <= ch.len {
+            shared.run(block, v, &scene.restitution, &mut ch, j, tol);
+            for l in 0..L {
+                if block.status[l] == HANDBACK {
+                    one(&mut ch, j + l);
+                }
+            }
+            j += L;
+        }
+        for j in j..ch.len {
+            one(&mut ch, j);
         }
     };
     let init = || {
         (
+            SharedBlock::new(m, k),
             Local::<S>::new(m, k, dense),
             Row::new(m, k),
             auto.then_some(None),

@@ -20,6 +20,7 @@ pub mod batch;
 pub mod checks;
 pub mod dd;
 pub mod kkt;
+mod lanes;
 pub mod linalg;
 pub mod local;
 mod points;

@@ -1,8 +1,6 @@
-//! The particle kernel, batch-major: point masses with no or one bilateral row — the
-//! cheapest scenes, where the memory traffic should be the only cost — solved `L` impacts at
-//! a time. Every quantity is held as `[T; L]` (impact `l` in lane `l`), so each step of the
-//! formulas becomes a few vector instructions over `L` impacts instead of a scalar chain per
-//! impact, and branches become per-lane selects.
+//! The particle kernel, batch-major ([`crate::lanes`]): point masses with no or one
+//! bilateral row — the cheapest scenes, where the memory traffic should be the only cost —
+//! solved `L` impacts at a time.
 //!
 //! Each lane runs exactly the scalar operations of [`Reflect::point_geometry`] followed by
 //! [`Reflect::apply`], in the same order (same summation orders, same compensated `n·v`,
@@ -16,117 +14,13 @@
 //! [`reflection_size`]: crate::reflect::reflection_size
 
 use crate::batch::Chunk;
+use crate::lanes::{
+    dot, dot2, dot3, gather, jump, lanes, reflection_size, scatter, with_dim, Dim, HANDBACK,
+};
 use crate::real::Real;
 use crate::reflect::{in_range, rank_tol};
 use crate::scene::{Operand, Scene};
 use crate::status::Status;
-
-/// The status code of a lane handed back to the per-impact path.
-pub const HANDBACK: u8 = u8::MAX;
-
-/// The number of coordinates: known to the compiler ([`Fixed`]) for the common small
-/// systems, so that every loop over the coordinates unrolls and the accumulators stay in
-/// registers; or not ([`Any`]).
-trait Dim: Copy {
-    fn m(self) -> usize;
-}
-
-#[derive(Clone, Copy)]
-struct Fixed<const M: usize>;
-
-impl<const M: usize> Dim for Fixed<M> {
-    #[inline(always)]
-    fn m(self) -> usize {
-        M
-    }
-}
-
-#[derive(Clone, Copy)]
-struct Any(usize);
-
-impl Dim for Any {
-    #[inline(always)]
-    fn m(self) -> usize {
-        self.0
-    }
-}
-
-/// `[expr; L]` over the lane index.
-macro_rules! lanes {
-    ($l:ident => $e:expr) => {{
-        let mut o = [Default::default(); L];
-        for $l in 0..L {
-            o[$l] = $e;
-        }
-        o
-    }};
-}
-
-/// [`crate::real::dot`] lane by lane: four interleaved accumulators, the tail into the first.
-#[inline(always)]
-fn dot<T: Real, const L: usize>(a: &[[T; L]], b: &[[T; L]]) -> [T; L] {
-    let full = a.len() / 4 * 4;
-    let mut s = [[T::ZERO; L]; 4];
-    for i in 0..a.len() {
-        let acc = if i < full { i & 3 } else { 0 };
-        for l in 0..L {
-            s[acc][l] += a[i][l] * b[i][l];
-        }
-    }
-    lanes!(l => (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]))
-}
-
-/// [`crate::real::dot3`] lane by lane.
-#[inline(always)]
-fn dot3<T: Real, const L: usize>(a: &[[T; L]], b: &[[T; L]], c: &[[T; L]]) -> [T; L] {
-    let mut s = [[T::ZERO; L]; 4];
-    for i in 0..a.len() {
-        for l in 0..L {
-            s[i & 3][l] += a[i][l] * b[i][l] * c[i][l];
-        }
-    }
-    lanes!(l => (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]))
-}
-
-/// [`crate::real::dot2`] (compensated) lane by lane: two error-free chains over the even
-/// and odd entries (an odd tail into the first), joined error-free.
-#[inline(always)]
-fn dot2<T: Real, const L: usize>(a: &[[T; L]], b: &[[T; L]]) -> [T; L] {
-    let mut s = [[T::ZERO; L]; 2];
-    let mut c = [[T::ZERO; L]; 2];
-    let pairs = a.len() / 2 * 2;
-    for i in 0..a.len() {
-        let chain = if i < pairs { i & 1 } else { 0 };
-        for l in 0..L {
-            let (p, ep) = T::two_prod(a[i][l], b[i][l]);
-            let (t, es) = T::two_sum(s[chain][l], p);
-            s[chain][l] = t;
-            c[chain][l] += ep + es;
-        }
-    }
-    lanes!(l => {
-        let (t, e) = T::two_sum(s[0][l], s[1][l]);
-        t + ((c[0][l] + c[1][l]) + e)
-    })
-}
-
-/// `dst[t][l] = src[t]`: one impact's row into lane `l`.
-#[inline(always)]
-fn gather<T: Real, const L: usize>(m: usize, l: usize, src: &[T], dst: &mut [[T; L]]) {
-    let (src, dst) = (&src[..m], &mut dst[..m]);
-    for t in 0..m {
-        dst[t][l] = src[t];
-    }
-}
-
-/// `dst[t] = src[t][l]`: lane `l` out to one impact's row.
-#[inline(always)]
-fn scatter<T: Real, const L: usize>(m: usize, l: usize, src: &[[T; L]], dst: &mut [T]) {
-    let (src, dst) = (&src[..m], &mut dst[..m]);
-    for t in 0..m {
-        dst[t] = src[t][l];
-    }
-}
 
 /// The range of the lanes' entries: the largest magnitude, the smallest nonzero one, and
 /// `Σ 0·x` (NaN if any entry is not finite) — arithmetic only, no per-entry branches.
@@ -179,61 +73,37 @@ fn quotient<T: Real, const L: usize>(a: &[[T; L]], b: &[[T; L]], out: &mut [[T; 
     }
 }
 
-/// The jump of `Reflect::apply`: `Δv = −μ (γ W n + β v)`, `v⁺ = v + Δv`, and
-/// `Σ (v⁺ + v)ᵢ (γ M W n)ᵢ` with four interleaved accumulators (for the energy).
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn jump<T: Real, const L: usize>(
-    v: &[[T; L]],
-    dir: &[[T; L]],
-    mdir: &[[T; L]],
-    mu: &[T; L],
-    gamma: &[T; L],
-    beta_r: &[T; L],
-    dv: &mut [[T; L]],
-    vp: &mut [[T; L]],
-) -> [T; L] {
-    let mut acc = [[T::ZERO; L]; 4];
-    for i in 0..v.len() {
-        for l in 0..L {
-            let d = -mu[l] * (gamma[l] * dir[i][l] + beta_r[l] * v[i][l]);
-            dv[i][l] = d;
-            let p = v[i][l] + d;
-            vp[i][l] = p;
-            acc[i & 3][l] += (p + v[i][l]) * (gamma[l] * mdir[i][l]);
-        }
-    }
-    lanes!(l => (acc[0][l] + acc[1][l]) + (acc[2][l] + acc[3][l]))
-}
-
 /// The point-mass geometry with one bilateral row `g` (`Reflect::point_masses_one_row`):
-/// writes `p = n − (c₁+c₂) g` (= `M W n`) and `p/mass` (= `W n`); returns
-/// `(gg, nn, pp, c₁ + c₂)`.
+/// writes `p = n − (c₁+c₂) g` (= `M W n`) and `p/mass` (= `W n`), using `rinv` for `1/mass`;
+/// returns `(gg, nn, pp, c₁ + c₂)`.
 #[inline(always)]
 #[allow(clippy::type_complexity)]
 fn one_row_geometry<T: Real, const L: usize>(
     n: &[[T; L]],
     mass: &[[T; L]],
     g: &[[T; L]],
+    rinv: &mut [[T; L]],
     mdir: &mut [[T; L]],
     dir: &mut [[T; L]],
 ) -> ([T; L], [T; L], [T; L], [T; L]) {
     let m = n.len();
-    let (g, mass) = (&g[..m], &mass[..m]);
+    let (g, mass, rinv) = (&g[..m], &mass[..m], &mut rinv[..m]);
     let (mut gg, mut gn, mut nn) = ([T::ZERO; L], [T::ZERO; L], [T::ZERO; L]);
     for i in 0..m {
         for l in 0..L {
-            let w = g[i][l] / mass[i][l];
+            let r = T::ONE / mass[i][l];
+            rinv[i][l] = r;
+            let w = g[i][l] * r;
             gg[l] += g[i][l] * w;
             gn[l] += n[i][l] * w;
-            nn[l] += n[i][l] * (n[i][l] / mass[i][l]);
+            nn[l] += n[i][l] * (n[i][l] * r);
         }
     }
     let c1: [T; L] = lanes!(l => gn[l] / gg[l]);
     let mut gp = [T::ZERO; L];
     for i in 0..m {
         for l in 0..L {
-            gp[l] += (n[i][l] - c1[l] * g[i][l]) * (g[i][l] / mass[i][l]);
+            gp[l] += (n[i][l] - c1[l] * g[i][l]) * (g[i][l] * rinv[i][l]);
         }
     }
     let c2: [T; L] = lanes!(l => gp[l] / gg[l]);
@@ -242,7 +112,7 @@ fn one_row_geometry<T: Real, const L: usize>(
         for l in 0..L {
             let p = (n[i][l] - c1[l] * g[i][l]) - c2[l] * g[i][l];
             mdir[i][l] = p;
-            let d = p / mass[i][l];
+            let d = p * rinv[i][l];
             dir[i][l] = d;
             pp[l] += p * d;
         }
@@ -271,6 +141,8 @@ pub struct Block<T, const L: usize> {
     g: Vec<[T; L]>,
     dir: Vec<[T; L]>,
     mdir: Vec<[T; L]>,
+    /// `1/mass`.
+    rinv: Vec<[T; L]>,
     dv: Vec<[T; L]>,
     vp: Vec<[T; L]>,
     e: [T; L],
@@ -295,6 +167,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             g: col(),
             dir: col(),
             mdir: col(),
+            rinv: col(),
             dv: col(),
             vp: col(),
             e: [T::ZERO; L],
@@ -315,15 +188,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         admissible_tol: T,
         auto: bool,
     ) {
-        macro_rules! fixed {
-            ($($m:literal)*) => {
-                match self.m {
-                    $($m => self.run_in(Fixed::<$m>, scene, v, ch, j, admissible_tol, auto),)*
-                    m => self.run_in(Any(m), scene, v, ch, j, admissible_tol, auto),
-                }
-            };
-        }
-        fixed!(1 2 3 4 5 6 7 8 9 10 11 12)
+        with_dim!(self.m, d => self.run_in(d, scene, v, ch, j, admissible_tol, auto))
     }
 
     #[inline(never)]
@@ -402,9 +267,9 @@ impl<T: Real, const L: usize> Block<T, L> {
         let (v, n, mass) = (&self.v[..m], &self.n[..m], &self.mass[..m]);
         quotient(n, mass, &mut self.dir[..m]);
         let dir = &self.dir[..m];
-        let r2 = dot(n, dir);
-        let uu = dot3(mass, v, v);
-        let nv = dot2(n, v);
+        let r2: [T; L] = dot(m, n, dir);
+        let uu = dot3(m, mass, v, v);
+        let nv: [T; L] = dot2(m, n, v);
         // a = n·v, γ = 1, β = 0; M W n = n.
         let mu: [T; L] = lanes!(l => (T::ONE + self.e[l]) * nv[l] / r2[l]);
         let (gamma, beta_r) = ([T::ONE; L], [T::ZERO; L]);
@@ -449,39 +314,31 @@ impl<T: Real, const L: usize> Block<T, L> {
     ) -> Results<T, L> {
         let m = d.m();
         let (v, n, mass, g) = (&self.v[..m], &self.n[..m], &self.mass[..m], &self.g[..m]);
-        let (gg, nn, pp, c) = one_row_geometry(n, mass, g, &mut self.mdir[..m], &mut self.dir[..m]);
+        let (gg, nn, pp, c) = one_row_geometry(
+            n,
+            mass,
+            g,
+            &mut self.rinv[..m],
+            &mut self.mdir[..m],
+            &mut self.dir[..m],
+        );
         let (dir, mdir) = (&self.dir[..m], &self.mdir[..m]);
         let tol = rank_tol::<T>();
         let cn: [T; L] = lanes!(l => gg[l].sqrt());
         let kappa: [T; L] = lanes!(l => (nn[l] / pp[l]).sqrt());
         // admissible: 2T = vᵀMv, |G v| against ‖L⁻¹gᵀ‖ ‖Lᵀv‖.
-        let uu = dot3(mass, v, v);
-        let gv = dot(g, v);
+        let uu = dot3(m, mass, v, v);
+        let gv: [T; L] = dot(m, g, v);
         let inadmissible: [bool; L] =
             lanes!(l => gv[l].abs() > admissible_tol * cn[l] * uu[l].sqrt());
-        let nv = dot2(n, v);
+        let nv: [T; L] = dot2(m, n, v);
         let a1_r: [T; L] = {
-            let mv = dot(mdir, v);
+            let mv: [T; L] = dot(m, mdir, v);
             lanes!(l => mv[l] + (T::ZERO + c[l] * gv[l]))
         };
-        // `reflection_size(a1_r, nv, uu r²)`, both branches computed, one selected.
-        let mut a_r = [T::ZERO; L];
-        let mut gamma = [T::ZERO; L];
-        let mut beta_r = [T::ZERO; L];
-        for l in 0..L {
-            let (a1, a2, uur) = (a1_r[l], nv[l], uu[l] * pp[l]);
-            let tt = uur - a1 * a1;
-            let head = a1 * a1 >= tt || !(tt > T::ZERO) || a1 == a2;
-            let g2 = T::ONE + (a1 - a2) * (a1 + a2) / tt;
-            let gm = if g2 > T::ZERO { g2.sqrt() } else { T::ZERO };
-            let b = (a2 - gm * a1) / uur;
-            let (a, gm, b) = if head {
-                (a1, T::ONE, T::ZERO)
-            } else {
-                (a2, gm, b)
-            };
-            (a_r[l], gamma[l], beta_r[l]) = (a, gm, b * pp[l]);
-        }
+        let uur: [T; L] = lanes!(l => uu[l] * pp[l]);
+        let (a_r, gamma, b) = reflection_size(&a1_r, &nv, &uur);
+        let beta_r: [T; L] = lanes!(l => b[l] * pp[l]);
         let mu: [T; L] = lanes!(l => (T::ONE + self.e[l]) * a_r[l] / pp[l]);
         let acc = jump(
             v,

@@ -51,6 +51,19 @@ pub struct Reflect<C> {
     cond: C,
 }
 
+/// What [`Reflect::apply`] reads of the geometry, for the batch-major twin of `apply`
+/// (`shared::Block`): `Lᵀ` (dense) or the masses, `‖L⁻¹G_jᵀ‖`, `c`, `W n`, `M W n`, `nᵀWn`
+/// and the condition estimate.
+pub(crate) struct Geometry<'a, C> {
+    pub lt: &'a [C],
+    pub cn: &'a [C],
+    pub c: &'a [C],
+    pub dir: &'a [C],
+    pub mdir: &'a [C],
+    pub r2: C,
+    pub cond: C,
+}
+
 /// One impact's results from [`Reflect::apply`], in the loaded units.
 #[derive(Clone, Debug)]
 pub struct Applied<C> {
@@ -401,15 +414,19 @@ impl<C: Real> Reflect<C> {
     /// Point masses, one bilateral row `g`: the normal projected off `g` in the inverse
     /// metric `⟨x, y⟩ = Σ xᵢyᵢ/mᵢ`, twice (classical Gram–Schmidt with reorthogonalisation:
     /// for a single row as good as Householder, `⟨p, g⟩ = 0` to rounding whatever the angle).
+    /// One division per coordinate (`1/mᵢ`), the rest products.
     fn point_masses_one_row(&mut self, n: &[C], mass: &[C], g: &[C]) -> Option<Result<(), Status>> {
         let m = self.m;
-        let g = &g[..m];
+        let (g, n, mass) = (&g[..m], &n[..m], &mass[..m]);
+        let rinv = &mut self.w[..m];
         let (mut gg, mut gn, mut nn) = (C::ZERO, C::ZERO, C::ZERO);
         for i in 0..m {
-            let wi = g[i] / mass[i];
+            let r = C::ONE / mass[i];
+            rinv[i] = r;
+            let wi = g[i] * r;
             gg += g[i] * wi;
             gn += n[i] * wi;
-            nn += n[i] * (n[i] / mass[i]);
+            nn += n[i] * (n[i] * r);
         }
         if !(in_range(gg) && in_range(nn)) {
             return None;
@@ -417,14 +434,14 @@ impl<C: Real> Reflect<C> {
         let c1 = gn / gg;
         let mut gp = C::ZERO;
         for i in 0..m {
-            gp += (n[i] - c1 * g[i]) * (g[i] / mass[i]);
+            gp += (n[i] - c1 * g[i]) * (g[i] * rinv[i]);
         }
         let c2 = gp / gg;
         let mut pp = C::ZERO;
         for i in 0..m {
             let pi = (n[i] - c1 * g[i]) - c2 * g[i];
             self.mdir[i] = pi;
-            self.dir[i] = pi / mass[i];
+            self.dir[i] = pi * rinv[i];
             pp += pi * self.dir[i];
         }
         self.cn[0] = gg.sqrt();
@@ -496,6 +513,19 @@ impl<C: Real> Reflect<C> {
         let status = self.apply::<S>(&x.view(), &x.v, x.e, admissible_tol, &mut out);
         x.out = out;
         status
+    }
+
+    /// The geometry as [`Reflect::apply`] reads it (after [`Reflect::geometry`]).
+    pub(crate) fn shared(&self) -> Geometry<'_, C> {
+        Geometry {
+            lt: &self.lt,
+            cn: &self.cn[..self.k],
+            c: &self.c,
+            dir: &self.dir,
+            mdir: &self.mdir,
+            r2: self.r2,
+            cond: self.cond,
+        }
     }
 
     /// `Inadmissible` if `|G_j v| > tol · ‖L⁻¹G_jᵀ‖ ‖Lᵀv‖` for a row (the cosine of the

@@ -3,9 +3,14 @@
 //! rank-one update of [`Reflect::apply`] — the same arithmetic as for an impact with its own
 //! `M`, `G`, `n`, so sharing changes the time, not the bits.
 
+use crate::batch::Chunk;
+use crate::lanes::{
+    dot, dot2, dot3, gather, jump, lanes, reflection_size, scatter, with_dim, Dim, HANDBACK,
+};
 use crate::local::Local;
 use crate::real::Real;
 use crate::reflect::{Applied, Reflect};
+use crate::scene::Operand;
 use crate::status::Status;
 
 /// The shared geometry, in the loaded (scaled) units of `M`, `G`, `n`.
@@ -55,5 +60,238 @@ impl<C: Real> Shared<C> {
             .apply::<S>(&self.x.view(), &local.v, local.e, tol, &mut out);
         local.out = out;
         status
+    }
+}
+
+/// The broadcast path batch-major ([`crate::lanes`]): `L` velocities against the shared
+/// geometry at a time. Each lane runs exactly the scalar operations of [`Shared::solve`]
+/// (the power-of-two load of `v`, [`Reflect::apply`]) and of the scaling back
+/// (`batch::Row::finish`), so an impact gets the same bits in a block as alone. A lane
+/// whose scaling needs more than one exact multiply (`|exponent| ≥ MAX_EXP`: velocities
+/// near the ends of the range) is marked [`HANDBACK`] for the per-impact path.
+pub struct Block<T, const L: usize> {
+    /// `v` as given, and scaled by `2^sv` per lane.
+    vin: Vec<[T; L]>,
+    v: Vec<[T; L]>,
+    dv: Vec<[T; L]>,
+    vp: Vec<[T; L]>,
+    lam: Vec<[T; L]>,
+    /// The statuses of the last block: `Status` as `u8`, or [`HANDBACK`].
+    pub status: [u8; L],
+}
+
+impl<T: Real, const L: usize> Block<T, L> {
+    pub fn new(m: usize, k: usize) -> Self {
+        Self {
+            vin: vec![[T::ZERO; L]; m],
+            v: vec![[T::ZERO; L]; m],
+            dv: vec![[T::ZERO; L]; m],
+            vp: vec![[T::ZERO; L]; m],
+            lam: vec![[T::ZERO; L]; k],
+            status: [0; L],
+        }
+    }
+}
+
+impl<T: Real> Shared<T> {
+    /// Whether [`Shared::run`] applies: the geometry is sound, and (`auto`) no impact will
+    /// need solving again in twice the precision (the condition estimate is shared).
+    pub fn blocks(&self, auto: bool) -> bool {
+        self.geometry.is_ok() && !(auto && self.refl.shared().cond * T::EPSILON.sqrt() > T::ONE)
+    }
+
+    /// Solve impacts `ch.start + j ..` `+ L` and write them to the chunk, but for those
+    /// marked [`HANDBACK`] in `block.status`.
+    pub(crate) fn run<const L: usize>(
+        &self,
+        block: &mut Block<T, L>,
+        v: &Operand<'_, T>,
+        restitution: &Operand<'_, T>,
+        ch: &mut Chunk<'_, T>,
+        j: usize,
+        tol: T,
+    ) {
+        with_dim!(self.x.m, d => self.run_in(d, block, v, restitution, ch, j, tol))
+    }
+
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    fn run_in<D: Dim, const L: usize>(
+        &self,
+        d: D,
+        b: &mut Block<T, L>,
+        v: &Operand<'_, T>,
+        restitution: &Operand<'_, T>,
+        ch: &mut Chunk<'_, T>,
+        j: usize,
+        tol: T,
+    ) {
+        let (m, k) = (d.m(), self.x.k);
+        let x = &self.x;
+        let geo = self.refl.shared();
+        let start = ch.start + j;
+        // `Local::load_v`: v scaled so that its largest entry is in [1, 2).
+        let mut mx = [T::ZERO; L];
+        let mut probe = [T::ZERO; L];
+        let e: [T; L] = lanes!(l => restitution.row(start + l)[0]);
+        for l in 0..L {
+            gather(m, l, v.row(start + l), &mut b.vin);
+        }
+        for vi in &b.vin[..m] {
+            for l in 0..L {
+                probe[l] += vi[l] - vi[l];
+                mx[l] = mx[l].max(vi[l].abs());
+            }
+        }
+        let finite: [bool; L] = lanes!(l => probe[l] == T::ZERO && e[l].is_finite());
+        let sv: [i32; L] = lanes!(l => if mx[l] == T::ZERO || !(probe[l] == T::ZERO) {
+            0
+        } else {
+            -mx[l].exponent()
+        });
+        let up: [T; L] = lanes!(l => T::ONE.ldexp(sv[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
+        for (vs, vi) in b.v[..m].iter_mut().zip(&b.vin[..m]) {
+            for l in 0..L {
+                vs[l] = vi[l] * up[l];
+            }
+        }
+        let vs = &b.v[..m];
+        // `Reflect::admissible`: 2T = |Lᵀv|² (or vᵀMv), |G_j v| against ‖L⁻¹G_jᵀ‖ ‖Lᵀv‖.
+        let uu: [T; L] = if x.dense {
+            let mut s = [T::ZERO; L];
+            for i in 0..m {
+                let ui: [T; L] = dot(m - i, &geo.lt[i * m + i..(i + 1) * m], &vs[i..]);
+                for l in 0..L {
+                    s[l] += ui[l] * ui[l];
+                }
+            }
+            s
+        } else {
+            dot3(m, &x.mass[..m], vs, vs)
+        };
+        let mut inadmissible = [false; L];
+        let mut cgv = [T::ZERO; L];
+        if k > 0 {
+            let unorm: [T; L] = lanes!(l => uu[l].sqrt());
+            for t in 0..k {
+                let gv: [T; L] = dot(m, &x.g[t * m..(t + 1) * m], vs);
+                for l in 0..L {
+                    inadmissible[l] |= gv[l].abs() > tol * geo.cn[t] * unorm[l];
+                    cgv[l] += geo.c[t] * gv[l];
+                }
+            }
+        }
+        let nv: [T; L] = dot2(m, &x.n[..m], vs);
+        let (dir, mdir) = (&geo.dir[..m], &geo.mdir[..m]);
+        let (a_r, gamma, beta_r, a1_r) = if k == 0 {
+            (nv, [T::ONE; L], [T::ZERO; L], nv)
+        } else {
+            let mv: [T; L] = dot(m, mdir, vs);
+            let a1_r: [T; L] = lanes!(l => mv[l] + cgv[l]);
+            let uur: [T; L] = lanes!(l => uu[l] * geo.r2);
+            let (a, g, b) = reflection_size(&a1_r, &nv, &uur);
+            (a, g, lanes!(l => b[l] * geo.r2), a1_r)
+        };
+        let mu: [T; L] = lanes!(l => (T::ONE + e[l]) * a_r[l] / geo.r2);
+        let acc = jump(vs, dir, mdir, &mu, &gamma, &beta_r, &mut b.dv, &mut b.vp);
+        let energy_error: [T; L] = lanes!(l => {
+            let mut dt = -mu[l] * acc[l];
+            if beta_r[l] != T::ZERO {
+                let vmv = uu[l] + uu[l] - mu[l] * (gamma[l] * a1_r[l] + beta_r[l] * uu[l]);
+                dt -= mu[l] * beta_r[l] * vmv;
+            }
+            (dt + (T::ONE - e[l]) * mu[l] * nv[l]) / uu[l]
+        });
+        // `Row::finish`: back to the input's units, each by one exact multiply.
+        let lim = T::MAX_EXP;
+        let smu: [i32; L] = lanes!(l => x.sn - x.sm - sv[l]);
+        let mut exact: [bool; L] = lanes!(l => sv[l].abs() < lim && smu[l].abs() < lim);
+        let down: [T; L] = lanes!(l => T::ONE.ldexp((-sv[l]).clamp(-lim, lim)));
+        for (t, lam) in b.lam.iter_mut().enumerate() {
+            for l in 0..L {
+                let s = x.sg[t] - x.sm - sv[l];
+                exact[l] &= s.abs() < lim;
+                lam[l] = (-mu[l] * geo.c[t]) * T::ONE.ldexp(s.clamp(-lim, lim));
+            }
+        }
+        for dv in &mut b.dv[..m] {
+            for l in 0..L {
+                dv[l] *= down[l];
+            }
+        }
+        for t in 0..m {
+            for l in 0..L {
+                b.vp[t][l] = b.vin[t][l] + b.dv[t][l];
+            }
+        }
+        let mu_out: [T; L] = lanes!(l => mu[l] * T::ONE.ldexp(smu[l].clamp(-lim, lim)));
+        b.status = lanes!(l => if !finite[l] {
+            Status::NonFinite as u8
+        } else if !exact[l] {
+            HANDBACK
+        } else if inadmissible[l] {
+            Status::Inadmissible as u8
+        } else if !(nv[l] < T::ZERO) {
+            Status::Separating as u8
+        } else {
+            Status::Ok as u8
+        });
+        store(d, b, &mu_out, &energy_error, geo.cond, ch, j);
+    }
+}
+
+/// Write the lanes not handed back to impacts `j..j + L` of the chunk: a solved impact's
+/// results, or a flagged one (`v` unchanged, everything else zero), as `Row::store`.
+#[inline(always)]
+fn store<T: Real, D: Dim, const L: usize>(
+    d: D,
+    b: &Block<T, L>,
+    mu_out: &[T; L],
+    energy_error: &[T; L],
+    cond_out: T,
+    ch: &mut Chunk<'_, T>,
+    j: usize,
+) {
+    let (m, k) = (d.m(), b.lam.len());
+    let zero = T::ZERO;
+    let Chunk {
+        v,
+        dv,
+        mu,
+        lam,
+        status,
+        energy_error: en,
+        cond,
+        ..
+    } = ch;
+    for l in 0..L {
+        let st = b.status[l];
+        if st == HANDBACK {
+            continue;
+        }
+        let r = j + l;
+        let ok = st == Status::Ok as u8;
+        let row = r * m..(r + 1) * m;
+        scatter(m, l, if ok { &b.vp } else { &b.vin }, &mut v[row.clone()]);
+        if !dv.is_empty() {
+            if ok {
+                scatter(m, l, &b.dv, &mut dv[row]);
+            } else {
+                dv[row].fill(zero);
+            }
+        }
+        if !lam.is_empty() {
+            for t in 0..k {
+                lam[r * k + t] = if ok { b.lam[t][l] } else { zero };
+            }
+        }
+        mu[r] = if ok { mu_out[l] } else { zero };
+        status[r] = st;
+        if !en.is_empty() {
+            en[r] = if ok { energy_error[l] } else { zero };
+        }
+        if !cond.is_empty() {
+            cond[r] = if ok { cond_out } else { zero };
+        }
     }
 }

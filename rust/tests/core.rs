@@ -417,7 +417,7 @@ proptest! {
     ) {
         // several velocities for one scene: v_j = v + c_j z with z in null(G) too
         let m = p.m;
-        let count = 4;
+        let count = 19; // two blocks of eight lanes and a tail
         let mut vs = Vec::with_capacity(count * m);
         for j in 0..count {
             let c = extra[j];
@@ -1128,6 +1128,113 @@ fn particle_blocks_give_the_bits_of_single_impacts() {
                         one.energy_error[0].to_bits(),
                         "f32 energy_error #{i}"
                     );
+                }
+            }
+        }
+    }
+}
+
+/// Velocities for one shared scene, of kinds picked by `kind`: benign, or the cases the
+/// broadcast block must flag or hand back exactly as the per-impact path does.
+fn shared_velocity(rng: &mut Rng, p: &Problem, kind: usize) -> Vec<f64> {
+    let m = p.m;
+    let s = 1.0 + 0.5 * rng.uniform();
+    let mut v: Vec<f64> = p.v.iter().map(|x| x * s).collect();
+    match kind {
+        0..=4 => {}
+        5 => v.iter_mut().for_each(|x| *x = -*x), // separating
+        6 => v[m - 1] = f64::NAN,
+        7 => v.iter_mut().for_each(|x| *x = 0.0),
+        8 => v.iter_mut().for_each(|x| *x *= 2f64.powi(-1000)), // scaling handed back
+        9 => v.iter_mut().for_each(|x| *x *= 2f64.powi(990)),
+        10 => v.iter_mut().for_each(|x| *x *= 2f64.powi(-600)),
+        11 if p.k > 0 => {
+            // inadmissible: a component along the first row's metric direction
+            for (t, x) in v.iter_mut().enumerate() {
+                *x += 1e-3 * p.g[t];
+            }
+        }
+        12 => {
+            // grazing: n·v tiny against |n||v| (the turned reflection)
+            let nv: f64 = p.n.iter().zip(&v).map(|(a, b)| a * b).sum();
+            let nn: f64 = p.n.iter().map(|x| x * x).sum();
+            let vv: f64 = v.iter().map(|x| x * x).sum();
+            let c = (nv + 1e-9 * (nn * vv).sqrt()) / nn;
+            for t in 0..m {
+                v[t] -= c * p.n[t];
+            }
+        }
+        _ => v[0] *= 1.0 + 1e-3,
+    }
+    v
+}
+
+#[test]
+fn broadcast_blocks_give_the_bits_of_single_impacts() {
+    let mut rng = Rng(71);
+    for dense in [true, false] {
+        for (m, k) in [
+            (1, 0),
+            (2, 1),
+            (3, 0),
+            (5, 2),
+            (6, 1),
+            (8, 3),
+            (12, 4),
+            (13, 2),
+            (16, 5),
+        ] {
+            let p = random_problem(&mut rng, m, k, dense);
+            let count = 77;
+            let vs: Vec<f64> = (0..count)
+                .flat_map(|j| shared_velocity(&mut rng, &p, (j * 5 + m) % 14))
+                .collect();
+            let es: Vec<f64> = (0..count).map(|j| (j % 5) as f64 / 4.0).collect();
+            for per_impact_e in [false, true] {
+                let e_shared = [p.e];
+                let restitution = if per_impact_e {
+                    operand(&es, 1)
+                } else {
+                    Operand::shared(&e_shared)
+                };
+                let scene = Scene {
+                    m,
+                    k,
+                    mass: if dense {
+                        Mass::Dense(Operand::shared(&p.mass))
+                    } else {
+                        Mass::Diagonal(Operand::shared(&p.mass))
+                    },
+                    bilateral: if k > 0 {
+                        Some(Operand::shared(&p.g))
+                    } else {
+                        None
+                    },
+                    normal: Operand::shared(&p.n),
+                    restitution,
+                };
+                for o in [
+                    Options::default(),
+                    opts(Method::Reflect, Precision::Working),
+                ] {
+                    let all = solve(&scene, &operand(&vs, m), &o).unwrap();
+                    let mut seen = std::collections::HashSet::new();
+                    for j in 0..count {
+                        let e1 = [if per_impact_e { es[j] } else { p.e }];
+                        let one_scene = Scene {
+                            restitution: Operand::shared(&e1),
+                            ..scene
+                        };
+                        let one =
+                            solve(&one_scene, &operand(&vs[j * m..(j + 1) * m], m), &o).unwrap();
+                        assert_same_bits(
+                            &row(&all, j, m, k),
+                            &one,
+                            &format!("dense={dense} m={m} k={k} e/impact={per_impact_e} #{j}"),
+                        );
+                        seen.insert(all.status[j]);
+                    }
+                    assert!(seen.len() >= if k == 0 { 3 } else { 4 }, "{seen:?}");
                 }
             }
         }
