@@ -89,26 +89,52 @@ impl<T: Copy> Col<T> for [T] {
     }
 }
 
+/// `s += a·b` lane by lane, for entry `i`.
+#[inline(always)]
+fn fma_at<T: Real, A: Col<T> + ?Sized, B: Col<T> + ?Sized, const L: usize>(
+    s: &mut [T; L],
+    a: &A,
+    b: &B,
+    i: usize,
+) {
+    for l in 0..L {
+        s[l] += a.at(i, l) * b.at(i, l);
+    }
+}
+
+/// `(s₀ + s₁) + (s₂ + s₃)` lane by lane.
+#[inline(always)]
+fn join<T: Real, const L: usize>(s: [[T; L]; 4]) -> [T; L] {
+    lanes!(l => (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]))
+}
+
 /// [`crate::real::dot`] lane by lane over the first `len` entries: four interleaved
-/// accumulators, the tail into the first.
+/// accumulators over whole groups of four, the tail into the first. (The accumulators are
+/// named, not indexed, so that they stay in registers.)
 #[inline(always)]
 pub fn dot<T: Real, A: Col<T> + ?Sized, B: Col<T> + ?Sized, const L: usize>(
     len: usize,
     a: &A,
     b: &B,
 ) -> [T; L] {
-    let full = len / 4 * 4;
-    let mut s = [[T::ZERO; L]; 4];
-    for i in 0..len {
-        let acc = if i < full { i & 3 } else { 0 };
-        for l in 0..L {
-            s[acc][l] += a.at(i, l) * b.at(i, l);
-        }
+    let [mut s0, mut s1, mut s2, mut s3] = [[T::ZERO; L]; 4];
+    let mut i = 0;
+    while i + 4 <= len {
+        fma_at(&mut s0, a, b, i);
+        fma_at(&mut s1, a, b, i + 1);
+        fma_at(&mut s2, a, b, i + 2);
+        fma_at(&mut s3, a, b, i + 3);
+        i += 4;
     }
-    lanes!(l => (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]))
+    while i < len {
+        fma_at(&mut s0, a, b, i);
+        i += 1;
+    }
+    join([s0, s1, s2, s3])
 }
 
-/// [`crate::real::dot3`] lane by lane over the first `len` entries.
+/// [`crate::real::dot3`] lane by lane over the first `len` entries: entry `i` into
+/// accumulator `i mod 4`.
 #[inline(always)]
 pub fn dot3<T: Real, A: Col<T> + ?Sized, const L: usize>(
     len: usize,
@@ -117,47 +143,74 @@ pub fn dot3<T: Real, A: Col<T> + ?Sized, const L: usize>(
     c: &[[T; L]],
 ) -> [T; L] {
     let mut s = [[T::ZERO; L]; 4];
-    for i in 0..len {
+    let term = |s: &mut [T; L], i: usize| {
         for l in 0..L {
-            s[i & 3][l] += a.at(i, l) * b[i][l] * c[i][l];
+            s[l] += a.at(i, l) * b[i][l] * c[i][l];
         }
+    };
+    let mut i = 0;
+    while i < len {
+        let [s0, s1, s2, s3] = &mut s;
+        term(s0, i);
+        if i + 1 < len {
+            term(s1, i + 1);
+        }
+        if i + 2 < len {
+            term(s2, i + 2);
+        }
+        if i + 3 < len {
+            term(s3, i + 3);
+        }
+        i += 4;
     }
-    lanes!(l => (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]))
+    join(s)
 }
 
 /// [`crate::real::dot2`] (compensated) lane by lane over the first `len` entries: two
-/// error-free chains over the even and odd entries (an odd tail into the first), joined
-/// error-free.
+/// error-free chains over the even and odd entries, joined error-free.
 #[inline(always)]
 pub fn dot2<T: Real, A: Col<T> + ?Sized, B: Col<T> + ?Sized, const L: usize>(
     len: usize,
     a: &A,
     b: &B,
 ) -> [T; L] {
-    let mut s = [[T::ZERO; L]; 2];
-    let mut c = [[T::ZERO; L]; 2];
-    let pairs = len / 2 * 2;
-    for i in 0..len {
-        let chain = if i < pairs { i & 1 } else { 0 };
+    let mut chains = [([T::ZERO; L], [T::ZERO; L]); 2];
+    let step = |(s, c): &mut ([T; L], [T; L]), i: usize| {
         for l in 0..L {
             let (p, ep) = T::two_prod(a.at(i, l), b.at(i, l));
-            let (t, es) = T::two_sum(s[chain][l], p);
-            s[chain][l] = t;
-            c[chain][l] += ep + es;
+            let (t, es) = T::two_sum(s[l], p);
+            s[l] = t;
+            c[l] += ep + es;
         }
+    };
+    let mut i = 0;
+    while i < len {
+        let [even, odd] = &mut chains;
+        step(even, i);
+        if i + 1 < len {
+            step(odd, i + 1);
+        }
+        i += 2;
     }
+    let [(s0, c0), (s1, c1)] = chains;
     lanes!(l => {
-        let (t, e) = T::two_sum(s[0][l], s[1][l]);
-        t + ((c[0][l] + c[1][l]) + e)
+        let (t, e) = T::two_sum(s0[l], s1[l]);
+        t + ((c0[l] + c1[l]) + e)
     })
 }
 
-/// `dst[t][l] = src[t]`: one impact's row into lane `l`.
+/// `dst[t][l] = row(l)[t]`: the rows of `L` impacts into the lanes, a whole column at a
+/// time (assembled in registers and stored as one vector, so that reading it back is not
+/// stalled by `L` narrow stores).
 #[inline(always)]
-pub fn gather<T: Real, const L: usize>(m: usize, l: usize, src: &[T], dst: &mut [[T; L]]) {
-    let (src, dst) = (&src[..m], &mut dst[..m]);
-    for t in 0..m {
-        dst[t][l] = src[t];
+pub fn gather<'a, T: Real, const L: usize>(
+    m: usize,
+    row: impl Fn(usize) -> &'a [T],
+    dst: &mut [[T; L]],
+) {
+    let rows: [&[T]; L] = std::array::from_fn(|l| &row(l)[..m]);
+    for (t, d) in dst[..m].iter_mut().enumerate() {
+        *d = lanes!(l => rows[l][t]);
     }
 }
 
@@ -187,16 +240,24 @@ pub fn jump<T: Real, D: Col<T> + ?Sized, const L: usize>(
     let m = v.len();
     let (dv, vp) = (&mut dv[..m], &mut vp[..m]);
     let mut acc = [[T::ZERO; L]; 4];
-    for i in 0..m {
-        for l in 0..L {
-            let d = -mu[l] * (gamma[l] * dir.at(i, l) + beta_r[l] * v[i][l]);
-            dv[i][l] = d;
-            let p = v[i][l] + d;
-            vp[i][l] = p;
-            acc[i & 3][l] += (p + v[i][l]) * (gamma[l] * mdir.at(i, l));
+    let mut i = 0;
+    while i < m {
+        // entry i into accumulator i mod 4
+        for (q, s) in acc.iter_mut().enumerate() {
+            let i = i + q;
+            if i < m {
+                for l in 0..L {
+                    let d = -mu[l] * (gamma[l] * dir.at(i, l) + beta_r[l] * v[i][l]);
+                    dv[i][l] = d;
+                    let p = v[i][l] + d;
+                    vp[i][l] = p;
+                    s[l] += (p + v[i][l]) * (gamma[l] * mdir.at(i, l));
+                }
+            }
         }
+        i += 4;
     }
-    lanes!(l => (acc[0][l] + acc[1][l]) + (acc[2][l] + acc[3][l]))
+    join(acc)
 }
 
 /// [`crate::reflect::reflection_size`] lane by lane, both branches computed and one

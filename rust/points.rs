@@ -240,15 +240,12 @@ impl<T: Real, const L: usize> Block<T, L> {
     ) -> [bool; L] {
         let m = d.m();
         let mass = scene.mass.operand();
-        for l in 0..L {
-            let i = start + l;
-            self.e[l] = scene.restitution.row(i)[0];
-            gather(m, l, v.row(i), &mut self.v);
-            gather(m, l, scene.normal.row(i), &mut self.n);
-            gather(m, l, mass.row(i), &mut self.mass);
-            if let Some(g) = &scene.bilateral {
-                gather(m, l, g.row(i), &mut self.g);
-            }
+        self.e = lanes!(l => scene.restitution.row(start + l)[0]);
+        gather(m, |l| v.row(start + l), &mut self.v);
+        gather(m, |l| scene.normal.row(start + l), &mut self.n);
+        gather(m, |l| mass.row(start + l), &mut self.mass);
+        if let Some(g) = &scene.bilateral {
+            gather(m, |l| g.row(start + l), &mut self.g);
         }
         let mut span = Span::new();
         span.add(&self.v[..m]);

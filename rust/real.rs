@@ -52,6 +52,11 @@ pub trait Real:
     fn exponent(self) -> i32;
     /// `self * 2^e`, exact unless the result over- or underflows.
     fn ldexp(self, e: i32) -> Self;
+    /// `2^e` for `|e| ≤ MAX_EXP` (`1.ldexp(e)`, without its branches).
+    #[inline(always)]
+    fn pow2(e: i32) -> Self {
+        Self::ONE.ldexp(e)
+    }
 
     #[inline(always)]
     fn max(self, other: Self) -> Self {
@@ -139,6 +144,10 @@ macro_rules! impl_real {
                 } else {
                     e - $bias
                 }
+            }
+            #[inline(always)]
+            fn pow2(e: i32) -> Self {
+                pow2::<$t>(e)
             }
             #[inline(always)]
             fn ldexp(self, e: i32) -> Self {

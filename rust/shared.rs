@@ -4,9 +4,7 @@
 //! `M`, `G`, `n`, so sharing changes the time, not the bits.
 
 use crate::batch::Chunk;
-use crate::lanes::{
-    dot, dot2, dot3, gather, jump, lanes, reflection_size, scatter, with_dim, Dim, HANDBACK,
-};
+use crate::lanes::{dot, dot2, dot3, gather, lanes, reflection_size, with_dim, Dim, HANDBACK};
 use crate::local::Local;
 use crate::real::Real;
 use crate::reflect::{Applied, Reflect};
@@ -73,9 +71,9 @@ pub struct Block<T, const L: usize> {
     /// `v` as given, and scaled by `2^sv` per lane.
     vin: Vec<[T; L]>,
     v: Vec<[T; L]>,
-    dv: Vec<[T; L]>,
-    vp: Vec<[T; L]>,
     lam: Vec<[T; L]>,
+    /// Where `Δv` goes when it is not asked for.
+    dv: Vec<T>,
     /// The statuses of the last block: `Status` as `u8`, or [`HANDBACK`].
     pub status: [u8; L],
 }
@@ -85,9 +83,8 @@ impl<T: Real, const L: usize> Block<T, L> {
         Self {
             vin: vec![[T::ZERO; L]; m],
             v: vec![[T::ZERO; L]; m],
-            dv: vec![[T::ZERO; L]; m],
-            vp: vec![[T::ZERO; L]; m],
             lam: vec![[T::ZERO; L]; k],
+            dv: vec![T::ZERO; m],
             status: [0; L],
         }
     }
@@ -115,7 +112,7 @@ impl<T: Real> Shared<T> {
     }
 
     #[inline(never)]
-    #[allow(clippy::too_many_arguments)]
+    #[allow(clippy::too_many_arguments, clippy::eq_op)]
     fn run_in<D: Dim, const L: usize>(
         &self,
         d: D,
@@ -134,9 +131,7 @@ impl<T: Real> Shared<T> {
         let mut mx = [T::ZERO; L];
         let mut probe = [T::ZERO; L];
         let e: [T; L] = lanes!(l => restitution.row(start + l)[0]);
-        for l in 0..L {
-            gather(m, l, v.row(start + l), &mut b.vin);
-        }
+        gather(m, |l| v.row(start + l), &mut b.vin);
         for vi in &b.vin[..m] {
             for l in 0..L {
                 probe[l] += vi[l] - vi[l];
@@ -149,7 +144,7 @@ impl<T: Real> Shared<T> {
         } else {
             -mx[l].exponent()
         });
-        let up: [T; L] = lanes!(l => T::ONE.ldexp(sv[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
+        let up: [T; L] = lanes!(l => T::pow2(sv[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
         for (vs, vi) in b.v[..m].iter_mut().zip(&b.vin[..m]) {
             for l in 0..L {
                 vs[l] = vi[l] * up[l];
@@ -193,38 +188,19 @@ impl<T: Real> Shared<T> {
             (a, g, lanes!(l => b[l] * geo.r2), a1_r)
         };
         let mu: [T; L] = lanes!(l => (T::ONE + e[l]) * a_r[l] / geo.r2);
-        let acc = jump(vs, dir, mdir, &mu, &gamma, &beta_r, &mut b.dv, &mut b.vp);
-        let energy_error: [T; L] = lanes!(l => {
-            let mut dt = -mu[l] * acc[l];
-            if beta_r[l] != T::ZERO {
-                let vmv = uu[l] + uu[l] - mu[l] * (gamma[l] * a1_r[l] + beta_r[l] * uu[l]);
-                dt -= mu[l] * beta_r[l] * vmv;
-            }
-            (dt + (T::ONE - e[l]) * mu[l] * nv[l]) / uu[l]
-        });
         // `Row::finish`: back to the input's units, each by one exact multiply.
         let lim = T::MAX_EXP;
         let smu: [i32; L] = lanes!(l => x.sn - x.sm - sv[l]);
         let mut exact: [bool; L] = lanes!(l => sv[l].abs() < lim && smu[l].abs() < lim);
-        let down: [T; L] = lanes!(l => T::ONE.ldexp((-sv[l]).clamp(-lim, lim)));
+        let down: [T; L] = lanes!(l => T::pow2((-sv[l]).clamp(-lim, lim)));
         for (t, lam) in b.lam.iter_mut().enumerate() {
             for l in 0..L {
                 let s = x.sg[t] - x.sm - sv[l];
                 exact[l] &= s.abs() < lim;
-                lam[l] = (-mu[l] * geo.c[t]) * T::ONE.ldexp(s.clamp(-lim, lim));
+                lam[l] = (-mu[l] * geo.c[t]) * T::pow2(s.clamp(-lim, lim));
             }
         }
-        for dv in &mut b.dv[..m] {
-            for l in 0..L {
-                dv[l] *= down[l];
-            }
-        }
-        for t in 0..m {
-            for l in 0..L {
-                b.vp[t][l] = b.vin[t][l] + b.dv[t][l];
-            }
-        }
-        let mu_out: [T; L] = lanes!(l => mu[l] * T::ONE.ldexp(smu[l].clamp(-lim, lim)));
+        let mu_out: [T; L] = lanes!(l => mu[l] * T::pow2(smu[l].clamp(-lim, lim)));
         b.status = lanes!(l => if !finite[l] {
             Status::NonFinite as u8
         } else if !exact[l] {
@@ -236,62 +212,112 @@ impl<T: Real> Shared<T> {
         } else {
             Status::Ok as u8
         });
-        store(d, b, &mu_out, &energy_error, geo.cond, ch, j);
+        // The jump itself on each impact's own rows (contiguous), straight into the chunk.
+        let zero = T::ZERO;
+        let Chunk {
+            v: v_out,
+            dv: dv_out,
+            mu: mu_o,
+            lam: lam_o,
+            status,
+            energy_error: en_o,
+            cond: cond_o,
+            ..
+        } = ch;
+        for l in 0..L {
+            let st = b.status[l];
+            if st == HANDBACK {
+                continue;
+            }
+            let r = j + l;
+            let row = r * m..(r + 1) * m;
+            let vin = &v.row(start + l)[..m];
+            let ok = st == Status::Ok as u8;
+            status[r] = st;
+            if !ok {
+                v_out[row.clone()].copy_from_slice(vin);
+                if !dv_out.is_empty() {
+                    dv_out[row].fill(zero);
+                }
+                if let Some(x) = lam_o.get_mut(r * k..(r + 1) * k) {
+                    x.fill(zero);
+                }
+                mu_o[r] = zero;
+                if let Some(x) = en_o.get_mut(r) {
+                    *x = zero;
+                }
+                if let Some(x) = cond_o.get_mut(r) {
+                    *x = zero;
+                }
+                continue;
+            }
+            let dvrow = if dv_out.is_empty() {
+                &mut b.dv[..m]
+            } else {
+                &mut dv_out[row.clone()]
+            };
+            let jump = Jump {
+                up: up[l],
+                mu: mu[l],
+                gamma: gamma[l],
+                beta_r: beta_r[l],
+                down: down[l],
+            };
+            let acc = jump.row(vin, dir, mdir, &mut v_out[row], dvrow);
+            if !lam_o.is_empty() {
+                for t in 0..k {
+                    lam_o[r * k + t] = b.lam[t][l];
+                }
+            }
+            mu_o[r] = mu_out[l];
+            if !en_o.is_empty() {
+                let mut dt = -mu[l] * acc;
+                if beta_r[l] != T::ZERO {
+                    let vmv = uu[l] + uu[l] - mu[l] * (gamma[l] * a1_r[l] + beta_r[l] * uu[l]);
+                    dt -= mu[l] * beta_r[l] * vmv;
+                }
+                en_o[r] = (dt + (T::ONE - e[l]) * mu[l] * nv[l]) / uu[l];
+            }
+            if !cond_o.is_empty() {
+                cond_o[r] = geo.cond;
+            }
+        }
     }
 }
 
-/// Write the lanes not handed back to impacts `j..j + L` of the chunk: a solved impact's
-/// results, or a flagged one (`v` unchanged, everything else zero), as `Row::store`.
-#[inline(always)]
-fn store<T: Real, D: Dim, const L: usize>(
-    d: D,
-    b: &Block<T, L>,
-    mu_out: &[T; L],
-    energy_error: &[T; L],
-    cond_out: T,
-    ch: &mut Chunk<'_, T>,
-    j: usize,
-) {
-    let (m, k) = (d.m(), b.lam.len());
-    let zero = T::ZERO;
-    let Chunk {
-        v,
-        dv,
-        mu,
-        lam,
-        status,
-        energy_error: en,
-        cond,
-        ..
-    } = ch;
-    for l in 0..L {
-        let st = b.status[l];
-        if st == HANDBACK {
-            continue;
-        }
-        let r = j + l;
-        let ok = st == Status::Ok as u8;
-        let row = r * m..(r + 1) * m;
-        scatter(m, l, if ok { &b.vp } else { &b.vin }, &mut v[row.clone()]);
-        if !dv.is_empty() {
-            if ok {
-                scatter(m, l, &b.dv, &mut dv[row]);
-            } else {
-                dv[row].fill(zero);
+/// One impact's jump (`Reflect::apply` in the loaded units, then `Row::finish`), on its
+/// row as given: `v_s = 2^sv v`, `Δv_s = −μ (γ W n + β v_s)`, out `Δv = 2^-sv Δv_s` and
+/// `v⁺ = v + Δv`; returns `Σ (v_s⁺ + v_s)ᵢ (γ M W n)ᵢ` (accumulator `i mod 4`, the energy).
+struct Jump<T> {
+    up: T,
+    mu: T,
+    gamma: T,
+    beta_r: T,
+    down: T,
+}
+
+impl<T: Real> Jump<T> {
+    #[inline(always)]
+    fn row(&self, vin: &[T], dir: &[T], mdir: &[T], vout: &mut [T], dvout: &mut [T]) -> T {
+        let m = vin.len();
+        let (dir, mdir, vout, dvout) = (&dir[..m], &mdir[..m], &mut vout[..m], &mut dvout[..m]);
+        let mut acc = [T::ZERO; 4];
+        let mut t0 = 0;
+        while t0 < m {
+            for (q, s) in acc.iter_mut().enumerate() {
+                let t = t0 + q;
+                if t < m {
+                    let vs = vin[t] * self.up;
+                    let d = -self.mu * (self.gamma * dir[t] + self.beta_r * vs);
+                    let p = vs + d;
+                    *s += (p + vs) * (self.gamma * mdir[t]);
+                    let dvo = d * self.down;
+                    dvout[t] = dvo;
+                    vout[t] = vin[t] + dvo;
+                }
             }
+            t0 += 4;
         }
-        if !lam.is_empty() {
-            for t in 0..k {
-                lam[r * k + t] = if ok { b.lam[t][l] } else { zero };
-            }
-        }
-        mu[r] = if ok { mu_out[l] } else { zero };
-        status[r] = st;
-        if !en.is_empty() {
-            en[r] = if ok { energy_error[l] } else { zero };
-        }
-        if !cond.is_empty() {
-            cond[r] = if ok { cond_out } else { zero };
-        }
+        (acc[0] + acc[1]) + (acc[2] + acc[3])
     }
 }
