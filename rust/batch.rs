@@ -18,6 +18,7 @@ use crate::kkt::Kkt;
 use crate::lanes::HANDBACK;
 use crate::local::{Local, View};
 use crate::points::Block;
+use crate::pool::{self, Pooled};
 use crate::real::Real;
 use crate::reflect::{Applied, Reflect};
 use crate::scene::{
@@ -233,7 +234,7 @@ pub fn solve_into<S: Extend>(
 }
 
 /// The compute types a storage type may use, by precision.
-pub trait Extend: Real + nalgebra::RealField {
+pub trait Extend: Real + nalgebra::RealField + Pooled {
     /// Twice the precision: double-double for f64, f64 for f32.
     type Wide: Real;
     fn dispatch(
@@ -308,57 +309,18 @@ impl Extend for f32 {
     }
 }
 
-fn allocate<S: Real>(n: usize, m: usize, k: usize, want: &Outputs) -> Outcome<S> {
-    let opt = |on: bool, len: usize| if on { zeroed(len) } else { Vec::new() };
+fn allocate<S: Real + Pooled>(n: usize, m: usize, k: usize, want: &Outputs) -> Outcome<S> {
+    let opt = |on: bool, len: usize| if on { pool::take(len) } else { Vec::new() };
     Outcome {
-        v: zeroed(n * m),
+        v: pool::take(n * m),
         dv: opt(want.dv, n * m),
-        mu: zeroed(n),
+        mu: pool::take(n),
         lam: opt(want.lam, n * k),
-        status: zeroed(n),
+        status: pool::take(n),
         energy_error: opt(want.energy_error, n),
         cond: opt(want.cond, n),
     }
 }
-
-/// A zeroed output vector. A large one comes from fresh pages (calloc does not touch
-/// them), so before the first write they are marked for transparent huge pages: a batch
-/// of millions otherwise spends more time in page faults than in arithmetic.
-fn zeroed<T: Clone + Default>(len: usize) -> Vec<T> {
-    let v = vec![T::default(); len];
-    huge_pages(&v);
-    v
-}
-
-#[cfg(target_os = "linux")]
-fn huge_pages<T>(v: &[T]) {
-    const HUGE: usize = 2 << 20;
-    const MADV_HUGEPAGE: i32 = 14;
-    extern "C" {
-        fn madvise(addr: *mut std::ffi::c_void, len: usize, advice: i32) -> i32;
-    }
-    let bytes = std::mem::size_of_val(v);
-    if bytes < 4 * HUGE {
-        return;
-    }
-    let start = v.as_ptr() as usize;
-    let aligned = start.div_ceil(HUGE) * HUGE;
-    let end = (start + bytes) / HUGE * HUGE;
-    if end > aligned {
-        // SAFETY: advice only, on whole pages inside the vector's own allocation; failure
-        // (e.g. huge pages disabled) changes nothing but speed.
-        unsafe {
-            madvise(
-                aligned as *mut std::ffi::c_void,
-                end - aligned,
-                MADV_HUGEPAGE,
-            );
-        }
-    }
-}
-
-#[cfg(not(target_os = "linux"))]
-fn huge_pages<T>(_: &[T]) {}
 
 /// One impact's results in the storage type, assembled in scratch space and then written
 /// to the outputs that were asked for.
@@ -758,7 +720,7 @@ fn one<S: Real, C: Real, K: Kernel<C>>(
 
 /// The impact map `P` (rows of m × m) for each problem of the batch, with its status;
 /// a flagged problem gets `P = I`.
-pub fn impact_map<S: Real + Extend>(
+pub fn impact_map<S: Extend>(
     scene: &Scene<'_, S>,
     opts: &Options,
 ) -> Result<(Vec<S>, Vec<u8>), Error> {

@@ -24,6 +24,7 @@ mod lanes;
 pub mod linalg;
 pub mod local;
 mod points;
+pub mod pool;
 pub mod real;
 pub mod reflect;
 pub mod scene;

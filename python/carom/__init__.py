@@ -25,11 +25,22 @@ __all__ = [
     "impact",
     "impact_map",
     "reference",
+    "release_buffers",
     "scenes",
     "stress",
     "truth",
 ]
 __version__ = "0.1.0"
+
+
+def release_buffers() -> int:
+    """Free the result memory carom keeps for reuse; returns the bytes released.
+
+    The large result arrays of a call (1 MiB and up), once nothing refers to them any more,
+    are kept (at most 1 GiB in all) so that the next call of about the same size writes into
+    them instead of into fresh memory, whose first touch the operating system makes slow.
+    """
+    return _core.release_buffers()
 
 
 def __getattr__(name: str):

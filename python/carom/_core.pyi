@@ -13,6 +13,7 @@ __all__ = [
     "impact_map_f32",
     "impact_map_f64",
     "impact_one",
+    "release_buffers",
 ]
 
 _F64 = NDArray[np.float64]
@@ -63,6 +64,7 @@ def impact_map_f32(
 ) -> tuple[_F32, _U8]: ...
 def _after_fork() -> None: ...
 def default_threads() -> int: ...
+def release_buffers() -> int: ...
 def impact_one(
     v: object,
     normal: object,

@@ -107,16 +107,78 @@ type Arrays<'py, T> = (
 
 type MapArrays<'py, T> = (Bound<'py, PyArray1<T>>, Bound<'py, PyArray1<u8>>);
 
-fn to_numpy<T: numpy::Element>(py: Python<'_>, o: Outcome<T>) -> Arrays<'_, T> {
-    (
-        o.v.into_pyarray(py),
-        o.dv.into_pyarray(py),
-        o.mu.into_pyarray(py),
-        o.lam.into_pyarray(py),
-        o.status.into_pyarray(py),
-        o.energy_error.into_pyarray(py),
-        o.cond.into_pyarray(py),
-    )
+fn to_numpy<T: Recyclable>(py: Python<'_>, o: Outcome<T>) -> PyResult<Arrays<'_, T>> {
+    Ok((
+        recycled(py, o.v)?,
+        recycled(py, o.dv)?,
+        recycled(py, o.mu)?,
+        recycled(py, o.lam)?,
+        recycled(py, o.status)?,
+        recycled(py, o.energy_error)?,
+        recycled(py, o.cond)?,
+    ))
+}
+
+/// The owner of a large result vector behind a NumPy array: when NumPy lets go of it, the
+/// vector goes back to [`crate::pool`] for the next batch instead of to the system.
+#[pyclass(frozen)]
+struct Recycled(Owned);
+
+enum Owned {
+    F64(Vec<f64>),
+    F32(Vec<f32>),
+    U8(Vec<u8>),
+}
+
+impl Drop for Recycled {
+    fn drop(&mut self) {
+        match &mut self.0 {
+            Owned::F64(v) => crate::pool::give(std::mem::take(v)),
+            Owned::F32(v) => crate::pool::give(std::mem::take(v)),
+            Owned::U8(v) => crate::pool::give(std::mem::take(v)),
+        }
+    }
+}
+
+/// The element types of the result vectors.
+trait Recyclable: numpy::Element + crate::pool::Pooled {
+    fn owned(v: Vec<Self>) -> Owned;
+}
+
+impl Recyclable for f64 {
+    fn owned(v: Vec<Self>) -> Owned {
+        Owned::F64(v)
+    }
+}
+
+impl Recyclable for f32 {
+    fn owned(v: Vec<Self>) -> Owned {
+        Owned::F32(v)
+    }
+}
+
+impl Recyclable for u8 {
+    fn owned(v: Vec<Self>) -> Owned {
+        Owned::U8(v)
+    }
+}
+
+/// A 1-D NumPy array over `v` without copying; a large `v` is owned by a [`Recycled`].
+fn recycled<T: Recyclable>(py: Python<'_>, v: Vec<T>) -> PyResult<Bound<'_, PyArray1<T>>> {
+    if v.len() * std::mem::size_of::<T>() < crate::pool::MIN_BYTES {
+        return Ok(v.into_pyarray(py));
+    }
+    // SAFETY: the view is of `v`'s heap buffer, which moving `v` into its owner does not
+    // move; the owner never touches the vector until it is dropped with the array.
+    let view = unsafe { numpy::ndarray::ArrayView1::from_shape_ptr(v.len(), v.as_ptr()) };
+    let owner = Bound::new(py, Recycled(T::owned(v)))?;
+    Ok(unsafe { PyArray1::borrow_from_array(&view, owner.into_any()) })
+}
+
+/// Drop the result memory kept for reuse ([`crate::pool`]); returns the bytes released.
+#[pyfunction]
+fn release_buffers() -> usize {
+    crate::pool::release()
 }
 
 /// The core's view of the borrowed operands.
@@ -144,7 +206,7 @@ fn scene<'a, T: numpy::Element>(
 }
 
 #[allow(clippy::too_many_arguments)]
-fn impact_generic<'py, T: numpy::Element + Real + Extend>(
+fn impact_generic<'py, T: Recyclable + Real + Extend>(
     py: Python<'py>,
     v: PyReadonlyArray2<'py, T>,
     normal: PyReadonlyArray2<'py, T>,
@@ -168,7 +230,7 @@ fn impact_generic<'py, T: numpy::Element + Real + Extend>(
     let scene = scene(&normal, &mass, dense, bilateral.as_ref(), &restitution)?;
     let v = operand(&v, "v")?;
     let out = enter(py, || crate::batch::solve(&scene, &v, &opts))?;
-    Ok(to_numpy(py, out))
+    to_numpy(py, out)
 }
 
 type OutBuffers<'py, T> = (
@@ -452,6 +514,6 @@ mod _core {
     #[pymodule_export]
     use super::{
         _after_fork, default_threads, impact_f32, impact_f64, impact_into_f32, impact_into_f64,
-        impact_map_f32, impact_map_f64, impact_one,
+        impact_map_f32, impact_map_f64, impact_one, release_buffers,
     };
 }

@@ -1240,3 +1240,73 @@ fn broadcast_blocks_give_the_bits_of_single_impacts() {
         }
     }
 }
+
+/// Recycled output memory holds stale values: every entry of every output asked for must
+/// be written, on every path (particle blocks, their tails and hand-backs, broadcast
+/// blocks, the general path, the comparison methods), for solved and flagged impacts.
+#[test]
+fn every_output_entry_is_written_over_garbage() {
+    let mut rng = Rng(81);
+    let garbage = |len: usize| vec![f64::from_bits(0x7ff8_dead_beef_0001); len];
+    let mut cases: Vec<(Batch, bool)> = Vec::new();
+    for (m, k, dense) in [(6, 0, false), (6, 1, false), (5, 2, false), (12, 4, true)] {
+        cases.push((big_batch(&mut rng, 301, m, k, dense), false));
+    }
+    for (m, k, dense) in [(12, 4, true), (6, 1, false), (3, 0, false)] {
+        cases.push((big_batch(&mut rng, 301, m, k, dense), true));
+    }
+    for (b, shared) in &cases {
+        let (m, k) = (b.m, b.k);
+        let p0 = random_problem(&mut rng, m, k, b.dense);
+        let e0 = [p0.e];
+        let scene = if *shared {
+            Scene {
+                m,
+                k,
+                mass: if b.dense {
+                    Mass::Dense(Operand::shared(&p0.mass))
+                } else {
+                    Mass::Diagonal(Operand::shared(&p0.mass))
+                },
+                bilateral: (k > 0).then(|| Operand::shared(&p0.g)),
+                normal: Operand::shared(&p0.n),
+                restitution: Operand::shared(&e0),
+            }
+        } else {
+            b.scene()
+        };
+        let v = Operand::new(&b.v, m).unwrap();
+        let n = b.e.len();
+        for method in [Method::Auto, Method::Schur, Method::Kkt] {
+            for lean in [false, true] {
+                let outputs = Outputs {
+                    dv: !lean,
+                    lam: !lean,
+                    energy_error: !lean,
+                    cond: lean,
+                };
+                let o = Options {
+                    outputs,
+                    ..opts(method, Precision::Working)
+                };
+                let want = solve(&scene, &v, &o).unwrap();
+                let size = |on: bool, len: usize| if on { len } else { 0 };
+                let mut got = Outcome {
+                    v: garbage(n * m),
+                    dv: garbage(size(!lean, n * m)),
+                    mu: garbage(n),
+                    lam: garbage(size(!lean, n * k)),
+                    status: vec![0xee; n],
+                    energy_error: garbage(size(!lean, n)),
+                    cond: garbage(size(lean, n)),
+                };
+                carom::solve_into(&scene, &v, &o, got.as_mut()).unwrap();
+                assert_same_bits(
+                    &got,
+                    &want,
+                    &format!("m={m} k={k} shared={shared} {method:?}"),
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,164 @@
+//! Output memory recycled across calls. A batch of millions writes its results to fresh
+//! memory, and the operating system zeroes every fresh page before the first write: for
+//! the cheap scenes that costs about as much as the solve itself. So the vectors of a
+//! batch's results, once their owner lets go of them (the Python arrays, through the
+//! bindings), are kept — a bounded number of bytes — and the next batch that needs a
+//! vector of about that size takes one back. Its stale contents are harmless: every entry
+//! of every output asked for is written for every impact (tested with garbage-filled
+//! buffers).
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+/// Vectors smaller than this are cheap to get fresh and are not kept.
+pub const MIN_BYTES: usize = 1 << 20;
+/// At most this many bytes are kept in all.
+pub const MAX_BYTES: usize = 1 << 30;
+/// At most this many vectors of one element type are kept (a few batches' outputs).
+const MAX_KEPT: usize = 16;
+
+static KEPT_BYTES: AtomicUsize = AtomicUsize::new(0);
+
+/// An element type whose vectors are recycled.
+pub trait Pooled: Copy + Default + Send + 'static {
+    fn kept() -> &'static Mutex<Vec<Vec<Self>>>;
+}
+
+macro_rules! pooled {
+    ($($t:ty),*) => {$(
+        impl Pooled for $t {
+            fn kept() -> &'static Mutex<Vec<Vec<Self>>> {
+                static KEPT: Mutex<Vec<Vec<$t>>> = Mutex::new(Vec::new());
+                &KEPT
+            }
+        }
+    )*};
+}
+pooled!(f64, f32, u8);
+
+fn bytes<T>(v: &Vec<T>) -> usize {
+    v.capacity() * std::mem::size_of::<T>()
+}
+
+/// A vector of `len` entries to be overwritten: a kept one at least that long and at most
+/// twice (truncated; stale contents), else fresh zeroed memory. Never waits for a lock
+/// (a contended or poisoned pool just means fresh memory).
+pub fn take<T: Pooled>(len: usize) -> Vec<T> {
+    if len * std::mem::size_of::<T>() >= MIN_BYTES {
+        if let Ok(mut kept) = T::kept().try_lock() {
+            let fit = (0..kept.len())
+                .filter(|&i| (len..=2 * len).contains(&kept[i].len()))
+                .min_by_key(|&i| kept[i].len());
+            if let Some(i) = fit {
+                let mut v = kept.swap_remove(i);
+                KEPT_BYTES.fetch_sub(bytes(&v), Ordering::Relaxed);
+                v.truncate(len);
+                return v;
+            }
+        }
+    }
+    zeroed(len)
+}
+
+/// Keep `v` for a later [`take`] if it is worth it and there is room (the oldest kept
+/// vectors make way); else drop it.
+pub fn give<T: Pooled>(v: Vec<T>) {
+    let b = bytes(&v);
+    if !(MIN_BYTES..=MAX_BYTES).contains(&b) {
+        return;
+    }
+    let Ok(mut kept) = T::kept().try_lock() else {
+        return;
+    };
+    while !kept.is_empty()
+        && (kept.len() >= MAX_KEPT || KEPT_BYTES.load(Ordering::Relaxed) + b > MAX_BYTES)
+    {
+        let old = kept.remove(0);
+        KEPT_BYTES.fetch_sub(bytes(&old), Ordering::Relaxed);
+    }
+    if KEPT_BYTES.load(Ordering::Relaxed) + b <= MAX_BYTES {
+        KEPT_BYTES.fetch_add(b, Ordering::Relaxed);
+        kept.push(v);
+    }
+}
+
+/// Drop every kept vector; returns the bytes released.
+pub fn release() -> usize {
+    fn one<T: Pooled>() -> usize {
+        let mut kept = T::kept().lock().unwrap_or_else(|p| p.into_inner());
+        let b: usize = kept.iter().map(bytes).sum();
+        kept.clear();
+        KEPT_BYTES.fetch_sub(b, Ordering::Relaxed);
+        b
+    }
+    one::<f64>() + one::<f32>() + one::<u8>()
+}
+
+/// Bytes kept now.
+pub fn kept_bytes() -> usize {
+    KEPT_BYTES.load(Ordering::Relaxed)
+}
+
+/// A zeroed vector. A large one comes from fresh pages (calloc does not touch them), so
+/// before the first write they are marked for transparent huge pages: a batch of millions
+/// otherwise spends more time in page faults than in arithmetic.
+pub fn zeroed<T: Clone + Default>(len: usize) -> Vec<T> {
+    let v = vec![T::default(); len];
+    huge_pages(&v);
+    v
+}
+
+#[cfg(target_os = "linux")]
+fn huge_pages<T>(v: &[T]) {
+    const HUGE: usize = 2 << 20;
+    const MADV_HUGEPAGE: i32 = 14;
+    extern "C" {
+        fn madvise(addr: *mut std::ffi::c_void, len: usize, advice: i32) -> i32;
+    }
+    let bytes = std::mem::size_of_val(v);
+    if bytes < 4 * HUGE {
+        return;
+    }
+    let start = v.as_ptr() as usize;
+    let aligned = start.div_ceil(HUGE) * HUGE;
+    let end = (start + bytes) / HUGE * HUGE;
+    if end > aligned {
+        // SAFETY: advice only, on whole pages inside the vector's own allocation; failure
+        // (e.g. huge pages disabled) changes nothing but speed.
+        unsafe {
+            madvise(
+                aligned as *mut std::ffi::c_void,
+                end - aligned,
+                MADV_HUGEPAGE,
+            );
+        }
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn huge_pages<T>(_: &[T]) {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kept_vectors_come_back_for_a_similar_size_only() {
+        let n = MIN_BYTES / 8 * 3;
+        let mut v: Vec<f32> = take(n);
+        assert_eq!(v.len(), n);
+        v.fill(7.0);
+        let ptr = v.as_ptr();
+        give(v);
+        assert!(kept_bytes() >= n * 4);
+        let small: Vec<f32> = take(n / 3); // more than twice too long: not this one
+        assert_ne!(small.as_ptr(), ptr);
+        let w: Vec<f32> = take(n - 5);
+        assert_eq!((w.as_ptr(), w.len(), w[0]), (ptr, n - 5, 7.0));
+        give(vec![0u8; 10]); // too small to keep
+        give(w);
+        assert!(release() >= n * 4);
+        let fresh: Vec<f32> = take(n);
+        assert!(fresh.iter().all(|&x| x == 0.0));
+    }
+}
