@@ -538,9 +538,12 @@ fn run_points<S: Extend, const L: usize>(
     let (m, k) = (scene.m, scene.k);
     let tol = admissible_tol::<S>(opts);
     let auto = opts.method == Method::Auto;
-    let work = |mut ch: Chunk<'_, S>, (block, st): &mut (Block<S, L>, Point<S>)| {
+    // The block's scratch is made when a chunk first holds a whole block (not for the
+    // impact or few of a small call).
+    let work = |mut ch: Chunk<'_, S>, (block, st): &mut (Option<Block<S, L>>, Point<S>)| {
         let mut j = 0;
         while j + L <= ch.len {
+            let block = block.get_or_insert_with(|| Block::new(m, k));
             block.run(scene, v, &mut ch, j, tol, auto);
             for l in 0..L {
                 if block.status[l] == HANDBACK {
@@ -563,7 +566,7 @@ fn run_points<S: Extend, const L: usize>(
             row: Row::new(m, k),
             wide: auto.then_some(None),
         };
-        (Block::new(m, k), point)
+        (None, point)
     };
     drive(opts.threads, out, n, m, k, init, work)
 }
@@ -656,7 +659,7 @@ fn run_shared<S: Extend, const L: usize>(
     let auto = opts.method == Method::Auto;
     let blocks = shared.blocks(auto);
     type State<S, const L: usize> = (
-        SharedBlock<S, L>,
+        Option<SharedBlock<S, L>>,
         Local<S>,
         Row<S>,
         Option<Option<Wide<<S as Extend>::Wide>>>,
@@ -673,6 +676,7 @@ fn run_shared<S: Extend, const L: usize>(
         };
         let mut j = 0;
         while blocks && j + L <= ch.len {
+            let block = block.get_or_insert_with(|| SharedBlock::new(m, k));
             shared.run(block, v, &scene.restitution, &mut ch, j, tol);
             for l in 0..L {
                 if block.status[l] == HANDBACK {
@@ -687,7 +691,7 @@ fn run_shared<S: Extend, const L: usize>(
     };
     let init = || {
         (
-            SharedBlock::new(m, k),
+            None,
             Local::<S>::new(m, k, dense),
             Row::new(m, k),
             auto.then_some(None),
