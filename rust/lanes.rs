@@ -142,28 +142,27 @@ pub fn dot3<T: Real, A: Col<T> + ?Sized, const L: usize>(
     b: &[[T; L]],
     c: &[[T; L]],
 ) -> [T; L] {
-    let mut s = [[T::ZERO; L]; 4];
     let term = |s: &mut [T; L], i: usize| {
         for l in 0..L {
             s[l] += a.at(i, l) * b[i][l] * c[i][l];
         }
     };
+    let [mut s0, mut s1, mut s2, mut s3] = [[T::ZERO; L]; 4];
     let mut i = 0;
     while i < len {
-        let [s0, s1, s2, s3] = &mut s;
-        term(s0, i);
+        term(&mut s0, i);
         if i + 1 < len {
-            term(s1, i + 1);
+            term(&mut s1, i + 1);
         }
         if i + 2 < len {
-            term(s2, i + 2);
+            term(&mut s2, i + 2);
         }
         if i + 3 < len {
-            term(s3, i + 3);
+            term(&mut s3, i + 3);
         }
         i += 4;
     }
-    join(s)
+    join([s0, s1, s2, s3])
 }
 
 /// [`crate::real::dot2`] (compensated) lane by lane over the first `len` entries: two
@@ -239,25 +238,33 @@ pub fn jump<T: Real, D: Col<T> + ?Sized, const L: usize>(
 ) -> [T; L] {
     let m = v.len();
     let (dv, vp) = (&mut dv[..m], &mut vp[..m]);
-    let mut acc = [[T::ZERO; L]; 4];
+    let mut term = |s: &mut [T; L], i: usize| {
+        let (dvi, vpi) = (&mut dv[i], &mut vp[i]);
+        for l in 0..L {
+            let d = -mu[l] * (gamma[l] * dir.at(i, l) + beta_r[l] * v[i][l]);
+            dvi[l] = d;
+            let p = v[i][l] + d;
+            vpi[l] = p;
+            s[l] += (p + v[i][l]) * (gamma[l] * mdir.at(i, l));
+        }
+    };
+    // entry i into accumulator i mod 4
+    let [mut s0, mut s1, mut s2, mut s3] = [[T::ZERO; L]; 4];
     let mut i = 0;
     while i < m {
-        // entry i into accumulator i mod 4
-        for (q, s) in acc.iter_mut().enumerate() {
-            let i = i + q;
-            if i < m {
-                for l in 0..L {
-                    let d = -mu[l] * (gamma[l] * dir.at(i, l) + beta_r[l] * v[i][l]);
-                    dv[i][l] = d;
-                    let p = v[i][l] + d;
-                    vp[i][l] = p;
-                    s[l] += (p + v[i][l]) * (gamma[l] * mdir.at(i, l));
-                }
-            }
+        term(&mut s0, i);
+        if i + 1 < m {
+            term(&mut s1, i + 1);
+        }
+        if i + 2 < m {
+            term(&mut s2, i + 2);
+        }
+        if i + 3 < m {
+            term(&mut s3, i + 3);
         }
         i += 4;
     }
-    join(acc)
+    join([s0, s1, s2, s3])
 }
 
 /// [`crate::reflect::reflection_size`] lane by lane, both branches computed and one
@@ -273,7 +280,7 @@ pub fn reflection_size<T: Real, const L: usize>(
     for l in 0..L {
         let (a1, a2, uu) = (a1[l], a2[l], uu[l]);
         let tt = uu - a1 * a1;
-        let head = a1 * a1 >= tt || !(tt > T::ZERO) || a1 == a2;
+        let head = (a1 * a1 >= tt) | !(tt > T::ZERO) | (a1 == a2);
         let g2 = T::ONE + (a1 - a2) * (a1 + a2) / tt;
         let gamma = if g2 > T::ZERO { g2.sqrt() } else { T::ZERO };
         let beta = (a2 - gamma * a1) / uu;

@@ -348,11 +348,11 @@ impl<T: Real, const L: usize> Block<T, L> {
             &mut self.vp[..m],
         );
         let energy_error = lanes!(l => {
-            let mut dt = -mu[l] * acc[l];
-            if beta_r[l] != T::ZERO {
-                let vmv = uu[l] + uu[l] - mu[l] * (gamma[l] * a1_r[l] + beta_r[l] * uu[l]);
-                dt -= mu[l] * beta_r[l] * vmv;
-            }
+            // (`dt -= …` only when turned: a select, so that the lanes stay in step)
+            let dt = -mu[l] * acc[l];
+            let vmv = uu[l] + uu[l] - mu[l] * (gamma[l] * a1_r[l] + beta_r[l] * uu[l]);
+            let turned = dt - mu[l] * beta_r[l] * vmv;
+            let dt = if beta_r[l] != T::ZERO { turned } else { dt };
             (dt + (T::ONE - self.e[l]) * mu[l] * nv[l]) / uu[l]
         });
         Results {
@@ -364,7 +364,7 @@ impl<T: Real, const L: usize> Block<T, L> {
                 HANDBACK
             } else if !pos[l] {
                 Status::BadMass as u8
-            } else if !(in_range(gg[l]) && in_range(nn[l])) {
+            } else if !(in_range(gg[l]) & in_range(nn[l])) {
                 HANDBACK
             } else if !(pp[l] > tol * tol * nn[l]) {
                 Status::Degenerate as u8
