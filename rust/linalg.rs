@@ -1,25 +1,60 @@
-//! The few small dense routines the kernels need, on row-major slices, generic over
-//! [`Real`] (so the double-double precision mode can run them) and allocation-free.
+//! The few small dense routines the kernels need, generic over [`Real`] (so the
+//! double-double precision mode can run them) and allocation-free. The Cholesky factor is
+//! kept column by column (column-major): then every inner loop of the factorisation, the
+//! solves and the products runs over contiguous memory in independent steps (an `axpy` or
+//! a [`dot`]), which the compiler turns into vector instructions for `f32`/`f64`.
 //! nalgebra provides these for its own scalar types (and the Schur and KKT methods use it);
 //! these exist because the reflection kernel must also run on double-double and must not
 //! allocate per impact.
 
-use crate::real::Real;
+use crate::real::{dot, Real};
+
+/// `max |xᵢ|` (0 for an empty slice; NaN entries are passed over), in eight interleaved
+/// lanes so that it vectorises; the maximum is exact, so the lanes change no bit.
+#[inline]
+pub fn max_abs<T: Real>(x: &[T]) -> T {
+    const LANES: usize = 8;
+    let mut mx = [T::ZERO; LANES];
+    let mut c = x.chunks_exact(LANES);
+    for y in &mut c {
+        for l in 0..LANES {
+            let a = y[l].abs();
+            if a > mx[l] {
+                mx[l] = a;
+            }
+        }
+    }
+    for &y in c.remainder() {
+        let a = y.abs();
+        if a > mx[0] {
+            mx[0] = a;
+        }
+    }
+    mx.iter().fold(T::ZERO, |a, &b| a.max(b))
+}
+
+/// `y ← y − a x`.
+#[inline(always)]
+pub fn axpy<T: Real>(a: T, x: &[T], y: &mut [T]) {
+    for (yi, &xi) in y.iter_mut().zip(x) {
+        *yi -= a * xi;
+    }
+}
 
 /// Euclidean norm without overflow or harmful underflow: the plain sum of squares when it
-/// is safely in range, else the entries scaled by a power of two first (exact).
+/// is safely in range (then no square can have overflowed, and those that underflowed are
+/// far below its last bit), else the entries scaled by a power of two first (exact).
 #[inline]
 pub fn norm2<T: Real>(x: &[T]) -> T {
-    let mut mx = T::ZERO;
-    let mut s = T::ZERO;
-    for &xi in x {
-        mx = mx.max(xi.abs());
-        s += xi * xi;
-    }
+    let s = dot(x, x);
     let lo = T::ONE.ldexp(-T::MAX_EXP / 2);
     let hi = T::ONE.ldexp(T::MAX_EXP / 2);
-    if mx == T::ZERO || (mx > lo && mx < hi && s.is_finite()) {
+    if s > lo && s < hi {
         return s.sqrt();
+    }
+    let mx = max_abs(x);
+    if mx == T::ZERO {
+        return T::ZERO;
     }
     let e = mx.exponent();
     let mut s = T::ZERO;
@@ -30,65 +65,109 @@ pub fn norm2<T: Real>(x: &[T]) -> T {
     s.sqrt().ldexp(e)
 }
 
-/// `true` when `a` (m × m) is symmetric to `tol` relative to its largest entry.
-pub fn is_symmetric<T: Real>(a: &[T], m: usize, tol: T) -> bool {
-    let mut mx = T::ZERO;
-    for &x in a {
-        mx = mx.max(x.abs());
-    }
-    let lim = tol * mx;
-    for i in 0..m {
-        for j in 0..i {
-            if (a[i * m + j] - a[j * m + i]).abs() > lim {
-                return false;
-            }
+/// The lower triangle of `a` (m × m, row-major) into `l` column by column (column `j`,
+/// rows `j..m`, at `l[j*m + j..(j+1)*m]`; the rest of `l` is left alone), the form
+/// [`cholesky`] factors in place. `false` unless `a` is symmetric to `tol` relative to its
+/// largest entry. One pass: row `j` of `a` is the mirror of column `j`.
+pub fn lower_columns<T: Real>(a: &[T], m: usize, tol: T, l: &mut [T]) -> bool {
+    let lim = tol * max_abs(a);
+    let mut symmetric = true;
+    for j in 0..m {
+        let mirror = &a[j * m + j..(j + 1) * m];
+        let col = &mut l[j * m + j..(j + 1) * m];
+        let rows = a[j * m..].chunks_exact(m);
+        for ((c, &y), row) in col.iter_mut().zip(mirror).zip(rows) {
+            let x = row[j];
+            *c = x;
+            symmetric &= !((x - y).abs() > lim);
         }
     }
-    true
+    symmetric
 }
 
-/// In-place Cholesky `A = L Lᵀ` of the lower triangle of `a` (m × m, row-major); the strict
-/// upper triangle is left alone. `false` when a pivot is not positive relative to its
-/// diagonal entry (`d_j ≤ tol · A_jj`): the matrix is not positive definite to working
-/// precision.
-pub fn cholesky<T: Real>(a: &mut [T], m: usize, tol: T) -> bool {
+/// In-place Cholesky `A = L Lᵀ` of the lower triangle stored column by column in `l` (see
+/// [`lower_columns`]); entries above the diagonal are left alone. Left-looking: column `j`
+/// is reduced by the `j` finished columns, four rows at a time held in registers across
+/// them (`a_ij − L_j0 L_i0 − L_j1 L_i1 − …`, in that order), then scaled. `false` when a
+/// pivot is not positive relative to its diagonal entry (`d_j ≤ tol · A_jj`): the matrix is
+/// not positive definite to working precision.
+pub fn cholesky<T: Real>(l: &mut [T], m: usize, tol: T) -> bool {
     for j in 0..m {
-        let ajj = a[j * m + j];
-        let d = ajj - crate::real::dot(&a[j * m..j * m + j], &a[j * m..j * m + j]);
+        let (done, rest) = l.split_at_mut(j * m);
+        let col = &mut rest[j..m];
+        let ajj = col[0];
+        let mut rows = col.chunks_exact_mut(4);
+        let mut r = j;
+        for c in &mut rows {
+            let mut acc = [c[0], c[1], c[2], c[3]];
+            for lp in done.chunks_exact(m) {
+                let (f, x) = (lp[j], &lp[r..r + 4]);
+                for t in 0..4 {
+                    acc[t] -= f * x[t];
+                }
+            }
+            c.copy_from_slice(&acc);
+            r += 4;
+        }
+        for c in rows.into_remainder() {
+            for lp in done.chunks_exact(m) {
+                *c -= lp[j] * lp[r];
+            }
+            r += 1;
+        }
+        let d = col[0];
         if !(d > tol * ajj) || !(ajj > T::ZERO) {
             return false;
         }
         let d = d.sqrt();
-        a[j * m + j] = d;
+        col[0] = d;
         let dinv = T::ONE / d;
-        for i in j + 1..m {
-            let (upper, lower) = a.split_at(i * m);
-            let s = lower[j] - crate::real::dot(&lower[..j], &upper[j * m..j * m + j]);
-            a[i * m + j] = s * dinv;
+        for c in col[1..].iter_mut() {
+            *c *= dinv;
         }
     }
     true
 }
 
-/// Solve `L x = b` in place (`L` lower, row-major, from [`cholesky`]; `dinv` the
-/// reciprocals of its diagonal, so that no division sits on the dependency chain).
+/// Solve `L X = B` in place for the columns of `x` (column-major, m rows; `L` from
+/// [`cholesky`], `dinv` the reciprocals of its diagonal, so that no division sits on the
+/// dependency chain). Column-oriented: each solved entry is removed from the rest of its
+/// column at once, all columns in step, so that their independent chains overlap.
 #[inline]
 pub fn solve_lower<T: Real>(l: &[T], dinv: &[T], m: usize, x: &mut [T]) {
-    for i in 0..m {
-        let s = x[i] - crate::real::dot(&l[i * m..i * m + i], &x[..i]);
-        x[i] = s * dinv[i];
+    for p in 0..m {
+        let lp = &l[p * m + p + 1..(p + 1) * m];
+        for col in x.chunks_exact_mut(m) {
+            let xp = col[p] * dinv[p];
+            col[p] = xp;
+            axpy(xp, lp, &mut col[p + 1..]);
+        }
     }
 }
 
-/// Solve `Lᵀ x = b` in place.
+/// Solve `Lᵀ x = b` in place, row by row from the bottom, each solved entry removed from
+/// the rest at once (`L[p, ..p]`, a row of `L`: strided, but the steps are independent,
+/// where the dot-product form would chain `m` reductions).
 #[inline]
 pub fn solve_lower_t<T: Real>(l: &[T], dinv: &[T], m: usize, x: &mut [T]) {
-    for i in (0..m).rev() {
-        let mut s = x[i];
-        for p in i + 1..m {
-            s -= l[p * m + i] * x[p];
+    for p in (0..m).rev() {
+        let xp = x[p] * dinv[p];
+        x[p] = xp;
+        for (i, xi) in x[..p].iter_mut().enumerate() {
+            *xi -= xp * l[i * m + p];
         }
-        x[i] = s * dinv[i];
+    }
+}
+
+/// `y ← L x`, column by column.
+#[inline]
+pub fn mul_lower<T: Real>(l: &[T], m: usize, x: &[T], y: &mut [T]) {
+    y.fill(T::ZERO);
+    for p in 0..m {
+        let xp = x[p];
+        for (yi, &li) in y[p..m].iter_mut().zip(&l[p * m + p..(p + 1) * m]) {
+            *yi += li * xp;
+        }
     }
 }
 

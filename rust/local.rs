@@ -4,6 +4,7 @@
 //! with its largest entry in [1, 2) and no intermediate can overflow; the results are
 //! scaled back exactly at the end.
 
+use crate::linalg::max_abs;
 use crate::real::{dot, dot2, Real};
 use crate::reflect::Applied;
 use crate::status::Status;
@@ -138,18 +139,18 @@ impl<C: Real> Local<C> {
 /// Copy `src` into `dst` scaled by the power of two that brings its largest entry into
 /// [1, 2); records the exponent. Returns whether every entry was finite. Every operand is
 /// normalised this way, so multiplying an input by a power of two changes no bit of the
-/// result (beyond the exact rescaling), and no intermediate can overflow.
+/// result (beyond the exact rescaling), and no intermediate can overflow. NaN is found by a
+/// comparison and infinity by the maximum, so that both passes vectorise.
 #[inline]
 #[allow(clippy::eq_op)]
 fn load_scaled<S: Real, C: Real>(src: &[S], dst: &mut [C], s: &mut i32) -> bool {
-    let mut mx = S::ZERO;
-    let mut probe = S::ZERO;
+    let mut nan = false;
     for (d, &x) in dst.iter_mut().zip(src) {
-        probe += x - x;
-        mx = mx.max(x.abs());
+        nan |= x != x;
         *d = C::from_f64(x.to_f64());
     }
-    let finite = probe == S::ZERO;
+    let mx = max_abs(src);
+    let finite = !nan && mx.is_finite();
     let e = if mx == S::ZERO || !finite {
         0
     } else {

@@ -9,7 +9,9 @@
 //! is paid. The rows of `A` are ordered by decreasing size first (Powell & Reid), which
 //! keeps large mass ratios harmless.
 
-use crate::linalg::{cholesky, inv_diag, is_symmetric, norm2, solve_lower, solve_lower_t};
+use crate::linalg::{
+    cholesky, inv_diag, lower_columns, max_abs, mul_lower, norm2, solve_lower, solve_lower_t,
+};
 use crate::local::{Local, View};
 use crate::real::{dot, dot2, Real};
 use crate::status::Status;
@@ -19,10 +21,10 @@ use crate::status::Status;
 pub struct Reflect<C> {
     m: usize,
     k: usize,
-    /// `L` (dense, row-major lower) or `sqrt(mass)` (diagonal), and the reciprocals of its
-    /// diagonal.
+    /// `L` (dense: lower, column by column, see [`cholesky`]) or `sqrt(mass)` (diagonal),
+    /// and the reciprocals of its diagonal. Column `i` of `L` is row `i` of `Lᵀ`, so
+    /// `|Lᵀv|²` also runs over contiguous memory.
     l: Vec<C>,
-    lt: Vec<C>,
     dinv: Vec<C>,
     /// `A` column-major, (k+1) columns of m; overwritten by the Householder vectors and R.
     a: Vec<C>,
@@ -114,7 +116,6 @@ impl<C: Real> Reflect<C> {
             m,
             k,
             l: vec![C::ZERO; m * m],
-            lt: vec![C::ZERO; m * m],
             dinv: vec![C::ZERO; m],
             a: vec![C::ZERO; (k + 1) * m],
             cn: vec![C::ZERO; k + 1],
@@ -140,20 +141,13 @@ impl<C: Real> Reflect<C> {
     fn metric(&mut self, mass: &[C], dense: bool) -> Result<(), Status> {
         let m = self.m;
         if dense {
-            if !is_symmetric(mass, m, C::EPSILON.sqrt()) {
+            if !lower_columns(mass, m, C::EPSILON.sqrt(), &mut self.l) {
                 return Err(Status::BadMass);
             }
-            self.l.copy_from_slice(mass);
             if !cholesky(&mut self.l, m, rank_tol::<C>()) {
                 return Err(Status::BadMass);
             }
             inv_diag(&self.l, m, &mut self.dinv);
-            // Lᵀ row by row, so that |Lᵀv|² runs over contiguous memory.
-            for i in 0..m {
-                for p in i..m {
-                    self.lt[i * m + p] = self.l[p * m + i];
-                }
-            }
         } else {
             let mut pos = true;
             for &mi in mass {
@@ -192,14 +186,16 @@ impl<C: Real> Reflect<C> {
         }
     }
 
-    /// `y ← L⁻¹ y`.
+    /// `Y ← L⁻¹ Y` for the columns of `y` (column-major, m rows).
     #[inline]
     fn metric_solve(&self, dense: bool, y: &mut [C]) {
         if dense {
             solve_lower(&self.l, &self.dinv, self.m, y);
         } else {
-            for (yi, di) in y.iter_mut().zip(&self.dinv) {
-                *yi *= *di;
+            for col in y.chunks_exact_mut(self.m) {
+                for (yi, di) in col.iter_mut().zip(&self.dinv) {
+                    *yi *= *di;
+                }
             }
         }
     }
@@ -229,23 +225,14 @@ impl<C: Real> Reflect<C> {
             self.diagonal_factor(&x.mass);
         }
         // Columns of A: L⁻¹ G_jᵀ, then L⁻¹ n.
+        self.a[..k * m].copy_from_slice(&x.g[..k * m]);
+        self.a[k * m..].copy_from_slice(&x.n);
+        let mut a = std::mem::take(&mut self.a);
+        self.metric_solve(x.dense, &mut a);
+        self.a = a;
         for j in 0..=k {
             let col = &mut self.a[j * m..(j + 1) * m];
-            if j < k {
-                col.copy_from_slice(&x.g[j * m..(j + 1) * m]);
-            } else {
-                col.copy_from_slice(&x.n);
-            }
-        }
-        for j in 0..=k {
-            let mut col = std::mem::take(&mut self.a);
-            self.metric_solve(x.dense, &mut col[j * m..(j + 1) * m]);
-            self.a = col;
-            let col = &mut self.a[j * m..(j + 1) * m];
-            let mut mx = C::ZERO;
-            for c in col.iter() {
-                mx = mx.max(c.abs());
-            }
+            let mx = max_abs(col);
             if mx > C::ZERO {
                 let s = -mx.exponent();
                 if s != 0 {
@@ -277,25 +264,28 @@ impl<C: Real> Reflect<C> {
             self.cond = self.metric_condition(x.dense);
             return Ok(());
         }
-        // Powell–Reid: rows by decreasing size.
-        for i in 0..m {
-            let mut mx = C::ZERO;
-            for j in 0..=k {
-                mx = mx.max(self.a[j * m + i].abs());
+        // Powell–Reid: rows by decreasing size, ties in their order. A row's place is the
+        // number of rows that go before it, counted without branches.
+        self.rowkey.copy_from_slice(&self.a[..m]);
+        for key in self.rowkey.iter_mut() {
+            *key = key.abs();
+        }
+        for j in 1..=k {
+            for (key, a) in self.rowkey.iter_mut().zip(&self.a[j * m..(j + 1) * m]) {
+                *key = key.max(a.abs());
             }
-            self.rowkey[i] = mx;
-            self.perm[i] = i;
         }
         {
-            for i in 1..m {
-                let p = self.perm[i];
-                let key = self.rowkey[p];
-                let mut t = i;
-                while t > 0 && self.rowkey[self.perm[t - 1]] < key {
-                    self.perm[t] = self.perm[t - 1];
-                    t -= 1;
+            for i in 0..m {
+                let key = self.rowkey[i];
+                let mut before = 0;
+                for &t in &self.rowkey[..i] {
+                    before += usize::from(t >= key);
                 }
-                self.perm[t] = p;
+                for &t in &self.rowkey[i + 1..] {
+                    before += usize::from(t > key);
+                }
+                self.perm[before] = i;
             }
             for j in 0..=k {
                 let col = &mut self.a[j * m..(j + 1) * m];
@@ -359,9 +349,7 @@ impl<C: Real> Reflect<C> {
         self.metric_solve_t(x.dense, &mut dir);
         self.dir = dir;
         if x.dense {
-            for i in 0..m {
-                self.mdir[i] = dot(&self.l[i * m..i * m + i + 1], &self.w[..i + 1]);
-            }
+            mul_lower(&self.l, m, &self.w, &mut self.mdir);
         } else {
             for i in 0..m {
                 self.mdir[i] = self.l[i] * self.w[i];
@@ -512,7 +500,7 @@ impl<C: Real> Reflect<C> {
         let uu = if x.dense {
             let mut s = C::ZERO;
             for i in 0..m {
-                let ui = dot(&self.lt[i * m + i..(i + 1) * m], &v[i..]);
+                let ui = dot(&self.l[i * m + i..(i + 1) * m], &v[i..]);
                 s += ui * ui;
             }
             s
