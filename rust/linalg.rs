@@ -88,7 +88,8 @@ pub fn lower_columns<T: Real>(a: &[T], m: usize, tol: T, l: &mut [T]) -> bool {
 /// In-place Cholesky `A = L Lᵀ` of the lower triangle stored column by column in `l` (see
 /// [`lower_columns`]); entries above the diagonal are left alone. Left-looking: column `j`
 /// is reduced by the `j` finished columns, four rows at a time held in registers across
-/// them (`a_ij − L_j0 L_i0 − L_j1 L_i1 − …`, in that order), then scaled. `false` when a
+/// them, the even and the odd columns summed apart (two chains of additions, half as long:
+/// `(a_ij − L_j0 L_i0 − L_j2 L_i2 − …) − (L_j1 L_i1 + L_j3 L_i3 + …)`), then scaled. `false` when a
 /// pivot is not positive relative to its diagonal entry (`d_j ≤ tol · A_jj`): the matrix is
 /// not positive definite to working precision.
 pub fn cholesky<T: Real>(l: &mut [T], m: usize, tol: T) -> bool {
@@ -99,20 +100,41 @@ pub fn cholesky<T: Real>(l: &mut [T], m: usize, tol: T) -> bool {
         let mut rows = col.chunks_exact_mut(4);
         let mut r = j;
         for c in &mut rows {
-            let mut acc = [c[0], c[1], c[2], c[3]];
-            for lp in done.chunks_exact(m) {
+            let mut even = [c[0], c[1], c[2], c[3]];
+            let mut odd = [T::ZERO; 4];
+            let mut pairs = done.chunks_exact(2 * m);
+            for lpq in &mut pairs {
+                let (lp, lq) = lpq.split_at(m);
                 let (f, x) = (lp[j], &lp[r..r + 4]);
+                let (g, y) = (lq[j], &lq[r..r + 4]);
                 for t in 0..4 {
-                    acc[t] -= f * x[t];
+                    even[t] -= f * x[t];
+                    odd[t] += g * y[t];
                 }
             }
-            c.copy_from_slice(&acc);
+            for lp in pairs.remainder().chunks_exact(m) {
+                let (f, x) = (lp[j], &lp[r..r + 4]);
+                for t in 0..4 {
+                    even[t] -= f * x[t];
+                }
+            }
+            for t in 0..4 {
+                c[t] = even[t] - odd[t];
+            }
             r += 4;
         }
         for c in rows.into_remainder() {
-            for lp in done.chunks_exact(m) {
-                *c -= lp[j] * lp[r];
+            let (mut even, mut odd) = (*c, T::ZERO);
+            let mut pairs = done.chunks_exact(2 * m);
+            for lpq in &mut pairs {
+                let (lp, lq) = lpq.split_at(m);
+                even -= lp[j] * lp[r];
+                odd += lq[j] * lq[r];
             }
+            for lp in pairs.remainder().chunks_exact(m) {
+                even -= lp[j] * lp[r];
+            }
+            *c = even - odd;
             r += 1;
         }
         let d = col[0];
