@@ -1,8 +1,8 @@
 //! The few small dense routines the kernels need, generic over [`Real`] (so the
 //! double-double precision mode can run them) and allocation-free. The Cholesky factor is
-//! kept column by column (column-major): then every inner loop of the factorisation, the
-//! solves and the products runs over contiguous memory in independent steps (an `axpy` or
-//! a [`dot`]), which the compiler turns into vector instructions for `f32`/`f64`.
+//! kept column by column (column-major): then the inner loops of the factorisation, the
+//! solves and the products run over contiguous memory in independent steps, which the
+//! compiler turns into vector instructions for `f32`/`f64`.
 //! nalgebra provides these for its own scalar types (and the Schur and KKT methods use it);
 //! these exist because the reflection kernel must also run on double-double and must not
 //! allocate per impact.
@@ -33,14 +33,6 @@ pub fn max_abs<T: Real>(x: &[T]) -> T {
     mx.iter().fold(T::ZERO, |a, &b| a.max(b))
 }
 
-/// `y ← y − a x`.
-#[inline(always)]
-pub fn axpy<T: Real>(a: T, x: &[T], y: &mut [T]) {
-    for (yi, &xi) in y.iter_mut().zip(x) {
-        *yi -= a * xi;
-    }
-}
-
 /// Euclidean norm without overflow or harmful underflow: the plain sum of squares when it
 /// is safely in range (then no square can have overflowed, and those that underflowed are
 /// far below its last bit), else the entries scaled by a power of two first (exact).
@@ -66,15 +58,15 @@ pub fn norm2<T: Real>(x: &[T]) -> T {
 }
 
 /// The lower triangle of `a` (m × m, row-major) into `l` column by column (column `j`,
-/// rows `j..m`, at `l[j*m + j..(j+1)*m]`; the rest of `l` is left alone), the form
+/// rows `j..m`, at `l[j*ld + j..j*ld + m]`; the rest of `l` is left alone), the form
 /// [`cholesky`] factors in place. `false` unless `a` is symmetric to `tol` relative to its
 /// largest entry. One pass: row `j` of `a` is the mirror of column `j`.
-pub fn lower_columns<T: Real>(a: &[T], m: usize, tol: T, l: &mut [T]) -> bool {
+pub fn lower_columns<T: Real>(a: &[T], m: usize, tol: T, l: &mut [T], ld: usize) -> bool {
     let lim = tol * max_abs(a);
     let mut symmetric = true;
     for j in 0..m {
         let mirror = &a[j * m + j..(j + 1) * m];
-        let col = &mut l[j * m + j..(j + 1) * m];
+        let col = &mut l[j * ld + j..j * ld + m];
         let rows = a[j * m..].chunks_exact(m);
         for ((c, &y), row) in col.iter_mut().zip(mirror).zip(rows) {
             let x = row[j];
@@ -85,26 +77,28 @@ pub fn lower_columns<T: Real>(a: &[T], m: usize, tol: T, l: &mut [T]) -> bool {
     symmetric
 }
 
-/// In-place Cholesky `A = L Lᵀ` of the lower triangle stored column by column in `l` (see
-/// [`lower_columns`]); entries above the diagonal are left alone. Left-looking: column `j`
-/// is reduced by the `j` finished columns, four rows at a time held in registers across
-/// them, the even and the odd columns summed apart (two chains of additions, half as long:
-/// `(a_ij − L_j0 L_i0 − L_j2 L_i2 − …) − (L_j1 L_i1 + L_j3 L_i3 + …)`), then scaled. `false` when a
-/// pivot is not positive relative to its diagonal entry (`d_j ≤ tol · A_jj`): the matrix is
-/// not positive definite to working precision.
-pub fn cholesky<T: Real>(l: &mut [T], m: usize, tol: T) -> bool {
+/// In-place Cholesky `A = L Lᵀ` of the lower triangle stored column by column in `l`
+/// (column `j` at `l[j*ld..]`, see [`lower_columns`]); entries above the diagonal are left
+/// alone. The columns may go on below row `m` (`ld > m`): rows `B` bordering `A` there
+/// become `B L⁻ᵀ`, i.e. `L⁻¹Bᵀ` is solved with the factorisation, in its vectorised loops.
+/// Left-looking: column `j` is reduced by the `j` finished columns, four rows at a time
+/// held in registers across them, the even and the odd columns summed apart (two chains of
+/// additions, half as long: `(a_ij − L_j0 L_i0 − L_j2 L_i2 − …) − (L_j1 L_i1 + …)`), then
+/// scaled. `false` when a pivot is not positive relative to its diagonal entry
+/// (`d_j ≤ tol · A_jj`): the matrix is not positive definite to working precision.
+pub fn cholesky<T: Real>(l: &mut [T], m: usize, ld: usize, tol: T) -> bool {
     for j in 0..m {
-        let (done, rest) = l.split_at_mut(j * m);
-        let col = &mut rest[j..m];
+        let (done, rest) = l.split_at_mut(j * ld);
+        let col = &mut rest[j..ld];
         let ajj = col[0];
         let mut rows = col.chunks_exact_mut(4);
         let mut r = j;
         for c in &mut rows {
             let mut even = [c[0], c[1], c[2], c[3]];
             let mut odd = [T::ZERO; 4];
-            let mut pairs = done.chunks_exact(2 * m);
+            let mut pairs = done.chunks_exact(2 * ld);
             for lpq in &mut pairs {
-                let (lp, lq) = lpq.split_at(m);
+                let (lp, lq) = lpq.split_at(ld);
                 let (f, x) = (lp[j], &lp[r..r + 4]);
                 let (g, y) = (lq[j], &lq[r..r + 4]);
                 for t in 0..4 {
@@ -112,7 +106,7 @@ pub fn cholesky<T: Real>(l: &mut [T], m: usize, tol: T) -> bool {
                     odd[t] += g * y[t];
                 }
             }
-            for lp in pairs.remainder().chunks_exact(m) {
+            for lp in pairs.remainder().chunks_exact(ld) {
                 let (f, x) = (lp[j], &lp[r..r + 4]);
                 for t in 0..4 {
                     even[t] -= f * x[t];
@@ -125,13 +119,13 @@ pub fn cholesky<T: Real>(l: &mut [T], m: usize, tol: T) -> bool {
         }
         for c in rows.into_remainder() {
             let (mut even, mut odd) = (*c, T::ZERO);
-            let mut pairs = done.chunks_exact(2 * m);
+            let mut pairs = done.chunks_exact(2 * ld);
             for lpq in &mut pairs {
-                let (lp, lq) = lpq.split_at(m);
+                let (lp, lq) = lpq.split_at(ld);
                 even -= lp[j] * lp[r];
                 odd += lq[j] * lq[r];
             }
-            for lp in pairs.remainder().chunks_exact(m) {
+            for lp in pairs.remainder().chunks_exact(ld) {
                 even -= lp[j] * lp[r];
             }
             *c = even - odd;
@@ -151,53 +145,37 @@ pub fn cholesky<T: Real>(l: &mut [T], m: usize, tol: T) -> bool {
     true
 }
 
-/// Solve `L X = B` in place for the columns of `x` (column-major, m rows; `L` from
-/// [`cholesky`], `dinv` the reciprocals of its diagonal, so that no division sits on the
-/// dependency chain). Column-oriented: each solved entry is removed from the rest of its
-/// column at once, all columns in step, so that their independent chains overlap.
-#[inline]
-pub fn solve_lower<T: Real>(l: &[T], dinv: &[T], m: usize, x: &mut [T]) {
-    for p in 0..m {
-        let lp = &l[p * m + p + 1..(p + 1) * m];
-        for col in x.chunks_exact_mut(m) {
-            let xp = col[p] * dinv[p];
-            col[p] = xp;
-            axpy(xp, lp, &mut col[p + 1..]);
-        }
-    }
-}
-
 /// Solve `Lᵀ x = b` in place, row by row from the bottom, each solved entry removed from
 /// the rest at once (`L[p, ..p]`, a row of `L`: strided, but the steps are independent,
 /// where the dot-product form would chain `m` reductions).
 #[inline]
-pub fn solve_lower_t<T: Real>(l: &[T], dinv: &[T], m: usize, x: &mut [T]) {
+pub fn solve_lower_t<T: Real>(l: &[T], ld: usize, dinv: &[T], m: usize, x: &mut [T]) {
     for p in (0..m).rev() {
         let xp = x[p] * dinv[p];
         x[p] = xp;
         for (i, xi) in x[..p].iter_mut().enumerate() {
-            *xi -= xp * l[i * m + p];
+            *xi -= xp * l[i * ld + p];
         }
     }
 }
 
 /// `y ← L x`, column by column.
 #[inline]
-pub fn mul_lower<T: Real>(l: &[T], m: usize, x: &[T], y: &mut [T]) {
+pub fn mul_lower<T: Real>(l: &[T], ld: usize, m: usize, x: &[T], y: &mut [T]) {
     y.fill(T::ZERO);
     for p in 0..m {
         let xp = x[p];
-        for (yi, &li) in y[p..m].iter_mut().zip(&l[p * m + p..(p + 1) * m]) {
+        for (yi, &li) in y[p..m].iter_mut().zip(&l[p * ld + p..p * ld + m]) {
             *yi += li * xp;
         }
     }
 }
 
-/// The reciprocals of the diagonal of `l` (m × m).
+/// The reciprocals of the diagonal of `l` (m columns of `ld`).
 #[inline]
-pub fn inv_diag<T: Real>(l: &[T], m: usize, dinv: &mut [T]) {
+pub fn inv_diag<T: Real>(l: &[T], ld: usize, m: usize, dinv: &mut [T]) {
     for i in 0..m {
-        dinv[i] = T::ONE / l[i * m + i];
+        dinv[i] = T::ONE / l[i * ld + i];
     }
 }
 
@@ -216,17 +194,25 @@ mod tests {
 
     #[test]
     fn cholesky_solves() {
-        // A = [[4, 2], [2, 3]]
-        let mut a = [4.0f64, 2.0, 2.0, 3.0];
-        assert!(cholesky(&mut a, 2, 1e-14));
-        let mut x = [2.0, 5.0];
+        // A = [[4, 2], [2, 3]] bordered by b = [2, 5]: L⁻¹b comes out in the last row.
+        let a = [4.0f64, 2.0, 2.0, 3.0];
+        let mut l = [0.0; 6];
+        assert!(lower_columns(&a, 2, 1e-14, &mut l, 3));
+        l[2] = 2.0;
+        l[5] = 5.0;
+        assert!(cholesky(&mut l, 2, 3, 1e-14));
         let mut dinv = [0.0; 2];
-        inv_diag(&a, 2, &mut dinv);
-        solve_lower(&a, &dinv, 2, &mut x);
-        solve_lower_t(&a, &dinv, 2, &mut x);
+        inv_diag(&l, 3, 2, &mut dinv);
+        let mut x = [l[2], l[5]];
+        solve_lower_t(&l, 3, &dinv, 2, &mut x);
         // A x = [2, 5] -> x = [-0.5, 2]
         assert!((x[0] + 0.5).abs() < 1e-15 && (x[1] - 2.0).abs() < 1e-15);
+        let mut y = [0.0; 2];
+        mul_lower(&l, 3, 2, &[l[2], l[5]], &mut y);
+        // L (L⁻¹b) = b
+        assert!((y[0] - 2.0).abs() < 1e-15 && (y[1] - 5.0).abs() < 1e-15);
         let mut bad = [1.0f64, 2.0, 2.0, 1.0];
-        assert!(!cholesky(&mut bad, 2, 1e-14));
+        assert!(!cholesky(&mut bad, 2, 2, 1e-14));
+        assert!(!lower_columns(&[1.0f64, 2.0, 2.1, 1.0], 2, 1e-8, &mut l, 3));
     }
 }

@@ -139,24 +139,31 @@ impl<C: Real> Local<C> {
 /// Copy `src` into `dst` scaled by the power of two that brings its largest entry into
 /// [1, 2); records the exponent. Returns whether every entry was finite. Every operand is
 /// normalised this way, so multiplying an input by a power of two changes no bit of the
-/// result (beyond the exact rescaling), and no intermediate can overflow. NaN is found by a
-/// comparison and infinity by the maximum, so that both passes vectorise.
+/// result (beyond the exact rescaling), and no intermediate can overflow. Two vectorised
+/// passes: the maximum (infinity shows there), then the scaled copy (NaN shows there).
 #[inline]
 #[allow(clippy::eq_op)]
 fn load_scaled<S: Real, C: Real>(src: &[S], dst: &mut [C], s: &mut i32) -> bool {
-    let mut nan = false;
-    for (d, &x) in dst.iter_mut().zip(src) {
-        nan |= x != x;
-        *d = C::from_f64(x.to_f64());
-    }
     let mx = max_abs(src);
-    let finite = !nan && mx.is_finite();
-    let e = if mx == S::ZERO || !finite {
+    let e = if mx == S::ZERO || !mx.is_finite() {
         0
     } else {
         -mx.exponent()
     };
     *s = e;
-    crate::real::scale(dst, e);
-    finite
+    let mut nan = false;
+    if e.abs() < 1000 {
+        // 2^e is a normal number: one exact multiply per entry.
+        let f = C::ONE.ldexp(e);
+        for (d, &x) in dst.iter_mut().zip(src) {
+            nan |= x != x;
+            *d = C::from_f64(x.to_f64()) * f;
+        }
+    } else {
+        for (d, &x) in dst.iter_mut().zip(src) {
+            nan |= x != x;
+            *d = C::from_f64(x.to_f64()).ldexp(e);
+        }
+    }
+    !nan && mx.is_finite()
 }

@@ -9,9 +9,7 @@
 //! is paid. The rows of `A` are ordered by decreasing size first (Powell & Reid), which
 //! keeps large mass ratios harmless.
 
-use crate::linalg::{
-    cholesky, inv_diag, lower_columns, max_abs, mul_lower, norm2, solve_lower, solve_lower_t,
-};
+use crate::linalg::{cholesky, inv_diag, lower_columns, max_abs, mul_lower, norm2, solve_lower_t};
 use crate::local::{Local, View};
 use crate::real::{dot, dot2, Real};
 use crate::status::Status;
@@ -23,8 +21,11 @@ pub struct Reflect<C> {
     k: usize,
     /// `L` (dense: lower, column by column, see [`cholesky`]) or `sqrt(mass)` (diagonal),
     /// and the reciprocals of its diagonal. Column `i` of `L` is row `i` of `Lᵀ`, so
-    /// `|Lᵀv|²` also runs over contiguous memory.
+    /// `|Lᵀv|²` also runs over contiguous memory. Dense, the columns are `ld = m + k + 1`
+    /// long: below `L` they hold the factorisation's solve of the border `[G; nᵀ]`, i.e.
+    /// `A = L⁻¹[Gᵀ | n]` transposed.
     l: Vec<C>,
+    ld: usize,
     dinv: Vec<C>,
     /// `A` column-major, (k+1) columns of m; overwritten by the Householder vectors and R.
     a: Vec<C>,
@@ -115,7 +116,8 @@ impl<C: Real> Reflect<C> {
         Self {
             m,
             k,
-            l: vec![C::ZERO; m * m],
+            l: vec![C::ZERO; (m + k + 1) * m],
+            ld: m + k + 1,
             dinv: vec![C::ZERO; m],
             a: vec![C::ZERO; (k + 1) * m],
             cn: vec![C::ZERO; k + 1],
@@ -135,22 +137,30 @@ impl<C: Real> Reflect<C> {
         }
     }
 
-    /// The metric factor `L` of the loaded (scaled) masses (for diagonal masses only the
-    /// positivity check: `sqrt(mass)` is made by [`Reflect::diagonal_factor`] when needed);
-    /// `BadMass` if not SPD.
-    fn metric(&mut self, mass: &[C], dense: bool) -> Result<(), Status> {
-        let m = self.m;
-        if dense {
-            if !lower_columns(mass, m, C::EPSILON.sqrt(), &mut self.l) {
+    /// The metric factor `L` of the loaded (scaled) masses, and with it `L⁻¹[Gᵀ | n]` (for
+    /// diagonal masses only the positivity check: `sqrt(mass)` is made by
+    /// [`Reflect::diagonal_factor`] when needed); `BadMass` if not SPD.
+    fn metric(&mut self, x: &View<'_, C>) -> Result<(), Status> {
+        let (m, k, ld) = (self.m, self.k, self.ld);
+        if x.dense {
+            if !lower_columns(x.mass, m, C::EPSILON.sqrt(), &mut self.l, ld) {
                 return Err(Status::BadMass);
             }
-            if !cholesky(&mut self.l, m, rank_tol::<C>()) {
+            // The border [G; nᵀ] below M: the factorisation turns it into A transposed.
+            for j in 0..m {
+                let border = &mut self.l[j * ld + m..(j + 1) * ld];
+                for (c, b) in border[..k].iter_mut().enumerate() {
+                    *b = x.g[c * m + j];
+                }
+                border[k] = x.n[j];
+            }
+            if !cholesky(&mut self.l, m, ld, rank_tol::<C>()) {
                 return Err(Status::BadMass);
             }
-            inv_diag(&self.l, m, &mut self.dinv);
+            inv_diag(&self.l, ld, m, &mut self.dinv);
         } else {
             let mut pos = true;
-            for &mi in mass {
+            for &mi in x.mass {
                 pos &= mi > C::ZERO;
             }
             if !pos {
@@ -176,7 +186,7 @@ impl<C: Real> Reflect<C> {
         if view.dense || self.k > 1 {
             return None;
         }
-        if let Err(s) = self.metric(view.mass, false) {
+        if let Err(s) = self.metric(view) {
             return Some(Err(s));
         }
         if self.k == 0 {
@@ -186,25 +196,11 @@ impl<C: Real> Reflect<C> {
         }
     }
 
-    /// `Y ← L⁻¹ Y` for the columns of `y` (column-major, m rows).
-    #[inline]
-    fn metric_solve(&self, dense: bool, y: &mut [C]) {
-        if dense {
-            solve_lower(&self.l, &self.dinv, self.m, y);
-        } else {
-            for col in y.chunks_exact_mut(self.m) {
-                for (yi, di) in col.iter_mut().zip(&self.dinv) {
-                    *yi *= *di;
-                }
-            }
-        }
-    }
-
     /// `y ← L⁻ᵀ y`.
     #[inline]
     fn metric_solve_t(&self, dense: bool, y: &mut [C]) {
         if dense {
-            solve_lower_t(&self.l, &self.dinv, self.m, y);
+            solve_lower_t(&self.l, self.ld, &self.dinv, self.m, y);
         } else {
             for (yi, di) in y.iter_mut().zip(&self.dinv) {
                 *yi *= *di;
@@ -220,16 +216,88 @@ impl<C: Real> Reflect<C> {
         if let Some(r) = self.point_geometry(&x.view()) {
             return r;
         }
-        self.metric(&x.mass, x.dense)?;
+        self.metric(&x.view())?;
         if !x.dense {
             self.diagonal_factor(&x.mass);
         }
-        // Columns of A: L⁻¹ G_jᵀ, then L⁻¹ n.
-        self.a[..k * m].copy_from_slice(&x.g[..k * m]);
-        self.a[k * m..].copy_from_slice(&x.n);
-        let mut a = std::mem::take(&mut self.a);
-        self.metric_solve(x.dense, &mut a);
-        self.a = a;
+        self.columns(x);
+        if k == 0 {
+            // No bilateral rows (dense M): W = M⁻¹, the jump is along L⁻ᵀñ, and M W n = n.
+            self.r = self.cn[0];
+            if !(self.r > C::ZERO) {
+                return Err(Status::Degenerate);
+            }
+            let mut dir = std::mem::take(&mut self.dir);
+            dir.copy_from_slice(&self.a[..m]);
+            self.metric_solve_t(x.dense, &mut dir);
+            self.dir = dir;
+            self.mdir.copy_from_slice(&x.n);
+            self.r2 = dot(&self.a[..m], &self.a[..m]);
+            self.kappa = C::ONE;
+            self.cond = self.metric_condition(x.dense);
+            return Ok(());
+        }
+        self.order_rows();
+        self.householder_qr();
+        let tol = rank_tol::<C>();
+        for j in 0..k {
+            if !(self.rdiag[j].abs() > tol * self.cn[j]) {
+                return Err(Status::Dependent);
+            }
+        }
+        self.r = self.rdiag[k];
+        if !(self.r.abs() > tol * self.cn[k]) {
+            return Err(Status::Degenerate);
+        }
+        self.build_q();
+        // W n = L⁻ᵀ(r q), M W n = L (r q), nᵀWn = r², and c = R11⁻¹ R12.
+        for i in 0..m {
+            self.w[i] = self.r * self.q[i];
+        }
+        self.dir.copy_from_slice(&self.w);
+        let mut dir = std::mem::take(&mut self.dir);
+        self.metric_solve_t(x.dense, &mut dir);
+        self.dir = dir;
+        if x.dense {
+            mul_lower(&self.l, self.ld, m, &self.w, &mut self.mdir);
+        } else {
+            for i in 0..m {
+                self.mdir[i] = self.l[i] * self.w[i];
+            }
+        }
+        for i in (0..k).rev() {
+            let mut s = self.a[k * m + i];
+            for j in i + 1..k {
+                s -= self.a[j * m + i] * self.c[j];
+            }
+            self.c[i] = s / self.rdiag[i];
+        }
+        self.r2 = self.r * self.r;
+        self.kappa = self.cn[k] / self.r.abs();
+        self.cond = self.condition(x.dense);
+        Ok(())
+    }
+
+    /// The columns of `A`, `L⁻¹ G_jᵀ` then `L⁻¹ n`, each rescaled by a power of two (the
+    /// same applied to `x.g`, `x.n` and recorded in `x.sg`, `x.sn`), and their norms.
+    fn columns(&mut self, x: &mut Local<C>) {
+        let (m, k) = (self.m, self.k);
+        if x.dense {
+            let ld = self.ld;
+            for (j, col) in self.a.chunks_exact_mut(m).enumerate() {
+                for (i, a) in col.iter_mut().enumerate() {
+                    *a = self.l[i * ld + m + j];
+                }
+            }
+        } else {
+            self.a[..k * m].copy_from_slice(&x.g[..k * m]);
+            self.a[k * m..].copy_from_slice(&x.n);
+            for col in self.a.chunks_exact_mut(m) {
+                for (a, d) in col.iter_mut().zip(&self.dinv) {
+                    *a *= *d;
+                }
+            }
+        }
         for j in 0..=k {
             let col = &mut self.a[j * m..(j + 1) * m];
             let mx = max_abs(col);
@@ -248,24 +316,13 @@ impl<C: Real> Reflect<C> {
             }
             self.cn[j] = norm2(col);
         }
-        if k == 0 {
-            // No bilateral rows (dense M): W = M⁻¹, the jump is along L⁻ᵀñ, and M W n = n.
-            self.r = self.cn[0];
-            if !(self.r > C::ZERO) {
-                return Err(Status::Degenerate);
-            }
-            let mut dir = std::mem::take(&mut self.dir);
-            dir.copy_from_slice(&self.a[..m]);
-            self.metric_solve_t(x.dense, &mut dir);
-            self.dir = dir;
-            self.mdir.copy_from_slice(&x.n);
-            self.r2 = dot(&self.a[..m], &self.a[..m]);
-            self.kappa = C::ONE;
-            self.cond = self.metric_condition(x.dense);
-            return Ok(());
-        }
-        // Powell–Reid: rows by decreasing size, ties in their order. A row's place is the
-        // number of rows that go before it, counted without branches.
+    }
+
+    /// Powell–Reid: the rows of `A` by decreasing size (`perm`), `A` permuted to match.
+    fn order_rows(&mut self) {
+        let (m, k) = (self.m, self.k);
+        // A row's place is the number of rows that go before it (ties keep their order),
+        // counted without branches.
         self.rowkey.copy_from_slice(&self.a[..m]);
         for key in self.rowkey.iter_mut() {
             *key = key.abs();
@@ -295,7 +352,12 @@ impl<C: Real> Reflect<C> {
                 col.copy_from_slice(&self.w);
             }
         }
-        // Householder QR, column by column.
+    }
+
+    /// Householder QR of the ordered `A`, column by column: the vectors overwrite `A`,
+    /// with `beta` and the diagonal of `R` in `rdiag`.
+    fn householder_qr(&mut self) {
+        let (m, k) = (self.m, self.k);
         for j in 0..=k {
             let (done, rest) = self.a.split_at_mut((j + 1) * m);
             let col = &mut done[j * m..];
@@ -319,17 +381,11 @@ impl<C: Real> Reflect<C> {
                 }
             }
         }
-        let tol = rank_tol::<C>();
-        for j in 0..k {
-            if !(self.rdiag[j].abs() > tol * self.cn[j]) {
-                return Err(Status::Dependent);
-            }
-        }
-        self.r = self.rdiag[k];
-        if !(self.r.abs() > tol * self.cn[k]) {
-            return Err(Status::Degenerate);
-        }
-        // q = Q e_k, built back to front, then returned to the original row order.
+    }
+
+    /// `q = Q e_k`, built back to front, then returned to the original row order.
+    fn build_q(&mut self) {
+        let (m, k) = (self.m, self.k);
         for w in self.w.iter_mut() {
             *w = C::ZERO;
         }
@@ -340,32 +396,6 @@ impl<C: Real> Reflect<C> {
         for p in 0..m {
             self.q[self.perm[p]] = self.w[p];
         }
-        // W n = L⁻ᵀ(r q), M W n = L (r q), nᵀWn = r², and c = R11⁻¹ R12.
-        for i in 0..m {
-            self.w[i] = self.r * self.q[i];
-        }
-        self.dir.copy_from_slice(&self.w);
-        let mut dir = std::mem::take(&mut self.dir);
-        self.metric_solve_t(x.dense, &mut dir);
-        self.dir = dir;
-        if x.dense {
-            mul_lower(&self.l, m, &self.w, &mut self.mdir);
-        } else {
-            for i in 0..m {
-                self.mdir[i] = self.l[i] * self.w[i];
-            }
-        }
-        for i in (0..k).rev() {
-            let mut s = self.a[k * m + i];
-            for j in i + 1..k {
-                s -= self.a[j * m + i] * self.c[j];
-            }
-            self.c[i] = s / self.rdiag[i];
-        }
-        self.r2 = self.r * self.r;
-        self.kappa = self.cn[k] / self.r.abs();
-        self.cond = self.condition(x.dense);
-        Ok(())
     }
 
     /// Point masses, no bilateral rows: `W n = M⁻¹n`, `nᵀWn = Σ nᵢ²/mᵢ`, no square roots.
@@ -451,8 +481,8 @@ impl<C: Real> Reflect<C> {
         let m = self.m;
         let (mut lo, mut hi) = (self.l[0], self.l[0]);
         for i in 1..m {
-            lo = lo.min(self.l[i * m + i]);
-            hi = hi.max(self.l[i * m + i]);
+            lo = lo.min(self.l[i * self.ld + i]);
+            hi = hi.max(self.l[i * self.ld + i]);
         }
         let r = hi / lo;
         r * r
@@ -500,7 +530,7 @@ impl<C: Real> Reflect<C> {
         let uu = if x.dense {
             let mut s = C::ZERO;
             for i in 0..m {
-                let ui = dot(&self.l[i * m + i..(i + 1) * m], &v[i..]);
+                let ui = dot(&self.l[i * self.ld + i..i * self.ld + m], &v[i..]);
                 s += ui * ui;
             }
             s
