@@ -81,7 +81,7 @@ pub fn lower_columns<T: Real>(a: &[T], m: usize, tol: T, l: &mut [T], ld: usize)
 /// (column `j` at `l[j*ld..]`, see [`lower_columns`]); entries above the diagonal are left
 /// alone. The columns may go on below row `m` (`ld > m`): rows `B` bordering `A` there
 /// become `B L⁻ᵀ`, i.e. `L⁻¹Bᵀ` is solved with the factorisation, in its vectorised loops.
-/// Left-looking: column `j` is reduced by the `j` finished columns, four rows at a time
+/// Left-looking: column `j` is reduced by the `j` finished columns, eight rows at a time
 /// held in registers across them, the even and the odd columns summed apart (two chains of
 /// additions, half as long: `(a_ij − L_j0 L_i0 − L_j2 L_i2 − …) − (L_j1 L_i1 + …)`), then
 /// scaled. `false` when a pivot is not positive relative to its diagonal entry
@@ -91,44 +91,20 @@ pub fn cholesky<T: Real>(l: &mut [T], m: usize, ld: usize, tol: T) -> bool {
         let (done, rest) = l.split_at_mut(j * ld);
         let col = &mut rest[j..ld];
         let ajj = col[0];
-        let mut rows = col.chunks_exact_mut(4);
+        // Eight rows at a time, then four, then one (the same arithmetic for every row).
         let mut r = j;
-        for c in &mut rows {
-            let mut even = [c[0], c[1], c[2], c[3]];
-            let mut odd = [T::ZERO; 4];
-            let mut pairs = done.chunks_exact(2 * ld);
-            for lpq in &mut pairs {
-                let (lp, lq) = lpq.split_at(ld);
-                let (f, x) = (lp[j], &lp[r..r + 4]);
-                let (g, y) = (lq[j], &lq[r..r + 4]);
-                for t in 0..4 {
-                    even[t] -= f * x[t];
-                    odd[t] += g * y[t];
-                }
-            }
-            for lp in pairs.remainder().chunks_exact(ld) {
-                let (f, x) = (lp[j], &lp[r..r + 4]);
-                for t in 0..4 {
-                    even[t] -= f * x[t];
-                }
-            }
-            for t in 0..4 {
-                c[t] = even[t] - odd[t];
-            }
+        let mut eights = col.chunks_exact_mut(8);
+        for c in &mut eights {
+            reduce_rows::<T, 8>(c, done, ld, j, r);
+            r += 8;
+        }
+        let mut fours = eights.into_remainder().chunks_exact_mut(4);
+        for c in &mut fours {
+            reduce_rows::<T, 4>(c, done, ld, j, r);
             r += 4;
         }
-        for c in rows.into_remainder() {
-            let (mut even, mut odd) = (*c, T::ZERO);
-            let mut pairs = done.chunks_exact(2 * ld);
-            for lpq in &mut pairs {
-                let (lp, lq) = lpq.split_at(ld);
-                even -= lp[j] * lp[r];
-                odd += lq[j] * lq[r];
-            }
-            for lp in pairs.remainder().chunks_exact(ld) {
-                even -= lp[j] * lp[r];
-            }
-            *c = even - odd;
+        for c in fours.into_remainder().chunks_exact_mut(1) {
+            reduce_rows::<T, 1>(c, done, ld, j, r);
             r += 1;
         }
         let d = col[0];
@@ -143,6 +119,34 @@ pub fn cholesky<T: Real>(l: &mut [T], m: usize, ld: usize, tol: T) -> bool {
         }
     }
     true
+}
+
+/// Rows `r..r+R` of column `j` (`c`, held in registers) less the finished columns' share
+/// (`done`, columns of `ld`): `(c − Σ_even L_jp L_rp) − Σ_odd L_jp L_rp`.
+#[inline(always)]
+fn reduce_rows<T: Real, const R: usize>(c: &mut [T], done: &[T], ld: usize, j: usize, r: usize) {
+    let mut even = [T::ZERO; R];
+    even.copy_from_slice(&c[..R]);
+    let mut odd = [T::ZERO; R];
+    let mut pairs = done.chunks_exact(2 * ld);
+    for lpq in &mut pairs {
+        let (lp, lq) = lpq.split_at(ld);
+        let (f, x) = (lp[j], &lp[r..r + R]);
+        let (g, y) = (lq[j], &lq[r..r + R]);
+        for t in 0..R {
+            even[t] -= f * x[t];
+            odd[t] += g * y[t];
+        }
+    }
+    for lp in pairs.remainder().chunks_exact(ld) {
+        let (f, x) = (lp[j], &lp[r..r + R]);
+        for t in 0..R {
+            even[t] -= f * x[t];
+        }
+    }
+    for t in 0..R {
+        c[t] = even[t] - odd[t];
+    }
 }
 
 /// Solve `Lᵀ x = b` in place, row by row from the bottom, each solved entry removed from
