@@ -1,25 +1,52 @@
-//! The few small dense routines the kernels need, on row-major slices, generic over
-//! [`Real`] (so the double-double precision mode can run them) and allocation-free.
+//! The few small dense routines the kernels need, generic over [`Real`] (so the
+//! double-double precision mode can run them) and allocation-free. The Cholesky factor is
+//! kept column by column (column-major): then the inner loops of the factorisation, the
+//! solves and the products run over contiguous memory in independent steps, which the
+//! compiler turns into vector instructions for `f32`/`f64`.
 //! nalgebra provides these for its own scalar types (and the Schur and KKT methods use it);
 //! these exist because the reflection kernel must also run on double-double and must not
 //! allocate per impact.
 
-use crate::real::Real;
+use crate::real::{dot, Real};
+
+/// `max |xᵢ|` (0 for an empty slice; NaN entries are passed over), in eight interleaved
+/// lanes so that it vectorises; the maximum is exact, so the lanes change no bit.
+#[inline]
+pub fn max_abs<T: Real>(x: &[T]) -> T {
+    const LANES: usize = 8;
+    let mut mx = [T::ZERO; LANES];
+    let mut c = x.chunks_exact(LANES);
+    for y in &mut c {
+        for l in 0..LANES {
+            let a = y[l].abs();
+            if a > mx[l] {
+                mx[l] = a;
+            }
+        }
+    }
+    for &y in c.remainder() {
+        let a = y.abs();
+        if a > mx[0] {
+            mx[0] = a;
+        }
+    }
+    mx.iter().fold(T::ZERO, |a, &b| a.max(b))
+}
 
 /// Euclidean norm without overflow or harmful underflow: the plain sum of squares when it
-/// is safely in range, else the entries scaled by a power of two first (exact).
+/// is safely in range (then no square can have overflowed, and those that underflowed are
+/// far below its last bit), else the entries scaled by a power of two first (exact).
 #[inline]
 pub fn norm2<T: Real>(x: &[T]) -> T {
-    let mut mx = T::ZERO;
-    let mut s = T::ZERO;
-    for &xi in x {
-        mx = mx.max(xi.abs());
-        s += xi * xi;
-    }
+    let s = dot(x, x);
     let lo = T::ONE.ldexp(-T::MAX_EXP / 2);
     let hi = T::ONE.ldexp(T::MAX_EXP / 2);
-    if mx == T::ZERO || (mx > lo && mx < hi && s.is_finite()) {
+    if s > lo && s < hi {
         return s.sqrt();
+    }
+    let mx = max_abs(x);
+    if mx == T::ZERO {
+        return T::ZERO;
     }
     let e = mx.exponent();
     let mut s = T::ZERO;
@@ -30,73 +57,129 @@ pub fn norm2<T: Real>(x: &[T]) -> T {
     s.sqrt().ldexp(e)
 }
 
-/// `true` when `a` (m × m) is symmetric to `tol` relative to its largest entry.
-pub fn is_symmetric<T: Real>(a: &[T], m: usize, tol: T) -> bool {
-    let mut mx = T::ZERO;
-    for &x in a {
-        mx = mx.max(x.abs());
-    }
-    let lim = tol * mx;
-    for i in 0..m {
-        for j in 0..i {
-            if (a[i * m + j] - a[j * m + i]).abs() > lim {
-                return false;
-            }
+/// The lower triangle of `a` (m × m, row-major) into `l` column by column (column `j`,
+/// rows `j..m`, at `l[j*ld + j..j*ld + m]`; the rest of `l` is left alone), the form
+/// [`cholesky`] factors in place. `false` unless `a` is symmetric to `tol` relative to its
+/// largest entry. One pass: row `j` of `a` is the mirror of column `j`.
+pub fn lower_columns<T: Real>(a: &[T], m: usize, tol: T, l: &mut [T], ld: usize) -> bool {
+    let lim = tol * max_abs(a);
+    let mut symmetric = true;
+    for j in 0..m {
+        let mirror = &a[j * m + j..(j + 1) * m];
+        let col = &mut l[j * ld + j..j * ld + m];
+        let rows = a[j * m..].chunks_exact(m);
+        for ((c, &y), row) in col.iter_mut().zip(mirror).zip(rows) {
+            let x = row[j];
+            *c = x;
+            symmetric &= !((x - y).abs() > lim);
         }
     }
-    true
+    symmetric
 }
 
-/// In-place Cholesky `A = L Lᵀ` of the lower triangle of `a` (m × m, row-major); the strict
-/// upper triangle is left alone. `false` when a pivot is not positive relative to its
-/// diagonal entry (`d_j ≤ tol · A_jj`): the matrix is not positive definite to working
-/// precision.
-pub fn cholesky<T: Real>(a: &mut [T], m: usize, tol: T) -> bool {
+/// In-place Cholesky `A = L Lᵀ` of the lower triangle stored column by column in `l`
+/// (column `j` at `l[j*ld..]`, see [`lower_columns`]); entries above the diagonal are left
+/// alone. The columns may go on below row `m` (`ld > m`): rows `B` bordering `A` there
+/// become `B L⁻ᵀ`, i.e. `L⁻¹Bᵀ` is solved with the factorisation, in its vectorised loops.
+/// Left-looking: column `j` is reduced by the `j` finished columns, eight rows at a time
+/// held in registers across them, the even and the odd columns summed apart (two chains of
+/// additions, half as long: `(a_ij − L_j0 L_i0 − L_j2 L_i2 − …) − (L_j1 L_i1 + …)`), then
+/// scaled. `false` when a pivot is not positive relative to its diagonal entry
+/// (`d_j ≤ tol · A_jj`): the matrix is not positive definite to working precision.
+pub fn cholesky<T: Real>(l: &mut [T], m: usize, ld: usize, tol: T) -> bool {
     for j in 0..m {
-        let ajj = a[j * m + j];
-        let d = ajj - crate::real::dot(&a[j * m..j * m + j], &a[j * m..j * m + j]);
+        let (done, rest) = l.split_at_mut(j * ld);
+        let col = &mut rest[j..ld];
+        let ajj = col[0];
+        // Eight rows at a time, then four, then one (the same arithmetic for every row).
+        let mut r = j;
+        let mut eights = col.chunks_exact_mut(8);
+        for c in &mut eights {
+            reduce_rows::<T, 8>(c, done, ld, j, r);
+            r += 8;
+        }
+        let mut fours = eights.into_remainder().chunks_exact_mut(4);
+        for c in &mut fours {
+            reduce_rows::<T, 4>(c, done, ld, j, r);
+            r += 4;
+        }
+        for c in fours.into_remainder().chunks_exact_mut(1) {
+            reduce_rows::<T, 1>(c, done, ld, j, r);
+            r += 1;
+        }
+        let d = col[0];
         if !(d > tol * ajj) || !(ajj > T::ZERO) {
             return false;
         }
         let d = d.sqrt();
-        a[j * m + j] = d;
+        col[0] = d;
         let dinv = T::ONE / d;
-        for i in j + 1..m {
-            let (upper, lower) = a.split_at(i * m);
-            let s = lower[j] - crate::real::dot(&lower[..j], &upper[j * m..j * m + j]);
-            a[i * m + j] = s * dinv;
+        for c in col[1..].iter_mut() {
+            *c *= dinv;
         }
     }
     true
 }
 
-/// Solve `L x = b` in place (`L` lower, row-major, from [`cholesky`]; `dinv` the
-/// reciprocals of its diagonal, so that no division sits on the dependency chain).
-#[inline]
-pub fn solve_lower<T: Real>(l: &[T], dinv: &[T], m: usize, x: &mut [T]) {
-    for i in 0..m {
-        let s = x[i] - crate::real::dot(&l[i * m..i * m + i], &x[..i]);
-        x[i] = s * dinv[i];
-    }
-}
-
-/// Solve `Lᵀ x = b` in place.
-#[inline]
-pub fn solve_lower_t<T: Real>(l: &[T], dinv: &[T], m: usize, x: &mut [T]) {
-    for i in (0..m).rev() {
-        let mut s = x[i];
-        for p in i + 1..m {
-            s -= l[p * m + i] * x[p];
+/// Rows `r..r+R` of column `j` (`c`, held in registers) less the finished columns' share
+/// (`done`, columns of `ld`): `(c − Σ_even L_jp L_rp) − Σ_odd L_jp L_rp`.
+#[inline(always)]
+fn reduce_rows<T: Real, const R: usize>(c: &mut [T], done: &[T], ld: usize, j: usize, r: usize) {
+    let mut even = [T::ZERO; R];
+    even.copy_from_slice(&c[..R]);
+    let mut odd = [T::ZERO; R];
+    let mut pairs = done.chunks_exact(2 * ld);
+    for lpq in &mut pairs {
+        let (lp, lq) = lpq.split_at(ld);
+        let (f, x) = (lp[j], &lp[r..r + R]);
+        let (g, y) = (lq[j], &lq[r..r + R]);
+        for t in 0..R {
+            even[t] -= f * x[t];
+            odd[t] += g * y[t];
         }
-        x[i] = s * dinv[i];
+    }
+    for lp in pairs.remainder().chunks_exact(ld) {
+        let (f, x) = (lp[j], &lp[r..r + R]);
+        for t in 0..R {
+            even[t] -= f * x[t];
+        }
+    }
+    for t in 0..R {
+        c[t] = even[t] - odd[t];
     }
 }
 
-/// The reciprocals of the diagonal of `l` (m × m).
+/// Solve `Lᵀ x = b` in place, row by row from the bottom, each solved entry removed from
+/// the rest at once (`L[p, ..p]`, a row of `L`: strided, but the steps are independent,
+/// where the dot-product form would chain `m` reductions).
 #[inline]
-pub fn inv_diag<T: Real>(l: &[T], m: usize, dinv: &mut [T]) {
+pub fn solve_lower_t<T: Real>(l: &[T], ld: usize, dinv: &[T], m: usize, x: &mut [T]) {
+    for p in (0..m).rev() {
+        let xp = x[p] * dinv[p];
+        x[p] = xp;
+        for (i, xi) in x[..p].iter_mut().enumerate() {
+            *xi -= xp * l[i * ld + p];
+        }
+    }
+}
+
+/// `y ← L x`, column by column.
+#[inline]
+pub fn mul_lower<T: Real>(l: &[T], ld: usize, m: usize, x: &[T], y: &mut [T]) {
+    y.fill(T::ZERO);
+    for p in 0..m {
+        let xp = x[p];
+        for (yi, &li) in y[p..m].iter_mut().zip(&l[p * ld + p..p * ld + m]) {
+            *yi += li * xp;
+        }
+    }
+}
+
+/// The reciprocals of the diagonal of `l` (m columns of `ld`).
+#[inline]
+pub fn inv_diag<T: Real>(l: &[T], ld: usize, m: usize, dinv: &mut [T]) {
     for i in 0..m {
-        dinv[i] = T::ONE / l[i * m + i];
+        dinv[i] = T::ONE / l[i * ld + i];
     }
 }
 
@@ -115,17 +198,25 @@ mod tests {
 
     #[test]
     fn cholesky_solves() {
-        // A = [[4, 2], [2, 3]]
-        let mut a = [4.0f64, 2.0, 2.0, 3.0];
-        assert!(cholesky(&mut a, 2, 1e-14));
-        let mut x = [2.0, 5.0];
+        // A = [[4, 2], [2, 3]] bordered by b = [2, 5]: L⁻¹b comes out in the last row.
+        let a = [4.0f64, 2.0, 2.0, 3.0];
+        let mut l = [0.0; 6];
+        assert!(lower_columns(&a, 2, 1e-14, &mut l, 3));
+        l[2] = 2.0;
+        l[5] = 5.0;
+        assert!(cholesky(&mut l, 2, 3, 1e-14));
         let mut dinv = [0.0; 2];
-        inv_diag(&a, 2, &mut dinv);
-        solve_lower(&a, &dinv, 2, &mut x);
-        solve_lower_t(&a, &dinv, 2, &mut x);
+        inv_diag(&l, 3, 2, &mut dinv);
+        let mut x = [l[2], l[5]];
+        solve_lower_t(&l, 3, &dinv, 2, &mut x);
         // A x = [2, 5] -> x = [-0.5, 2]
         assert!((x[0] + 0.5).abs() < 1e-15 && (x[1] - 2.0).abs() < 1e-15);
+        let mut y = [0.0; 2];
+        mul_lower(&l, 3, 2, &[l[2], l[5]], &mut y);
+        // L (L⁻¹b) = b
+        assert!((y[0] - 2.0).abs() < 1e-15 && (y[1] - 5.0).abs() < 1e-15);
         let mut bad = [1.0f64, 2.0, 2.0, 1.0];
-        assert!(!cholesky(&mut bad, 2, 1e-14));
+        assert!(!cholesky(&mut bad, 2, 2, 1e-14));
+        assert!(!lower_columns(&[1.0f64, 2.0, 2.1, 1.0], 2, 1e-8, &mut l, 3));
     }
 }

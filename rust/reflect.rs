@@ -9,7 +9,7 @@
 //! is paid. The rows of `A` are ordered by decreasing size first (Powell & Reid), which
 //! keeps large mass ratios harmless.
 
-use crate::linalg::{cholesky, inv_diag, is_symmetric, norm2, solve_lower, solve_lower_t};
+use crate::linalg::{cholesky, inv_diag, lower_columns, max_abs, mul_lower, norm2, solve_lower_t};
 use crate::local::{Local, View};
 use crate::real::{dot, dot2, Real};
 use crate::status::Status;
@@ -19,10 +19,13 @@ use crate::status::Status;
 pub struct Reflect<C> {
     m: usize,
     k: usize,
-    /// `L` (dense, row-major lower) or `sqrt(mass)` (diagonal), and the reciprocals of its
-    /// diagonal.
+    /// `L` (dense: lower, column by column, see [`cholesky`]) or `sqrt(mass)` (diagonal),
+    /// and the reciprocals of its diagonal. Column `i` of `L` is row `i` of `Lᵀ`, so
+    /// `|Lᵀv|²` also runs over contiguous memory. Dense, the columns are `ld = m + k + 1`
+    /// long: below `L` they hold the factorisation's solve of the border `[G; nᵀ]`, i.e.
+    /// `A = L⁻¹[Gᵀ | n]` transposed.
     l: Vec<C>,
-    lt: Vec<C>,
+    ld: usize,
     dinv: Vec<C>,
     /// `A` column-major, (k+1) columns of m; overwritten by the Householder vectors and R.
     a: Vec<C>,
@@ -126,8 +129,8 @@ impl<C: Real> Reflect<C> {
         Self {
             m,
             k,
-            l: vec![C::ZERO; m * m],
-            lt: vec![C::ZERO; m * m],
+            l: vec![C::ZERO; (m + k + 1) * m],
+            ld: m + k + 1,
             dinv: vec![C::ZERO; m],
             a: vec![C::ZERO; (k + 1) * m],
             cn: vec![C::ZERO; k + 1],
@@ -147,29 +150,30 @@ impl<C: Real> Reflect<C> {
         }
     }
 
-    /// The metric factor `L` of the loaded (scaled) masses (for diagonal masses only the
-    /// positivity check: `sqrt(mass)` is made by [`Reflect::diagonal_factor`] when needed);
-    /// `BadMass` if not SPD.
-    fn metric(&mut self, mass: &[C], dense: bool) -> Result<(), Status> {
-        let m = self.m;
-        if dense {
-            if !is_symmetric(mass, m, C::EPSILON.sqrt()) {
+    /// The metric factor `L` of the loaded (scaled) masses, and with it `L⁻¹[Gᵀ | n]` (for
+    /// diagonal masses only the positivity check: `sqrt(mass)` is made by
+    /// [`Reflect::diagonal_factor`] when needed); `BadMass` if not SPD.
+    fn metric(&mut self, x: &View<'_, C>) -> Result<(), Status> {
+        let (m, k, ld) = (self.m, self.k, self.ld);
+        if x.dense {
+            if !lower_columns(x.mass, m, C::EPSILON.sqrt(), &mut self.l, ld) {
                 return Err(Status::BadMass);
             }
-            self.l.copy_from_slice(mass);
-            if !cholesky(&mut self.l, m, rank_tol::<C>()) {
-                return Err(Status::BadMass);
-            }
-            inv_diag(&self.l, m, &mut self.dinv);
-            // Lᵀ row by row, so that |Lᵀv|² runs over contiguous memory.
-            for i in 0..m {
-                for p in i..m {
-                    self.lt[i * m + p] = self.l[p * m + i];
+            // The border [G; nᵀ] below M: the factorisation turns it into A transposed.
+            for j in 0..m {
+                let border = &mut self.l[j * ld + m..(j + 1) * ld];
+                for (c, b) in border[..k].iter_mut().enumerate() {
+                    *b = x.g[c * m + j];
                 }
+                border[k] = x.n[j];
             }
+            if !cholesky(&mut self.l, m, ld, rank_tol::<C>()) {
+                return Err(Status::BadMass);
+            }
+            inv_diag(&self.l, ld, m, &mut self.dinv);
         } else {
             let mut pos = true;
-            for &mi in mass {
+            for &mi in x.mass {
                 pos &= mi > C::ZERO;
             }
             if !pos {
@@ -195,7 +199,7 @@ impl<C: Real> Reflect<C> {
         if view.dense || self.k > 1 {
             return None;
         }
-        if let Err(s) = self.metric(view.mass, false) {
+        if let Err(s) = self.metric(view) {
             return Some(Err(s));
         }
         if self.k == 0 {
@@ -205,23 +209,11 @@ impl<C: Real> Reflect<C> {
         }
     }
 
-    /// `y ← L⁻¹ y`.
-    #[inline]
-    fn metric_solve(&self, dense: bool, y: &mut [C]) {
-        if dense {
-            solve_lower(&self.l, &self.dinv, self.m, y);
-        } else {
-            for (yi, di) in y.iter_mut().zip(&self.dinv) {
-                *yi *= *di;
-            }
-        }
-    }
-
     /// `y ← L⁻ᵀ y`.
     #[inline]
     fn metric_solve_t(&self, dense: bool, y: &mut [C]) {
         if dense {
-            solve_lower_t(&self.l, &self.dinv, self.m, y);
+            solve_lower_t(&self.l, self.ld, &self.dinv, self.m, y);
         } else {
             for (yi, di) in y.iter_mut().zip(&self.dinv) {
                 *yi *= *di;
@@ -237,43 +229,11 @@ impl<C: Real> Reflect<C> {
         if let Some(r) = self.point_geometry(&x.view()) {
             return r;
         }
-        self.metric(&x.mass, x.dense)?;
+        self.metric(&x.view())?;
         if !x.dense {
             self.diagonal_factor(&x.mass);
         }
-        // Columns of A: L⁻¹ G_jᵀ, then L⁻¹ n.
-        for j in 0..=k {
-            let col = &mut self.a[j * m..(j + 1) * m];
-            if j < k {
-                col.copy_from_slice(&x.g[j * m..(j + 1) * m]);
-            } else {
-                col.copy_from_slice(&x.n);
-            }
-        }
-        for j in 0..=k {
-            let mut col = std::mem::take(&mut self.a);
-            self.metric_solve(x.dense, &mut col[j * m..(j + 1) * m]);
-            self.a = col;
-            let col = &mut self.a[j * m..(j + 1) * m];
-            let mut mx = C::ZERO;
-            for c in col.iter() {
-                mx = mx.max(c.abs());
-            }
-            if mx > C::ZERO {
-                let s = -mx.exponent();
-                if s != 0 {
-                    crate::real::scale(col, s);
-                    let (src, sc) = if j < k {
-                        (&mut x.g[j * m..(j + 1) * m], &mut x.sg[j])
-                    } else {
-                        (&mut x.n[..], &mut x.sn)
-                    };
-                    crate::real::scale(src, s);
-                    *sc += s;
-                }
-            }
-            self.cn[j] = norm2(col);
-        }
+        self.columns(x);
         if k == 0 {
             // No bilateral rows (dense M): W = M⁻¹, the jump is along L⁻ᵀñ, and M W n = n.
             self.r = self.cn[0];
@@ -290,25 +250,112 @@ impl<C: Real> Reflect<C> {
             self.cond = self.metric_condition(x.dense);
             return Ok(());
         }
-        // Powell–Reid: rows by decreasing size.
-        for i in 0..m {
-            let mut mx = C::ZERO;
-            for j in 0..=k {
-                mx = mx.max(self.a[j * m + i].abs());
+        self.order_rows();
+        self.householder_qr();
+        let tol = rank_tol::<C>();
+        for j in 0..k {
+            if !(self.rdiag[j].abs() > tol * self.cn[j]) {
+                return Err(Status::Dependent);
             }
-            self.rowkey[i] = mx;
-            self.perm[i] = i;
+        }
+        self.r = self.rdiag[k];
+        if !(self.r.abs() > tol * self.cn[k]) {
+            return Err(Status::Degenerate);
+        }
+        self.build_q();
+        // W n = L⁻ᵀ(r q), M W n = L (r q), nᵀWn = r², and c = R11⁻¹ R12.
+        for i in 0..m {
+            self.w[i] = self.r * self.q[i];
+        }
+        self.dir.copy_from_slice(&self.w);
+        let mut dir = std::mem::take(&mut self.dir);
+        self.metric_solve_t(x.dense, &mut dir);
+        self.dir = dir;
+        if x.dense {
+            mul_lower(&self.l, self.ld, m, &self.w, &mut self.mdir);
+        } else {
+            for i in 0..m {
+                self.mdir[i] = self.l[i] * self.w[i];
+            }
+        }
+        for i in (0..k).rev() {
+            let mut s = self.a[k * m + i];
+            for j in i + 1..k {
+                s -= self.a[j * m + i] * self.c[j];
+            }
+            self.c[i] = s / self.rdiag[i];
+        }
+        self.r2 = self.r * self.r;
+        self.kappa = self.cn[k] / self.r.abs();
+        self.cond = self.condition(x.dense);
+        Ok(())
+    }
+
+    /// The columns of `A`, `L⁻¹ G_jᵀ` then `L⁻¹ n`, each rescaled by a power of two (the
+    /// same applied to `x.g`, `x.n` and recorded in `x.sg`, `x.sn`), and their norms.
+    fn columns(&mut self, x: &mut Local<C>) {
+        let (m, k) = (self.m, self.k);
+        if x.dense {
+            let ld = self.ld;
+            for (j, col) in self.a.chunks_exact_mut(m).enumerate() {
+                for (i, a) in col.iter_mut().enumerate() {
+                    *a = self.l[i * ld + m + j];
+                }
+            }
+        } else {
+            self.a[..k * m].copy_from_slice(&x.g[..k * m]);
+            self.a[k * m..].copy_from_slice(&x.n);
+            for col in self.a.chunks_exact_mut(m) {
+                for (a, d) in col.iter_mut().zip(&self.dinv) {
+                    *a *= *d;
+                }
+            }
+        }
+        for j in 0..=k {
+            let col = &mut self.a[j * m..(j + 1) * m];
+            let mx = max_abs(col);
+            if mx > C::ZERO {
+                let s = -mx.exponent();
+                if s != 0 {
+                    crate::real::scale(col, s);
+                    let (src, sc) = if j < k {
+                        (&mut x.g[j * m..(j + 1) * m], &mut x.sg[j])
+                    } else {
+                        (&mut x.n[..], &mut x.sn)
+                    };
+                    crate::real::scale(src, s);
+                    *sc += s;
+                }
+            }
+            self.cn[j] = norm2(col);
+        }
+    }
+
+    /// Powell–Reid: the rows of `A` by decreasing size (`perm`), `A` permuted to match.
+    fn order_rows(&mut self) {
+        let (m, k) = (self.m, self.k);
+        // A row's place is the number of rows that go before it (ties keep their order),
+        // counted without branches.
+        self.rowkey.copy_from_slice(&self.a[..m]);
+        for key in self.rowkey.iter_mut() {
+            *key = key.abs();
+        }
+        for j in 1..=k {
+            for (key, a) in self.rowkey.iter_mut().zip(&self.a[j * m..(j + 1) * m]) {
+                *key = key.max(a.abs());
+            }
         }
         {
-            for i in 1..m {
-                let p = self.perm[i];
-                let key = self.rowkey[p];
-                let mut t = i;
-                while t > 0 && self.rowkey[self.perm[t - 1]] < key {
-                    self.perm[t] = self.perm[t - 1];
-                    t -= 1;
+            for i in 0..m {
+                let key = self.rowkey[i];
+                let mut before = 0;
+                for &t in &self.rowkey[..i] {
+                    before += usize::from(t >= key);
                 }
-                self.perm[t] = p;
+                for &t in &self.rowkey[i + 1..] {
+                    before += usize::from(t > key);
+                }
+                self.perm[before] = i;
             }
             for j in 0..=k {
                 let col = &mut self.a[j * m..(j + 1) * m];
@@ -318,7 +365,12 @@ impl<C: Real> Reflect<C> {
                 col.copy_from_slice(&self.w);
             }
         }
-        // Householder QR, column by column.
+    }
+
+    /// Householder QR of the ordered `A`, column by column: the vectors overwrite `A`,
+    /// with `beta` and the diagonal of `R` in `rdiag`.
+    fn householder_qr(&mut self) {
+        let (m, k) = (self.m, self.k);
         for j in 0..=k {
             let (done, rest) = self.a.split_at_mut((j + 1) * m);
             let col = &mut done[j * m..];
@@ -342,17 +394,11 @@ impl<C: Real> Reflect<C> {
                 }
             }
         }
-        let tol = rank_tol::<C>();
-        for j in 0..k {
-            if !(self.rdiag[j].abs() > tol * self.cn[j]) {
-                return Err(Status::Dependent);
-            }
-        }
-        self.r = self.rdiag[k];
-        if !(self.r.abs() > tol * self.cn[k]) {
-            return Err(Status::Degenerate);
-        }
-        // q = Q e_k, built back to front, then returned to the original row order.
+    }
+
+    /// `q = Q e_k`, built back to front, then returned to the original row order.
+    fn build_q(&mut self) {
+        let (m, k) = (self.m, self.k);
         for w in self.w.iter_mut() {
             *w = C::ZERO;
         }
@@ -363,34 +409,6 @@ impl<C: Real> Reflect<C> {
         for p in 0..m {
             self.q[self.perm[p]] = self.w[p];
         }
-        // W n = L⁻ᵀ(r q), M W n = L (r q), nᵀWn = r², and c = R11⁻¹ R12.
-        for i in 0..m {
-            self.w[i] = self.r * self.q[i];
-        }
-        self.dir.copy_from_slice(&self.w);
-        let mut dir = std::mem::take(&mut self.dir);
-        self.metric_solve_t(x.dense, &mut dir);
-        self.dir = dir;
-        if x.dense {
-            for i in 0..m {
-                self.mdir[i] = dot(&self.l[i * m..i * m + i + 1], &self.w[..i + 1]);
-            }
-        } else {
-            for i in 0..m {
-                self.mdir[i] = self.l[i] * self.w[i];
-            }
-        }
-        for i in (0..k).rev() {
-            let mut s = self.a[k * m + i];
-            for j in i + 1..k {
-                s -= self.a[j * m + i] * self.c[j];
-            }
-            self.c[i] = s / self.rdiag[i];
-        }
-        self.r2 = self.r * self.r;
-        self.kappa = self.cn[k] / self.r.abs();
-        self.cond = self.condition(x.dense);
-        Ok(())
     }
 
     /// Point masses, no bilateral rows: `W n = M⁻¹n`, `nᵀWn = Σ nᵢ²/mᵢ`, no square roots.
@@ -480,8 +498,8 @@ impl<C: Real> Reflect<C> {
         let m = self.m;
         let (mut lo, mut hi) = (self.l[0], self.l[0]);
         for i in 1..m {
-            lo = lo.min(self.l[i * m + i]);
-            hi = hi.max(self.l[i * m + i]);
+            lo = lo.min(self.l[i * self.ld + i]);
+            hi = hi.max(self.l[i * self.ld + i]);
         }
         let r = hi / lo;
         r * r
@@ -542,7 +560,7 @@ impl<C: Real> Reflect<C> {
         let uu = if x.dense {
             let mut s = C::ZERO;
             for i in 0..m {
-                let ui = dot(&self.lt[i * m + i..(i + 1) * m], &v[i..]);
+                let ui = dot(&self.l[i * self.ld + i..i * self.ld + m], &v[i..]);
                 s += ui * ui;
             }
             s
