@@ -55,10 +55,11 @@ pub struct Reflect<C> {
 }
 
 /// What [`Reflect::apply`] reads of the geometry, for the batch-major twin of `apply`
-/// (`shared::Block`): `Lᵀ` (dense) or the masses, `‖L⁻¹G_jᵀ‖`, `c`, `W n`, `M W n`, `nᵀWn`
-/// and the condition estimate.
+/// (`shared::Block`): `L` by columns (dense; column `i` at `l[i·ld..]`), `‖L⁻¹G_jᵀ‖`, `c`,
+/// `W n`, `M W n`, `nᵀWn` and the condition estimate.
 pub(crate) struct Geometry<'a, C> {
-    pub lt: &'a [C],
+    pub l: &'a [C],
+    pub ld: usize,
     pub cn: &'a [C],
     pub c: &'a [C],
     pub dir: &'a [C],
@@ -536,7 +537,8 @@ impl<C: Real> Reflect<C> {
     /// The geometry as [`Reflect::apply`] reads it (after [`Reflect::geometry`]).
     pub(crate) fn shared(&self) -> Geometry<'_, C> {
         Geometry {
-            lt: &self.lt,
+            l: &self.l,
+            ld: self.ld,
             cn: &self.cn[..self.k],
             c: &self.c,
             dir: &self.dir,

@@ -155,7 +155,8 @@ impl<T: Real> Shared<T> {
         let uu: [T; L] = if x.dense {
             let mut s = [T::ZERO; L];
             for i in 0..m {
-                let ui: [T; L] = dot(m - i, &geo.lt[i * m + i..(i + 1) * m], &vs[i..]);
+                let col = &geo.l[i * geo.ld + i..i * geo.ld + m];
+                let ui: [T; L] = dot(m - i, col, &vs[i..]);
                 for l in 0..L {
                     s[l] += ui[l] * ui[l];
                 }
