@@ -13,7 +13,7 @@ use std::sync::Mutex;
 /// Vectors smaller than this are cheap to get fresh and are not kept.
 pub const MIN_BYTES: usize = 1 << 20;
 /// At most this many bytes are kept in all.
-pub const MAX_BYTES: usize = 1 << 30;
+pub const MAX_BYTES: usize = 1 << 29;
 /// At most this many vectors of one element type are kept (a few batches' outputs).
 const MAX_KEPT: usize = 16;
 

@@ -37,7 +37,7 @@ def release_buffers() -> int:
     """Free the result memory carom keeps for reuse; returns the bytes released.
 
     The large result arrays of a call (1 MiB and up), once nothing refers to them any more,
-    are kept (at most 1 GiB in all) so that the next call of about the same size writes into
+    are kept (at most 512 MiB in all) so that the next call of about the same size writes into
     them instead of into fresh memory, whose first touch the operating system makes slow.
     """
     return _core.release_buffers()
