@@ -152,7 +152,7 @@ fn load_scaled<S: Real, C: Real>(src: &[S], dst: &mut [C], s: &mut i32) -> bool 
     };
     *s = e;
     let mut nan = false;
-    if e.abs() < 1000 {
+    if e.abs() < C::MAX_EXP {
         // One exact multiply per entry, as in `real::scale`.
         let f = C::ONE.ldexp(e);
         for (d, &x) in dst.iter_mut().zip(src) {

@@ -261,7 +261,7 @@ pub fn scale<T: Real>(x: &mut [T], e: i32) {
     if e == 0 {
         return;
     }
-    if e.abs() < 1000 {
+    if e.abs() < T::MAX_EXP {
         let f = T::ONE.ldexp(e);
         for xi in x.iter_mut() {
             *xi *= f;

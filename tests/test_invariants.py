@@ -268,3 +268,26 @@ def test_accepted_impact_never_drives_into_the_constraint(light, e):
     assert n @ r.v == pytest.approx(-e * (n @ v), abs=1e-9)
     p = carom.impact_map(n, mass=mass, bilateral=g, restitution=e)
     np.testing.assert_allclose(r.v, p @ v, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("dense", [True, False], ids=["dense", "diag"])
+@pytest.mark.parametrize("k", [0, 1, 2])
+@pytest.mark.parametrize("shift", [-140, -130, 100])
+def test_float32_operands_at_the_ends_of_the_range(rng, k, dense, shift):
+    """float32 normals and velocities scaled by 2^shift (subnormal for −140, −130; near
+    overflow for +100) give the unscaled impact's answer, scaled: the power-of-two loading
+    must not overflow its own scale factor."""
+    s = random_scene(rng, (20,), m=5, k=k, dense=dense)
+    kw = {name: np.asarray(a, np.float32) for name, a in s.kwargs().items()}
+    v, n = s.v.astype(np.float32), s.normal.astype(np.float32)
+    f = np.float32(2.0**shift)
+    sv = np.float32(2.0 ** (shift // 4))  # v scaled a little, so that v⁺ stays representable
+    n = (n * f) / f  # what is left of n at that scale (subnormals keep fewer bits)
+    base = carom.impact(v, n, **kw)
+    r = carom.impact(v * sv, n * f, **kw)
+    np.testing.assert_array_equal(np.asarray(r.status), np.asarray(base.status))
+    ok = np.asarray(base.status) == 0
+    assert ok.any()
+    np.testing.assert_allclose(
+        r.v[ok] / sv, base.v[ok], rtol=2e-5, atol=2e-5 * np.abs(base.v[ok]).max()
+    )
