@@ -108,6 +108,32 @@ fn join<T: Real, const L: usize>(s: [[T; L]; 4]) -> [T; L] {
     lanes!(l => (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]))
 }
 
+/// `Σᵢ term(i)` over `i < len` with entry `i` into accumulator `i mod 4` (the order of
+/// [`crate::real::dot3`] and of the energy sum in `Reflect::apply`), joined as [`join`].
+/// (The accumulators are named, not indexed, so that they stay in registers.)
+#[inline(always)]
+fn by_fours<T: Real, const L: usize>(
+    len: usize,
+    mut term: impl FnMut(&mut [T; L], usize),
+) -> [T; L] {
+    let [mut s0, mut s1, mut s2, mut s3] = [[T::ZERO; L]; 4];
+    let mut i = 0;
+    while i < len {
+        term(&mut s0, i);
+        if i + 1 < len {
+            term(&mut s1, i + 1);
+        }
+        if i + 2 < len {
+            term(&mut s2, i + 2);
+        }
+        if i + 3 < len {
+            term(&mut s3, i + 3);
+        }
+        i += 4;
+    }
+    join([s0, s1, s2, s3])
+}
+
 /// [`crate::real::dot`] lane by lane over the first `len` entries: four interleaved
 /// accumulators over whole groups of four, the tail into the first. (The accumulators are
 /// named, not indexed, so that they stay in registers.)
@@ -147,22 +173,7 @@ pub fn dot3<T: Real, A: Col<T> + ?Sized, const L: usize>(
             s[l] += a.at(i, l) * b[i][l] * c[i][l];
         }
     };
-    let [mut s0, mut s1, mut s2, mut s3] = [[T::ZERO; L]; 4];
-    let mut i = 0;
-    while i < len {
-        term(&mut s0, i);
-        if i + 1 < len {
-            term(&mut s1, i + 1);
-        }
-        if i + 2 < len {
-            term(&mut s2, i + 2);
-        }
-        if i + 3 < len {
-            term(&mut s3, i + 3);
-        }
-        i += 4;
-    }
-    join([s0, s1, s2, s3])
+    by_fours(len, term)
 }
 
 /// [`crate::real::dot2`] (compensated) lane by lane over the first `len` entries: two
@@ -238,7 +249,7 @@ pub fn jump<T: Real, D: Col<T> + ?Sized, const L: usize>(
 ) -> [T; L] {
     let m = v.len();
     let (dv, vp) = (&mut dv[..m], &mut vp[..m]);
-    let mut term = |s: &mut [T; L], i: usize| {
+    let term = |s: &mut [T; L], i: usize| {
         let (dvi, vpi) = (&mut dv[i], &mut vp[i]);
         for l in 0..L {
             let d = -mu[l] * (gamma[l] * dir.at(i, l) + beta_r[l] * v[i][l]);
@@ -248,23 +259,7 @@ pub fn jump<T: Real, D: Col<T> + ?Sized, const L: usize>(
             s[l] += (p + v[i][l]) * (gamma[l] * mdir.at(i, l));
         }
     };
-    // entry i into accumulator i mod 4
-    let [mut s0, mut s1, mut s2, mut s3] = [[T::ZERO; L]; 4];
-    let mut i = 0;
-    while i < m {
-        term(&mut s0, i);
-        if i + 1 < m {
-            term(&mut s1, i + 1);
-        }
-        if i + 2 < m {
-            term(&mut s2, i + 2);
-        }
-        if i + 3 < m {
-            term(&mut s3, i + 3);
-        }
-        i += 4;
-    }
-    join([s0, s1, s2, s3])
+    by_fours(m, term)
 }
 
 /// [`crate::reflect::reflection_size`] lane by lane, both branches computed and one
