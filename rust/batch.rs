@@ -7,6 +7,8 @@
 //! precision (`escalate`). Every impact is computed independently, so the results are the
 //! same bits whatever the thread count, chunking, or batch it came in.
 
+use std::any::{Any, TypeId};
+use std::cell::RefCell;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
@@ -30,7 +32,7 @@ use crate::shared::{Block as SharedBlock, Shared};
 use crate::status::Status;
 
 /// A per-impact solver with its own scratch space.
-pub trait Kernel<C: Real>: Send {
+pub trait Kernel<C: Real>: Send + 'static {
     fn new(m: usize, k: usize) -> Self;
     /// Solve the loaded impact: on `Ok`, `x.out` holds the results in the loaded (scaled)
     /// units, the energy error measured on them rounded to the storage type `S`.
@@ -170,13 +172,18 @@ fn chunks<S>(
 
 /// Allocate the outputs' chunks and run `work` over them, each worker with its own state
 /// from `init`: across the pool, or on the calling thread (one thread, one chunk, or a
-/// forked child).
-fn drive<S: Send, W>(
+/// forked child). A call of a few impacts on the calling thread takes its worker from, and
+/// gives it back to, [`SPARE`]: making one (a few dozen small vectors) would cost more
+/// than solving them. `flags` completes `m`, `k` and the worker's type as the description
+/// of what `init` makes.
+#[allow(clippy::too_many_arguments)]
+fn drive<S: Send, W: 'static>(
     threads: usize,
     out: OutcomeMut<'_, S>,
     n: usize,
     m: usize,
     k: usize,
+    flags: usize,
     init: impl Fn() -> W + Sync + Send,
     work: impl Fn(Chunk<'_, S>, &mut W) + Sync + Send,
 ) -> Result<(), Error> {
@@ -186,6 +193,13 @@ fn drive<S: Send, W>(
         if parallel && list.len() > 1 {
             list.into_par_iter()
                 .for_each_init(init, |w, ch| work(ch, w));
+        } else if n <= FEW {
+            let key = (TypeId::of::<W>(), [m, k, flags]);
+            let mut w = spare_take(key).unwrap_or_else(init);
+            for ch in list {
+                work(ch, &mut w);
+            }
+            spare_give(key, w);
         } else {
             let mut w = init();
             for ch in list {
@@ -193,6 +207,44 @@ fn drive<S: Send, W>(
             }
         }
     })
+}
+
+/// What a worker's `init` depends on beside `m` and `k`.
+fn flags(dense: bool, auto: bool) -> usize {
+    usize::from(dense) | usize::from(auto) << 1
+}
+
+/// Calls of at most this many impacts reuse a spare worker.
+const FEW: usize = 16;
+
+type SpareKey = (TypeId, [usize; 3]);
+
+thread_local! {
+    /// Workers of small calls on this thread, for the next small call of the same kind
+    /// (a worker's state is all scratch, overwritten by every impact it solves).
+    static SPARE: RefCell<Vec<(SpareKey, Box<dyn Any>)>> = const { RefCell::new(Vec::new()) };
+}
+
+fn spare_take<W: 'static>(key: SpareKey) -> Option<W> {
+    SPARE
+        .try_with(|s| {
+            let mut s = s.try_borrow_mut().ok()?;
+            let i = s.iter().position(|(k, _)| *k == key)?;
+            s.swap_remove(i).1.downcast::<W>().ok().map(|b| *b)
+        })
+        .ok()
+        .flatten()
+}
+
+fn spare_give<W: 'static>(key: SpareKey, w: W) {
+    let _ = SPARE.try_with(|s| {
+        if let Ok(mut s) = s.try_borrow_mut() {
+            if s.len() >= 4 {
+                s.remove(0);
+            }
+            s.push((key, Box::new(w)));
+        }
+    });
 }
 
 /// Impacts per chunk: enough to amortise the scheduling and the scratch space, small enough
@@ -500,7 +552,7 @@ fn run<S: Extend, C: Real, K: Kernel<C>>(
         row: Row::new(m, k),
         wide: auto.then_some(None),
     };
-    drive(opts.threads, out, n, m, k, init, work)
+    drive(opts.threads, out, n, m, k, flags(dense, auto), init, work)
 }
 
 /// Point masses with no or one bilateral row, per impact: the fast path applies.
@@ -568,7 +620,7 @@ fn run_points<S: Extend, const L: usize>(
         };
         (None, point)
     };
-    drive(opts.threads, out, n, m, k, init, work)
+    drive(opts.threads, out, n, m, k, flags(false, auto), init, work)
 }
 
 /// The particle path one impact at a time.
@@ -697,7 +749,7 @@ fn run_shared<S: Extend, const L: usize>(
             auto.then_some(None),
         )
     };
-    drive(opts.threads, out, n, m, k, init, work)
+    drive(opts.threads, out, n, m, k, flags(dense, auto), init, work)
 }
 
 /// Load, solve and scale back impact `i` through the per-impact path into `row`.
