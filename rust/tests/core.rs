@@ -1310,3 +1310,55 @@ fn every_output_entry_is_written_over_garbage() {
         }
     }
 }
+
+/// Small calls reuse a spare worker per thread: alternating kinds of single impacts (masses,
+/// rows, methods, precisions, dtypes of the same shape) must not see each other's state.
+#[test]
+fn small_calls_of_mixed_kinds_match_their_batches() {
+    let mut rng = Rng(91);
+    let kinds = [
+        (5, 0, false),
+        (5, 2, true),
+        (5, 1, false),
+        (3, 2, true),
+        (5, 2, false),
+    ];
+    let batches: Vec<Batch> = kinds
+        .iter()
+        .map(|&(m, k, dense)| big_batch(&mut rng, 40, m, k, dense))
+        .collect();
+    let methods = [
+        opts(Method::Auto, Precision::Working),
+        opts(Method::Schur, Precision::Working),
+        opts(Method::Reflect, Precision::Extended),
+        opts(Method::Kkt, Precision::Working),
+    ];
+    let whole: Vec<Vec<Outcome<f64>>> = batches
+        .iter()
+        .map(|b| methods.iter().map(|o| b.solve(o)).collect())
+        .collect();
+    // one method at a time, so that kinds of the same size follow each other closely
+    for (oi, o) in methods.iter().enumerate() {
+        for i in 0..40 {
+            for (bi, b) in batches.iter().enumerate() {
+                let (m, k) = (b.m, b.k);
+                let mass_len = b.mass.len() / 40;
+                let one = Batch {
+                    v: b.v[i * m..(i + 1) * m].to_vec(),
+                    n: b.n[i * m..(i + 1) * m].to_vec(),
+                    mass: b.mass[i * mass_len..(i + 1) * mass_len].to_vec(),
+                    g: b.g[i * k * m..(i + 1) * k * m].to_vec(),
+                    e: vec![b.e[i]],
+                    m,
+                    k,
+                    dense: b.dense,
+                };
+                assert_same_bits(
+                    &one.solve(o),
+                    &row(&whole[bi][oi], i, m, k),
+                    &format!("kind {bi} method {oi} impact {i}"),
+                );
+            }
+        }
+    }
+}
