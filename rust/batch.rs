@@ -575,6 +575,30 @@ fn safe_range<S: Real>(x: &[S]) -> bool {
     ok
 }
 
+/// A chunk in blocks of `L` impacts (if `blocks`): `block(ch, j)` solves impacts `j..j + L`
+/// and returns their statuses, [`HANDBACK`] for those it leaves; `one(ch, j)` solves impact
+/// `j` alone — the handed-back ones and the chunk's tail.
+fn in_blocks<S, const L: usize>(
+    ch: &mut Chunk<'_, S>,
+    blocks: bool,
+    mut block: impl FnMut(&mut Chunk<'_, S>, usize) -> [u8; L],
+    mut one: impl FnMut(&mut Chunk<'_, S>, usize),
+) {
+    let mut j = 0;
+    while blocks && j + L <= ch.len {
+        let status = block(ch, j);
+        for (l, &s) in status.iter().enumerate() {
+            if s == HANDBACK {
+                one(ch, j + l);
+            }
+        }
+        j += L;
+    }
+    for j in j..ch.len {
+        one(ch, j);
+    }
+}
+
 /// The particle path: point masses, no or one bilateral row, per-impact operands. Blocks
 /// of `L` impacts go through the batch-major kernel ([`crate::points`]); the impacts it
 /// hands back, and a chunk's tail, are solved one by one: straight from the batch (no
@@ -593,22 +617,18 @@ fn run_points<S: Extend, const L: usize>(
     // The block's scratch is made when a chunk first holds a whole block (not for the
     // impact or few of a small call).
     let work = |mut ch: Chunk<'_, S>, (block, st): &mut (Option<Block<S, L>>, Point<S>)| {
-        let mut j = 0;
-        while j + L <= ch.len {
-            let block = block.get_or_insert_with(|| Block::new(m, k));
-            block.run(scene, v, &mut ch, j, tol, auto);
-            for l in 0..L {
-                if block.status[l] == HANDBACK {
-                    st.solve(scene, v, ch.start + j + l, tol);
-                    st.row.store(&mut ch, j + l);
-                }
-            }
-            j += L;
-        }
-        for j in j..ch.len {
-            st.solve(scene, v, ch.start + j, tol);
-            st.row.store(&mut ch, j);
-        }
+        in_blocks(
+            &mut ch,
+            true,
+            |ch, j| {
+                let block = block.get_or_insert_with(|| Block::new(m, k));
+                block.run(scene, v, ch, j, tol, auto)
+            },
+            |ch, j| {
+                st.solve(scene, v, ch.start + j, tol);
+                st.row.store(ch, j);
+            },
+        );
     };
     let init = || {
         let point = Point {
@@ -718,7 +738,7 @@ fn run_shared<S: Extend, const L: usize>(
     );
     let work = |mut ch: Chunk<'_, S>, state: &mut State<S, L>| {
         let (block, x, row, wide) = state;
-        let mut one = |ch: &mut Chunk<'_, S>, j: usize| {
+        let one = |ch: &mut Chunk<'_, S>, j: usize| {
             let i = ch.start + j;
             let vi = v.row(i);
             let status = shared.solve(vi, scene.restitution.row(i)[0], tol, x);
@@ -726,20 +746,11 @@ fn run_shared<S: Extend, const L: usize>(
             escalate(wide, scene, v, i, row, tol.to_f64());
             row.store(ch, j);
         };
-        let mut j = 0;
-        while blocks && j + L <= ch.len {
+        let block_of = |ch: &mut Chunk<'_, S>, j: usize| {
             let block = block.get_or_insert_with(|| SharedBlock::new(m, k));
-            shared.run(block, v, &scene.restitution, &mut ch, j, tol);
-            for l in 0..L {
-                if block.status[l] == HANDBACK {
-                    one(&mut ch, j + l);
-                }
-            }
-            j += L;
-        }
-        for j in j..ch.len {
-            one(&mut ch, j);
-        }
+            shared.run(block, v, &scene.restitution, ch, j, tol)
+        };
+        in_blocks(&mut ch, blocks, block_of, one);
     };
     let init = || {
         (

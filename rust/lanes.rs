@@ -262,8 +262,7 @@ pub fn jump<T: Real, D: Col<T> + ?Sized, const L: usize>(
     by_fours(m, term)
 }
 
-/// [`crate::reflect::reflection_size`] lane by lane, both branches computed and one
-/// selected: `(a, γ, β)` from `a1`, `a2` and `uu`.
+/// [`crate::reflect::reflection_size`] lane by lane: `(a, γ, β)` from `a1`, `a2` and `uu`.
 #[inline(always)]
 #[allow(clippy::type_complexity)]
 pub fn reflection_size<T: Real, const L: usize>(
@@ -273,17 +272,7 @@ pub fn reflection_size<T: Real, const L: usize>(
 ) -> ([T; L], [T; L], [T; L]) {
     let mut out = ([T::ZERO; L], [T::ZERO; L], [T::ZERO; L]);
     for l in 0..L {
-        let (a1, a2, uu) = (a1[l], a2[l], uu[l]);
-        let tt = uu - a1 * a1;
-        let head = (a1 * a1 >= tt) | !(tt > T::ZERO) | (a1 == a2);
-        let g2 = T::ONE + (a1 - a2) * (a1 + a2) / tt;
-        let gamma = if g2 > T::ZERO { g2.sqrt() } else { T::ZERO };
-        let beta = (a2 - gamma * a1) / uu;
-        (out.0[l], out.1[l], out.2[l]) = if head {
-            (a1, T::ONE, T::ZERO)
-        } else {
-            (a2, gamma, beta)
-        };
+        (out.0[l], out.1[l], out.2[l]) = crate::reflect::reflection_size(a1[l], a2[l], uu[l]);
     }
     out
 }

@@ -18,7 +18,7 @@ use crate::lanes::{
     dot, dot2, dot3, gather, jump, lanes, reflection_size, scatter, with_dim, Dim, HANDBACK,
 };
 use crate::real::Real;
-use crate::reflect::{in_range, rank_tol};
+use crate::reflect::{energy_error, in_range, rank_tol};
 use crate::scene::{Operand, Scene};
 use crate::status::Status;
 
@@ -146,8 +146,6 @@ pub struct Block<T, const L: usize> {
     dv: Vec<[T; L]>,
     vp: Vec<[T; L]>,
     e: [T; L],
-    /// The statuses of the last block: `Status` as `u8`, or [`HANDBACK`].
-    pub status: [u8; L],
 }
 
 impl<T: Real, const L: usize> Block<T, L> {
@@ -171,12 +169,11 @@ impl<T: Real, const L: usize> Block<T, L> {
             dv: col(),
             vp: col(),
             e: [T::ZERO; L],
-            status: [0; L],
         }
     }
 
     /// Solve impacts `ch.start + j ..` `+ L` of the scene and write them to the chunk, but
-    /// for those marked [`HANDBACK`] in `self.status`. `admissible_tol` as in
+    /// for those whose status (returned, `Status` as `u8`) is [`HANDBACK`]. `admissible_tol` as in
     /// [`crate::reflect::Reflect::admissible`]; `auto`: hand back the impacts that
     /// `Method::Auto` solves again in twice the precision.
     pub fn run(
@@ -187,7 +184,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         j: usize,
         admissible_tol: T,
         auto: bool,
-    ) {
+    ) -> [u8; L] {
         with_dim!(self.m, d => self.run_in(d, scene, v, ch, j, admissible_tol, auto))
     }
 
@@ -202,7 +199,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         j: usize,
         admissible_tol: T,
         auto: bool,
-    ) {
+    ) -> [u8; L] {
         let safe = self.load(d, scene, v, ch.start + j);
         let m = d.m();
         let pos: [bool; L] = lanes!(l => {
@@ -226,7 +223,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             }
         }
         self.store(d, &res, ch, j);
-        self.status = res.status;
+        res.status
     }
 
     /// Gather impacts `start..start + L` into the lanes; which are in the safe range.
@@ -283,7 +280,9 @@ impl<T: Real, const L: usize> Block<T, L> {
         Results {
             mu,
             lam: [T::ZERO; L],
-            energy_error: lanes!(l => (-mu[l] * dt[l] + (T::ONE - self.e[l]) * mu[l] * nv[l]) / uu[l]),
+            energy_error: lanes!(l => energy_error(
+                dt[l], mu[l], T::ONE, T::ZERO, nv[l], uu[l], self.e[l], nv[l]
+            )),
             cond: [T::ONE; L],
             status: lanes!(l => if !safe[l] {
                 HANDBACK
@@ -347,14 +346,9 @@ impl<T: Real, const L: usize> Block<T, L> {
             &mut self.dv[..m],
             &mut self.vp[..m],
         );
-        let energy_error = lanes!(l => {
-            // (`dt -= …` only when turned: a select, so that the lanes stay in step)
-            let dt = -mu[l] * acc[l];
-            let vmv = uu[l] + uu[l] - mu[l] * (gamma[l] * a1_r[l] + beta_r[l] * uu[l]);
-            let turned = dt - mu[l] * beta_r[l] * vmv;
-            let dt = if beta_r[l] != T::ZERO { turned } else { dt };
-            (dt + (T::ONE - self.e[l]) * mu[l] * nv[l]) / uu[l]
-        });
+        let energy_error = lanes!(l => energy_error(
+            acc[l], mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], self.e[l], nv[l]
+        ));
         Results {
             mu,
             lam: lanes!(l => -mu[l] * c[l]),

@@ -100,16 +100,45 @@ impl<C: Real> Applied<C> {
 /// `(a1, 1, 0)`. Nearer grazing, `a2` does, and `q` is turned in the plane of `q` and `u` to
 /// `q′` with `|q′| = 1` and `q′·u = a2`, so that energy and `n·v⁺` are both exact and the
 /// turn is no larger than the error already in `q` (relative to the tangential speed).
+///
+/// Both branches are computed and one selected (no early return), so that the lane-by-lane
+/// callers (`lanes::reflection_size`) stay in step.
 #[inline(always)]
 pub fn reflection_size<C: Real>(a1: C, a2: C, uu: C) -> (C, C, C) {
     let tt = uu - a1 * a1; // |u − a1 q|², accurate in the grazing branch
-    if a1 * a1 >= tt || !(tt > C::ZERO) || a1 == a2 {
-        return (a1, C::ONE, C::ZERO);
-    }
+    let head = (a1 * a1 >= tt) | !(tt > C::ZERO) | (a1 == a2);
     let g2 = C::ONE + (a1 - a2) * (a1 + a2) / tt;
     let gamma = if g2 > C::ZERO { g2.sqrt() } else { C::ZERO };
     let beta = (a2 - gamma * a1) / uu;
-    (a2, gamma, beta)
+    if head {
+        (a1, C::ONE, C::ZERO)
+    } else {
+        (a2, gamma, beta)
+    }
+}
+
+/// The energy error `(T⁺ − T − ΔT_e)/T` of [`Reflect::apply`] from its scalars: `acc =
+/// Σ (v⁺ + v)ᵢ (γ M W n)ᵢ`, the jump `μ, γ, β` (scaled by r²), `a1_r`, `uu = vᵀMv`,
+/// restitution `e` and `n·v`. When the reflection was turned (`β ≠ 0`), `(v⁺ + v)ᵀ M v =
+/// 2 vᵀMv + Δvᵀ M v` is added from the scalars at hand (a select: lane-by-lane callers stay
+/// in step).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn energy_error<C: Real>(
+    acc: C,
+    mu: C,
+    gamma: C,
+    beta_r: C,
+    a1_r: C,
+    uu: C,
+    e: C,
+    nv: C,
+) -> C {
+    let dt = -mu * acc;
+    let vmv = uu + uu - mu * (gamma * a1_r + beta_r * uu);
+    let turned = dt - mu * beta_r * vmv;
+    let dt = if beta_r != C::ZERO { turned } else { dt };
+    (dt + (C::ONE - e) * mu * nv) / uu
 }
 
 /// Quantities within these bounds cannot have overflowed or lost digits to underflow.
@@ -629,18 +658,12 @@ impl<C: Real> Reflect<C> {
             let vp = round(v[i] + d);
             acc[i & 3] += (vp + v[i]) * (gamma * self.mdir[i]);
         }
-        let mut dt = (acc[0] + acc[1]) + (acc[2] + acc[3]);
-        dt = -mu * dt;
-        if beta_r != C::ZERO {
-            // (v⁺ + v)ᵀ M v = 2 vᵀMv + Δvᵀ M v, from the scalars at hand.
-            let vmv = uu + uu - mu * (gamma * a1_r + beta_r * uu);
-            dt -= mu * beta_r * vmv;
-        }
+        let acc = (acc[0] + acc[1]) + (acc[2] + acc[3]);
         for j in 0..k {
             out.lam[j] = -mu * self.c[j];
         }
         out.mu = mu;
-        out.energy_error = (dt + (C::ONE - e) * mu * nv) / uu;
+        out.energy_error = energy_error(acc, mu, gamma, beta_r, a1_r, uu, e, nv);
         out.cond = self.cond;
         Status::Ok
     }

@@ -7,7 +7,7 @@ use crate::batch::Chunk;
 use crate::lanes::{dot, dot2, dot3, gather, lanes, reflection_size, with_dim, Dim, HANDBACK};
 use crate::local::Local;
 use crate::real::Real;
-use crate::reflect::{Applied, Reflect};
+use crate::reflect::{energy_error, Applied, Reflect};
 use crate::scene::Operand;
 use crate::status::Status;
 
@@ -74,8 +74,6 @@ pub struct Block<T, const L: usize> {
     lam: Vec<[T; L]>,
     /// Where `Δv` goes when it is not asked for.
     dv: Vec<T>,
-    /// The statuses of the last block: `Status` as `u8`, or [`HANDBACK`].
-    pub status: [u8; L],
 }
 
 impl<T: Real, const L: usize> Block<T, L> {
@@ -85,7 +83,6 @@ impl<T: Real, const L: usize> Block<T, L> {
             v: vec![[T::ZERO; L]; m],
             lam: vec![[T::ZERO; L]; k],
             dv: vec![T::ZERO; m],
-            status: [0; L],
         }
     }
 }
@@ -98,7 +95,7 @@ impl<T: Real> Shared<T> {
     }
 
     /// Solve impacts `ch.start + j ..` `+ L` and write them to the chunk, but for those
-    /// marked [`HANDBACK`] in `block.status`.
+    /// whose status (returned, `Status` as `u8`) is [`HANDBACK`].
     pub(crate) fn run<const L: usize>(
         &self,
         block: &mut Block<T, L>,
@@ -107,7 +104,7 @@ impl<T: Real> Shared<T> {
         ch: &mut Chunk<'_, T>,
         j: usize,
         tol: T,
-    ) {
+    ) -> [u8; L] {
         with_dim!(self.x.m, d => self.run_in(d, block, v, restitution, ch, j, tol))
     }
 
@@ -122,7 +119,7 @@ impl<T: Real> Shared<T> {
         ch: &mut Chunk<'_, T>,
         j: usize,
         tol: T,
-    ) {
+    ) -> [u8; L] {
         let (m, k) = (d.m(), self.x.k);
         let x = &self.x;
         let geo = self.refl.shared();
@@ -202,7 +199,7 @@ impl<T: Real> Shared<T> {
             }
         }
         let mu_out: [T; L] = lanes!(l => mu[l] * T::pow2(smu[l].clamp(-lim, lim)));
-        b.status = lanes!(l => if !finite[l] {
+        let status: [u8; L] = lanes!(l => if !finite[l] {
             Status::NonFinite as u8
         } else if !exact[l] {
             HANDBACK
@@ -220,13 +217,13 @@ impl<T: Real> Shared<T> {
             dv: dv_out,
             mu: mu_o,
             lam: lam_o,
-            status,
+            status: status_o,
             energy_error: en_o,
             cond: cond_o,
             ..
         } = ch;
         for l in 0..L {
-            let st = b.status[l];
+            let st = status[l];
             if st == HANDBACK {
                 continue;
             }
@@ -234,7 +231,7 @@ impl<T: Real> Shared<T> {
             let row = r * m..(r + 1) * m;
             let vin = &v.row(start + l)[..m];
             let ok = st == Status::Ok as u8;
-            status[r] = st;
+            status_o[r] = st;
             if !ok {
                 v_out[row.clone()].copy_from_slice(vin);
                 if !dv_out.is_empty() {
@@ -272,17 +269,14 @@ impl<T: Real> Shared<T> {
             }
             mu_o[r] = mu_out[l];
             if !en_o.is_empty() {
-                let mut dt = -mu[l] * acc;
-                if beta_r[l] != T::ZERO {
-                    let vmv = uu[l] + uu[l] - mu[l] * (gamma[l] * a1_r[l] + beta_r[l] * uu[l]);
-                    dt -= mu[l] * beta_r[l] * vmv;
-                }
-                en_o[r] = (dt + (T::ONE - e[l]) * mu[l] * nv[l]) / uu[l];
+                en_o[r] =
+                    energy_error(acc, mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], e[l], nv[l]);
             }
             if !cond_o.is_empty() {
                 cond_o[r] = geo.cond;
             }
         }
+        status
     }
 }
 
