@@ -193,17 +193,14 @@ fn drive<S: Send, W: 'static>(
         if parallel && list.len() > 1 {
             list.into_par_iter()
                 .for_each_init(init, |w, ch| work(ch, w));
-        } else if n <= FEW {
-            let key = (TypeId::of::<W>(), [m, k, flags]);
-            let mut w = spare_take(key).unwrap_or_else(init);
+        } else {
+            let key = (n <= FEW).then(|| (TypeId::of::<W>(), [m, k, flags]));
+            let mut w = key.and_then(spare_take).unwrap_or_else(init);
             for ch in list {
                 work(ch, &mut w);
             }
-            spare_give(key, w);
-        } else {
-            let mut w = init();
-            for ch in list {
-                work(ch, &mut w);
+            if let Some(key) = key {
+                spare_give(key, w);
             }
         }
     })
