@@ -67,7 +67,7 @@ impl<C: Real> Shared<C> {
 /// (`batch::Row::finish`), so an impact gets the same bits in a block as alone. A lane
 /// whose scaling needs more than one exact multiply (`|exponent| ≥ MAX_EXP`: velocities
 /// near the ends of the range) is marked [`HANDBACK`] for the per-impact path.
-pub struct Block<T, const L: usize> {
+pub(crate) struct Block<T, const L: usize> {
     /// `v` as given, and scaled by `2^sv` per lane.
     vin: Vec<[T; L]>,
     v: Vec<[T; L]>,
@@ -90,7 +90,7 @@ impl<T: Real, const L: usize> Block<T, L> {
 impl<T: Real> Shared<T> {
     /// Whether [`Shared::run`] applies: the geometry is sound, and (`auto`) no impact will
     /// need solving again in twice the precision (the condition estimate is shared).
-    pub fn blocks(&self, auto: bool) -> bool {
+    pub(crate) fn blocks(&self, auto: bool) -> bool {
         self.geometry.is_ok() && !(auto && self.refl.shared().cond * T::EPSILON.sqrt() > T::ONE)
     }
 
