@@ -69,3 +69,30 @@ def test_out_must_be_an_impact_with_the_required_arrays(rng):
         carom.impact(s.v, s.normal, out=dict(buf._asdict()), **s.kwargs())
     with pytest.raises(ValueError, match="out.mu is required"):
         carom.impact(s.v, s.normal, out=buf._replace(mu=None), **s.kwargs())
+
+
+@pytest.mark.parametrize(("k", "dense"), [(0, False), (1, False), (2, True)])
+def test_out_v_may_be_v_itself_an_update_in_place(rng, k, dense):
+    s = random_scene(rng, (50,), m=5, k=k, dense=dense)
+    fresh = carom.impact(s.v, s.normal, **s.kwargs())
+    v = s.v.copy()
+    buf = fresh._replace(v=v, dv=np.empty_like(v), mu=np.empty_like(fresh.mu))
+    r = carom.impact(v, s.normal, out=buf, **s.kwargs())
+    assert r.v is v
+    for name in FIELDS:
+        np.testing.assert_array_equal(getattr(r, name), getattr(fresh, name), err_msg=name)
+
+
+def test_an_output_over_another_input_reads_that_input_first(rng):
+    s = random_scene(rng, (30,), m=4, k=0, dense=False)
+    fresh = carom.impact(s.v, s.normal, **s.kwargs())
+    n = s.normal.copy()
+    r = carom.impact(s.v, n, out=fresh._replace(dv=n), **s.kwargs())
+    np.testing.assert_array_equal(r.dv, carom.impact(s.v, s.normal, **s.kwargs()).dv)
+
+
+def test_outputs_that_overlap_each_other_are_named(rng):
+    s = random_scene(rng, (10,), m=4, k=0, dense=False)
+    buf = carom.impact(s.v, s.normal, **s.kwargs())
+    with pytest.raises(ValueError, match=r"out\.dv and out\.v overlap"):
+        carom.impact(s.v, s.normal, out=buf._replace(dv=buf.v), **s.kwargs())

@@ -108,7 +108,9 @@ def impact(
         Write the results into these arrays (e.g. the result of an earlier call with the
         same shapes, reused across a Monte Carlo loop: fresh memory costs page faults that
         can exceed the arithmetic). Its arrays must be C-contiguous, writeable, of the
-        result's dtype and shapes; its ``None`` fields are not computed. Returns an
+        result's dtype and shapes; its ``None`` fields are not computed. ``out.v`` may be
+        ``v`` itself (an update in place; any input an output overlaps is read from a
+        copy); outputs that overlap each other raise ``ValueError``. Returns an
         :class:`Impact` holding those same arrays.
 
     Returns
@@ -210,6 +212,18 @@ def _into(p: Problem, args, out, want) -> Impact:
                 f"{shape}, got {got}"
             )
         flat[name] = a.reshape(-1)
+    given = [(name, a) for name, a in flat.items() if a is not None]
+    for i, (name, a) in enumerate(given):
+        for other, b in given[:i]:
+            if np.may_share_memory(a, b):
+                raise ValueError(f"out.{name} and out.{other} overlap in memory")
+    # An input that is also written (an update in place, out.v is v): solve from a copy.
+    args = tuple(
+        x.copy()
+        if isinstance(x, np.ndarray) and any(np.may_share_memory(x, a) for _, a in given)
+        else x
+        for x in args
+    )
     run = _core.impact_into_f32 if p.dtype == np.float32 else _core.impact_into_f64
     run(*args, tuple(flat.values()))
     return Impact(
