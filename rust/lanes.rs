@@ -5,6 +5,8 @@
 //! [`crate::real`], with the same operations in the same order: the same bits per lane.
 
 use crate::real::Real;
+use crate::scene::Operand;
+use crate::transpose::rows_to_lanes;
 
 /// The status code of a lane handed back to the per-impact path.
 pub const HANDBACK: u8 = u8::MAX;
@@ -108,30 +110,38 @@ fn join<T: Real, const L: usize>(s: [[T; L]; 4]) -> [T; L] {
     lanes!(l => (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]))
 }
 
-/// `Σᵢ term(i)` over `i < len` with entry `i` into accumulator `i mod 4` (the order of
-/// [`crate::real::dot3`] and of the energy sum in `Reflect::apply`), joined as [`join`].
-/// (The accumulators are named, not indexed, so that they stay in registers.)
-#[inline(always)]
-fn by_fours<T: Real, const L: usize>(
-    len: usize,
-    mut term: impl FnMut(&mut [T; L], usize),
-) -> [T; L] {
-    let [mut s0, mut s1, mut s2, mut s3] = [[T::ZERO; L]; 4];
-    let mut i = 0;
-    while i < len {
-        term(&mut s0, i);
-        if i + 1 < len {
-            term(&mut s1, i + 1);
+/// `by_fours!(len, |s, i| body)`: `Σᵢ body` over `i < len` with entry `i` into accumulator
+/// `s` = number `i mod 4` (the order of [`crate::real::dot3`] and of the energy sum in
+/// `Reflect::apply`), joined as [`join`]. A macro, not a function taking a closure, so that
+/// the body is always inlined (LLVM outlined the closures of the large block kernels, a
+/// call per entry); the accumulators are named, not indexed, so that they stay in
+/// registers.
+macro_rules! by_fours {
+    ($len:expr, |$s:ident, $i:ident| $body:block) => {{
+        let len = $len;
+        let [mut s0, mut s1, mut s2, mut s3] = [[T::ZERO; L]; 4];
+        let mut i0 = 0;
+        while i0 < len {
+            {
+                let ($s, $i) = (&mut s0, i0);
+                $body
+            }
+            if i0 + 1 < len {
+                let ($s, $i) = (&mut s1, i0 + 1);
+                $body
+            }
+            if i0 + 2 < len {
+                let ($s, $i) = (&mut s2, i0 + 2);
+                $body
+            }
+            if i0 + 3 < len {
+                let ($s, $i) = (&mut s3, i0 + 3);
+                $body
+            }
+            i0 += 4;
         }
-        if i + 2 < len {
-            term(&mut s2, i + 2);
-        }
-        if i + 3 < len {
-            term(&mut s3, i + 3);
-        }
-        i += 4;
-    }
-    join([s0, s1, s2, s3])
+        join([s0, s1, s2, s3])
+    }};
 }
 
 /// [`crate::real::dot`] lane by lane over the first `len` entries: four interleaved
@@ -168,12 +178,11 @@ pub fn dot3<T: Real, A: Col<T> + ?Sized, const L: usize>(
     b: &[[T; L]],
     c: &[[T; L]],
 ) -> [T; L] {
-    let term = |s: &mut [T; L], i: usize| {
+    by_fours!(len, |s, i| {
         for l in 0..L {
             s[l] += a.at(i, l) * b[i][l] * c[i][l];
         }
-    };
-    by_fours(len, term)
+    })
 }
 
 /// [`crate::real::dot2`] (compensated) lane by lane over the first `len` entries: two
@@ -184,52 +193,50 @@ pub fn dot2<T: Real, A: Col<T> + ?Sized, B: Col<T> + ?Sized, const L: usize>(
     a: &A,
     b: &B,
 ) -> [T; L] {
-    let mut chains = [([T::ZERO; L], [T::ZERO; L]); 2];
-    let step = |(s, c): &mut ([T; L], [T; L]), i: usize| {
-        for l in 0..L {
-            let (p, ep) = T::two_prod(a.at(i, l), b.at(i, l));
-            let (t, es) = T::two_sum(s[l], p);
-            s[l] = t;
-            c[l] += ep + es;
-        }
-    };
+    // The step of a chain, a macro so that it is always inlined (see `by_fours!`).
+    macro_rules! step {
+        ($s:ident, $c:ident, $i:expr) => {
+            for l in 0..L {
+                let (p, ep) = T::two_prod(a.at($i, l), b.at($i, l));
+                let (t, es) = T::two_sum($s[l], p);
+                $s[l] = t;
+                $c[l] += ep + es;
+            }
+        };
+    }
+    let ([mut s0, mut c0], [mut s1, mut c1]) = ([[T::ZERO; L]; 2], [[T::ZERO; L]; 2]);
     let mut i = 0;
     while i < len {
-        let [even, odd] = &mut chains;
-        step(even, i);
+        step!(s0, c0, i);
         if i + 1 < len {
-            step(odd, i + 1);
+            step!(s1, c1, i + 1);
         }
         i += 2;
     }
-    let [(s0, c0), (s1, c1)] = chains;
     lanes!(l => {
         let (t, e) = T::two_sum(s0[l], s1[l]);
         t + ((c0[l] + c1[l]) + e)
     })
 }
 
-/// `dst[t][l] = row(l)[t]`: the rows of `L` impacts into the lanes, a whole column at a
-/// time (assembled in registers and stored as one vector, so that reading it back is not
-/// stalled by `L` narrow stores).
+/// `dst[t][l]` = entry `t` of impact `start + l`'s row of `op`: the rows of `L` impacts
+/// into the lanes (transposed in registers, [`rows_to_lanes`]), or a shared row into
+/// every lane.
 #[inline(always)]
-pub fn gather<'a, T: Real, const L: usize>(
+pub fn load<T: Real, const L: usize>(
     m: usize,
-    row: impl Fn(usize) -> &'a [T],
+    op: &Operand<'_, T>,
+    start: usize,
     dst: &mut [[T; L]],
 ) {
-    let rows: [&[T]; L] = std::array::from_fn(|l| &row(l)[..m]);
-    for (t, d) in dst[..m].iter_mut().enumerate() {
-        *d = lanes!(l => rows[l][t]);
-    }
-}
-
-/// `dst[t] = src[t][l]`: lane `l` out to one impact's row.
-#[inline(always)]
-pub fn scatter<T: Real, const L: usize>(m: usize, l: usize, src: &[[T; L]], dst: &mut [T]) {
-    let (src, dst) = (&src[..m], &mut dst[..m]);
-    for t in 0..m {
-        dst[t] = src[t][l];
+    match op.span(start, L) {
+        Some(rows) if m == 1 => dst[0].copy_from_slice(&rows[..L]),
+        Some(rows) => rows_to_lanes(m, rows, dst),
+        None => {
+            for (d, &x) in dst[..m].iter_mut().zip(&op.row(start)[..m]) {
+                *d = [x; L];
+            }
+        }
     }
 }
 
@@ -249,7 +256,7 @@ pub fn jump<T: Real, D: Col<T> + ?Sized, const L: usize>(
 ) -> [T; L] {
     let m = v.len();
     let (dv, vp) = (&mut dv[..m], &mut vp[..m]);
-    let term = |s: &mut [T; L], i: usize| {
+    by_fours!(m, |s, i| {
         let (dvi, vpi) = (&mut dv[i], &mut vp[i]);
         for l in 0..L {
             let d = -mu[l] * (gamma[l] * dir.at(i, l) + beta_r[l] * v[i][l]);
@@ -258,8 +265,7 @@ pub fn jump<T: Real, D: Col<T> + ?Sized, const L: usize>(
             vpi[l] = p;
             s[l] += (p + v[i][l]) * (gamma[l] * mdir.at(i, l));
         }
-    };
-    by_fours(m, term)
+    })
 }
 
 /// [`crate::reflect::reflection_size`] lane by lane: `(a, γ, β)` from `a1`, `a2` and `uu`.

@@ -31,6 +31,7 @@ pub mod scene;
 pub mod schur;
 pub mod shared;
 pub mod status;
+mod transpose;
 
 #[cfg(feature = "python")]
 pub mod bindings;

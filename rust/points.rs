@@ -14,13 +14,12 @@
 //! [`reflection_size`]: crate::reflect::reflection_size
 
 use crate::batch::Chunk;
-use crate::lanes::{
-    dot, dot2, dot3, gather, jump, lanes, reflection_size, scatter, with_dim, Dim, HANDBACK,
-};
+use crate::lanes::{dot, dot2, dot3, jump, lanes, load, reflection_size, with_dim, Dim, HANDBACK};
 use crate::real::Real;
 use crate::reflect::{energy_error, in_range, rank_tol};
 use crate::scene::{Operand, Scene};
 use crate::status::Status;
+use crate::transpose::lanes_to_rows;
 
 /// The range of the lanes' entries: the largest magnitude, the smallest nonzero one, and
 /// `Σ 0·x` (NaN if any entry is not finite) — arithmetic only, no per-entry branches.
@@ -236,13 +235,14 @@ impl<T: Real, const L: usize> Block<T, L> {
         start: usize,
     ) -> [bool; L] {
         let m = d.m();
-        let mass = scene.mass.operand();
-        self.e = lanes!(l => scene.restitution.row(start + l)[0]);
-        gather(m, |l| v.row(start + l), &mut self.v);
-        gather(m, |l| scene.normal.row(start + l), &mut self.n);
-        gather(m, |l| mass.row(start + l), &mut self.mass);
+        let mut e = [[T::ZERO; L]; 1];
+        load(1, &scene.restitution, start, &mut e);
+        self.e = e[0];
+        load(m, v, start, &mut self.v);
+        load(m, &scene.normal, start, &mut self.n);
+        load(m, scene.mass.operand(), start, &mut self.mass);
         if let Some(g) = &scene.bilateral {
-            gather(m, |l| g.row(start + l), &mut self.g);
+            load(m, g, start, &mut self.g);
         }
         let mut span = Span::new();
         span.add(&self.v[..m]);
@@ -374,53 +374,41 @@ impl<T: Real, const L: usize> Block<T, L> {
         }
     }
 
-    /// Write the lanes not handed back to impacts `j..j + L` of the chunk: a solved impact's
-    /// results, or a flagged one (`v` unchanged, everything else zero), as `Row::store`.
+    /// Write impacts `j..j + L` of the chunk: a solved impact's results, or a flagged one
+    /// (`v` unchanged, everything else zero), as `Row::store`. Whole columns at a time; the
+    /// lanes handed back get values the per-impact path then writes over.
     #[inline(always)]
-    fn store<D: Dim>(&self, d: D, res: &Results<T, L>, ch: &mut Chunk<'_, T>, j: usize) {
+    fn store<D: Dim>(&mut self, d: D, res: &Results<T, L>, ch: &mut Chunk<'_, T>, j: usize) {
         let (m, k) = (d.m(), self.k);
         let zero = T::ZERO;
-        let Chunk {
-            v,
-            dv,
-            mu,
-            lam,
-            status,
-            energy_error,
-            cond,
-            ..
-        } = ch;
-        for l in 0..L {
-            let st = res.status[l];
-            if st == HANDBACK {
-                continue;
+        let ok: [bool; L] = lanes!(l => res.status[l] == Status::Ok as u8);
+        for ((vp, dv), v) in self.vp[..m]
+            .iter_mut()
+            .zip(&mut self.dv[..m])
+            .zip(&self.v[..m])
+        {
+            for l in 0..L {
+                vp[l] = if ok[l] { vp[l] } else { v[l] };
+                dv[l] = if ok[l] { dv[l] } else { zero };
             }
-            let r = j + l;
-            let ok = st == Status::Ok as u8;
-            let row = r * m..(r + 1) * m;
-            if ok {
-                scatter(m, l, &self.vp, &mut v[row.clone()]);
-            } else {
-                scatter(m, l, &self.v, &mut v[row.clone()]);
-            }
-            if !dv.is_empty() {
-                if ok {
-                    scatter(m, l, &self.dv, &mut dv[row]);
-                } else {
-                    dv[row].fill(zero);
-                }
-            }
-            if k == 1 && !lam.is_empty() {
-                lam[r] = if ok { res.lam[l] } else { zero };
-            }
-            mu[r] = if ok { res.mu[l] } else { zero };
-            status[r] = st;
-            if !energy_error.is_empty() {
-                energy_error[r] = if ok { res.energy_error[l] } else { zero };
-            }
-            if !cond.is_empty() {
-                cond[r] = if ok { res.cond[l] } else { zero };
-            }
+        }
+        let pick = |x: &[T; L]| lanes!(l => if ok[l] { x[l] } else { zero });
+        let rows = j * m..(j + L) * m;
+        lanes_to_rows(m, &self.vp, &mut ch.v[rows.clone()]);
+        if !ch.dv.is_empty() {
+            lanes_to_rows(m, &self.dv, &mut ch.dv[rows]);
+        }
+        let at = j..j + L;
+        if k == 1 && !ch.lam.is_empty() {
+            ch.lam[at.clone()].copy_from_slice(&pick(&res.lam));
+        }
+        ch.mu[at.clone()].copy_from_slice(&pick(&res.mu));
+        ch.status[at.clone()].copy_from_slice(&res.status);
+        if !ch.energy_error.is_empty() {
+            ch.energy_error[at.clone()].copy_from_slice(&pick(&res.energy_error));
+        }
+        if !ch.cond.is_empty() {
+            ch.cond[at].copy_from_slice(&pick(&res.cond));
         }
     }
 }

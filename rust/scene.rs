@@ -15,7 +15,7 @@ pub struct Operand<'a, T> {
 impl<'a, T> Operand<'a, T> {
     /// `data` holds `rows` rows of `len` entries; `rows == 1` means shared.
     pub fn new(data: &'a [T], len: usize) -> Result<Self, Error> {
-        if len == 0 || data.len() % len != 0 {
+        if len == 0 || !data.len().is_multiple_of(len) {
             return Err(Error::Shape(format!(
                 "operand of {} entries is not a whole number of rows of {len}",
                 data.len()
@@ -46,6 +46,11 @@ impl<'a, T> Operand<'a, T> {
     }
     pub fn is_empty(&self) -> bool {
         self.len == 0
+    }
+    /// The rows of impacts `start..start + count`, one after another; `None` if shared.
+    #[inline(always)]
+    pub fn span(&self, start: usize, count: usize) -> Option<&'a [T]> {
+        (!self.shared).then(|| &self.data[start * self.len..(start + count) * self.len])
     }
     /// The row of impact `i`.
     #[inline(always)]

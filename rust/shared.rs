@@ -4,7 +4,7 @@
 //! `M`, `G`, `n`, so sharing changes the time, not the bits.
 
 use crate::batch::Chunk;
-use crate::lanes::{dot, dot2, dot3, gather, lanes, reflection_size, with_dim, Dim, HANDBACK};
+use crate::lanes::{dot, dot2, dot3, lanes, load, reflection_size, with_dim, Dim, HANDBACK};
 use crate::local::Local;
 use crate::real::Real;
 use crate::reflect::{energy_error, Applied, Reflect};
@@ -128,7 +128,7 @@ impl<T: Real> Shared<T> {
         let mut mx = [T::ZERO; L];
         let mut probe = [T::ZERO; L];
         let e: [T; L] = lanes!(l => restitution.row(start + l)[0]);
-        gather(m, |l| v.row(start + l), &mut b.vin);
+        load(m, v, start, &mut b.vin);
         for vi in &b.vin[..m] {
             for l in 0..L {
                 probe[l] += vi[l] - vi[l];

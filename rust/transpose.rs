@@ -1,0 +1,288 @@
+//! The moves between a batch's rows and a block's lanes: `L` consecutive rows of `m`
+//! entries (one impact each, contiguous as the caller's C-ordered arrays hold them) into
+//! `m` columns of `L` lanes, and back.
+//!
+//! These are pure moves of bits. With AVX-512 and a full vector of lanes (8 × 64-bit or
+//! 16 × 32-bit entries) the rows are loaded as vectors and transposed in registers, 8 × 8
+//! (16 × 16) entries at a time: 3 (4) shuffles per register instead of one insert or
+//! extract per entry. Elsewhere, and for other lane counts, an entry-by-entry loop.
+
+/// `dst[t][l] = src[l·m + t]` for `t < m`, `l < L`: `src` holds `L` rows of `m` entries.
+#[inline(always)]
+pub fn rows_to_lanes<T: Copy, const L: usize>(m: usize, src: &[T], dst: &mut [[T; L]]) {
+    let (src, dst) = (&src[..L * m], &mut dst[..m]);
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    if let Some(w) = Wide::of::<T, L>() {
+        // SAFETY: `src` holds `L·m` and `dst` `m·L` entries of `T`, whose size is the
+        // width `w` handles.
+        unsafe { w.rows_to_lanes(m, src.as_ptr().cast(), dst.as_mut_ptr().cast()) };
+        return;
+    }
+    for (t, d) in dst.iter_mut().enumerate() {
+        for l in 0..L {
+            d[l] = src[l * m + t];
+        }
+    }
+}
+
+/// `dst[l·m + t] = src[t][l]` for `t < m`, `l < L`: the lanes out to `L` rows of `m`.
+#[inline(always)]
+pub fn lanes_to_rows<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mut [T]) {
+    let (src, dst) = (&src[..m], &mut dst[..L * m]);
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    if let Some(w) = Wide::of::<T, L>() {
+        // SAFETY: as in `rows_to_lanes`.
+        unsafe { w.lanes_to_rows(m, src.as_ptr().cast(), dst.as_mut_ptr().cast()) };
+        return;
+    }
+    for (t, s) in src.iter().enumerate() {
+        for l in 0..L {
+            dst[l * m + t] = s[l];
+        }
+    }
+}
+
+/// A full AVX-512 vector of lanes: 8 entries of 64 bits or 16 of 32.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+#[derive(Clone, Copy)]
+enum Wide {
+    B64,
+    B32,
+}
+
+#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+mod wide {
+    use super::Wide;
+    use std::arch::x86_64::*;
+
+    impl Wide {
+        #[inline(always)]
+        pub(super) fn of<T, const L: usize>() -> Option<Self> {
+            match (std::mem::size_of::<T>(), L) {
+                (8, 8) => Some(Wide::B64),
+                (4, 16) => Some(Wide::B32),
+                _ => None,
+            }
+        }
+
+        /// `dst` (`m` vectors) from `src` (`L` rows of `m`), `T` seen as 64- or 32-bit
+        /// entries.
+        ///
+        /// # Safety
+        /// `src` readable for `L·m` entries, `dst` writable for `m·L`, entries of this width.
+        #[inline(always)]
+        pub(super) unsafe fn rows_to_lanes(self, m: usize, src: *const u8, dst: *mut u8) {
+            match self {
+                Wide::B64 => {
+                    let (src, dst) = (src.cast::<f64>(), dst.cast::<f64>());
+                    let mut c0 = 0;
+                    while c0 < m {
+                        let w = (m - c0).min(8);
+                        let mask = ((1u32 << w) - 1) as __mmask8;
+                        let mut r = [_mm512_setzero_pd(); 8];
+                        for (l, r) in r.iter_mut().enumerate() {
+                            *r = _mm512_maskz_loadu_pd(mask, src.add(l * m + c0));
+                        }
+                        let c = transpose8(r);
+                        for (t, c) in c.iter().enumerate().take(w) {
+                            _mm512_storeu_pd(dst.add((c0 + t) * 8), *c);
+                        }
+                        c0 += 8;
+                    }
+                }
+                Wide::B32 => {
+                    let (src, dst) = (src.cast::<f32>(), dst.cast::<f32>());
+                    let mut c0 = 0;
+                    while c0 < m {
+                        let w = (m - c0).min(16);
+                        let mask = ((1u32 << w) - 1) as __mmask16;
+                        let mut r = [_mm512_setzero_ps(); 16];
+                        for (l, r) in r.iter_mut().enumerate() {
+                            *r = _mm512_maskz_loadu_ps(mask, src.add(l * m + c0));
+                        }
+                        let c = transpose16(r);
+                        for (t, c) in c.iter().enumerate().take(w) {
+                            _mm512_storeu_ps(dst.add((c0 + t) * 16), *c);
+                        }
+                        c0 += 16;
+                    }
+                }
+            }
+        }
+
+        /// `dst` (`L` rows of `m`) from `src` (`m` vectors).
+        ///
+        /// # Safety
+        /// `src` readable for `m·L` entries, `dst` writable for `L·m`, entries of this width.
+        #[inline(always)]
+        pub(super) unsafe fn lanes_to_rows(self, m: usize, src: *const u8, dst: *mut u8) {
+            match self {
+                Wide::B64 => {
+                    let (src, dst) = (src.cast::<f64>(), dst.cast::<f64>());
+                    let mut c0 = 0;
+                    while c0 < m {
+                        let w = (m - c0).min(8);
+                        let mask = ((1u32 << w) - 1) as __mmask8;
+                        let mut c = [_mm512_setzero_pd(); 8];
+                        for (t, c) in c.iter_mut().enumerate().take(w) {
+                            *c = _mm512_loadu_pd(src.add((c0 + t) * 8));
+                        }
+                        let r = transpose8(c);
+                        for (l, r) in r.iter().enumerate() {
+                            _mm512_mask_storeu_pd(dst.add(l * m + c0), mask, *r);
+                        }
+                        c0 += 8;
+                    }
+                }
+                Wide::B32 => {
+                    let (src, dst) = (src.cast::<f32>(), dst.cast::<f32>());
+                    let mut c0 = 0;
+                    while c0 < m {
+                        let w = (m - c0).min(16);
+                        let mask = ((1u32 << w) - 1) as __mmask16;
+                        let mut c = [_mm512_setzero_ps(); 16];
+                        for (t, c) in c.iter_mut().enumerate().take(w) {
+                            *c = _mm512_loadu_ps(src.add((c0 + t) * 16));
+                        }
+                        let r = transpose16(c);
+                        for (l, r) in r.iter().enumerate() {
+                            _mm512_mask_storeu_ps(dst.add(l * m + c0), mask, *r);
+                        }
+                        c0 += 16;
+                    }
+                }
+            }
+        }
+    }
+
+    /// The 8 × 8 transpose of 64-bit entries: `out[t][l] = r[l][t]`. Pairs of rows
+    /// interleaved, then 128-bit pieces, then 256-bit halves.
+    ///
+    /// # Safety
+    /// AVX-512F (the build's target: this module is compiled only then).
+    #[inline(always)]
+    unsafe fn transpose8(r: [__m512d; 8]) -> [__m512d; 8] {
+        // t[2p] = (r[2p][0], r[2p+1][0], r[2p][2], r[2p+1][2], …), t[2p+1] the odd entries.
+        let t: [__m512d; 8] = std::array::from_fn(|i| {
+            let (a, b) = (r[i & !1], r[i | 1]);
+            if i & 1 == 0 {
+                _mm512_unpacklo_pd(a, b)
+            } else {
+                _mm512_unpackhi_pd(a, b)
+            }
+        });
+        // From rows 4q..4q+4: u[4q + s] holds entries (s mod 2) + 2·(s div 2) + {0, 4} of
+        // those four rows, for s = 0 (entries 0, 4), 1 (2, 6), 2 (1, 5), 3 (3, 7).
+        let u: [__m512d; 8] = std::array::from_fn(|i| {
+            let (q, s) = (i / 4, i % 4);
+            let (a, b) = (t[4 * q + s / 2], t[4 * q + 2 + s / 2]);
+            if s % 2 == 0 {
+                _mm512_shuffle_f64x2::<0x88>(a, b)
+            } else {
+                _mm512_shuffle_f64x2::<0xDD>(a, b)
+            }
+        });
+        // Column c = (half c div 4) of u[s] with u[4 + s], s the slot holding entry c.
+        std::array::from_fn(|c| {
+            let s = [0, 2, 1, 3][c % 4];
+            if c < 4 {
+                _mm512_shuffle_f64x2::<0x88>(u[s], u[4 + s])
+            } else {
+                _mm512_shuffle_f64x2::<0xDD>(u[s], u[4 + s])
+            }
+        })
+    }
+
+    /// The 16 × 16 transpose of 32-bit entries: `out[t][l] = r[l][t]`.
+    ///
+    /// # Safety
+    /// As [`transpose8`].
+    #[inline(always)]
+    unsafe fn transpose16(r: [__m512; 16]) -> [__m512; 16] {
+        // Pairs of rows: t[2p] = entries {0,1} of each 4-group interleaved, t[2p+1] {2,3}.
+        let t: [__m512; 16] = std::array::from_fn(|i| {
+            let (a, b) = (r[i & !1], r[i | 1]);
+            if i & 1 == 0 {
+                _mm512_unpacklo_ps(a, b)
+            } else {
+                _mm512_unpackhi_ps(a, b)
+            }
+        });
+        // Quads of rows 4q..4q+4: u[4q + s] holds entry s of each 4-group of the four rows.
+        let u: [__m512; 16] = std::array::from_fn(|i| {
+            let (q, s) = (i / 4, i % 4);
+            let (a, b) = (
+                _mm512_castps_pd(t[4 * q + s / 2]),
+                _mm512_castps_pd(t[4 * q + 2 + s / 2]),
+            );
+            _mm512_castpd_ps(if s % 2 == 0 {
+                _mm512_unpacklo_pd(a, b)
+            } else {
+                _mm512_unpackhi_pd(a, b)
+            })
+        });
+        // Rows 8h..8h+8: x[8h + 2s + e] = 128-bit pieces (e = 0: groups 0, 2; e = 1: 1, 3)
+        // of u[8h + s] and u[8h + 4 + s].
+        let x: [__m512; 16] = std::array::from_fn(|i| {
+            let (h, s, e) = (i / 8, (i % 8) / 2, i % 2);
+            let (a, b) = (u[8 * h + s], u[8 * h + 4 + s]);
+            if e == 0 {
+                _mm512_shuffle_f32x4::<0x88>(a, b)
+            } else {
+                _mm512_shuffle_f32x4::<0xDD>(a, b)
+            }
+        });
+        // Column c = 4g + s: group g of entry s, from x of rows 0..8 and rows 8..16.
+        std::array::from_fn(|c| {
+            let (g, s) = (c / 4, c % 4);
+            // x[2s + e] holds groups (e, e + 2) of rows 0..8 as pieces (0, 1) and (2, 3).
+            let e = g % 2;
+            let (a, b) = (x[2 * s + e], x[8 + 2 * s + e]);
+            if g < 2 {
+                _mm512_shuffle_f32x4::<0x88>(a, b)
+            } else {
+                _mm512_shuffle_f32x4::<0xDD>(a, b)
+            }
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check<T: Copy + PartialEq + std::fmt::Debug + From<u16>, const L: usize>() {
+        for m in 1..=40 {
+            let src: Vec<T> = (0..L * m).map(|i| T::from(i as u16)).collect();
+            let mut lanes = vec![[T::from(9999); L]; m + 1];
+            rows_to_lanes(m, &src, &mut lanes);
+            for t in 0..m {
+                for l in 0..L {
+                    assert_eq!(lanes[t][l], src[l * m + t], "m {m} t {t} l {l}");
+                }
+            }
+            assert_eq!(
+                lanes[m],
+                [T::from(9999); L],
+                "m {m}: wrote past the columns"
+            );
+            let mut back = vec![T::from(9999); L * m + 3];
+            lanes_to_rows(m, &lanes, &mut back);
+            assert_eq!(&back[..L * m], &src[..], "m {m}");
+            assert_eq!(
+                &back[L * m..],
+                &[T::from(9999); 3],
+                "m {m}: wrote past the rows"
+            );
+        }
+    }
+
+    #[test]
+    fn rows_and_lanes_round_trip() {
+        check::<f64, 8>();
+        check::<f32, 16>();
+        check::<f64, 4>();
+        check::<f32, 8>();
+        check::<u64, 8>();
+    }
+}
