@@ -71,6 +71,93 @@ macro_rules! lanes {
 }
 pub(crate) use lanes;
 
+/// `a / b` lane by lane, as whole-vector divisions where the target has them: LLVM's cost
+/// model leaves lane-wise divisions (and square roots) scalar, one `vdivsd` per lane,
+/// several times slower. Both are correctly rounded: the same bits either way.
+#[inline(always)]
+pub fn div<T: Real, const L: usize>(a: &[T; L], b: &[T; L]) -> [T; L] {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    if let Some(q) = wide::div(a, b) {
+        return q;
+    }
+    lanes!(l => a[l] / b[l])
+}
+
+/// `√a` lane by lane, as [`div`].
+#[inline(always)]
+pub fn sqrt<T: Real, const L: usize>(a: &[T; L]) -> [T; L] {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    if let Some(r) = wide::sqrt(a) {
+        return r;
+    }
+    lanes!(l => a[l].sqrt())
+}
+
+#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+mod wide {
+    use crate::real::Real;
+    use std::any::TypeId;
+    use std::arch::x86_64::*;
+
+    /// `f(a, b)` over whole vectors of 8 `f64` or 16 `f32`; `None` for other types and
+    /// lane counts. (The type tests fold away at compile time.)
+    #[inline(always)]
+    fn each<T: Real, const L: usize>(
+        a: &[T; L],
+        b: &[T; L],
+        f64s: impl Fn(__m512d, __m512d) -> __m512d,
+        f32s: impl Fn(__m512, __m512) -> __m512,
+    ) -> Option<[T; L]> {
+        let mut out = [T::ZERO; L];
+        let (pa, pb, po) = (a.as_ptr(), b.as_ptr(), out.as_mut_ptr());
+        if TypeId::of::<T>() == TypeId::of::<f64>() && L.is_multiple_of(8) {
+            for c in (0..L).step_by(8) {
+                // SAFETY: `T` is `f64`; entries `c..c + 8` are within the `L` of each array.
+                unsafe {
+                    let x = _mm512_loadu_pd(pa.add(c).cast());
+                    let y = _mm512_loadu_pd(pb.add(c).cast());
+                    _mm512_storeu_pd(po.add(c).cast(), f64s(x, y));
+                }
+            }
+            return Some(out);
+        }
+        if TypeId::of::<T>() == TypeId::of::<f32>() && L.is_multiple_of(16) {
+            for c in (0..L).step_by(16) {
+                // SAFETY: as above, for `f32`.
+                unsafe {
+                    let x = _mm512_loadu_ps(pa.add(c).cast());
+                    let y = _mm512_loadu_ps(pb.add(c).cast());
+                    _mm512_storeu_ps(po.add(c).cast(), f32s(x, y));
+                }
+            }
+            return Some(out);
+        }
+        None
+    }
+
+    #[inline(always)]
+    pub(super) fn div<T: Real, const L: usize>(a: &[T; L], b: &[T; L]) -> Option<[T; L]> {
+        // SAFETY (both closures): AVX-512F is the build's target (this module exists only then).
+        each(
+            a,
+            b,
+            |x, y| unsafe { _mm512_div_pd(x, y) },
+            |x, y| unsafe { _mm512_div_ps(x, y) },
+        )
+    }
+
+    #[inline(always)]
+    pub(super) fn sqrt<T: Real, const L: usize>(a: &[T; L]) -> Option<[T; L]> {
+        // SAFETY: as in `div`.
+        each(
+            a,
+            a,
+            |x, _| unsafe { _mm512_sqrt_pd(x) },
+            |x, _| unsafe { _mm512_sqrt_ps(x) },
+        )
+    }
+}
+
 /// A column of entries: per lane (`[[T; L]]`, entry `i` of lane `l` at `[i][l]`), or the
 /// same for every lane (`[T]`, an operand shared by the block).
 pub trait Col<T> {
@@ -268,7 +355,9 @@ pub fn jump<T: Real, D: Col<T> + ?Sized, const L: usize>(
     })
 }
 
-/// [`crate::reflect::reflection_size`] lane by lane: `(a, γ, β)` from `a1`, `a2` and `uu`.
+/// [`crate::reflect::reflection_size`] lane by lane, the same operations in the same
+/// order, its divisions and square root as whole vectors ([`div`], [`sqrt`]): `(a, γ, β)`
+/// from `a1`, `a2` and `uu`.
 #[inline(always)]
 #[allow(clippy::type_complexity)]
 pub fn reflection_size<T: Real, const L: usize>(
@@ -276,9 +365,57 @@ pub fn reflection_size<T: Real, const L: usize>(
     a2: &[T; L],
     uu: &[T; L],
 ) -> ([T; L], [T; L], [T; L]) {
-    let mut out = ([T::ZERO; L], [T::ZERO; L], [T::ZERO; L]);
-    for l in 0..L {
-        (out.0[l], out.1[l], out.2[l]) = crate::reflect::reflection_size(a1[l], a2[l], uu[l]);
+    let tt: [T; L] = lanes!(l => uu[l] - a1[l] * a1[l]);
+    let head: [bool; L] =
+        lanes!(l => (a1[l] * a1[l] >= tt[l]) | !(tt[l] > T::ZERO) | (a1[l] == a2[l]));
+    let q = div(&lanes!(l => (a1[l] - a2[l]) * (a1[l] + a2[l])), &tt);
+    let g2: [T; L] = lanes!(l => T::ONE + q[l]);
+    let root = sqrt(&g2);
+    let gamma: [T; L] = lanes!(l => if g2[l] > T::ZERO { root[l] } else { T::ZERO });
+    let beta = div(&lanes!(l => a2[l] - gamma[l] * a1[l]), uu);
+    (
+        lanes!(l => if head[l] { a1[l] } else { a2[l] }),
+        lanes!(l => if head[l] { T::ONE } else { gamma[l] }),
+        lanes!(l => if head[l] { T::ZERO } else { beta[l] }),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `div` and `sqrt` against the scalar operations on awkward operands: zeros of both
+    /// signs, subnormals, the ends of the range, infinities, NaN, negatives, ordinary ones.
+    macro_rules! check {
+        ($t:ty, $l:literal) => {{
+            let mut x: Vec<$t> = vec![0.0, -0.0, 1.0, -1.0, 3.0, 0.1, -7.5, 1e30, 1e-30];
+            x.extend([
+                <$t>::INFINITY,
+                -<$t>::INFINITY,
+                <$t>::NAN,
+                <$t>::MAX,
+                <$t>::MIN_POSITIVE,
+            ]);
+            x.extend([<$t>::MIN_POSITIVE / 8.0, <$t>::EPSILON]);
+            x.extend((1..40).map(|i| i as $t * 0.37 - 5.0));
+            let same = |a: $t, b: $t| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+            for i in 0..x.len() {
+                let a: [$t; $l] = std::array::from_fn(|l| x[(i + l) % x.len()]);
+                let b: [$t; $l] = std::array::from_fn(|l| x[(i * 7 + 3 * l + 1) % x.len()]);
+                let (q, r) = (div(&a, &b), sqrt(&a));
+                for l in 0..$l {
+                    assert!(same(q[l], a[l] / b[l]), "{:?} / {:?}", a[l], b[l]);
+                    assert!(same(r[l], a[l].sqrt()), "sqrt {:?}", a[l]);
+                }
+            }
+        }};
     }
-    out
+
+    #[test]
+    fn vector_division_and_square_root_give_the_scalar_bits() {
+        check!(f64, 8);
+        check!(f64, 16);
+        check!(f32, 16);
+        check!(f64, 4);
+    }
 }

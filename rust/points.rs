@@ -14,9 +14,11 @@
 //! [`reflection_size`]: crate::reflect::reflection_size
 
 use crate::batch::Chunk;
-use crate::lanes::{dot, dot2, dot3, jump, lanes, load, reflection_size, with_dim, Dim, HANDBACK};
+use crate::lanes::{
+    div, dot, dot2, dot3, jump, lanes, load, reflection_size, sqrt, with_dim, Dim, HANDBACK,
+};
 use crate::real::Real;
-use crate::reflect::{energy_error, in_range, rank_tol};
+use crate::reflect::{energy_change, in_range, rank_tol};
 use crate::scene::{Operand, Scene};
 use crate::status::Status;
 use crate::transpose::lanes_to_rows;
@@ -66,9 +68,7 @@ impl<T: Real, const L: usize> Span<T, L> {
 #[inline(always)]
 fn quotient<T: Real, const L: usize>(a: &[[T; L]], b: &[[T; L]], out: &mut [[T; L]]) {
     for ((o, a), b) in out.iter_mut().zip(a).zip(b) {
-        for l in 0..L {
-            o[l] = a[l] / b[l];
-        }
+        *o = div(a, b);
     }
 }
 
@@ -89,23 +89,23 @@ fn one_row_geometry<T: Real, const L: usize>(
     let (g, mass, rinv) = (&g[..m], &mass[..m], &mut rinv[..m]);
     let (mut gg, mut gn, mut nn) = ([T::ZERO; L], [T::ZERO; L], [T::ZERO; L]);
     for i in 0..m {
+        rinv[i] = div(&[T::ONE; L], &mass[i]);
         for l in 0..L {
-            let r = T::ONE / mass[i][l];
-            rinv[i][l] = r;
+            let r = rinv[i][l];
             let w = g[i][l] * r;
             gg[l] += g[i][l] * w;
             gn[l] += n[i][l] * w;
             nn[l] += n[i][l] * (n[i][l] * r);
         }
     }
-    let c1: [T; L] = lanes!(l => gn[l] / gg[l]);
+    let c1 = div(&gn, &gg);
     let mut gp = [T::ZERO; L];
     for i in 0..m {
         for l in 0..L {
             gp[l] += (n[i][l] - c1[l] * g[i][l]) * (g[i][l] * rinv[i][l]);
         }
     }
-    let c2: [T; L] = lanes!(l => gp[l] / gg[l]);
+    let c2 = div(&gp, &gg);
     let mut pp = [T::ZERO; L];
     for i in 0..m {
         for l in 0..L {
@@ -265,7 +265,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let uu = dot3(m, mass, v, v);
         let nv: [T; L] = dot2(m, n, v);
         // a = n·v, γ = 1, β = 0; M W n = n.
-        let mu: [T; L] = lanes!(l => (T::ONE + self.e[l]) * nv[l] / r2[l]);
+        let mu = div(&lanes!(l => (T::ONE + self.e[l]) * nv[l]), &r2);
         let (gamma, beta_r) = ([T::ONE; L], [T::ZERO; L]);
         let dt = jump(
             v,
@@ -280,9 +280,12 @@ impl<T: Real, const L: usize> Block<T, L> {
         Results {
             mu,
             lam: [T::ZERO; L],
-            energy_error: lanes!(l => energy_error(
-                dt[l], mu[l], T::ONE, T::ZERO, nv[l], uu[l], self.e[l], nv[l]
-            )),
+            energy_error: div(
+                &lanes!(l => energy_change(
+                    dt[l], mu[l], T::ONE, T::ZERO, nv[l], uu[l], self.e[l], nv[l]
+                )),
+                &uu,
+            ),
             cond: [T::ONE; L],
             status: lanes!(l => if !safe[l] {
                 HANDBACK
@@ -320,13 +323,13 @@ impl<T: Real, const L: usize> Block<T, L> {
         );
         let (dir, mdir) = (&self.dir[..m], &self.mdir[..m]);
         let tol = rank_tol::<T>();
-        let cn: [T; L] = lanes!(l => gg[l].sqrt());
-        let kappa: [T; L] = lanes!(l => (nn[l] / pp[l]).sqrt());
+        let cn = sqrt(&gg);
+        let kappa = sqrt(&div(&nn, &pp));
         // admissible: 2T = vᵀMv, |G v| against ‖L⁻¹gᵀ‖ ‖Lᵀv‖.
         let uu = dot3(m, mass, v, v);
         let gv: [T; L] = dot(m, g, v);
-        let inadmissible: [bool; L] =
-            lanes!(l => gv[l].abs() > admissible_tol * cn[l] * uu[l].sqrt());
+        let unorm = sqrt(&uu);
+        let inadmissible: [bool; L] = lanes!(l => gv[l].abs() > admissible_tol * cn[l] * unorm[l]);
         let nv: [T; L] = dot2(m, n, v);
         let a1_r: [T; L] = {
             let mv: [T; L] = dot(m, mdir, v);
@@ -335,7 +338,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let uur: [T; L] = lanes!(l => uu[l] * pp[l]);
         let (a_r, gamma, b) = reflection_size(&a1_r, &nv, &uur);
         let beta_r: [T; L] = lanes!(l => b[l] * pp[l]);
-        let mu: [T; L] = lanes!(l => (T::ONE + self.e[l]) * a_r[l] / pp[l]);
+        let mu = div(&lanes!(l => (T::ONE + self.e[l]) * a_r[l]), &pp);
         let acc = jump(
             v,
             dir,
@@ -346,9 +349,12 @@ impl<T: Real, const L: usize> Block<T, L> {
             &mut self.dv[..m],
             &mut self.vp[..m],
         );
-        let energy_error = lanes!(l => energy_error(
-            acc[l], mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], self.e[l], nv[l]
-        ));
+        let energy_error = div(
+            &lanes!(l => energy_change(
+                acc[l], mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], self.e[l], nv[l]
+            )),
+            &uu,
+        );
         Results {
             mu,
             lam: lanes!(l => -mu[l] * c[l]),

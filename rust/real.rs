@@ -9,7 +9,8 @@ use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 
 pub trait Real:
-    Copy
+    'static
+    + Copy
     + Default
     + Send
     + Sync

@@ -102,7 +102,8 @@ impl<C: Real> Applied<C> {
 /// turn is no larger than the error already in `q` (relative to the tangential speed).
 ///
 /// Both branches are computed and one selected (no early return), so that the lane-by-lane
-/// callers (`lanes::reflection_size`) stay in step.
+/// callers stay in step (`lanes::reflection_size` is its twin with whole-vector divisions
+/// and square roots, pinned to it by the same-bits tests).
 #[inline(always)]
 pub fn reflection_size<C: Real>(a1: C, a2: C, uu: C) -> (C, C, C) {
     let tt = uu - a1 * a1; // |u − a1 q|², accurate in the grazing branch
@@ -117,14 +118,15 @@ pub fn reflection_size<C: Real>(a1: C, a2: C, uu: C) -> (C, C, C) {
     }
 }
 
-/// The energy error `(T⁺ − T − ΔT_e)/T` of [`Reflect::apply`] from its scalars: `acc =
+/// The energy error `(T⁺ − T − ΔT_e)/T` of [`Reflect::apply`], times `uu` (the caller
+/// divides: lane-by-lane callers as one vector division), from its scalars: `acc =
 /// Σ (v⁺ + v)ᵢ (γ M W n)ᵢ`, the jump `μ, γ, β` (scaled by r²), `a1_r`, `uu = vᵀMv`,
 /// restitution `e` and `n·v`. When the reflection was turned (`β ≠ 0`), `(v⁺ + v)ᵀ M v =
 /// 2 vᵀMv + Δvᵀ M v` is added from the scalars at hand (a select: lane-by-lane callers stay
 /// in step).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn energy_error<C: Real>(
+pub(crate) fn energy_change<C: Real>(
     acc: C,
     mu: C,
     gamma: C,
@@ -138,7 +140,7 @@ pub(crate) fn energy_error<C: Real>(
     let vmv = uu + uu - mu * (gamma * a1_r + beta_r * uu);
     let turned = dt - mu * beta_r * vmv;
     let dt = if beta_r != C::ZERO { turned } else { dt };
-    (dt + (C::ONE - e) * mu * nv) / uu
+    dt + (C::ONE - e) * mu * nv
 }
 
 /// Quantities within these bounds cannot have overflowed or lost digits to underflow.
@@ -663,7 +665,7 @@ impl<C: Real> Reflect<C> {
             out.lam[j] = -mu * self.c[j];
         }
         out.mu = mu;
-        out.energy_error = energy_error(acc, mu, gamma, beta_r, a1_r, uu, e, nv);
+        out.energy_error = energy_change(acc, mu, gamma, beta_r, a1_r, uu, e, nv) / uu;
         out.cond = self.cond;
         Status::Ok
     }

@@ -4,10 +4,12 @@
 //! `M`, `G`, `n`, so sharing changes the time, not the bits.
 
 use crate::batch::Chunk;
-use crate::lanes::{dot, dot2, dot3, lanes, load, reflection_size, with_dim, Dim, HANDBACK};
+use crate::lanes::{
+    div, dot, dot2, dot3, lanes, load, reflection_size, sqrt, with_dim, Dim, HANDBACK,
+};
 use crate::local::Local;
 use crate::real::Real;
-use crate::reflect::{energy_error, Applied, Reflect};
+use crate::reflect::{energy_change, Applied, Reflect};
 use crate::scene::Operand;
 use crate::status::Status;
 
@@ -165,7 +167,7 @@ impl<T: Real> Shared<T> {
         let mut inadmissible = [false; L];
         let mut cgv = [T::ZERO; L];
         if k > 0 {
-            let unorm: [T; L] = lanes!(l => uu[l].sqrt());
+            let unorm = sqrt(&uu);
             for t in 0..k {
                 let gv: [T; L] = dot(m, &x.g[t * m..(t + 1) * m], vs);
                 for l in 0..L {
@@ -185,7 +187,7 @@ impl<T: Real> Shared<T> {
             let (a, g, b) = reflection_size(&a1_r, &nv, &uur);
             (a, g, lanes!(l => b[l] * geo.r2), a1_r)
         };
-        let mu: [T; L] = lanes!(l => (T::ONE + e[l]) * a_r[l] / geo.r2);
+        let mu = div(&lanes!(l => (T::ONE + e[l]) * a_r[l]), &[geo.r2; L]);
         // `Row::finish`: back to the input's units, each by one exact multiply.
         let lim = T::MAX_EXP;
         let smu: [i32; L] = lanes!(l => x.sn - x.sm - sv[l]);
@@ -270,7 +272,8 @@ impl<T: Real> Shared<T> {
             mu_o[r] = mu_out[l];
             if !en_o.is_empty() {
                 en_o[r] =
-                    energy_error(acc, mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], e[l], nv[l]);
+                    energy_change(acc, mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], e[l], nv[l])
+                        / uu[l];
             }
             if !cond_o.is_empty() {
                 cond_o[r] = geo.cond;
