@@ -58,9 +58,9 @@ impl<T: Real, const L: usize> Span<T, L> {
     /// `batch::safe_range`.
     #[inline(always)]
     fn safe(&self, l: usize) -> bool {
-        self.probe[l] == T::ZERO
-            && self.hi[l] <= T::ONE.ldexp(T::MAX_EXP / 5)
-            && self.lo[l] >= T::ONE.ldexp(-T::MAX_EXP / 5)
+        (self.probe[l] == T::ZERO)
+            & (self.hi[l] <= T::ONE.ldexp(T::MAX_EXP / 5))
+            & (self.lo[l] >= T::ONE.ldexp(-T::MAX_EXP / 5))
     }
 }
 
@@ -117,6 +117,23 @@ fn one_row_geometry<T: Real, const L: usize>(
         }
     }
     (gg, nn, pp, lanes!(l => c1[l] + c2[l]))
+}
+
+/// Per-lane status codes built by precedence, lowest first: each [`Flags::set`] overrides
+/// what came before in the lanes where its condition holds (a vector select, where an
+/// `if`/`else` chain per lane stays scalar).
+struct Flags<const L: usize>([u8; L]);
+
+impl<const L: usize> Flags<L> {
+    #[inline(always)]
+    fn new(s: Status) -> Self {
+        Self([s as u8; L])
+    }
+
+    #[inline(always)]
+    fn set(self, cond: [bool; L], code: u8) -> Self {
+        Self(lanes!(l => if cond[l] { code } else { self.0[l] }))
+    }
 }
 
 /// One block's per-impact results (lane `l`).
@@ -251,7 +268,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         if scene.bilateral.is_some() {
             span.add(&self.g[..m]);
         }
-        lanes!(l => self.e[l].is_finite() && span.safe(l))
+        lanes!(l => self.e[l].is_finite() & span.safe(l))
     }
 
     /// No bilateral rows (`Reflect::point_masses_free`, then `apply` with `k = 0`).
@@ -287,17 +304,15 @@ impl<T: Real, const L: usize> Block<T, L> {
                 &uu,
             ),
             cond: [T::ONE; L],
-            status: lanes!(l => if !safe[l] {
-                HANDBACK
-            } else if !pos[l] {
-                Status::BadMass as u8
-            } else if !in_range(r2[l]) {
-                HANDBACK
-            } else if !(nv[l] < T::ZERO) {
-                Status::Separating as u8
-            } else {
-                Status::Ok as u8
-            }),
+            // The first that applies of: not safe (handed back), a bad mass, `r²` out of
+            // range (handed back), separating; else solved. Lowest precedence first, as
+            // whole-vector selects.
+            status: Flags::new(Status::Ok)
+                .set(lanes!(l => !(nv[l] < T::ZERO)), Status::Separating as u8)
+                .set(lanes!(l => !in_range(r2[l])), HANDBACK)
+                .set(lanes!(l => !pos[l]), Status::BadMass as u8)
+                .set(lanes!(l => !safe[l]), HANDBACK)
+                .0,
         }
     }
 
@@ -360,23 +375,20 @@ impl<T: Real, const L: usize> Block<T, L> {
             lam: lanes!(l => -mu[l] * c[l]),
             energy_error,
             cond: kappa,
-            status: lanes!(l => if !safe[l] {
-                HANDBACK
-            } else if !pos[l] {
-                Status::BadMass as u8
-            } else if !(in_range(gg[l]) & in_range(nn[l])) {
-                HANDBACK
-            } else if !(pp[l] > tol * tol * nn[l]) {
-                Status::Degenerate as u8
-            } else if !in_range(pp[l]) {
-                HANDBACK
-            } else if inadmissible[l] {
-                Status::Inadmissible as u8
-            } else if !(nv[l] < T::ZERO) {
-                Status::Separating as u8
-            } else {
-                Status::Ok as u8
-            }),
+            // The first that applies of: not safe, a bad mass, `‖g‖²`/`‖n‖²` out of range,
+            // degenerate, `r²` out of range, inadmissible, separating; else solved.
+            status: Flags::new(Status::Ok)
+                .set(lanes!(l => !(nv[l] < T::ZERO)), Status::Separating as u8)
+                .set(inadmissible, Status::Inadmissible as u8)
+                .set(lanes!(l => !in_range(pp[l])), HANDBACK)
+                .set(
+                    lanes!(l => !(pp[l] > tol * tol * nn[l])),
+                    Status::Degenerate as u8,
+                )
+                .set(lanes!(l => !(in_range(gg[l]) & in_range(nn[l]))), HANDBACK)
+                .set(lanes!(l => !pos[l]), Status::BadMass as u8)
+                .set(lanes!(l => !safe[l]), HANDBACK)
+                .0,
         }
     }
 

@@ -147,7 +147,7 @@ pub(crate) fn energy_change<C: Real>(
 #[inline(always)]
 pub(crate) fn in_range<C: Real>(x: C) -> bool {
     let a = x.abs();
-    a > C::ONE.ldexp(-C::MAX_EXP / 2) && a < C::ONE.ldexp(C::MAX_EXP / 2)
+    (a > C::ONE.ldexp(-C::MAX_EXP / 2)) & (a < C::ONE.ldexp(C::MAX_EXP / 2))
 }
 
 /// How far the returned result can be trusted is judged from the factorisation itself.
