@@ -6,6 +6,7 @@
 
 use crate::real::Real;
 use crate::scene::Operand;
+use crate::status::Status;
 use crate::transpose::rows_to_lanes;
 
 /// The status code of a lane handed back to the per-impact path.
@@ -158,6 +159,23 @@ mod wide {
     }
 }
 
+/// Per-lane status codes built by precedence, lowest first: each [`Flags::set`] overrides
+/// what came before in the lanes where its condition holds (a vector select, where an
+/// `if`/`else` chain per lane stays scalar).
+pub(crate) struct Flags<const L: usize>(pub [u8; L]);
+
+impl<const L: usize> Flags<L> {
+    #[inline(always)]
+    pub fn new(s: Status) -> Self {
+        Self([s as u8; L])
+    }
+
+    #[inline(always)]
+    pub fn set(self, cond: [bool; L], code: u8) -> Self {
+        Self(lanes!(l => if cond[l] { code } else { self.0[l] }))
+    }
+}
+
 /// A column of entries: per lane (`[[T; L]]`, entry `i` of lane `l` at `[i][l]`), or the
 /// same for every lane (`[T]`, an operand shared by the block).
 pub trait Col<T> {
@@ -193,7 +211,7 @@ fn fma_at<T: Real, A: Col<T> + ?Sized, B: Col<T> + ?Sized, const L: usize>(
 
 /// `(s₀ + s₁) + (s₂ + s₃)` lane by lane.
 #[inline(always)]
-fn join<T: Real, const L: usize>(s: [[T; L]; 4]) -> [T; L] {
+pub(crate) fn join<T: Real, const L: usize>(s: [[T; L]; 4]) -> [T; L] {
     lanes!(l => (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]))
 }
 
@@ -227,9 +245,10 @@ macro_rules! by_fours {
             }
             i0 += 4;
         }
-        join([s0, s1, s2, s3])
+        $crate::lanes::join([s0, s1, s2, s3])
     }};
 }
+pub(crate) use by_fours;
 
 /// [`crate::real::dot`] lane by lane over the first `len` entries: four interleaved
 /// accumulators over whole groups of four, the tail into the first. (The accumulators are

@@ -15,7 +15,7 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    div, dot, dot2, dot3, jump, lanes, load, reflection_size, sqrt, with_dim, Dim, HANDBACK,
+    div, dot, dot2, dot3, jump, lanes, load, reflection_size, sqrt, with_dim, Dim, Flags, HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::{energy_change, in_range, rank_tol};
@@ -117,23 +117,6 @@ fn one_row_geometry<T: Real, const L: usize>(
         }
     }
     (gg, nn, pp, lanes!(l => c1[l] + c2[l]))
-}
-
-/// Per-lane status codes built by precedence, lowest first: each [`Flags::set`] overrides
-/// what came before in the lanes where its condition holds (a vector select, where an
-/// `if`/`else` chain per lane stays scalar).
-struct Flags<const L: usize>([u8; L]);
-
-impl<const L: usize> Flags<L> {
-    #[inline(always)]
-    fn new(s: Status) -> Self {
-        Self([s as u8; L])
-    }
-
-    #[inline(always)]
-    fn set(self, cond: [bool; L], code: u8) -> Self {
-        Self(lanes!(l => if cond[l] { code } else { self.0[l] }))
-    }
 }
 
 /// One block's per-impact results (lane `l`).

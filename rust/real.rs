@@ -133,17 +133,18 @@ macro_rules! impl_real {
             }
             #[inline(always)]
             fn exponent(self) -> i32 {
-                let bits = self.abs().to_bits();
-                let e = ((bits >> $mant) & $expmask) as i32;
-                if e == 0 {
-                    if bits == 0 {
-                        0
-                    } else {
-                        // subnormal: normalise first
-                        (self * ((1u64 << 60) as $t)).exponent() - 60
-                    }
-                } else {
+                let field = |x: $t| ((x.abs().to_bits() >> $mant) & $expmask) as i32;
+                let e = field(self);
+                // A subnormal's, from its normalised copy (computed always, selected: no
+                // branches, so that lane-by-lane callers vectorise).
+                let sub = field(self * ((1u64 << 60) as $t)) - 60;
+                let zero = self == 0.0;
+                if e != 0 {
                     e - $bias
+                } else if zero {
+                    0
+                } else {
+                    sub - $bias
                 }
             }
             #[inline(always)]

@@ -5,13 +5,14 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    div, dot, dot2, dot3, lanes, load, reflection_size, sqrt, with_dim, Dim, HANDBACK,
+    by_fours, div, dot, dot2, dot3, lanes, load, reflection_size, sqrt, with_dim, Dim, HANDBACK,
 };
 use crate::local::Local;
 use crate::real::Real;
 use crate::reflect::{energy_change, Applied, Reflect};
 use crate::scene::Operand;
 use crate::status::Status;
+use crate::transpose::lanes_to_rows;
 
 /// The shared geometry, in the loaded (scaled) units of `M`, `G`, `n`.
 pub struct Shared<C> {
@@ -74,8 +75,8 @@ pub(crate) struct Block<T, const L: usize> {
     vin: Vec<[T; L]>,
     v: Vec<[T; L]>,
     lam: Vec<[T; L]>,
-    /// Where `Δv` goes when it is not asked for.
-    dv: Vec<T>,
+    dv: Vec<[T; L]>,
+    vp: Vec<[T; L]>,
 }
 
 impl<T: Real, const L: usize> Block<T, L> {
@@ -84,7 +85,8 @@ impl<T: Real, const L: usize> Block<T, L> {
             vin: vec![[T::ZERO; L]; m],
             v: vec![[T::ZERO; L]; m],
             lam: vec![[T::ZERO; L]; k],
-            dv: vec![T::ZERO; m],
+            dv: vec![[T::ZERO; L]; m],
+            vp: vec![[T::ZERO; L]; m],
         }
     }
 }
@@ -127,28 +129,10 @@ impl<T: Real> Shared<T> {
         let geo = self.refl.shared();
         let start = ch.start + j;
         // `Local::load_v`: v scaled so that its largest entry is in [1, 2).
-        let mut mx = [T::ZERO; L];
-        let mut probe = [T::ZERO; L];
         let e: [T; L] = lanes!(l => restitution.row(start + l)[0]);
         load(m, v, start, &mut b.vin);
-        for vi in &b.vin[..m] {
-            for l in 0..L {
-                probe[l] += vi[l] - vi[l];
-                mx[l] = mx[l].max(vi[l].abs());
-            }
-        }
-        let finite: [bool; L] = lanes!(l => probe[l] == T::ZERO && e[l].is_finite());
-        let sv: [i32; L] = lanes!(l => if mx[l] == T::ZERO || !(probe[l] == T::ZERO) {
-            0
-        } else {
-            -mx[l].exponent()
-        });
-        let up: [T; L] = lanes!(l => T::pow2(sv[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
-        for (vs, vi) in b.v[..m].iter_mut().zip(&b.vin[..m]) {
-            for l in 0..L {
-                vs[l] = vi[l] * up[l];
-            }
-        }
+        let (probe, sv) = scale_v(d, &b.vin, &mut b.v);
+        let finite: [bool; L] = lanes!(l => (probe[l] == T::ZERO) & e[l].is_finite());
         let vs = &b.v[..m];
         // `Reflect::admissible`: 2T = |Lᵀv|² (or vᵀMv), |G_j v| against ‖L⁻¹G_jᵀ‖ ‖Lᵀv‖.
         let uu: [T; L] = if x.dense {
@@ -191,15 +175,9 @@ impl<T: Real> Shared<T> {
         // `Row::finish`: back to the input's units, each by one exact multiply.
         let lim = T::MAX_EXP;
         let smu: [i32; L] = lanes!(l => x.sn - x.sm - sv[l]);
-        let mut exact: [bool; L] = lanes!(l => sv[l].abs() < lim && smu[l].abs() < lim);
+        let exact: [bool; L] = lanes!(l => (sv[l].abs() < lim) & (smu[l].abs() < lim));
         let down: [T; L] = lanes!(l => T::pow2((-sv[l]).clamp(-lim, lim)));
-        for (t, lam) in b.lam.iter_mut().enumerate() {
-            for l in 0..L {
-                let s = x.sg[t] - x.sm - sv[l];
-                exact[l] &= s.abs() < lim;
-                lam[l] = (-mu[l] * geo.c[t]) * T::pow2(s.clamp(-lim, lim));
-            }
-        }
+        let exact = lam_out(&x.sg, x.sm, &geo.c[..k], &mu, &sv, exact, &mut b.lam);
         let mu_out: [T; L] = lanes!(l => mu[l] * T::pow2(smu[l].clamp(-lim, lim)));
         let status: [u8; L] = lanes!(l => if !finite[l] {
             Status::NonFinite as u8
@@ -212,110 +190,142 @@ impl<T: Real> Shared<T> {
         } else {
             Status::Ok as u8
         });
-        // The jump itself on each impact's own rows (contiguous), straight into the chunk.
+        // The jump (`Reflect::apply` in the loaded units, then `Row::finish`) for every
+        // lane: `Δv_s = −μ (γ W n + β v_s)`, out `Δv = 2^-sv Δv_s` and `v⁺ = v + Δv`, with
+        // `Σ (v_s⁺ + v_s)ᵢ (γ M W n)ᵢ` (accumulator `i mod 4`) for the energy.
+        let (vin, dv, vp) = (&b.vin[..m], &mut b.dv[..m], &mut b.vp[..m]);
+        let acc = jump(d, vin, vs, dir, mdir, &mu, &gamma, &beta_r, &down, dv, vp);
+        let mut en = div(
+            &lanes!(l => energy_change(
+                acc[l], mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], e[l], nv[l]
+            )),
+            &uu,
+        );
+        let (mut mu_out, mut cond) = (mu_out, [geo.cond; L]);
+        // Flagged lanes (rare): `v` unchanged, everything else zero.
         let zero = T::ZERO;
-        let Chunk {
-            v: v_out,
-            dv: dv_out,
-            mu: mu_o,
-            lam: lam_o,
-            status: status_o,
-            energy_error: en_o,
-            cond: cond_o,
-            ..
-        } = ch;
         for l in 0..L {
-            let st = status[l];
-            if st == HANDBACK {
-                continue;
-            }
-            let r = j + l;
-            let row = r * m..(r + 1) * m;
-            let vin = &v.row(start + l)[..m];
-            let ok = st == Status::Ok as u8;
-            status_o[r] = st;
-            if !ok {
-                v_out[row.clone()].copy_from_slice(vin);
-                if !dv_out.is_empty() {
-                    dv_out[row].fill(zero);
+            if status[l] != Status::Ok as u8 {
+                for i in 0..m {
+                    (vp[i][l], dv[i][l]) = (vin[i][l], zero);
                 }
-                if let Some(x) = lam_o.get_mut(r * k..(r + 1) * k) {
-                    x.fill(zero);
+                for lam in &mut b.lam {
+                    lam[l] = zero;
                 }
-                mu_o[r] = zero;
-                if let Some(x) = en_o.get_mut(r) {
-                    *x = zero;
-                }
-                if let Some(x) = cond_o.get_mut(r) {
-                    *x = zero;
-                }
-                continue;
+                (mu_out[l], en[l], cond[l]) = (zero, zero, zero);
             }
-            let dvrow = if dv_out.is_empty() {
-                &mut b.dv[..m]
-            } else {
-                &mut dv_out[row.clone()]
-            };
-            let jump = Jump {
-                up: up[l],
-                mu: mu[l],
-                gamma: gamma[l],
-                beta_r: beta_r[l],
-                down: down[l],
-            };
-            let acc = jump.row(vin, dir, mdir, &mut v_out[row], dvrow);
-            if !lam_o.is_empty() {
-                for t in 0..k {
-                    lam_o[r * k + t] = b.lam[t][l];
-                }
-            }
-            mu_o[r] = mu_out[l];
-            if !en_o.is_empty() {
-                en_o[r] =
-                    energy_change(acc, mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], e[l], nv[l])
-                        / uu[l];
-            }
-            if !cond_o.is_empty() {
-                cond_o[r] = geo.cond;
-            }
+        }
+        // Whole columns out (the lanes handed back get values the per-impact path then
+        // writes over).
+        let rows = j * m..(j + L) * m;
+        lanes_to_rows(m, vp, &mut ch.v[rows.clone()]);
+        if !ch.dv.is_empty() {
+            lanes_to_rows(m, dv, &mut ch.dv[rows]);
+        }
+        if !ch.lam.is_empty() {
+            lanes_to_rows(k, &b.lam, &mut ch.lam[j * k..(j + L) * k]);
+        }
+        let at = j..j + L;
+        ch.mu[at.clone()].copy_from_slice(&mu_out);
+        ch.status[at.clone()].copy_from_slice(&status);
+        if !ch.energy_error.is_empty() {
+            ch.energy_error[at.clone()].copy_from_slice(&en);
+        }
+        if !ch.cond.is_empty() {
+            ch.cond[at].copy_from_slice(&cond);
         }
         status
     }
 }
 
-/// One impact's jump (`Reflect::apply` in the loaded units, then `Row::finish`), on its
-/// row as given: `v_s = 2^sv v`, `Δv_s = −μ (γ W n + β v_s)`, out `Δv = 2^-sv Δv_s` and
-/// `v⁺ = v + Δv`; returns `Σ (v_s⁺ + v_s)ᵢ (γ M W n)ᵢ` (accumulator `i mod 4`, the energy).
-struct Jump<T> {
-    up: T,
-    mu: T,
-    gamma: T,
-    beta_r: T,
-    down: T,
+/// The jump of [`Block`]: `Δv_s = −μ (γ W n + β v_s)`, out `Δv = 2^-sv Δv_s` into `dv` and
+/// `v⁺ = v + Δv` into `vp`; returns `Σ (v_s⁺ + v_s)ᵢ (γ M W n)ᵢ` (accumulator `i mod 4`).
+/// Not inlined: alone, LLVM vectorises it across the lanes; inlined into the block it was
+/// left scalar.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn jump<T: Real, D: Dim, const L: usize>(
+    d: D,
+    vin: &[[T; L]],
+    vs: &[[T; L]],
+    dir: &[T],
+    mdir: &[T],
+    mu: &[T; L],
+    gamma: &[T; L],
+    beta_r: &[T; L],
+    down: &[T; L],
+    dv: &mut [[T; L]],
+    vp: &mut [[T; L]],
+) -> [T; L] {
+    let m = d.m();
+    let (vin, vs, dir, mdir) = (&vin[..m], &vs[..m], &dir[..m], &mdir[..m]);
+    let (dv, vp) = (&mut dv[..m], &mut vp[..m]);
+    by_fours!(m, |s, i| {
+        for l in 0..L {
+            let d = -mu[l] * (gamma[l] * dir[i] + beta_r[l] * vs[i][l]);
+            let p = vs[i][l] + d;
+            s[l] += (p + vs[i][l]) * (gamma[l] * mdir[i]);
+            let dvo = d * down[l];
+            dv[i][l] = dvo;
+            vp[i][l] = vin[i][l] + dvo;
+        }
+    })
 }
 
-impl<T: Real> Jump<T> {
-    #[inline(always)]
-    fn row(&self, vin: &[T], dir: &[T], mdir: &[T], vout: &mut [T], dvout: &mut [T]) -> T {
-        let m = vin.len();
-        let (dir, mdir, vout, dvout) = (&dir[..m], &mdir[..m], &mut vout[..m], &mut dvout[..m]);
-        let mut acc = [T::ZERO; 4];
-        let mut t0 = 0;
-        while t0 < m {
-            for (q, s) in acc.iter_mut().enumerate() {
-                let t = t0 + q;
-                if t < m {
-                    let vs = vin[t] * self.up;
-                    let d = -self.mu * (self.gamma * dir[t] + self.beta_r * vs);
-                    let p = vs + d;
-                    *s += (p + vs) * (self.gamma * mdir[t]);
-                    let dvo = d * self.down;
-                    dvout[t] = dvo;
-                    vout[t] = vin[t] + dvo;
-                }
-            }
-            t0 += 4;
+/// `Local::load_v` lane by lane: `vs = 2^sv v` with the largest entry of each lane's `v` in
+/// [1, 2); returns `Σ (vᵢ − vᵢ)` (zero unless an entry is not finite) and `sv`. Not inlined,
+/// as [`jump`].
+#[inline(never)]
+#[allow(clippy::eq_op)]
+fn scale_v<T: Real, D: Dim, const L: usize>(
+    d: D,
+    vin: &[[T; L]],
+    vs: &mut [[T; L]],
+) -> ([T; L], [i32; L]) {
+    let m = d.m();
+    let (vin, vs) = (&vin[..m], &mut vs[..m]);
+    let mut mx = [T::ZERO; L];
+    let mut probe = [T::ZERO; L];
+    for vi in vin {
+        for l in 0..L {
+            probe[l] += vi[l] - vi[l];
+            mx[l] = mx[l].max(vi[l].abs());
         }
-        (acc[0] + acc[1]) + (acc[2] + acc[3])
     }
+    let sv: [i32; L] = lanes!(l => if (mx[l] == T::ZERO) | !(probe[l] == T::ZERO) {
+        0
+    } else {
+        -mx[l].exponent()
+    });
+    let up: [T; L] = lanes!(l => T::pow2(sv[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
+    for (vs, vi) in vs.iter_mut().zip(vin) {
+        for l in 0..L {
+            vs[l] = vi[l] * up[l];
+        }
+    }
+    (probe, sv)
+}
+
+/// `λ_t = (−μ c_t) 2^(sg_t − sm − sv)` (`Row::finish`'s scaling back) into `lam`; returns
+/// `exact` and-ed with whether each exponent is below `MAX_EXP` (one exact multiply).
+/// Not inlined, as [`jump`].
+#[inline(never)]
+fn lam_out<T: Real, const L: usize>(
+    sg: &[i32],
+    sm: i32,
+    c: &[T],
+    mu: &[T; L],
+    sv: &[i32; L],
+    mut exact: [bool; L],
+    lam: &mut [[T; L]],
+) -> [bool; L] {
+    let lim = T::MAX_EXP;
+    for ((lam, &sg), &c) in lam.iter_mut().zip(sg).zip(c) {
+        for l in 0..L {
+            let s = sg - sm - sv[l];
+            exact[l] &= s.abs() < lim;
+            lam[l] = (-mu[l] * c) * T::pow2(s.clamp(-lim, lim));
+        }
+    }
+    exact
 }
