@@ -18,11 +18,7 @@ pub fn rows_to_lanes<T: Copy, const L: usize>(m: usize, src: &[T], dst: &mut [[T
         unsafe { w.rows_to_lanes(m, src.as_ptr().cast(), dst.as_mut_ptr().cast()) };
         return;
     }
-    for (t, d) in dst.iter_mut().enumerate() {
-        for l in 0..L {
-            d[l] = src[l * m + t];
-        }
-    }
+    portable::rows_to_lanes(m, src, dst);
 }
 
 /// `dst[l·m + t] = src[t][l]` for `t < m`, `l < L`: the lanes out to `L` rows of `m`.
@@ -35,9 +31,26 @@ pub fn lanes_to_rows<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mu
         unsafe { w.lanes_to_rows(m, src.as_ptr().cast(), dst.as_mut_ptr().cast()) };
         return;
     }
-    for (t, s) in src.iter().enumerate() {
-        for l in 0..L {
-            dst[l * m + t] = s[l];
+    portable::lanes_to_rows(m, src, dst);
+}
+
+/// The entry-by-entry moves (any target, any lane count).
+mod portable {
+    #[inline(always)]
+    pub(super) fn rows_to_lanes<T: Copy, const L: usize>(m: usize, src: &[T], dst: &mut [[T; L]]) {
+        for (t, d) in dst[..m].iter_mut().enumerate() {
+            for l in 0..L {
+                d[l] = src[l * m + t];
+            }
+        }
+    }
+
+    #[inline(always)]
+    pub(super) fn lanes_to_rows<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mut [T]) {
+        for (t, s) in src[..m].iter().enumerate() {
+            for l in 0..L {
+                dst[l * m + t] = s[l];
+            }
         }
     }
 }
@@ -251,7 +264,25 @@ mod wide {
 mod tests {
     use super::*;
 
+    type Moves<T, const L: usize> = (
+        fn(usize, &[T], &mut [[T; L]]),
+        fn(usize, &[[T; L]], &mut [T]),
+    );
+
     fn check<T: Copy + PartialEq + std::fmt::Debug + From<u16>, const L: usize>() {
+        let both: [Moves<T, L>; 2] = [
+            (rows_to_lanes, lanes_to_rows),
+            (portable::rows_to_lanes, portable::lanes_to_rows),
+        ];
+        for (rows_to_lanes, lanes_to_rows) in both {
+            check_moves(rows_to_lanes, lanes_to_rows);
+        }
+    }
+
+    fn check_moves<T: Copy + PartialEq + std::fmt::Debug + From<u16>, const L: usize>(
+        rows_to_lanes: fn(usize, &[T], &mut [[T; L]]),
+        lanes_to_rows: fn(usize, &[[T; L]], &mut [T]),
+    ) {
         for m in 1..=40 {
             let src: Vec<T> = (0..L * m).map(|i| T::from(i as u16)).collect();
             let mut lanes = vec![[T::from(9999); L]; m + 1];
