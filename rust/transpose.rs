@@ -86,40 +86,8 @@ mod wide {
         #[inline(always)]
         pub(super) unsafe fn rows_to_lanes(self, m: usize, src: *const u8, dst: *mut u8) {
             match self {
-                Wide::B64 => {
-                    let (src, dst) = (src.cast::<f64>(), dst.cast::<f64>());
-                    let mut c0 = 0;
-                    while c0 < m {
-                        let w = (m - c0).min(8);
-                        let mask = ((1u32 << w) - 1) as __mmask8;
-                        let mut r = [_mm512_setzero_pd(); 8];
-                        for (l, r) in r.iter_mut().enumerate() {
-                            *r = _mm512_maskz_loadu_pd(mask, src.add(l * m + c0));
-                        }
-                        let c = transpose8(r);
-                        for (t, c) in c.iter().enumerate().take(w) {
-                            _mm512_storeu_pd(dst.add((c0 + t) * 8), *c);
-                        }
-                        c0 += 8;
-                    }
-                }
-                Wide::B32 => {
-                    let (src, dst) = (src.cast::<f32>(), dst.cast::<f32>());
-                    let mut c0 = 0;
-                    while c0 < m {
-                        let w = (m - c0).min(16);
-                        let mask = ((1u32 << w) - 1) as __mmask16;
-                        let mut r = [_mm512_setzero_ps(); 16];
-                        for (l, r) in r.iter_mut().enumerate() {
-                            *r = _mm512_maskz_loadu_ps(mask, src.add(l * m + c0));
-                        }
-                        let c = transpose16(r);
-                        for (t, c) in c.iter().enumerate().take(w) {
-                            _mm512_storeu_ps(dst.add((c0 + t) * 16), *c);
-                        }
-                        c0 += 16;
-                    }
-                }
+                Wide::B64 => rows_to_lanes::<__m512d, 8>(m, src.cast(), dst.cast()),
+                Wide::B32 => rows_to_lanes::<__m512, 16>(m, src.cast(), dst.cast()),
             }
         }
 
@@ -130,41 +98,125 @@ mod wide {
         #[inline(always)]
         pub(super) unsafe fn lanes_to_rows(self, m: usize, src: *const u8, dst: *mut u8) {
             match self {
-                Wide::B64 => {
-                    let (src, dst) = (src.cast::<f64>(), dst.cast::<f64>());
-                    let mut c0 = 0;
-                    while c0 < m {
-                        let w = (m - c0).min(8);
-                        let mask = ((1u32 << w) - 1) as __mmask8;
-                        let mut c = [_mm512_setzero_pd(); 8];
-                        for (t, c) in c.iter_mut().enumerate().take(w) {
-                            *c = _mm512_loadu_pd(src.add((c0 + t) * 8));
-                        }
-                        let r = transpose8(c);
-                        for (l, r) in r.iter().enumerate() {
-                            _mm512_mask_storeu_pd(dst.add(l * m + c0), mask, *r);
-                        }
-                        c0 += 8;
-                    }
-                }
-                Wide::B32 => {
-                    let (src, dst) = (src.cast::<f32>(), dst.cast::<f32>());
-                    let mut c0 = 0;
-                    while c0 < m {
-                        let w = (m - c0).min(16);
-                        let mask = ((1u32 << w) - 1) as __mmask16;
-                        let mut c = [_mm512_setzero_ps(); 16];
-                        for (t, c) in c.iter_mut().enumerate().take(w) {
-                            *c = _mm512_loadu_ps(src.add((c0 + t) * 16));
-                        }
-                        let r = transpose16(c);
-                        for (l, r) in r.iter().enumerate() {
-                            _mm512_mask_storeu_ps(dst.add(l * m + c0), mask, *r);
-                        }
-                        c0 += 16;
-                    }
-                }
+                Wide::B64 => lanes_to_rows::<__m512d, 8>(m, src.cast(), dst.cast()),
+                Wide::B32 => lanes_to_rows::<__m512, 16>(m, src.cast(), dst.cast()),
             }
+        }
+    }
+
+    /// A vector of `N` entries and the moves the transposes need. All unsafe: AVX-512F
+    /// (this module is compiled only then), and pointers readable or writable for the
+    /// entries named.
+    trait Vector<const N: usize>: Copy {
+        type Entry;
+        fn zero() -> Self;
+        /// The first `n` entries at `p`, zeros after.
+        unsafe fn load_first(n: usize, p: *const Self::Entry) -> Self;
+        unsafe fn load(p: *const Self::Entry) -> Self;
+        unsafe fn store(p: *mut Self::Entry, v: Self);
+        /// The first `n` entries of `v` to `p`.
+        unsafe fn store_first(n: usize, p: *mut Self::Entry, v: Self);
+        /// `out[t][l] = r[l][t]`.
+        unsafe fn transpose(r: [Self; N]) -> [Self; N];
+    }
+
+    impl Vector<8> for __m512d {
+        type Entry = f64;
+        #[inline(always)]
+        fn zero() -> Self {
+            // SAFETY: AVX-512F.
+            unsafe { _mm512_setzero_pd() }
+        }
+        #[inline(always)]
+        unsafe fn load_first(n: usize, p: *const f64) -> Self {
+            _mm512_maskz_loadu_pd(((1u32 << n) - 1) as __mmask8, p)
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f64) -> Self {
+            _mm512_loadu_pd(p)
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut f64, v: Self) {
+            _mm512_storeu_pd(p, v)
+        }
+        #[inline(always)]
+        unsafe fn store_first(n: usize, p: *mut f64, v: Self) {
+            _mm512_mask_storeu_pd(p, ((1u32 << n) - 1) as __mmask8, v)
+        }
+        #[inline(always)]
+        unsafe fn transpose(r: [Self; 8]) -> [Self; 8] {
+            transpose8(r)
+        }
+    }
+
+    impl Vector<16> for __m512 {
+        type Entry = f32;
+        #[inline(always)]
+        fn zero() -> Self {
+            // SAFETY: AVX-512F.
+            unsafe { _mm512_setzero_ps() }
+        }
+        #[inline(always)]
+        unsafe fn load_first(n: usize, p: *const f32) -> Self {
+            _mm512_maskz_loadu_ps(((1u32 << n) - 1) as __mmask16, p)
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> Self {
+            _mm512_loadu_ps(p)
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut f32, v: Self) {
+            _mm512_storeu_ps(p, v)
+        }
+        #[inline(always)]
+        unsafe fn store_first(n: usize, p: *mut f32, v: Self) {
+            _mm512_mask_storeu_ps(p, ((1u32 << n) - 1) as __mmask16, v)
+        }
+        #[inline(always)]
+        unsafe fn transpose(r: [Self; 16]) -> [Self; 16] {
+            transpose16(r)
+        }
+    }
+
+    /// `N` rows of `m` at `src` into `m` vectors at `dst`, `N` columns at a time.
+    #[inline(always)]
+    unsafe fn rows_to_lanes<V: Vector<N>, const N: usize>(
+        m: usize,
+        src: *const V::Entry,
+        dst: *mut V::Entry,
+    ) {
+        let mut c0 = 0;
+        while c0 < m {
+            let w = (m - c0).min(N);
+            let r: [V; N] = std::array::from_fn(|l| V::load_first(w, src.add(l * m + c0)));
+            for (t, c) in V::transpose(r).iter().enumerate().take(w) {
+                V::store(dst.add((c0 + t) * N), *c);
+            }
+            c0 += N;
+        }
+    }
+
+    /// `m` vectors at `src` out to `N` rows of `m` at `dst`.
+    #[inline(always)]
+    unsafe fn lanes_to_rows<V: Vector<N>, const N: usize>(
+        m: usize,
+        src: *const V::Entry,
+        dst: *mut V::Entry,
+    ) {
+        let mut c0 = 0;
+        while c0 < m {
+            let w = (m - c0).min(N);
+            let c: [V; N] = std::array::from_fn(|t| {
+                if t < w {
+                    V::load(src.add((c0 + t) * N))
+                } else {
+                    V::zero()
+                }
+            });
+            for (l, r) in V::transpose(c).iter().enumerate() {
+                V::store_first(w, dst.add(l * m + c0), *r);
+            }
+            c0 += N;
         }
     }
 
