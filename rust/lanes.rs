@@ -84,6 +84,17 @@ pub fn div<T: Real, const L: usize>(a: &[T; L], b: &[T; L]) -> [T; L] {
     lanes!(l => a[l] / b[l])
 }
 
+/// `a · b` lane by lane as whole vectors, as [`div`] (for loops where LLVM's
+/// vectoriser groups the entries wrongly).
+#[inline(always)]
+pub fn mul<T: Real, const L: usize>(a: &[T; L], b: &[T; L]) -> [T; L] {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    if let Some(p) = wide::mul(a, b) {
+        return p;
+    }
+    lanes!(l => a[l] * b[l])
+}
+
 /// `√a` lane by lane, as [`div`].
 #[inline(always)]
 pub fn sqrt<T: Real, const L: usize>(a: &[T; L]) -> [T; L] {
@@ -144,6 +155,17 @@ mod wide {
             b,
             |x, y| unsafe { _mm512_div_pd(x, y) },
             |x, y| unsafe { _mm512_div_ps(x, y) },
+        )
+    }
+
+    #[inline(always)]
+    pub(super) fn mul<T: Real, const L: usize>(a: &[T; L], b: &[T; L]) -> Option<[T; L]> {
+        // SAFETY: as in `div`.
+        each(
+            a,
+            b,
+            |x, y| unsafe { _mm512_mul_pd(x, y) },
+            |x, y| unsafe { _mm512_mul_ps(x, y) },
         )
     }
 
@@ -403,7 +425,7 @@ pub fn reflection_size<T: Real, const L: usize>(
 mod tests {
     use super::*;
 
-    /// `div` and `sqrt` against the scalar operations on awkward operands: zeros of both
+    /// `div`, `mul` and `sqrt` against the scalar operations on awkward operands: zeros of both
     /// signs, subnormals, the ends of the range, infinities, NaN, negatives, ordinary ones.
     macro_rules! check {
         ($t:ty, $l:literal) => {{
@@ -421,9 +443,10 @@ mod tests {
             for i in 0..x.len() {
                 let a: [$t; $l] = std::array::from_fn(|l| x[(i + l) % x.len()]);
                 let b: [$t; $l] = std::array::from_fn(|l| x[(i * 7 + 3 * l + 1) % x.len()]);
-                let (q, r) = (div(&a, &b), sqrt(&a));
+                let (q, r, p) = (div(&a, &b), sqrt(&a), mul(&a, &b));
                 for l in 0..$l {
                     assert!(same(q[l], a[l] / b[l]), "{:?} / {:?}", a[l], b[l]);
+                    assert!(same(p[l], a[l] * b[l]), "{:?} * {:?}", a[l], b[l]);
                     assert!(same(r[l], a[l].sqrt()), "sqrt {:?}", a[l]);
                 }
             }
@@ -431,7 +454,7 @@ mod tests {
     }
 
     #[test]
-    fn vector_division_and_square_root_give_the_scalar_bits() {
+    fn vector_products_quotients_and_roots_give_the_scalar_bits() {
         check!(f64, 8);
         check!(f64, 16);
         check!(f32, 16);

@@ -5,7 +5,8 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    by_fours, div, dot, dot2, dot3, lanes, load, reflection_size, sqrt, with_dim, Dim, HANDBACK,
+    by_fours, div, dot, dot2, dot3, lanes, load, mul, reflection_size, sqrt, with_dim, Dim,
+    HANDBACK,
 };
 use crate::local::Local;
 use crate::real::Real;
@@ -299,9 +300,7 @@ fn scale_v<T: Real, D: Dim, const L: usize>(
     });
     let up: [T; L] = lanes!(l => T::pow2(sv[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
     for (vs, vi) in vs.iter_mut().zip(vin) {
-        for l in 0..L {
-            vs[l] = vi[l] * up[l];
-        }
+        *vs = mul(vi, &up);
     }
     (probe, sv)
 }
