@@ -409,6 +409,11 @@ pub fn reflection_size<T: Real, const L: usize>(
     let tt: [T; L] = lanes!(l => uu[l] - a1[l] * a1[l]);
     let head: [bool; L] =
         lanes!(l => (a1[l] * a1[l] >= tt[l]) | !(tt[l] > T::ZERO) | (a1[l] == a2[l]));
+    if head.iter().all(|&h| h) {
+        // Every lane nearer head-on (the common case): the divisions and the square root
+        // of the turned branch would all be selected away.
+        return (*a1, [T::ONE; L], [T::ZERO; L]);
+    }
     let q = div(&lanes!(l => (a1[l] - a2[l]) * (a1[l] + a2[l])), &tt);
     let g2: [T; L] = lanes!(l => T::ONE + q[l]);
     let root = sqrt(&g2);
