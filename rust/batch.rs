@@ -16,6 +16,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use rayon::prelude::*;
 
 use crate::dd::DoubleDouble;
+use crate::dense::Block as DenseBlock;
 use crate::kkt::Kkt;
 use crate::lanes::HANDBACK;
 use crate::local::{Local, View};
@@ -307,6 +308,9 @@ fn run_reflect<S: Extend, const L: usize>(
     match opts.precision {
         Precision::Working if broadcast(scene, n) => run_shared::<S, L>(scene, v, opts, n, out),
         Precision::Working if points(scene) => run_points::<S, L>(scene, v, opts, n, out),
+        Precision::Working if matches!(scene.mass, Mass::Dense(_)) => {
+            run_dense::<S, L>(scene, v, opts, n, out)
+        }
         Precision::Working => run::<S, S, Reflect<S>>(scene, v, opts, n, out),
         Precision::Extended => run::<S, S::Wide, Reflect<S::Wide>>(scene, v, opts, n, out),
     }
@@ -638,6 +642,48 @@ fn run_points<S: Extend, const L: usize>(
         (None, point)
     };
     drive(opts.threads, out, n, m, k, flags(false, auto), init, work)
+}
+
+/// The dense path: per-impact dense `M` (and `G`, `n`). Blocks of `L` impacts go through
+/// the batch-major kernel ([`crate::dense`]); the impacts it hands back, and a chunk's
+/// tail, are solved one by one through the general path. The same bits either way.
+fn run_dense<S: Extend, const L: usize>(
+    scene: &Scene<'_, S>,
+    v: &Operand<'_, S>,
+    opts: &Options,
+    n: usize,
+    out: OutcomeMut<'_, S>,
+) -> Result<(), Error> {
+    let (m, k) = (scene.m, scene.k);
+    let tol = admissible_tol::<S>(opts);
+    let auto = opts.method == Method::Auto;
+    type State<S, const L: usize> = (Option<DenseBlock<S, L>>, Worker<S, S, Reflect<S>>);
+    let work = |mut ch: Chunk<'_, S>, (block, w): &mut State<S, L>| {
+        in_blocks(
+            &mut ch,
+            true,
+            |ch, j| {
+                let block = block.get_or_insert_with(|| DenseBlock::new(m, k));
+                block.run(scene, v, ch, j, tol, auto)
+            },
+            |ch, j| {
+                let i = ch.start + j;
+                one(scene, v, i, &mut w.x, &mut w.kernel, &mut w.row, tol);
+                escalate(&mut w.wide, scene, v, i, &mut w.row, tol.to_f64());
+                w.row.store(ch, j);
+            },
+        );
+    };
+    let init = || {
+        let worker = Worker {
+            x: Local::<S>::new(m, k, true),
+            kernel: Reflect::new(m, k),
+            row: Row::new(m, k),
+            wide: auto.then_some(None),
+        };
+        (None, worker)
+    };
+    drive(opts.threads, out, n, m, k, flags(true, auto), init, work)
 }
 
 /// The particle path one impact at a time.

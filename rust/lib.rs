@@ -19,6 +19,7 @@
 pub mod batch;
 pub mod checks;
 pub mod dd;
+mod dense;
 pub mod kkt;
 mod lanes;
 pub mod linalg;

@@ -122,16 +122,16 @@ fn one_row_geometry<T: Real, const L: usize>(
 /// Per-lane status codes built by precedence, lowest first: each [`Flags::set`] overrides
 /// what came before in the lanes where its condition holds (a vector select, where an
 /// `if`/`else` chain per lane stays scalar).
-struct Flags<const L: usize>([u8; L]);
+pub(crate) struct Flags<const L: usize>(pub(crate) [u8; L]);
 
 impl<const L: usize> Flags<L> {
     #[inline(always)]
-    fn new(s: Status) -> Self {
+    pub(crate) fn new(s: Status) -> Self {
         Self([s as u8; L])
     }
 
     #[inline(always)]
-    fn set(self, cond: [bool; L], code: u8) -> Self {
+    pub(crate) fn set(self, cond: [bool; L], code: u8) -> Self {
         Self(lanes!(l => if cond[l] { code } else { self.0[l] }))
     }
 }

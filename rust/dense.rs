@@ -1,0 +1,701 @@
+//! The dense-mass kernel, batch-major ([`crate::lanes`]): per-impact `M` (dense SPD), `G`,
+//! `n`, `v`, solved `L` impacts at a time.
+//!
+//! Each lane runs exactly the scalar operations of the per-impact path, in the same order:
+//! [`Local::load`] (every operand scaled by a power of two), [`Reflect::geometry`] (the
+//! symmetry check of `lower_columns`, the bordered Cholesky with the same even/odd chains per
+//! entry, the scaled columns and their norms, the Powell–Reid row order — a permutation of
+//! its own per lane, applied while copying —, Householder QR, the rank checks, `q`, `L⁻ᵀ`,
+//! `L`, `c`, the condition estimate), [`Reflect::apply`] and `batch::Row::finish`'s scaling
+//! back: an impact gets the same bits in a block as alone. Branches are per-lane selects. A
+//! lane the block cannot finish in the same arithmetic — a scaling that is not one exact
+//! multiply, a norm that would take `norm2`'s scaled fallback (or its zero shortcut inside
+//! the QR), an ill-conditioned impact `Method::Auto` solves again in twice the precision —
+//! is marked [`HANDBACK`] for the per-impact path.
+//!
+//! [`Local::load`]: crate::local::Local::load
+//! [`Reflect::geometry`]: crate::reflect::Reflect::geometry
+//! [`Reflect::apply`]: crate::reflect::Reflect::apply
+
+use crate::batch::Chunk;
+use crate::lanes::{div, dot, dot2, jump, lanes, load, reflection_size, sqrt, HANDBACK};
+use crate::points::Flags;
+use crate::real::Real;
+use crate::reflect::{energy_change, in_range, rank_tol};
+use crate::scene::{Operand, Scene};
+use crate::status::Status;
+use crate::transpose::lanes_to_rows;
+
+/// One operand scaled in the lanes (`local::load_scaled`): its exponent, whether all its
+/// entries were finite, and whether the scaling was one exact multiply.
+struct Scaled<const L: usize> {
+    e: [i32; L],
+    finite: [bool; L],
+    exact: [bool; L],
+}
+
+/// `x ← 2^e x` per lane with `e` bringing the largest magnitude into [1, 2)
+/// (`local::load_scaled`); a lane needing more than one multiply is not `exact`.
+#[inline(always)]
+fn scale_in<T: Real, const L: usize>(x: &mut [[T; L]]) -> Scaled<L> {
+    let mut mx = [T::ZERO; L];
+    let mut probe = [T::ZERO; L];
+    for xi in x.iter() {
+        for l in 0..L {
+            let a = xi[l].abs();
+            probe[l] += xi[l] - xi[l];
+            mx[l] = if a > mx[l] { a } else { mx[l] };
+        }
+    }
+    let finite: [bool; L] = lanes!(l => probe[l] == T::ZERO);
+    let e: [i32; L] = lanes!(l => if mx[l] == T::ZERO || !mx[l].is_finite() {
+        0
+    } else {
+        -mx[l].exponent()
+    });
+    let exact: [bool; L] = lanes!(l => e[l].abs() < T::MAX_EXP);
+    let f: [T; L] = lanes!(l => T::pow2(e[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
+    for xi in x.iter_mut() {
+        for l in 0..L {
+            xi[l] *= f[l];
+        }
+    }
+    Scaled { e, finite, exact }
+}
+
+/// `max |xᵢ|` per lane (NaN passed over), as `linalg::max_abs`.
+#[inline(always)]
+fn max_abs<T: Real, const L: usize>(x: &[[T; L]]) -> [T; L] {
+    let mut mx = [T::ZERO; L];
+    for xi in x {
+        for l in 0..L {
+            let a = xi[l].abs();
+            mx[l] = if a > mx[l] { a } else { mx[l] };
+        }
+    }
+    mx
+}
+
+/// Rows `r..r + R` of column `j` of the factor less the finished columns' share, as
+/// `linalg::reduce_rows`: `(c − Σ_even L_jp L_rp) − Σ_odd L_jp L_rp`.
+#[inline(always)]
+fn reduce_rows<T: Real, const L: usize, const R: usize>(
+    f: &mut [[T; L]],
+    ld: usize,
+    j: usize,
+    r: usize,
+) {
+    let (done, rest) = f.split_at_mut(j * ld);
+    let c = &mut rest[r..r + R];
+    let mut even = [[T::ZERO; L]; R];
+    even.copy_from_slice(c);
+    let mut odd = [[T::ZERO; L]; R];
+    let mut pairs = done.chunks_exact(2 * ld);
+    for lpq in &mut pairs {
+        let (lp, lq) = lpq.split_at(ld);
+        let (a, x) = (lp[j], &lp[r..r + R]);
+        let (b, y) = (lq[j], &lq[r..r + R]);
+        for t in 0..R {
+            for l in 0..L {
+                even[t][l] -= a[l] * x[t][l];
+                odd[t][l] += b[l] * y[t][l];
+            }
+        }
+    }
+    for lp in pairs.remainder().chunks_exact(ld) {
+        let (a, x) = (lp[j], &lp[r..r + R]);
+        for t in 0..R {
+            for l in 0..L {
+                even[t][l] -= a[l] * x[t][l];
+            }
+        }
+    }
+    for t in 0..R {
+        for l in 0..L {
+            c[t][l] = even[t][l] - odd[t][l];
+        }
+    }
+}
+
+/// One block's per-impact results (lane `l`), in the loaded units.
+struct Results<T, const L: usize> {
+    mu: [T; L],
+    energy_error: [T; L],
+    cond: [T; L],
+    status: [u8; L],
+}
+
+/// Scratch space for one block of `L` dense impacts (entry `t` of lane `l` at `[t][l]`).
+/// Allocated once per worker.
+pub(crate) struct Block<T, const L: usize> {
+    m: usize,
+    k: usize,
+    /// `m + k + 1`: the factor's columns, `L` over the border `[G; nᵀ]`.
+    ld: usize,
+    /// `v` as given, and scaled.
+    vin: Vec<[T; L]>,
+    v: Vec<[T; L]>,
+    n: Vec<[T; L]>,
+    mass: Vec<[T; L]>,
+    g: Vec<[T; L]>,
+    /// The factor (column `j` at `f[j·ld..]`) and the reciprocals of its diagonal.
+    f: Vec<[T; L]>,
+    dinv: Vec<[T; L]>,
+    /// `A = L⁻¹[Gᵀ | n]` (k + 1 columns of m), and ordered (then the Householder vectors).
+    a: Vec<[T; L]>,
+    h: Vec<[T; L]>,
+    /// Row sizes and each row's place in the order.
+    key: Vec<[T; L]>,
+    pos: Vec<[u32; L]>,
+    cn: Vec<[T; L]>,
+    beta: Vec<[T; L]>,
+    rdiag: Vec<[T; L]>,
+    w: Vec<[T; L]>,
+    dir: Vec<[T; L]>,
+    mdir: Vec<[T; L]>,
+    c: Vec<[T; L]>,
+    lam: Vec<[T; L]>,
+    dv: Vec<[T; L]>,
+    vp: Vec<[T; L]>,
+    sg: Vec<[i32; L]>,
+    e: [T; L],
+}
+
+impl<T: Real, const L: usize> Block<T, L> {
+    pub fn new(m: usize, k: usize) -> Self {
+        let ld = m + k + 1;
+        let z = |len: usize| vec![[T::ZERO; L]; len];
+        Self {
+            m,
+            k,
+            ld,
+            vin: z(m),
+            v: z(m),
+            n: z(m),
+            mass: z(m * m),
+            g: z(k * m),
+            f: z(m * ld),
+            dinv: z(m),
+            a: z((k + 1) * m),
+            h: z((k + 1) * m),
+            key: z(m),
+            pos: vec![[0; L]; m],
+            cn: z(k + 1),
+            beta: z(k + 1),
+            rdiag: z(k + 1),
+            w: z(m),
+            dir: z(m),
+            mdir: z(m),
+            c: z(k),
+            lam: z(k),
+            dv: z(m),
+            vp: z(m),
+            sg: vec![[0; L]; k],
+            e: [T::ZERO; L],
+        }
+    }
+
+    /// Solve impacts `ch.start + j ..` `+ L` of the scene and write them to the chunk, but
+    /// for those whose status (returned, `Status` as `u8`) is [`HANDBACK`]. `auto`: hand
+    /// back the impacts that `Method::Auto` solves again in twice the precision.
+    #[inline(never)]
+    pub fn run(
+        &mut self,
+        scene: &Scene<'_, T>,
+        v: &Operand<'_, T>,
+        ch: &mut Chunk<'_, T>,
+        j: usize,
+        admissible_tol: T,
+        auto: bool,
+    ) -> [u8; L] {
+        let (m, k, ld) = (self.m, self.k, self.ld);
+        let start = ch.start + j;
+        // `Local::load`: each operand scaled by its power of two.
+        let mut e = [[T::ZERO; L]; 1];
+        load(1, &scene.restitution, start, &mut e);
+        self.e = e[0];
+        load(m, v, start, &mut self.vin);
+        self.v.copy_from_slice(&self.vin);
+        load(m, &scene.normal, start, &mut self.n);
+        load(m * m, scene.mass.operand(), start, &mut self.mass);
+        if let Some(g) = &scene.bilateral {
+            load(k * m, g, start, &mut self.g);
+        }
+        let sv = scale_in(&mut self.v);
+        let sn0 = scale_in(&mut self.n);
+        let sm = scale_in(&mut self.mass);
+        let mut finite: [bool; L] =
+            lanes!(l => self.e[l].is_finite() & sv.finite[l] & sn0.finite[l] & sm.finite[l]);
+        let mut exact: [bool; L] = lanes!(l => sv.exact[l] & sn0.exact[l] & sm.exact[l]);
+        for t in 0..k {
+            let s = scale_in(&mut self.g[t * m..(t + 1) * m]);
+            self.sg[t] = s.e;
+            for l in 0..L {
+                finite[l] &= s.finite[l];
+                exact[l] &= s.exact[l];
+            }
+        }
+        let mut sn = sn0.e;
+
+        // `Reflect::metric`: `lower_columns` (the symmetry check), the border, `cholesky`.
+        let lim: [T; L] = {
+            let mx = max_abs(&self.mass);
+            lanes!(l => T::EPSILON.sqrt() * mx[l])
+        };
+        let mut asym = [false; L];
+        for jc in 0..m {
+            for i in jc..m {
+                let (x, y) = (self.mass[i * m + jc], self.mass[jc * m + i]);
+                self.f[jc * ld + i] = x;
+                for l in 0..L {
+                    asym[l] |= (x[l] - y[l]).abs() > lim[l];
+                }
+            }
+            for t in 0..k {
+                self.f[jc * ld + m + t] = self.g[t * m + jc];
+            }
+            self.f[jc * ld + m + k] = self.n[jc];
+        }
+        let tol = rank_tol::<T>();
+        let mut bad = asym;
+        for jc in 0..m {
+            let ajj = self.f[jc * ld + jc];
+            let mut r = jc;
+            while r + 8 <= ld {
+                reduce_rows::<T, L, 8>(&mut self.f, ld, jc, r);
+                r += 8;
+            }
+            while r + 4 <= ld {
+                reduce_rows::<T, L, 4>(&mut self.f, ld, jc, r);
+                r += 4;
+            }
+            while r < ld {
+                reduce_rows::<T, L, 1>(&mut self.f, ld, jc, r);
+                r += 1;
+            }
+            let col = &mut self.f[jc * ld + jc..(jc + 1) * ld];
+            let d = col[0];
+            for l in 0..L {
+                bad[l] |= !(d[l] > tol * ajj[l]) | !(ajj[l] > T::ZERO);
+            }
+            let d = sqrt(&d);
+            col[0] = d;
+            let dinv = div(&[T::ONE; L], &d);
+            self.dinv[jc] = dinv;
+            for c in col[1..].iter_mut() {
+                for l in 0..L {
+                    c[l] *= dinv[l];
+                }
+            }
+        }
+
+        // `Reflect::columns`: `A` by columns, each scaled by its power of two (and `G_j`,
+        // `n` with it), and their norms.
+        let mut hb = [false; L];
+        for jc in 0..=k {
+            for i in 0..m {
+                self.a[jc * m + i] = self.f[i * ld + m + jc];
+            }
+            let col = &mut self.a[jc * m..(jc + 1) * m];
+            let mx = max_abs(col);
+            let s: [i32; L] = lanes!(l => if mx[l] > T::ZERO { -mx[l].exponent() } else { 0 });
+            let fac: [T; L] = lanes!(l => T::pow2(s[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
+            for l in 0..L {
+                hb[l] |= !(s[l].abs() < T::MAX_EXP);
+            }
+            for x in col.iter_mut() {
+                for l in 0..L {
+                    x[l] *= fac[l];
+                }
+            }
+            let src = if jc < k {
+                &mut self.g[jc * m..(jc + 1) * m]
+            } else {
+                &mut self.n[..m]
+            };
+            for x in src.iter_mut() {
+                for l in 0..L {
+                    x[l] *= fac[l];
+                }
+            }
+            if jc < k {
+                for l in 0..L {
+                    self.sg[jc][l] += s[l];
+                }
+            } else {
+                for l in 0..L {
+                    sn[l] += s[l];
+                }
+            }
+            // `norm2`: the plain sum of squares in range (or an all-zero column, 0).
+            let ss: [T; L] = dot(m, &*col, &*col);
+            let root = sqrt(&ss);
+            self.cn[jc] = lanes!(l => if in_range(ss[l]) { root[l] } else { T::ZERO });
+            for l in 0..L {
+                hb[l] |= !in_range(ss[l]) & !(ss[l] == T::ZERO);
+            }
+        }
+
+        let mut dependent = [false; L];
+        let degenerate: [bool; L];
+        let r2: [T; L];
+        let cond: [T; L];
+        let mc = self.metric_condition();
+        if k == 0 {
+            // W = M⁻¹: the jump along L⁻ᵀñ, M W n = n.
+            let r = self.cn[0];
+            degenerate = lanes!(l => !(r[l] > T::ZERO));
+            self.dir.copy_from_slice(&self.a[..m]);
+            solve_lower_t(&self.f, ld, &self.dinv, m, &mut self.dir);
+            self.mdir.copy_from_slice(&self.n);
+            r2 = dot(m, &self.a[..m], &self.a[..m]);
+            cond = mc;
+        } else {
+            self.order_rows();
+            let hq = self.householder_qr();
+            for l in 0..L {
+                hb[l] |= hq[l];
+            }
+            for t in 0..k {
+                let (rd, c) = (self.rdiag[t], self.cn[t]);
+                for l in 0..L {
+                    dependent[l] |= !(rd[l].abs() > tol * c[l]);
+                }
+            }
+            let r = self.rdiag[k];
+            let ck = self.cn[k];
+            degenerate = lanes!(l => !(r[l].abs() > tol * ck[l]));
+            self.build_q();
+            // W n = L⁻ᵀ(r q), M W n = L (r q), c = R11⁻¹ R12.
+            for wi in self.w.iter_mut() {
+                for l in 0..L {
+                    wi[l] = r[l] * wi[l];
+                }
+            }
+            self.dir.copy_from_slice(&self.w);
+            solve_lower_t(&self.f, ld, &self.dinv, m, &mut self.dir);
+            mul_lower(&self.f, ld, m, &self.w, &mut self.mdir);
+            for i in (0..k).rev() {
+                let mut s = self.h[k * m + i];
+                for t in i + 1..k {
+                    let (x, y) = (self.h[t * m + i], self.c[t]);
+                    for l in 0..L {
+                        s[l] -= x[l] * y[l];
+                    }
+                }
+                self.c[i] = div(&s, &self.rdiag[i]);
+            }
+            r2 = lanes!(l => r[l] * r[l]);
+            let absr: [T; L] = lanes!(l => r[l].abs());
+            let q = div(&ck, &absr);
+            let mut cc: [T; L] = lanes!(l => q[l] * mc[l]);
+            let mut cg = [T::ONE; L];
+            for t in 0..k {
+                let a: [T; L] = lanes!(l => self.rdiag[t][l].abs());
+                let q = div(&self.cn[t], &a);
+                cg = lanes!(l => cg[l].max(q[l]));
+            }
+            for l in 0..L {
+                cc[l] *= cg[l];
+            }
+            cond = cc;
+        }
+
+        // `Reflect::apply`.
+        let (vs, dir, mdir) = (&self.v[..m], &self.dir[..m], &self.mdir[..m]);
+        let mut uu = [T::ZERO; L];
+        for i in 0..m {
+            let ui: [T; L] = dot(m - i, &self.f[i * ld + i..], &vs[i..]);
+            for l in 0..L {
+                uu[l] += ui[l] * ui[l];
+            }
+        }
+        let mut inadmissible = [false; L];
+        let mut cgv = [T::ZERO; L];
+        if k > 0 {
+            let unorm = sqrt(&uu);
+            for t in 0..k {
+                let gv: [T; L] = dot(m, &self.g[t * m..(t + 1) * m], vs);
+                let (cn, c) = (self.cn[t], self.c[t]);
+                for l in 0..L {
+                    inadmissible[l] |= gv[l].abs() > admissible_tol * cn[l] * unorm[l];
+                    cgv[l] += c[l] * gv[l];
+                }
+            }
+        }
+        let nv: [T; L] = dot2(m, &self.n[..m], vs);
+        let (a_r, gamma, beta_r, a1_r) = if k == 0 {
+            (nv, [T::ONE; L], [T::ZERO; L], nv)
+        } else {
+            let mv: [T; L] = dot(m, mdir, vs);
+            let a1_r: [T; L] = lanes!(l => mv[l] + cgv[l]);
+            let uur: [T; L] = lanes!(l => uu[l] * r2[l]);
+            let (a, g, b) = reflection_size(&a1_r, &nv, &uur);
+            (a, g, lanes!(l => b[l] * r2[l]), a1_r)
+        };
+        let mu = div(&lanes!(l => (T::ONE + self.e[l]) * a_r[l]), &r2);
+        let acc = jump(
+            vs,
+            dir,
+            mdir,
+            &mu,
+            &gamma,
+            &beta_r,
+            &mut self.dv[..m],
+            &mut self.vp[..m],
+        );
+        let energy_error = div(
+            &lanes!(l => energy_change(
+                acc[l], mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], self.e[l], nv[l]
+            )),
+            &uu,
+        );
+        for t in 0..k {
+            let c = self.c[t];
+            self.lam[t] = lanes!(l => -mu[l] * c[l]);
+        }
+
+        // `Row::finish`: the scaling back is one exact multiply per entry, or handed back.
+        let lim = T::MAX_EXP;
+        let smu: [i32; L] = lanes!(l => sn[l] - sm.e[l] - sv.e[l]);
+        let mut out_exact: [bool; L] = lanes!(l => (sv.e[l].abs() < lim) & (smu[l].abs() < lim));
+        for t in 0..k {
+            let slam: [i32; L] = lanes!(l => self.sg[t][l] - sm.e[l] - sv.e[l]);
+            let fac: [T; L] = lanes!(l => T::pow2(slam[l].clamp(-lim, lim)));
+            for l in 0..L {
+                out_exact[l] &= slam[l].abs() < lim;
+                self.lam[t][l] *= fac[l];
+            }
+        }
+        let fmu: [T; L] = lanes!(l => T::pow2(smu[l].clamp(-lim, lim)));
+        let mu_out: [T; L] = lanes!(l => mu[l] * fmu[l]);
+        let escalate: [bool; L] = lanes!(l => auto & (cond[l] * T::EPSILON.sqrt() > T::ONE));
+        // The first that applies of: not finite, a scaling not exact (handed back), a bad
+        // mass, a norm off the plain path (handed back), dependent, degenerate,
+        // inadmissible, separating; then for a solved impact, a scaling back not exact or an
+        // escalation (handed back). Lowest precedence first, as whole-vector selects.
+        let status = Flags::new(Status::Ok)
+            .set(lanes!(l => !out_exact[l] | escalate[l]), HANDBACK)
+            .set(lanes!(l => !(nv[l] < T::ZERO)), Status::Separating as u8)
+            .set(inadmissible, Status::Inadmissible as u8)
+            .set(degenerate, Status::Degenerate as u8)
+            .set(dependent, Status::Dependent as u8)
+            .set(hb, HANDBACK)
+            .set(bad, Status::BadMass as u8)
+            .set(lanes!(l => !exact[l]), HANDBACK)
+            .set(lanes!(l => !finite[l]), Status::NonFinite as u8)
+            .0;
+        let down: [T; L] = lanes!(l => T::pow2((-sv.e[l]).clamp(-lim, lim)));
+        let res = Results {
+            mu: mu_out,
+            energy_error,
+            cond,
+            status,
+        };
+        self.store(&res, &down, ch, j);
+        status
+    }
+
+    /// `(max L_ii / min L_ii)²` per lane (`Reflect::metric_condition`).
+    #[inline(always)]
+    fn metric_condition(&self) -> [T; L] {
+        let ld = self.ld;
+        let (mut lo, mut hi) = (self.f[0], self.f[0]);
+        for i in 1..self.m {
+            let d = self.f[i * ld + i];
+            lo = lanes!(l => lo[l].min(d[l]));
+            hi = lanes!(l => hi[l].max(d[l]));
+        }
+        let r = div(&hi, &lo);
+        lanes!(l => r[l] * r[l])
+    }
+
+    /// Powell–Reid (`Reflect::order_rows`): each lane's rows of `A` by decreasing size,
+    /// copied into `h` in that order; `pos[i]` is row `i`'s place.
+    #[inline(always)]
+    fn order_rows(&mut self) {
+        let (m, k) = (self.m, self.k);
+        for i in 0..m {
+            let mut key = lanes!(l => self.a[i][l].abs());
+            for jc in 1..=k {
+                let x = self.a[jc * m + i];
+                key = lanes!(l => key[l].max(x[l].abs()));
+            }
+            self.key[i] = key;
+        }
+        for i in 0..m {
+            let key = self.key[i];
+            let mut before = [0u32; L];
+            for t in &self.key[..i] {
+                for l in 0..L {
+                    before[l] += u32::from(t[l] >= key[l]);
+                }
+            }
+            for t in &self.key[i + 1..m] {
+                for l in 0..L {
+                    before[l] += u32::from(t[l] > key[l]);
+                }
+            }
+            self.pos[i] = before;
+        }
+        for jc in 0..=k {
+            let (a, h) = (
+                &self.a[jc * m..(jc + 1) * m],
+                &mut self.h[jc * m..(jc + 1) * m],
+            );
+            for (x, p) in a.iter().zip(&self.pos[..m]) {
+                for l in 0..L {
+                    // A place is below m (it counts other rows); a lane with NaN sizes may
+                    // give two rows one place, harmlessly (it is handed back or flagged).
+                    h[(p[l] as usize).min(m - 1)][l] = x[l];
+                }
+            }
+        }
+    }
+
+    /// Householder QR of the ordered `A` in `h` (`Reflect::householder_qr`); the lanes
+    /// whose column norm would leave the plain path (or be zero) are returned, to hand back.
+    #[inline(always)]
+    fn householder_qr(&mut self) -> [bool; L] {
+        let (m, k) = (self.m, self.k);
+        let mut hb = [false; L];
+        for j in 0..=k {
+            let (done, rest) = self.h.split_at_mut((j + 1) * m);
+            let col = &mut done[j * m..];
+            let ss: [T; L] = dot(m - j, &col[j..], &col[j..]);
+            for l in 0..L {
+                hb[l] |= !in_range(ss[l]);
+            }
+            let nx = sqrt(&ss);
+            let x0 = col[j];
+            let alpha: [T; L] = lanes!(l => if x0[l] >= T::ZERO { -nx[l] } else { nx[l] });
+            col[j] = lanes!(l => x0[l] - alpha[l]);
+            let beta = div(&[T::ONE; L], &lanes!(l => nx[l] * (nx[l] + x0[l].abs())));
+            self.beta[j] = beta;
+            self.rdiag[j] = alpha;
+            let hv = &col[j..m];
+            for other in rest.chunks_exact_mut(m).take(k - j) {
+                let d: [T; L] = dot(m - j, hv, &other[j..]);
+                let s: [T; L] = lanes!(l => beta[l] * d[l]);
+                for (o, x) in other[j..m].iter_mut().zip(hv) {
+                    for l in 0..L {
+                        o[l] -= s[l] * x[l];
+                    }
+                }
+            }
+        }
+        hb
+    }
+
+    /// `q = Q e_k` into `w`, built back to front, then returned to each lane's original row
+    /// order (`Reflect::build_q`).
+    #[inline(always)]
+    fn build_q(&mut self) {
+        let (m, k) = (self.m, self.k);
+        for x in self.key.iter_mut() {
+            *x = [T::ZERO; L];
+        }
+        self.key[k] = [T::ONE; L];
+        let w = &mut self.key[..m];
+        for j in (0..=k).rev() {
+            let hv = &self.h[j * m + j..(j + 1) * m];
+            let d: [T; L] = dot(m - j, hv, &w[j..]);
+            let s: [T; L] = lanes!(l => self.beta[j][l] * d[l]);
+            for (x, y) in w[j..].iter_mut().zip(hv) {
+                for l in 0..L {
+                    x[l] -= s[l] * y[l];
+                }
+            }
+        }
+        for (q, p) in self.w[..m].iter_mut().zip(&self.pos[..m]) {
+            for l in 0..L {
+                q[l] = w[(p[l] as usize).min(m - 1)][l];
+            }
+        }
+    }
+
+    /// Write impacts `j..j + L` of the chunk: a solved impact's results scaled back, or a
+    /// flagged one (`v` unchanged, everything else zero), as `Row::finish` and
+    /// `Row::store`. The lanes handed back get values the per-impact path then writes over.
+    #[inline(always)]
+    fn store(&mut self, res: &Results<T, L>, down: &[T; L], ch: &mut Chunk<'_, T>, j: usize) {
+        let (m, k) = (self.m, self.k);
+        let zero = T::ZERO;
+        let ok: [bool; L] = lanes!(l => res.status[l] == Status::Ok as u8);
+        for ((vp, dv), v) in self.vp[..m]
+            .iter_mut()
+            .zip(&mut self.dv[..m])
+            .zip(&self.vin[..m])
+        {
+            for l in 0..L {
+                let d = dv[l] * down[l];
+                vp[l] = if ok[l] { v[l] + d } else { v[l] };
+                dv[l] = if ok[l] { d } else { zero };
+            }
+        }
+        let pick = |x: &[T; L]| lanes!(l => if ok[l] { x[l] } else { zero });
+        let rows = j * m..(j + L) * m;
+        lanes_to_rows(m, &self.vp, &mut ch.v[rows.clone()]);
+        if !ch.dv.is_empty() {
+            lanes_to_rows(m, &self.dv, &mut ch.dv[rows]);
+        }
+        if k > 0 && !ch.lam.is_empty() {
+            for x in self.lam.iter_mut() {
+                *x = pick(x);
+            }
+            lanes_to_rows(k, &self.lam, &mut ch.lam[j * k..(j + L) * k]);
+        }
+        let at = j..j + L;
+        ch.mu[at.clone()].copy_from_slice(&pick(&res.mu));
+        ch.status[at.clone()].copy_from_slice(&res.status);
+        if !ch.energy_error.is_empty() {
+            ch.energy_error[at.clone()].copy_from_slice(&pick(&res.energy_error));
+        }
+        if !ch.cond.is_empty() {
+            ch.cond[at].copy_from_slice(&pick(&res.cond));
+        }
+    }
+}
+
+/// `x ← L⁻ᵀ x` lane by lane (`linalg::solve_lower_t`).
+#[inline(always)]
+fn solve_lower_t<T: Real, const L: usize>(
+    f: &[[T; L]],
+    ld: usize,
+    dinv: &[[T; L]],
+    m: usize,
+    x: &mut [[T; L]],
+) {
+    for p in (0..m).rev() {
+        let xp: [T; L] = lanes!(l => x[p][l] * dinv[p][l]);
+        x[p] = xp;
+        for (i, xi) in x[..p].iter_mut().enumerate() {
+            let c = f[i * ld + p];
+            for l in 0..L {
+                xi[l] -= xp[l] * c[l];
+            }
+        }
+    }
+}
+
+/// `y ← L x` lane by lane, column by column (`linalg::mul_lower`).
+#[inline(always)]
+fn mul_lower<T: Real, const L: usize>(
+    f: &[[T; L]],
+    ld: usize,
+    m: usize,
+    x: &[[T; L]],
+    y: &mut [[T; L]],
+) {
+    for yi in y[..m].iter_mut() {
+        *yi = [T::ZERO; L];
+    }
+    for p in 0..m {
+        let xp = x[p];
+        for (yi, c) in y[p..m].iter_mut().zip(&f[p * ld + p..p * ld + m]) {
+            for l in 0..L {
+                yi[l] += c[l] * xp[l];
+            }
+        }
+    }
+}
