@@ -1449,6 +1449,31 @@ fn dense_impact(rng: &mut Rng, m: usize, k: usize, kind: u64, big: i32) -> Probl
             }
         }
         28 => p.v[m - 1] = -0.0,
+        29 if m >= 3 => {
+            // M = 2I and coordinates 0 and m-1 alike in G and n: rows of A tie exactly (the
+            // Powell-Reid order keeps ties in place)
+            p.mass.iter_mut().for_each(|x| *x = 0.0);
+            for i in 0..m {
+                p.mass[i * m + i] = 2.0;
+            }
+            for t in 0..k {
+                p.g[t * m + m - 1] = p.g[t * m];
+            }
+            p.n[m - 1] = p.n[0];
+            let gm = g_matrix(&p);
+            let mut v = DVector::from_column_slice(&p.v);
+            if k > 0 {
+                let ggt = (&gm * gm.transpose()).try_inverse().unwrap();
+                for _ in 0..3 {
+                    v = &v - gm.transpose() * (&ggt * (&gm * &v));
+                }
+            }
+            p.v = v.as_slice().to_vec();
+            let nv: f64 = p.n.iter().zip(&p.v).map(|(a, b)| a * b).sum();
+            if nv > 0.0 {
+                p.n.iter_mut().for_each(|x| *x = -*x);
+            }
+        }
         _ => p.mass.iter_mut().for_each(|x| *x *= two(-big)),
     }
     p
