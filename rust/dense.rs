@@ -18,7 +18,7 @@
 //! [`Reflect::apply`]: crate::reflect::Reflect::apply
 
 use crate::batch::Chunk;
-use crate::lanes::{div, dot, dot2, jump, lanes, load, reflection_size, sqrt, HANDBACK};
+use crate::lanes::{div, dot2, jump, lanes, load, reflection_size, sqrt, HANDBACK};
 use crate::points::Flags;
 use crate::real::Real;
 use crate::reflect::{energy_change, in_range, rank_tol};
@@ -38,15 +38,27 @@ struct Scaled<const L: usize> {
 /// (`local::load_scaled`); a lane needing more than one multiply is not `exact`.
 #[inline(always)]
 fn scale_in<T: Real, const L: usize>(x: &mut [[T; L]]) -> Scaled<L> {
-    let mut mx = [T::ZERO; L];
-    let mut probe = [T::ZERO; L];
-    for xi in x.iter() {
-        for l in 0..L {
-            let a = xi[l].abs();
-            probe[l] += xi[l] - xi[l];
-            mx[l] = if a > mx[l] { a } else { mx[l] };
-        }
+    // The maximum is exact and `Σ (x − x)` is 0 or NaN whatever the order: four chains.
+    let z = [T::ZERO; L];
+    let (mut m0, mut m1, mut m2, mut m3) = (z, z, z, z);
+    let (mut p0, mut p1, mut p2, mut p3) = (z, z, z, z);
+    let mut c = x.chunks_exact(4);
+    for q in &mut c {
+        m0 = max_of(m0, q[0]);
+        m1 = max_of(m1, q[1]);
+        m2 = max_of(m2, q[2]);
+        m3 = max_of(m3, q[3]);
+        p0 = madd(p0, [T::ONE; L], sub(q[0], q[0]));
+        p1 = madd(p1, [T::ONE; L], sub(q[1], q[1]));
+        p2 = madd(p2, [T::ONE; L], sub(q[2], q[2]));
+        p3 = madd(p3, [T::ONE; L], sub(q[3], q[3]));
     }
+    for q in c.remainder() {
+        m0 = max_of(m0, *q);
+        p0 = madd(p0, [T::ONE; L], sub(*q, *q));
+    }
+    let mx = max_of(max_of(m0, m1), max_of(m2, m3));
+    let probe: [T; L] = lanes!(l => (p0[l] + p1[l]) + (p2[l] + p3[l]));
     let finite: [bool; L] = lanes!(l => probe[l] == T::ZERO);
     let e: [i32; L] = lanes!(l => if mx[l] == T::ZERO || !mx[l].is_finite() {
         0
@@ -56,9 +68,7 @@ fn scale_in<T: Real, const L: usize>(x: &mut [[T; L]]) -> Scaled<L> {
     let exact: [bool; L] = lanes!(l => e[l].abs() < T::MAX_EXP);
     let f: [T; L] = lanes!(l => T::pow2(e[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
     for xi in x.iter_mut() {
-        for l in 0..L {
-            xi[l] *= f[l];
-        }
+        *xi = mul(*xi, f);
     }
     Scaled { e, finite, exact }
 }
@@ -66,18 +76,125 @@ fn scale_in<T: Real, const L: usize>(x: &mut [[T; L]]) -> Scaled<L> {
 /// `max |xᵢ|` per lane (NaN passed over), as `linalg::max_abs`.
 #[inline(always)]
 fn max_abs<T: Real, const L: usize>(x: &[[T; L]]) -> [T; L] {
-    let mut mx = [T::ZERO; L];
-    for xi in x {
-        for l in 0..L {
-            let a = xi[l].abs();
-            mx[l] = if a > mx[l] { a } else { mx[l] };
-        }
+    let z = [T::ZERO; L];
+    let (mut m0, mut m1, mut m2, mut m3) = (z, z, z, z);
+    let mut c = x.chunks_exact(4);
+    for q in &mut c {
+        m0 = max_of(m0, q[0]);
+        m1 = max_of(m1, q[1]);
+        m2 = max_of(m2, q[2]);
+        m3 = max_of(m3, q[3]);
     }
-    mx
+    for q in c.remainder() {
+        m0 = max_of(m0, *q);
+    }
+    max_of(max_of(m0, m1), max_of(m2, m3))
 }
 
-/// Rows `r..r + R` of column `j` of the factor less the finished columns' share, as
-/// `linalg::reduce_rows`: `(c − Σ_even L_jp L_rp) − Σ_odd L_jp L_rp`.
+/// `vop!(name(a, b, ..) = f64 expr, f32 expr, portable expr)`: a lane-by-lane operation on
+/// whole vectors. With AVX-512 and a full vector of lanes (8 `f64` or 16 `f32`) it is
+/// written in intrinsics: then LLVM's loop vectorizer leaves the loops around it alone (it
+/// had vectorized them across the entries, each lane an interleaved stream of shuffles,
+/// instead of one instruction per entry). The same correctly rounded operations either way
+/// (no contraction into fused multiply-adds): the same bits.
+macro_rules! vop {
+    ($(#[$doc:meta])* $name:ident($($a:ident),*) = $pd:expr, $ps:expr, $any:expr) => {
+        $(#[$doc])*
+        #[inline(always)]
+        #[allow(unused_unsafe)]
+        fn $name<T: Real, const L: usize>($($a: [T; L]),*) -> [T; L] {
+            #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+            {
+                use std::any::TypeId;
+                use std::arch::x86_64::*;
+                if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
+                    let mut o = [T::ZERO; L];
+                    // SAFETY: `T` is `f64` and `L` is 8: each array is one vector; AVX-512F
+                    // is the build's target.
+                    unsafe {
+                        $(let $a = _mm512_loadu_pd($a.as_ptr().cast());)*
+                        let r: __m512d = $pd;
+                        _mm512_storeu_pd(o.as_mut_ptr().cast(), r);
+                    }
+                    return o;
+                }
+                if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
+                    let mut o = [T::ZERO; L];
+                    // SAFETY: as above, `f32` and 16.
+                    unsafe {
+                        $(let $a = _mm512_loadu_ps($a.as_ptr().cast());)*
+                        let r: __m512 = $ps;
+                        _mm512_storeu_ps(o.as_mut_ptr().cast(), r);
+                    }
+                    return o;
+                }
+            }
+            $any
+        }
+    };
+}
+
+vop!(
+    /// `a·b` lane by lane.
+    mul(a, b) = _mm512_mul_pd(a, b), _mm512_mul_ps(a, b), lanes!(l => a[l] * b[l])
+);
+vop!(
+    /// `a − b` lane by lane.
+    sub(a, b) = _mm512_sub_pd(a, b), _mm512_sub_ps(a, b), lanes!(l => a[l] - b[l])
+);
+vop!(
+    /// `a − b·c` lane by lane (a product, then a difference).
+    msub(a, b, c) = _mm512_sub_pd(a, _mm512_mul_pd(b, c)),
+    _mm512_sub_ps(a, _mm512_mul_ps(b, c)),
+    lanes!(l => a[l] - b[l] * c[l])
+);
+vop!(
+    /// `a + b·c` lane by lane (a product, then a sum).
+    madd(a, b, c) = _mm512_add_pd(a, _mm512_mul_pd(b, c)),
+    _mm512_add_ps(a, _mm512_mul_ps(b, c)),
+    lanes!(l => a[l] + b[l] * c[l])
+);
+vop!(
+    /// The larger of `m` and `|x|` lane by lane, NaN passed over (`if |x| > m`).
+    max_of(m, x) = {
+        let a = _mm512_abs_pd(x);
+        _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(a, m), m, a)
+    },
+    {
+        let a = _mm512_abs_ps(x);
+        _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(a, m), m, a)
+    },
+    lanes!(l => {
+        let a = x[l].abs();
+        if a > m[l] { a } else { m[l] }
+    })
+);
+
+/// [`crate::real::dot`] lane by lane over the first `len` entries (four interleaved
+/// accumulators over whole groups of four, the tail into the first, joined
+/// `(s₀ + s₁) + (s₂ + s₃)`), in whole-vector steps.
+#[inline(always)]
+fn ldot<T: Real, const L: usize>(len: usize, a: &[[T; L]], b: &[[T; L]]) -> [T; L] {
+    let (a, b) = (&a[..len], &b[..len]);
+    let z = [T::ZERO; L];
+    let (mut s0, mut s1, mut s2, mut s3) = (z, z, z, z);
+    let (mut ca, mut cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        s0 = madd(s0, x[0], y[0]);
+        s1 = madd(s1, x[1], y[1]);
+        s2 = madd(s2, x[2], y[2]);
+        s3 = madd(s3, x[3], y[3]);
+    }
+    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
+        s0 = madd(s0, *x, *y);
+    }
+    lanes!(l => (s0[l] + s1[l]) + (s2[l] + s3[l]))
+}
+
+/// Rows `r..r + R` (`R` ≤ 4) of column `j` of the factor less the finished columns' share,
+/// as `linalg::reduce_rows`: `(c − Σ_even L_jp L_rp) − Σ_odd L_jp L_rp`. The rows' chains
+/// are named, not indexed, so that they stay in registers (independent chains: the
+/// additions' latency overlaps).
 #[inline(always)]
 fn reduce_rows<T: Real, const L: usize, const R: usize>(
     f: &mut [[T; L]],
@@ -85,35 +202,54 @@ fn reduce_rows<T: Real, const L: usize, const R: usize>(
     j: usize,
     r: usize,
 ) {
-    let (done, rest) = f.split_at_mut(j * ld);
-    let c = &mut rest[r..r + R];
-    let mut even = [[T::ZERO; L]; R];
-    even.copy_from_slice(c);
-    let mut odd = [[T::ZERO; L]; R];
-    let mut pairs = done.chunks_exact(2 * ld);
-    for lpq in &mut pairs {
-        let (lp, lq) = lpq.split_at(ld);
-        let (a, x) = (lp[j], &lp[r..r + R]);
-        let (b, y) = (lq[j], &lq[r..r + R]);
-        for t in 0..R {
-            for l in 0..L {
-                even[t][l] -= a[l] * x[t][l];
-                odd[t][l] += b[l] * y[t][l];
-            }
+    let z = [T::ZERO; L];
+    let c = j * ld;
+    let at = |t: usize| if t < R { f[c + r + t] } else { z };
+    let (mut e0, mut e1, mut e2, mut e3) = (at(0), at(1), at(2), at(3));
+    let (mut o0, mut o1, mut o2, mut o3) = (z, z, z, z);
+    let mut p = 0;
+    while p + 1 < j {
+        let (x, y) = (p * ld, (p + 1) * ld);
+        let (a, b) = (f[x + j], f[y + j]);
+        e0 = msub(e0, a, f[x + r]);
+        o0 = madd(o0, b, f[y + r]);
+        if R > 1 {
+            e1 = msub(e1, a, f[x + r + 1]);
+            o1 = madd(o1, b, f[y + r + 1]);
+        }
+        if R > 2 {
+            e2 = msub(e2, a, f[x + r + 2]);
+            o2 = madd(o2, b, f[y + r + 2]);
+        }
+        if R > 3 {
+            e3 = msub(e3, a, f[x + r + 3]);
+            o3 = madd(o3, b, f[y + r + 3]);
+        }
+        p += 2;
+    }
+    if p < j {
+        let x = p * ld;
+        let a = f[x + j];
+        e0 = msub(e0, a, f[x + r]);
+        if R > 1 {
+            e1 = msub(e1, a, f[x + r + 1]);
+        }
+        if R > 2 {
+            e2 = msub(e2, a, f[x + r + 2]);
+        }
+        if R > 3 {
+            e3 = msub(e3, a, f[x + r + 3]);
         }
     }
-    for lp in pairs.remainder().chunks_exact(ld) {
-        let (a, x) = (lp[j], &lp[r..r + R]);
-        for t in 0..R {
-            for l in 0..L {
-                even[t][l] -= a[l] * x[t][l];
-            }
-        }
+    f[c + r] = sub(e0, o0);
+    if R > 1 {
+        f[c + r + 1] = sub(e1, o1);
     }
-    for t in 0..R {
-        for l in 0..L {
-            c[t][l] = even[t][l] - odd[t][l];
-        }
+    if R > 2 {
+        f[c + r + 2] = sub(e2, o2);
+    }
+    if R > 3 {
+        f[c + r + 3] = sub(e3, o3);
     }
 }
 
@@ -242,29 +378,25 @@ impl<T: Real, const L: usize> Block<T, L> {
             let mx = max_abs(&self.mass);
             lanes!(l => T::EPSILON.sqrt() * mx[l])
         };
-        let mut asym = [false; L];
+        // Some |x − y| > lim ⇔ the largest (NaN passed over both ways) is.
+        let mut worst = [T::ZERO; L];
         for jc in 0..m {
             for i in jc..m {
                 let (x, y) = (self.mass[i * m + jc], self.mass[jc * m + i]);
                 self.f[jc * ld + i] = x;
-                for l in 0..L {
-                    asym[l] |= (x[l] - y[l]).abs() > lim[l];
-                }
+                worst = max_of(worst, sub(x, y));
             }
             for t in 0..k {
                 self.f[jc * ld + m + t] = self.g[t * m + jc];
             }
             self.f[jc * ld + m + k] = self.n[jc];
         }
+        let asym: [bool; L] = lanes!(l => worst[l] > lim[l]);
         let tol = rank_tol::<T>();
         let mut bad = asym;
         for jc in 0..m {
             let ajj = self.f[jc * ld + jc];
             let mut r = jc;
-            while r + 8 <= ld {
-                reduce_rows::<T, L, 8>(&mut self.f, ld, jc, r);
-                r += 8;
-            }
             while r + 4 <= ld {
                 reduce_rows::<T, L, 4>(&mut self.f, ld, jc, r);
                 r += 4;
@@ -283,9 +415,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             let dinv = div(&[T::ONE; L], &d);
             self.dinv[jc] = dinv;
             for c in col[1..].iter_mut() {
-                for l in 0..L {
-                    c[l] *= dinv[l];
-                }
+                *c = mul(*c, dinv);
             }
         }
 
@@ -301,12 +431,10 @@ impl<T: Real, const L: usize> Block<T, L> {
             let s: [i32; L] = lanes!(l => if mx[l] > T::ZERO { -mx[l].exponent() } else { 0 });
             let fac: [T; L] = lanes!(l => T::pow2(s[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
             for l in 0..L {
-                hb[l] |= !(s[l].abs() < T::MAX_EXP);
+                hb[l] |= s[l].abs() >= T::MAX_EXP;
             }
             for x in col.iter_mut() {
-                for l in 0..L {
-                    x[l] *= fac[l];
-                }
+                *x = mul(*x, fac);
             }
             let src = if jc < k {
                 &mut self.g[jc * m..(jc + 1) * m]
@@ -314,9 +442,7 @@ impl<T: Real, const L: usize> Block<T, L> {
                 &mut self.n[..m]
             };
             for x in src.iter_mut() {
-                for l in 0..L {
-                    x[l] *= fac[l];
-                }
+                *x = mul(*x, fac);
             }
             if jc < k {
                 for l in 0..L {
@@ -328,7 +454,7 @@ impl<T: Real, const L: usize> Block<T, L> {
                 }
             }
             // `norm2`: the plain sum of squares in range (or an all-zero column, 0).
-            let ss: [T; L] = dot(m, &*col, &*col);
+            let ss: [T; L] = ldot(m, &*col, &*col);
             let root = sqrt(&ss);
             self.cn[jc] = lanes!(l => if in_range(ss[l]) { root[l] } else { T::ZERO });
             for l in 0..L {
@@ -348,7 +474,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             self.dir.copy_from_slice(&self.a[..m]);
             solve_lower_t(&self.f, ld, &self.dinv, m, &mut self.dir);
             self.mdir.copy_from_slice(&self.n);
-            r2 = dot(m, &self.a[..m], &self.a[..m]);
+            r2 = ldot(m, &self.a[..m], &self.a[..m]);
             cond = mc;
         } else {
             self.order_rows();
@@ -368,9 +494,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             self.build_q();
             // W n = L⁻ᵀ(r q), M W n = L (r q), c = R11⁻¹ R12.
             for wi in self.w.iter_mut() {
-                for l in 0..L {
-                    wi[l] = r[l] * wi[l];
-                }
+                *wi = mul(r, *wi);
             }
             self.dir.copy_from_slice(&self.w);
             solve_lower_t(&self.f, ld, &self.dinv, m, &mut self.dir);
@@ -405,7 +529,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let (vs, dir, mdir) = (&self.v[..m], &self.dir[..m], &self.mdir[..m]);
         let mut uu = [T::ZERO; L];
         for i in 0..m {
-            let ui: [T; L] = dot(m - i, &self.f[i * ld + i..], &vs[i..]);
+            let ui: [T; L] = ldot(m - i, &self.f[i * ld + i..], &vs[i..]);
             for l in 0..L {
                 uu[l] += ui[l] * ui[l];
             }
@@ -415,7 +539,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         if k > 0 {
             let unorm = sqrt(&uu);
             for t in 0..k {
-                let gv: [T; L] = dot(m, &self.g[t * m..(t + 1) * m], vs);
+                let gv: [T; L] = ldot(m, &self.g[t * m..(t + 1) * m], vs);
                 let (cn, c) = (self.cn[t], self.c[t]);
                 for l in 0..L {
                     inadmissible[l] |= gv[l].abs() > admissible_tol * cn[l] * unorm[l];
@@ -427,7 +551,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let (a_r, gamma, beta_r, a1_r) = if k == 0 {
             (nv, [T::ONE; L], [T::ZERO; L], nv)
         } else {
-            let mv: [T; L] = dot(m, mdir, vs);
+            let mv: [T; L] = ldot(m, mdir, vs);
             let a1_r: [T; L] = lanes!(l => mv[l] + cgv[l]);
             let uur: [T; L] = lanes!(l => uu[l] * r2[l]);
             let (a, g, b) = reflection_size(&a1_r, &nv, &uur);
@@ -562,7 +686,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         for j in 0..=k {
             let (done, rest) = self.h.split_at_mut((j + 1) * m);
             let col = &mut done[j * m..];
-            let ss: [T; L] = dot(m - j, &col[j..], &col[j..]);
+            let ss: [T; L] = ldot(m - j, &col[j..], &col[j..]);
             for l in 0..L {
                 hb[l] |= !in_range(ss[l]);
             }
@@ -575,12 +699,10 @@ impl<T: Real, const L: usize> Block<T, L> {
             self.rdiag[j] = alpha;
             let hv = &col[j..m];
             for other in rest.chunks_exact_mut(m).take(k - j) {
-                let d: [T; L] = dot(m - j, hv, &other[j..]);
+                let d: [T; L] = ldot(m - j, hv, &other[j..]);
                 let s: [T; L] = lanes!(l => beta[l] * d[l]);
                 for (o, x) in other[j..m].iter_mut().zip(hv) {
-                    for l in 0..L {
-                        o[l] -= s[l] * x[l];
-                    }
+                    *o = msub(*o, s, *x);
                 }
             }
         }
@@ -599,12 +721,10 @@ impl<T: Real, const L: usize> Block<T, L> {
         let w = &mut self.key[..m];
         for j in (0..=k).rev() {
             let hv = &self.h[j * m + j..(j + 1) * m];
-            let d: [T; L] = dot(m - j, hv, &w[j..]);
+            let d: [T; L] = ldot(m - j, hv, &w[j..]);
             let s: [T; L] = lanes!(l => self.beta[j][l] * d[l]);
             for (x, y) in w[j..].iter_mut().zip(hv) {
-                for l in 0..L {
-                    x[l] -= s[l] * y[l];
-                }
+                *x = msub(*x, s, *y);
             }
         }
         for (q, p) in self.w[..m].iter_mut().zip(&self.pos[..m]) {
@@ -670,10 +790,7 @@ fn solve_lower_t<T: Real, const L: usize>(
         let xp: [T; L] = lanes!(l => x[p][l] * dinv[p][l]);
         x[p] = xp;
         for (i, xi) in x[..p].iter_mut().enumerate() {
-            let c = f[i * ld + p];
-            for l in 0..L {
-                xi[l] -= xp[l] * c[l];
-            }
+            *xi = msub(*xi, xp, f[i * ld + p]);
         }
     }
 }
@@ -693,9 +810,7 @@ fn mul_lower<T: Real, const L: usize>(
     for p in 0..m {
         let xp = x[p];
         for (yi, c) in y[p..m].iter_mut().zip(&f[p * ld + p..p * ld + m]) {
-            for l in 0..L {
-                yi[l] += c[l] * xp[l];
-            }
+            *yi = madd(*yi, *c, xp);
         }
     }
 }
