@@ -26,10 +26,13 @@ use crate::scene::{Operand, Scene};
 use crate::status::Status;
 use crate::transpose::lanes_to_rows;
 
-/// One operand scaled in the lanes (`local::load_scaled`): its exponent, whether all its
-/// entries were finite, and whether the scaling was one exact multiply.
-struct Scaled<const L: usize> {
+/// One operand's scaling in the lanes (`local::load_scaled`): its exponent `e` and factor
+/// `2^e`, its largest magnitude, whether all its entries were finite, and whether the
+/// scaling is one exact multiply.
+struct Scaled<T, const L: usize> {
     e: [i32; L],
+    f: [T; L],
+    mx: [T; L],
     finite: [bool; L],
     exact: [bool; L],
 }
@@ -37,7 +40,17 @@ struct Scaled<const L: usize> {
 /// `x ← 2^e x` per lane with `e` bringing the largest magnitude into [1, 2)
 /// (`local::load_scaled`); a lane needing more than one multiply is not `exact`.
 #[inline(always)]
-fn scale_in<T: Real, const L: usize>(x: &mut [[T; L]]) -> Scaled<L> {
+fn scale_in<T: Real, const L: usize>(x: &mut [[T; L]]) -> Scaled<T, L> {
+    let s = scan(x);
+    for xi in x.iter_mut() {
+        *xi = mul(*xi, s.f);
+    }
+    s
+}
+
+/// The scaling of [`scale_in`], not applied.
+#[inline(always)]
+fn scan<T: Real, const L: usize>(x: &[[T; L]]) -> Scaled<T, L> {
     // The maximum is exact and `Σ (x − x)` is 0 or NaN whatever the order: four chains.
     let z = [T::ZERO; L];
     let (mut m0, mut m1, mut m2, mut m3) = (z, z, z, z);
@@ -67,10 +80,13 @@ fn scale_in<T: Real, const L: usize>(x: &mut [[T; L]]) -> Scaled<L> {
     });
     let exact: [bool; L] = lanes!(l => e[l].abs() < T::MAX_EXP);
     let f: [T; L] = lanes!(l => T::pow2(e[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
-    for xi in x.iter_mut() {
-        *xi = mul(*xi, f);
+    Scaled {
+        e,
+        f,
+        mx,
+        finite,
+        exact,
     }
-    Scaled { e, finite, exact }
 }
 
 /// `max |xᵢ|` per lane (NaN passed over), as `linalg::max_abs`.
@@ -168,6 +184,39 @@ vop!(
         let a = x[l].abs();
         if a > m[l] { a } else { m[l] }
     })
+);
+
+vop!(
+    /// `c + 1` in the lanes where `t ≥ key`, else `c`.
+    count_ge(c, t, key) = _mm512_mask_add_pd(
+        c,
+        _mm512_cmp_pd_mask::<_CMP_GE_OQ>(t, key),
+        c,
+        _mm512_set1_pd(1.0)
+    ),
+    _mm512_mask_add_ps(
+        c,
+        _mm512_cmp_ps_mask::<_CMP_GE_OQ>(t, key),
+        c,
+        _mm512_set1_ps(1.0)
+    ),
+    lanes!(l => if t[l] >= key[l] { c[l] + T::ONE } else { c[l] })
+);
+vop!(
+    /// `c + 1` in the lanes where `t > key`, else `c`.
+    count_gt(c, t, key) = _mm512_mask_add_pd(
+        c,
+        _mm512_cmp_pd_mask::<_CMP_GT_OQ>(t, key),
+        c,
+        _mm512_set1_pd(1.0)
+    ),
+    _mm512_mask_add_ps(
+        c,
+        _mm512_cmp_ps_mask::<_CMP_GT_OQ>(t, key),
+        c,
+        _mm512_set1_ps(1.0)
+    ),
+    lanes!(l => if t[l] > key[l] { c[l] + T::ONE } else { c[l] })
 );
 
 /// [`crate::real::dot`] lane by lane over the first `len` entries (four interleaved
@@ -359,7 +408,8 @@ impl<T: Real, const L: usize> Block<T, L> {
         }
         let sv = scale_in(&mut self.v);
         let sn0 = scale_in(&mut self.n);
-        let sm = scale_in(&mut self.mass);
+        // The masses' scaling is applied as they are copied into the factor (below).
+        let sm = scan(&self.mass);
         let mut finite: [bool; L] =
             lanes!(l => self.e[l].is_finite() & sv.finite[l] & sn0.finite[l] & sm.finite[l]);
         let mut exact: [bool; L] = lanes!(l => sv.exact[l] & sn0.exact[l] & sm.exact[l]);
@@ -374,15 +424,18 @@ impl<T: Real, const L: usize> Block<T, L> {
         let mut sn = sn0.e;
 
         // `Reflect::metric`: `lower_columns` (the symmetry check), the border, `cholesky`.
-        let lim: [T; L] = {
-            let mx = max_abs(&self.mass);
-            lanes!(l => T::EPSILON.sqrt() * mx[l])
-        };
+        // `tol · max_abs(scaled M)`: the largest scaled entry is the largest entry scaled
+        // (the multiply is monotone and exact there).
+        let fm = sm.f;
+        let lim: [T; L] = lanes!(l => T::EPSILON.sqrt() * (sm.mx[l] * fm[l]));
         // Some |x − y| > lim ⇔ the largest (NaN passed over both ways) is.
         let mut worst = [T::ZERO; L];
         for jc in 0..m {
             for i in jc..m {
-                let (x, y) = (self.mass[i * m + jc], self.mass[jc * m + i]);
+                let (x, y) = (
+                    mul(self.mass[i * m + jc], fm),
+                    mul(self.mass[jc * m + i], fm),
+                );
                 self.f[jc * ld + i] = x;
                 worst = max_of(worst, sub(x, y));
             }
@@ -647,31 +700,30 @@ impl<T: Real, const L: usize> Block<T, L> {
             }
             self.key[i] = key;
         }
+        // The counts as floating-point numbers (exact), by whole-vector masked additions.
         for i in 0..m {
             let key = self.key[i];
-            let mut before = [0u32; L];
+            let mut before = [T::ZERO; L];
             for t in &self.key[..i] {
-                for l in 0..L {
-                    before[l] += u32::from(t[l] >= key[l]);
-                }
+                before = count_ge(before, *t, key);
             }
             for t in &self.key[i + 1..m] {
-                for l in 0..L {
-                    before[l] += u32::from(t[l] > key[l]);
-                }
+                before = count_gt(before, *t, key);
             }
-            self.pos[i] = before;
+            // A place is below m (it counts other rows); a lane with NaN sizes may give two
+            // rows one place, harmlessly (it is handed back or flagged). Stored as the
+            // entry's index among the column's `m·L`.
+            for l in 0..L {
+                let p = (before[l].to_f64() as usize).min(m - 1);
+                self.pos[i][l] = (p * L + l) as u32;
+            }
         }
         for jc in 0..=k {
-            let (a, h) = (
-                &self.a[jc * m..(jc + 1) * m],
-                &mut self.h[jc * m..(jc + 1) * m],
-            );
-            for (x, p) in a.iter().zip(&self.pos[..m]) {
+            let a = self.a[jc * m..(jc + 1) * m].as_flattened();
+            let h = self.h[jc * m..(jc + 1) * m].as_flattened_mut();
+            for (i, p) in self.pos[..m].iter().enumerate() {
                 for l in 0..L {
-                    // A place is below m (it counts other rows); a lane with NaN sizes may
-                    // give two rows one place, harmlessly (it is handed back or flagged).
-                    h[(p[l] as usize).min(m - 1)][l] = x[l];
+                    h[p[l] as usize] = a[i * L + l];
                 }
             }
         }
@@ -727,9 +779,10 @@ impl<T: Real, const L: usize> Block<T, L> {
                 *x = msub(*x, s, *y);
             }
         }
+        let w = w.as_flattened();
         for (q, p) in self.w[..m].iter_mut().zip(&self.pos[..m]) {
             for l in 0..L {
-                q[l] = w[(p[l] as usize).min(m - 1)][l];
+                q[l] = w[p[l] as usize];
             }
         }
     }
