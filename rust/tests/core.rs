@@ -1368,12 +1368,14 @@ fn small_calls_of_mixed_kinds_match_their_batches() {
 
 /// A dense-mass impact of a kind picked by `kind`: benign (of varied conditioning), or one of
 /// the cases the block kernel must flag or hand back exactly as the per-impact path does.
-/// `big` is the exponent of the huge and tiny scalings (600 for f64, 100 for f32).
-fn dense_impact(rng: &mut Rng, m: usize, k: usize, kind: u64, big: i32) -> Problem {
+/// `big` is the exponent of the huge and tiny scalings (600 for f64, 100 for f32), `edge`
+/// one near the end of the range, where scaling takes more than one multiply (1010, 124).
+fn dense_impact(rng: &mut Rng, m: usize, k: usize, kind: u64, big: i32, edge: i32) -> Problem {
     let mut p = random_problem(rng, m, k, true);
     let two = |e: i32| 2f64.powi(e);
     let sign = rng.uniform() > 0.0;
     let big = if sign { big } else { -big };
+    let edge = if sign { edge } else { -edge };
     match kind {
         0..=3 => {}
         4 | 5 => {
@@ -1474,6 +1476,14 @@ fn dense_impact(rng: &mut Rng, m: usize, k: usize, kind: u64, big: i32) -> Probl
                 p.n.iter_mut().for_each(|x| *x = -*x);
             }
         }
+        30 => p.v.iter_mut().for_each(|x| *x *= two(edge)),
+        31 => p.n.iter_mut().for_each(|x| *x *= two(edge)),
+        32 => {
+            // each operand in range, but μ's scaling back out of one multiply's reach
+            p.mass.iter_mut().for_each(|x| *x *= two(big));
+            p.n.iter_mut().for_each(|x| *x *= two(-big));
+        }
+        33 if k >= 1 => p.g[..m].iter_mut().for_each(|x| *x *= two(edge)),
         _ => p.mass.iter_mut().for_each(|x| *x *= two(-big)),
     }
     p
@@ -1490,11 +1500,11 @@ fn dense_blocks_give_the_bits_of_single_impacts() {
         }
     }
     dims.push((32, 6));
-    let kinds = 30;
+    let kinds = 34;
     for &(m, k) in &dims {
         let count = if m > 16 { 91 } else { 203 };
         let ps: Vec<Problem> = (0..count)
-            .map(|i| dense_impact(&mut rng, m, k, (i * 7 + m as u64) % kinds, 600))
+            .map(|i| dense_impact(&mut rng, m, k, (i * 7 + m as u64) % kinds, 600, 1010))
             .collect();
         let b = Batch::of(&ps);
         for method in [Method::Auto, Method::Reflect] {
@@ -1510,7 +1520,7 @@ fn dense_blocks_give_the_bits_of_single_impacts() {
         }
         // f32: the same kernel with twice the lanes
         let ps: Vec<Problem> = (0..count)
-            .map(|i| dense_impact(&mut rng, m, k, (i * 7 + m as u64 + 11) % kinds, 100))
+            .map(|i| dense_impact(&mut rng, m, k, (i * 7 + m as u64 + 11) % kinds, 100, 124))
             .collect();
         let b = Batch::of(&ps);
         let f = |x: &[f64]| -> Vec<f32> { x.iter().map(|&y| y as f32).collect() };
