@@ -18,7 +18,7 @@
 //! [`Reflect::apply`]: crate::reflect::Reflect::apply
 
 use crate::batch::Chunk;
-use crate::lanes::{div, dot2, jump, lanes, load, reflection_size, sqrt, HANDBACK};
+use crate::lanes::{div, dot2, jump, lanes, load, reflection_size, sqrt, with_dim, Dim, HANDBACK};
 use crate::points::Flags;
 use crate::real::Real;
 use crate::reflect::{energy_change, in_range, rank_tol};
@@ -383,7 +383,6 @@ impl<T: Real, const L: usize> Block<T, L> {
     /// Solve impacts `ch.start + j ..` `+ L` of the scene and write them to the chunk, but
     /// for those whose status (returned, `Status` as `u8`) is [`HANDBACK`]. `auto`: hand
     /// back the impacts that `Method::Auto` solves again in twice the precision.
-    #[inline(never)]
     pub fn run(
         &mut self,
         scene: &Scene<'_, T>,
@@ -393,7 +392,24 @@ impl<T: Real, const L: usize> Block<T, L> {
         admissible_tol: T,
         auto: bool,
     ) -> [u8; L] {
-        let (m, k, ld) = (self.m, self.k, self.ld);
+        with_dim!(self.m, d => self.run_in(d, scene, v, ch, j, admissible_tol, auto))
+    }
+
+    /// [`Block::run`] with the number of coordinates known to the compiler when small.
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    fn run_in<D: Dim>(
+        &mut self,
+        d: D,
+        scene: &Scene<'_, T>,
+        v: &Operand<'_, T>,
+        ch: &mut Chunk<'_, T>,
+        j: usize,
+        admissible_tol: T,
+        auto: bool,
+    ) -> [u8; L] {
+        let (m, k) = (d.m(), self.k);
+        let ld = m + k + 1;
         let start = ch.start + j;
         // `Local::load`: each operand scaled by its power of two.
         let mut e = [[T::ZERO; L]; 1];
@@ -519,7 +535,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let degenerate: [bool; L];
         let r2: [T; L];
         let cond: [T; L];
-        let mc = self.metric_condition();
+        let mc = self.metric_condition(m);
         if k == 0 {
             // W = M⁻¹: the jump along L⁻ᵀñ, M W n = n.
             let r = self.cn[0];
@@ -530,8 +546,8 @@ impl<T: Real, const L: usize> Block<T, L> {
             r2 = ldot(m, &self.a[..m], &self.a[..m]);
             cond = mc;
         } else {
-            self.order_rows();
-            let hq = self.householder_qr();
+            self.order_rows(m);
+            let hq = self.householder_qr(m);
             for l in 0..L {
                 hb[l] |= hq[l];
             }
@@ -544,7 +560,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             let r = self.rdiag[k];
             let ck = self.cn[k];
             degenerate = lanes!(l => !(r[l].abs() > tol * ck[l]));
-            self.build_q();
+            self.build_q(m);
             // W n = L⁻ᵀ(r q), M W n = L (r q), c = R11⁻¹ R12.
             for wi in self.w.iter_mut() {
                 *wi = mul(r, *wi);
@@ -669,16 +685,16 @@ impl<T: Real, const L: usize> Block<T, L> {
             cond,
             status,
         };
-        self.store(&res, &down, ch, j);
+        self.store(m, &res, &down, ch, j);
         status
     }
 
     /// `(max L_ii / min L_ii)²` per lane (`Reflect::metric_condition`).
     #[inline(always)]
-    fn metric_condition(&self) -> [T; L] {
+    fn metric_condition(&self, m: usize) -> [T; L] {
         let ld = self.ld;
         let (mut lo, mut hi) = (self.f[0], self.f[0]);
-        for i in 1..self.m {
+        for i in 1..m {
             let d = self.f[i * ld + i];
             lo = lanes!(l => lo[l].min(d[l]));
             hi = lanes!(l => hi[l].max(d[l]));
@@ -690,8 +706,8 @@ impl<T: Real, const L: usize> Block<T, L> {
     /// Powell–Reid (`Reflect::order_rows`): each lane's rows of `A` by decreasing size,
     /// copied into `h` in that order; `pos[i]` is row `i`'s place.
     #[inline(always)]
-    fn order_rows(&mut self) {
-        let (m, k) = (self.m, self.k);
+    fn order_rows(&mut self, m: usize) {
+        let k = self.k;
         for i in 0..m {
             let mut key = lanes!(l => self.a[i][l].abs());
             for jc in 1..=k {
@@ -732,8 +748,8 @@ impl<T: Real, const L: usize> Block<T, L> {
     /// Householder QR of the ordered `A` in `h` (`Reflect::householder_qr`); the lanes
     /// whose column norm would leave the plain path (or be zero) are returned, to hand back.
     #[inline(always)]
-    fn householder_qr(&mut self) -> [bool; L] {
-        let (m, k) = (self.m, self.k);
+    fn householder_qr(&mut self, m: usize) -> [bool; L] {
+        let k = self.k;
         let mut hb = [false; L];
         for j in 0..=k {
             let (done, rest) = self.h.split_at_mut((j + 1) * m);
@@ -764,8 +780,8 @@ impl<T: Real, const L: usize> Block<T, L> {
     /// `q = Q e_k` into `w`, built back to front, then returned to each lane's original row
     /// order (`Reflect::build_q`).
     #[inline(always)]
-    fn build_q(&mut self) {
-        let (m, k) = (self.m, self.k);
+    fn build_q(&mut self, m: usize) {
+        let k = self.k;
         for x in self.key.iter_mut() {
             *x = [T::ZERO; L];
         }
@@ -791,8 +807,15 @@ impl<T: Real, const L: usize> Block<T, L> {
     /// flagged one (`v` unchanged, everything else zero), as `Row::finish` and
     /// `Row::store`. The lanes handed back get values the per-impact path then writes over.
     #[inline(always)]
-    fn store(&mut self, res: &Results<T, L>, down: &[T; L], ch: &mut Chunk<'_, T>, j: usize) {
-        let (m, k) = (self.m, self.k);
+    fn store(
+        &mut self,
+        m: usize,
+        res: &Results<T, L>,
+        down: &[T; L],
+        ch: &mut Chunk<'_, T>,
+        j: usize,
+    ) {
+        let k = self.k;
         let zero = T::ZERO;
         let ok: [bool; L] = lanes!(l => res.status[l] == Status::Ok as u8);
         for ((vp, dv), v) in self.vp[..m]
