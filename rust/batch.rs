@@ -1,9 +1,10 @@
 //! The batch driver: splits a batch into chunks, gives every worker its own scratch space
 //! (allocated once per worker, never per impact), runs the chosen kernel on each impact and
-//! writes the results out. Three paths, one arithmetic: point masses with no or one
+//! writes the results out. Four paths, one arithmetic: point masses with no or one
 //! bilateral row straight from the batch (`run_points`), operands shared by the batch
-//! factored once (`run_shared`), and the general per-impact path (`run`), which loads and
-//! scales each impact. `Method::Auto` re-solves ill-conditioned impacts in twice the
+//! factored once (`run_shared`), per-impact dense masses in batch-major blocks
+//! (`run_dense`), and the general per-impact path (`run`), which loads and scales each
+//! impact (and takes the blocks' tails and hand-backs). `Method::Auto` re-solves ill-conditioned impacts in twice the
 //! precision (`escalate`). Every impact is computed independently, so the results are the
 //! same bits whatever the thread count, chunking, or batch it came in.
 
@@ -296,8 +297,8 @@ pub trait Extend: Real + nalgebra::RealField + Pooled {
     ) -> Result<(), Error>;
 }
 
-/// The reflection method, the same for every storage type: the broadcast, particle or
-/// general path in working precision, or the general path in twice the precision.
+/// The reflection method, the same for every storage type: the broadcast, particle, dense
+/// or general path in working precision, or the general path in twice the precision.
 fn run_reflect<S: Extend, const L: usize>(
     scene: &Scene<'_, S>,
     v: &Operand<'_, S>,
