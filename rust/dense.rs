@@ -302,6 +302,80 @@ fn reduce_rows<T: Real, const L: usize, const R: usize>(
     }
 }
 
+/// Rows `r..r + R` (`R` ≤ 4, `r > j`) of columns `j` and `j + 1` at once, over the finished
+/// columns `p < j` (each entry of row `j` and `j + 1` serves `R` rows, each entry of the rows
+/// both columns: half the loads of two passes). Column `j`'s rows are finished as
+/// [`reduce_rows`]; column `j + 1`'s chains are left, the even one in place and the odd
+/// one in `odd`, for [`finish_next`] to add the term of column `j` (the same terms in the
+/// same order per entry: `p` even into the even chain, odd into the odd one).
+#[inline(always)]
+fn reduce_pair<T: Real, const L: usize, const R: usize>(
+    f: &mut [[T; L]],
+    odd: &mut [[T; L]],
+    ld: usize,
+    j: usize,
+    r: usize,
+) {
+    let z = [T::ZERO; L];
+    let (c0, c1) = (j * ld + r, (j + 1) * ld + r);
+    macro_rules! rows {
+        ($($e:ident $o:ident $g:ident $h:ident $t:literal)*) => {{
+            $(let mut $e = if $t < R { f[c0 + $t] } else { z };
+            let mut $o = z;
+            let mut $g = if $t < R { f[c1 + $t] } else { z };
+            let mut $h = z;)*
+            let mut p = 0;
+            while p + 1 < j {
+                let (x, y) = (p * ld + r, (p + 1) * ld + r);
+                let (a0, b0) = (f[p * ld + j], f[(p + 1) * ld + j]);
+                let (a1, b1) = (f[p * ld + j + 1], f[(p + 1) * ld + j + 1]);
+                $(if $t < R {
+                    let (u, w) = (f[x + $t], f[y + $t]);
+                    $e = msub($e, a0, u);
+                    $o = madd($o, b0, w);
+                    $g = msub($g, a1, u);
+                    $h = madd($h, b1, w);
+                })*
+                p += 2;
+            }
+            if p < j {
+                let x = p * ld + r;
+                let (a0, a1) = (f[p * ld + j], f[p * ld + j + 1]);
+                $(if $t < R {
+                    let u = f[x + $t];
+                    $e = msub($e, a0, u);
+                    $g = msub($g, a1, u);
+                })*
+            }
+            $(if $t < R {
+                f[c0 + $t] = sub($e, $o);
+                f[c1 + $t] = $g;
+                odd[r + $t] = $h;
+            })*
+        }};
+    }
+    rows!(e0 o0 g0 h0 0 e1 o1 g1 h1 1 e2 o2 g2 h2 2 e3 o3 g3 h3 3);
+}
+
+/// Column `j + 1`'s rows `j + 1..` after [`reduce_pair`], once column `j` is finished: its
+/// term into the even chain (`j` even) or the odd one, then `even − odd`.
+#[inline(always)]
+fn finish_next<T: Real, const L: usize>(f: &mut [[T; L]], odd: &[[T; L]], ld: usize, j: usize) {
+    let (done, rest) = f.split_at_mut((j + 1) * ld);
+    let colj = &done[j * ld..];
+    let a = colj[j + 1];
+    let even = j % 2 == 0;
+    for i in j + 1..ld {
+        let x = colj[i];
+        let (e, o) = if even {
+            (msub(rest[i], a, x), odd[i])
+        } else {
+            (rest[i], madd(odd[i], a, x))
+        };
+        rest[i] = sub(e, o);
+    }
+}
+
 /// One block's per-impact results (lane `l`), in the loaded units.
 struct Results<T, const L: usize> {
     mu: [T; L],
@@ -326,6 +400,8 @@ pub(crate) struct Block<T, const L: usize> {
     /// The factor (column `j` at `f[j·ld..]`) and the reciprocals of its diagonal.
     f: Vec<[T; L]>,
     dinv: Vec<[T; L]>,
+    /// The odd chains of a column factored a step ahead (see `reduce_pair`).
+    odd: Vec<[T; L]>,
     /// `A = L⁻¹[Gᵀ | n]` (k + 1 columns of m), and ordered (then the Householder vectors).
     a: Vec<[T; L]>,
     h: Vec<[T; L]>,
@@ -361,6 +437,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             g: z(k * m),
             f: z(m * ld),
             dinv: z(m),
+            odd: z(ld),
             a: z((k + 1) * m),
             h: z((k + 1) * m),
             key: z(m),
@@ -463,29 +540,46 @@ impl<T: Real, const L: usize> Block<T, L> {
         let asym: [bool; L] = lanes!(l => worst[l] > lim[l]);
         let tol = rank_tol::<T>();
         let mut bad = asym;
-        for jc in 0..m {
+        // Columns two at a time (see `reduce_pair`) when the factor does not fit the first
+        // level of cache (it halves the traffic from the second), an odd last one alone.
+        let paired = m * ld * std::mem::size_of::<[T; L]>() > 24 << 10;
+        let mut jc = 0;
+        while jc < m {
+            let pair = paired & (jc + 1 < m);
             let ajj = self.f[jc * ld + jc];
+            let anext = if pair {
+                self.f[(jc + 1) * ld + jc + 1]
+            } else {
+                [T::ZERO; L]
+            };
             let mut r = jc;
-            while r + 4 <= ld {
-                reduce_rows::<T, L, 4>(&mut self.f, ld, jc, r);
-                r += 4;
-            }
-            while r < ld {
-                reduce_rows::<T, L, 1>(&mut self.f, ld, jc, r);
+            if pair {
+                reduce_rows::<T, L, 1>(&mut self.f, ld, jc, jc);
                 r += 1;
+                while r + 4 <= ld {
+                    reduce_pair::<T, L, 4>(&mut self.f, &mut self.odd, ld, jc, r);
+                    r += 4;
+                }
+                while r < ld {
+                    reduce_pair::<T, L, 1>(&mut self.f, &mut self.odd, ld, jc, r);
+                    r += 1;
+                }
+            } else {
+                while r + 4 <= ld {
+                    reduce_rows::<T, L, 4>(&mut self.f, ld, jc, r);
+                    r += 4;
+                }
+                while r < ld {
+                    reduce_rows::<T, L, 1>(&mut self.f, ld, jc, r);
+                    r += 1;
+                }
             }
-            let col = &mut self.f[jc * ld + jc..(jc + 1) * ld];
-            let d = col[0];
-            for l in 0..L {
-                bad[l] |= !(d[l] > tol * ajj[l]) | !(ajj[l] > T::ZERO);
+            self.pivot(ld, jc, ajj, tol, &mut bad);
+            if pair {
+                finish_next(&mut self.f, &self.odd, ld, jc);
+                self.pivot(ld, jc + 1, anext, tol, &mut bad);
             }
-            let d = sqrt(&d);
-            col[0] = d;
-            let dinv = div(&[T::ONE; L], &d);
-            self.dinv[jc] = dinv;
-            for c in col[1..].iter_mut() {
-                *c = mul(*c, dinv);
-            }
+            jc += if pair { 2 } else { 1 };
         }
 
         // `Reflect::columns`: `A` by columns, each scaled by its power of two (and `G_j`,
@@ -687,6 +781,25 @@ impl<T: Real, const L: usize> Block<T, L> {
         };
         self.store(m, &res, &down, ch, j);
         status
+    }
+
+    /// Column `j` of the factor, reduced: its pivot checked against `ajj` (its diagonal
+    /// entry as given), its square root taken, the rest scaled by the reciprocal
+    /// (`linalg::cholesky`).
+    #[inline(always)]
+    fn pivot(&mut self, ld: usize, j: usize, ajj: [T; L], tol: T, bad: &mut [bool; L]) {
+        let col = &mut self.f[j * ld + j..(j + 1) * ld];
+        let d = col[0];
+        for l in 0..L {
+            bad[l] |= !(d[l] > tol * ajj[l]) | !(ajj[l] > T::ZERO);
+        }
+        let d = sqrt(&d);
+        col[0] = d;
+        let dinv = div(&[T::ONE; L], &d);
+        self.dinv[j] = dinv;
+        for c in col[1..].iter_mut() {
+            *c = mul(*c, dinv);
+        }
     }
 
     /// `(max L_ii / min L_ii)²` per lane (`Reflect::metric_condition`).
