@@ -364,7 +364,7 @@ fn finish_next<T: Real, const L: usize>(f: &mut [[T; L]], odd: &[[T; L]], ld: us
     let (done, rest) = f.split_at_mut((j + 1) * ld);
     let colj = &done[j * ld..];
     let a = colj[j + 1];
-    let even = j % 2 == 0;
+    let even = j.is_multiple_of(2);
     for i in j + 1..ld {
         let x = colj[i];
         let (e, o) = if even {
