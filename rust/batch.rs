@@ -1,9 +1,10 @@
 //! The batch driver: splits a batch into chunks, gives every worker its own scratch space
 //! (allocated once per worker, never per impact), runs the chosen kernel on each impact and
-//! writes the results out. Three paths, one arithmetic: point masses with no or one
+//! writes the results out. Four paths, one arithmetic: point masses with no or one
 //! bilateral row straight from the batch (`run_points`), operands shared by the batch
-//! factored once (`run_shared`), and the general per-impact path (`run`), which loads and
-//! scales each impact. `Method::Auto` re-solves ill-conditioned impacts in twice the
+//! factored once (`run_shared`), per-impact dense masses in batch-major blocks
+//! (`run_dense`), and the general per-impact path (`run`), which loads and scales each
+//! impact (and takes the blocks' tails and hand-backs). `Method::Auto` re-solves ill-conditioned impacts in twice the
 //! precision (`escalate`). Every impact is computed independently, so the results are the
 //! same bits whatever the thread count, chunking, or batch it came in.
 
@@ -16,6 +17,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use rayon::prelude::*;
 
 use crate::dd::DoubleDouble;
+use crate::dense::Block as DenseBlock;
 use crate::kkt::Kkt;
 use crate::lanes::HANDBACK;
 use crate::local::{Local, View};
@@ -295,8 +297,8 @@ pub trait Extend: Real + nalgebra::RealField + Pooled {
     ) -> Result<(), Error>;
 }
 
-/// The reflection method, the same for every storage type: the broadcast, particle or
-/// general path in working precision, or the general path in twice the precision.
+/// The reflection method, the same for every storage type: the broadcast, particle, dense
+/// or general path in working precision, or the general path in twice the precision.
 fn run_reflect<S: Extend, const L: usize>(
     scene: &Scene<'_, S>,
     v: &Operand<'_, S>,
@@ -307,6 +309,9 @@ fn run_reflect<S: Extend, const L: usize>(
     match opts.precision {
         Precision::Working if broadcast(scene, n) => run_shared::<S, L>(scene, v, opts, n, out),
         Precision::Working if points(scene) => run_points::<S, L>(scene, v, opts, n, out),
+        Precision::Working if matches!(scene.mass, Mass::Dense(_)) => {
+            run_dense::<S, L>(scene, v, opts, n, out)
+        }
         Precision::Working => run::<S, S, Reflect<S>>(scene, v, opts, n, out),
         Precision::Extended => run::<S, S::Wide, Reflect<S::Wide>>(scene, v, opts, n, out),
     }
@@ -638,6 +643,48 @@ fn run_points<S: Extend, const L: usize>(
         (None, point)
     };
     drive(opts.threads, out, n, m, k, flags(false, auto), init, work)
+}
+
+/// The dense path: per-impact dense `M` (and `G`, `n`). Blocks of `L` impacts go through
+/// the batch-major kernel ([`crate::dense`]); the impacts it hands back, and a chunk's
+/// tail, are solved one by one through the general path. The same bits either way.
+fn run_dense<S: Extend, const L: usize>(
+    scene: &Scene<'_, S>,
+    v: &Operand<'_, S>,
+    opts: &Options,
+    n: usize,
+    out: OutcomeMut<'_, S>,
+) -> Result<(), Error> {
+    let (m, k) = (scene.m, scene.k);
+    let tol = admissible_tol::<S>(opts);
+    let auto = opts.method == Method::Auto;
+    type State<S, const L: usize> = (Option<DenseBlock<S, L>>, Worker<S, S, Reflect<S>>);
+    let work = |mut ch: Chunk<'_, S>, (block, w): &mut State<S, L>| {
+        in_blocks(
+            &mut ch,
+            true,
+            |ch, j| {
+                let block = block.get_or_insert_with(|| DenseBlock::new(m, k));
+                block.run(scene, v, ch, j, tol, auto)
+            },
+            |ch, j| {
+                let i = ch.start + j;
+                one(scene, v, i, &mut w.x, &mut w.kernel, &mut w.row, tol);
+                escalate(&mut w.wide, scene, v, i, &mut w.row, tol.to_f64());
+                w.row.store(ch, j);
+            },
+        );
+    };
+    let init = || {
+        let worker = Worker {
+            x: Local::<S>::new(m, k, true),
+            kernel: Reflect::new(m, k),
+            row: Row::new(m, k),
+            wide: auto.then_some(None),
+        };
+        (None, worker)
+    };
+    drive(opts.threads, out, n, m, k, flags(true, auto), init, work)
 }
 
 /// The particle path one impact at a time.

@@ -1,0 +1,1005 @@
+//! The dense-mass kernel, batch-major ([`crate::lanes`]): per-impact `M` (dense SPD), `G`,
+//! `n`, `v`, solved `L` impacts at a time.
+//!
+//! Each lane runs exactly the scalar operations of the per-impact path, in the same order:
+//! [`Local::load`] (every operand scaled by a power of two), [`Reflect::geometry`] (the
+//! symmetry check of `lower_columns`, the bordered Cholesky with the same even/odd chains per
+//! entry, the scaled columns and their norms, the Powell–Reid row order — a permutation of
+//! its own per lane, applied while copying —, Householder QR, the rank checks, `q`, `L⁻ᵀ`,
+//! `L`, `c`, the condition estimate), [`Reflect::apply`] and `batch::Row::finish`'s scaling
+//! back: an impact gets the same bits in a block as alone. Branches are per-lane selects. A
+//! lane the block cannot finish in the same arithmetic — a scaling that is not one exact
+//! multiply, a norm that would take `norm2`'s scaled fallback (or its zero shortcut inside
+//! the QR), an ill-conditioned impact `Method::Auto` solves again in twice the precision —
+//! is marked [`HANDBACK`] for the per-impact path.
+//!
+//! [`Local::load`]: crate::local::Local::load
+//! [`Reflect::geometry`]: crate::reflect::Reflect::geometry
+//! [`Reflect::apply`]: crate::reflect::Reflect::apply
+
+use crate::batch::Chunk;
+use crate::lanes::Flags;
+use crate::lanes::{div, dot2, jump, lanes, load, reflection_size, sqrt, with_dim, Dim, HANDBACK};
+use crate::real::Real;
+use crate::reflect::{energy_change, in_range, rank_tol};
+use crate::scene::{Operand, Scene};
+use crate::status::Status;
+use crate::transpose::lanes_to_rows;
+
+/// One operand's scaling in the lanes (`local::load_scaled`): its exponent `e` and factor
+/// `2^e`, its largest magnitude, whether all its entries were finite, and whether the
+/// scaling is one exact multiply.
+struct Scaled<T, const L: usize> {
+    e: [i32; L],
+    f: [T; L],
+    mx: [T; L],
+    finite: [bool; L],
+    exact: [bool; L],
+}
+
+/// `x ← 2^e x` per lane with `e` bringing the largest magnitude into [1, 2)
+/// (`local::load_scaled`); a lane needing more than one multiply is not `exact`.
+#[inline(always)]
+fn scale_in<T: Real, const L: usize>(x: &mut [[T; L]]) -> Scaled<T, L> {
+    let s = scan(x);
+    for xi in x.iter_mut() {
+        *xi = mul(*xi, s.f);
+    }
+    s
+}
+
+/// The scaling of [`scale_in`], not applied.
+#[inline(always)]
+fn scan<T: Real, const L: usize>(x: &[[T; L]]) -> Scaled<T, L> {
+    // The maximum is exact and `Σ (x − x)` is 0 or NaN whatever the order: four chains.
+    let z = [T::ZERO; L];
+    let (mut m0, mut m1, mut m2, mut m3) = (z, z, z, z);
+    let (mut p0, mut p1, mut p2, mut p3) = (z, z, z, z);
+    let mut c = x.chunks_exact(4);
+    for q in &mut c {
+        m0 = max_of(m0, q[0]);
+        m1 = max_of(m1, q[1]);
+        m2 = max_of(m2, q[2]);
+        m3 = max_of(m3, q[3]);
+        p0 = madd(p0, [T::ONE; L], sub(q[0], q[0]));
+        p1 = madd(p1, [T::ONE; L], sub(q[1], q[1]));
+        p2 = madd(p2, [T::ONE; L], sub(q[2], q[2]));
+        p3 = madd(p3, [T::ONE; L], sub(q[3], q[3]));
+    }
+    for q in c.remainder() {
+        m0 = max_of(m0, *q);
+        p0 = madd(p0, [T::ONE; L], sub(*q, *q));
+    }
+    let mx = max_of(max_of(m0, m1), max_of(m2, m3));
+    let probe: [T; L] = lanes!(l => (p0[l] + p1[l]) + (p2[l] + p3[l]));
+    let finite: [bool; L] = lanes!(l => probe[l] == T::ZERO);
+    let e: [i32; L] = lanes!(l => if mx[l] == T::ZERO || !mx[l].is_finite() {
+        0
+    } else {
+        -mx[l].exponent()
+    });
+    let exact: [bool; L] = lanes!(l => e[l].abs() < T::MAX_EXP);
+    let f: [T; L] = lanes!(l => T::pow2(e[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
+    Scaled {
+        e,
+        f,
+        mx,
+        finite,
+        exact,
+    }
+}
+
+/// `max |xᵢ|` per lane (NaN passed over), as `linalg::max_abs`.
+#[inline(always)]
+fn max_abs<T: Real, const L: usize>(x: &[[T; L]]) -> [T; L] {
+    let z = [T::ZERO; L];
+    let (mut m0, mut m1, mut m2, mut m3) = (z, z, z, z);
+    let mut c = x.chunks_exact(4);
+    for q in &mut c {
+        m0 = max_of(m0, q[0]);
+        m1 = max_of(m1, q[1]);
+        m2 = max_of(m2, q[2]);
+        m3 = max_of(m3, q[3]);
+    }
+    for q in c.remainder() {
+        m0 = max_of(m0, *q);
+    }
+    max_of(max_of(m0, m1), max_of(m2, m3))
+}
+
+/// `vop!(name(a, b, ..) = f64 expr, f32 expr, portable expr)`: a lane-by-lane operation on
+/// whole vectors. With AVX-512 and a full vector of lanes (8 `f64` or 16 `f32`) it is
+/// written in intrinsics: then LLVM's loop vectorizer leaves the loops around it alone (it
+/// had vectorized them across the entries, each lane an interleaved stream of shuffles,
+/// instead of one instruction per entry). The same correctly rounded operations either way
+/// (no contraction into fused multiply-adds): the same bits.
+macro_rules! vop {
+    ($(#[$doc:meta])* $name:ident($($a:ident),*) = $pd:expr, $ps:expr, $any:expr) => {
+        $(#[$doc])*
+        #[inline(always)]
+        #[allow(unused_unsafe)]
+        fn $name<T: Real, const L: usize>($($a: [T; L]),*) -> [T; L] {
+            #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+            {
+                use std::any::TypeId;
+                use std::arch::x86_64::*;
+                if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
+                    let mut o = [T::ZERO; L];
+                    // SAFETY: `T` is `f64` and `L` is 8: each array is one vector; AVX-512F
+                    // is the build's target.
+                    unsafe {
+                        $(let $a = _mm512_loadu_pd($a.as_ptr().cast());)*
+                        let r: __m512d = $pd;
+                        _mm512_storeu_pd(o.as_mut_ptr().cast(), r);
+                    }
+                    return o;
+                }
+                if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
+                    let mut o = [T::ZERO; L];
+                    // SAFETY: as above, `f32` and 16.
+                    unsafe {
+                        $(let $a = _mm512_loadu_ps($a.as_ptr().cast());)*
+                        let r: __m512 = $ps;
+                        _mm512_storeu_ps(o.as_mut_ptr().cast(), r);
+                    }
+                    return o;
+                }
+            }
+            $any
+        }
+    };
+}
+
+vop!(
+    /// `a·b` lane by lane.
+    mul(a, b) = _mm512_mul_pd(a, b), _mm512_mul_ps(a, b), lanes!(l => a[l] * b[l])
+);
+vop!(
+    /// `a − b` lane by lane.
+    sub(a, b) = _mm512_sub_pd(a, b), _mm512_sub_ps(a, b), lanes!(l => a[l] - b[l])
+);
+vop!(
+    /// `a − b·c` lane by lane (a product, then a difference).
+    msub(a, b, c) = _mm512_sub_pd(a, _mm512_mul_pd(b, c)),
+    _mm512_sub_ps(a, _mm512_mul_ps(b, c)),
+    lanes!(l => a[l] - b[l] * c[l])
+);
+vop!(
+    /// `a + b·c` lane by lane (a product, then a sum).
+    madd(a, b, c) = _mm512_add_pd(a, _mm512_mul_pd(b, c)),
+    _mm512_add_ps(a, _mm512_mul_ps(b, c)),
+    lanes!(l => a[l] + b[l] * c[l])
+);
+vop!(
+    /// The larger of `m` and `|x|` lane by lane, NaN passed over (`if |x| > m`).
+    max_of(m, x) = {
+        let a = _mm512_abs_pd(x);
+        _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(a, m), m, a)
+    },
+    {
+        let a = _mm512_abs_ps(x);
+        _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(a, m), m, a)
+    },
+    lanes!(l => {
+        let a = x[l].abs();
+        if a > m[l] { a } else { m[l] }
+    })
+);
+
+vop!(
+    /// `c + 1` in the lanes where `t ≥ key`, else `c`.
+    count_ge(c, t, key) = _mm512_mask_add_pd(
+        c,
+        _mm512_cmp_pd_mask::<_CMP_GE_OQ>(t, key),
+        c,
+        _mm512_set1_pd(1.0)
+    ),
+    _mm512_mask_add_ps(
+        c,
+        _mm512_cmp_ps_mask::<_CMP_GE_OQ>(t, key),
+        c,
+        _mm512_set1_ps(1.0)
+    ),
+    lanes!(l => if t[l] >= key[l] { c[l] + T::ONE } else { c[l] })
+);
+vop!(
+    /// `c + 1` in the lanes where `t > key`, else `c`.
+    count_gt(c, t, key) = _mm512_mask_add_pd(
+        c,
+        _mm512_cmp_pd_mask::<_CMP_GT_OQ>(t, key),
+        c,
+        _mm512_set1_pd(1.0)
+    ),
+    _mm512_mask_add_ps(
+        c,
+        _mm512_cmp_ps_mask::<_CMP_GT_OQ>(t, key),
+        c,
+        _mm512_set1_ps(1.0)
+    ),
+    lanes!(l => if t[l] > key[l] { c[l] + T::ONE } else { c[l] })
+);
+
+/// [`crate::real::dot`] lane by lane over the first `len` entries (four interleaved
+/// accumulators over whole groups of four, the tail into the first, joined
+/// `(s₀ + s₁) + (s₂ + s₃)`), in whole-vector steps.
+#[inline(always)]
+fn ldot<T: Real, const L: usize>(len: usize, a: &[[T; L]], b: &[[T; L]]) -> [T; L] {
+    let (a, b) = (&a[..len], &b[..len]);
+    let z = [T::ZERO; L];
+    let (mut s0, mut s1, mut s2, mut s3) = (z, z, z, z);
+    let (mut ca, mut cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        s0 = madd(s0, x[0], y[0]);
+        s1 = madd(s1, x[1], y[1]);
+        s2 = madd(s2, x[2], y[2]);
+        s3 = madd(s3, x[3], y[3]);
+    }
+    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
+        s0 = madd(s0, *x, *y);
+    }
+    lanes!(l => (s0[l] + s1[l]) + (s2[l] + s3[l]))
+}
+
+/// Rows `r..r + R` (`R` ≤ 4) of column `j` of the factor less the finished columns' share,
+/// as `linalg::reduce_rows`: `(c − Σ_even L_jp L_rp) − Σ_odd L_jp L_rp`. The rows' chains
+/// are named, not indexed, so that they stay in registers (independent chains: the
+/// additions' latency overlaps).
+#[inline(always)]
+fn reduce_rows<T: Real, const L: usize, const R: usize>(
+    f: &mut [[T; L]],
+    ld: usize,
+    j: usize,
+    r: usize,
+) {
+    let z = [T::ZERO; L];
+    let c = j * ld;
+    let at = |t: usize| if t < R { f[c + r + t] } else { z };
+    let (mut e0, mut e1, mut e2, mut e3) = (at(0), at(1), at(2), at(3));
+    let (mut o0, mut o1, mut o2, mut o3) = (z, z, z, z);
+    let mut p = 0;
+    while p + 1 < j {
+        let (x, y) = (p * ld, (p + 1) * ld);
+        let (a, b) = (f[x + j], f[y + j]);
+        e0 = msub(e0, a, f[x + r]);
+        o0 = madd(o0, b, f[y + r]);
+        if R > 1 {
+            e1 = msub(e1, a, f[x + r + 1]);
+            o1 = madd(o1, b, f[y + r + 1]);
+        }
+        if R > 2 {
+            e2 = msub(e2, a, f[x + r + 2]);
+            o2 = madd(o2, b, f[y + r + 2]);
+        }
+        if R > 3 {
+            e3 = msub(e3, a, f[x + r + 3]);
+            o3 = madd(o3, b, f[y + r + 3]);
+        }
+        p += 2;
+    }
+    if p < j {
+        let x = p * ld;
+        let a = f[x + j];
+        e0 = msub(e0, a, f[x + r]);
+        if R > 1 {
+            e1 = msub(e1, a, f[x + r + 1]);
+        }
+        if R > 2 {
+            e2 = msub(e2, a, f[x + r + 2]);
+        }
+        if R > 3 {
+            e3 = msub(e3, a, f[x + r + 3]);
+        }
+    }
+    f[c + r] = sub(e0, o0);
+    if R > 1 {
+        f[c + r + 1] = sub(e1, o1);
+    }
+    if R > 2 {
+        f[c + r + 2] = sub(e2, o2);
+    }
+    if R > 3 {
+        f[c + r + 3] = sub(e3, o3);
+    }
+}
+
+/// Rows `r..r + R` (`R` ≤ 4, `r > j`) of columns `j` and `j + 1` at once, over the finished
+/// columns `p < j` (each entry of row `j` and `j + 1` serves `R` rows, each entry of the rows
+/// both columns: half the loads of two passes). Column `j`'s rows are finished as
+/// [`reduce_rows`]; column `j + 1`'s chains are left, the even one in place and the odd
+/// one in `odd`, for [`finish_next`] to add the term of column `j` (the same terms in the
+/// same order per entry: `p` even into the even chain, odd into the odd one).
+#[inline(always)]
+fn reduce_pair<T: Real, const L: usize, const R: usize>(
+    f: &mut [[T; L]],
+    odd: &mut [[T; L]],
+    ld: usize,
+    j: usize,
+    r: usize,
+) {
+    let z = [T::ZERO; L];
+    let (c0, c1) = (j * ld + r, (j + 1) * ld + r);
+    macro_rules! rows {
+        ($($e:ident $o:ident $g:ident $h:ident $t:literal)*) => {{
+            $(let mut $e = if $t < R { f[c0 + $t] } else { z };
+            let mut $o = z;
+            let mut $g = if $t < R { f[c1 + $t] } else { z };
+            let mut $h = z;)*
+            let mut p = 0;
+            while p + 1 < j {
+                let (x, y) = (p * ld + r, (p + 1) * ld + r);
+                let (a0, b0) = (f[p * ld + j], f[(p + 1) * ld + j]);
+                let (a1, b1) = (f[p * ld + j + 1], f[(p + 1) * ld + j + 1]);
+                $(if $t < R {
+                    let (u, w) = (f[x + $t], f[y + $t]);
+                    $e = msub($e, a0, u);
+                    $o = madd($o, b0, w);
+                    $g = msub($g, a1, u);
+                    $h = madd($h, b1, w);
+                })*
+                p += 2;
+            }
+            if p < j {
+                let x = p * ld + r;
+                let (a0, a1) = (f[p * ld + j], f[p * ld + j + 1]);
+                $(if $t < R {
+                    let u = f[x + $t];
+                    $e = msub($e, a0, u);
+                    $g = msub($g, a1, u);
+                })*
+            }
+            $(if $t < R {
+                f[c0 + $t] = sub($e, $o);
+                f[c1 + $t] = $g;
+                odd[r + $t] = $h;
+            })*
+        }};
+    }
+    rows!(e0 o0 g0 h0 0 e1 o1 g1 h1 1 e2 o2 g2 h2 2 e3 o3 g3 h3 3);
+}
+
+/// Column `j + 1`'s rows `j + 1..` after [`reduce_pair`], once column `j` is finished: its
+/// term into the even chain (`j` even) or the odd one, then `even − odd`.
+#[inline(always)]
+fn finish_next<T: Real, const L: usize>(f: &mut [[T; L]], odd: &[[T; L]], ld: usize, j: usize) {
+    let (done, rest) = f.split_at_mut((j + 1) * ld);
+    let colj = &done[j * ld..];
+    let a = colj[j + 1];
+    let even = j.is_multiple_of(2);
+    for i in j + 1..ld {
+        let x = colj[i];
+        let (e, o) = if even {
+            (msub(rest[i], a, x), odd[i])
+        } else {
+            (rest[i], madd(odd[i], a, x))
+        };
+        rest[i] = sub(e, o);
+    }
+}
+
+/// One block's per-impact results (lane `l`), in the loaded units.
+struct Results<T, const L: usize> {
+    mu: [T; L],
+    energy_error: [T; L],
+    cond: [T; L],
+    status: [u8; L],
+}
+
+/// Scratch space for one block of `L` dense impacts (entry `t` of lane `l` at `[t][l]`).
+/// Allocated once per worker.
+pub(crate) struct Block<T, const L: usize> {
+    m: usize,
+    k: usize,
+    /// `m + k + 1`: the factor's columns, `L` over the border `[G; nᵀ]`.
+    ld: usize,
+    /// `v` as given, and scaled.
+    vin: Vec<[T; L]>,
+    v: Vec<[T; L]>,
+    n: Vec<[T; L]>,
+    mass: Vec<[T; L]>,
+    g: Vec<[T; L]>,
+    /// The factor (column `j` at `f[j·ld..]`) and the reciprocals of its diagonal.
+    f: Vec<[T; L]>,
+    dinv: Vec<[T; L]>,
+    /// The odd chains of a column factored a step ahead (see `reduce_pair`).
+    odd: Vec<[T; L]>,
+    /// `A = L⁻¹[Gᵀ | n]` (k + 1 columns of m), and ordered (then the Householder vectors).
+    a: Vec<[T; L]>,
+    h: Vec<[T; L]>,
+    /// Row sizes and each row's place in the order.
+    key: Vec<[T; L]>,
+    pos: Vec<[u32; L]>,
+    cn: Vec<[T; L]>,
+    beta: Vec<[T; L]>,
+    rdiag: Vec<[T; L]>,
+    w: Vec<[T; L]>,
+    dir: Vec<[T; L]>,
+    mdir: Vec<[T; L]>,
+    c: Vec<[T; L]>,
+    lam: Vec<[T; L]>,
+    dv: Vec<[T; L]>,
+    vp: Vec<[T; L]>,
+    sg: Vec<[i32; L]>,
+    e: [T; L],
+}
+
+impl<T: Real, const L: usize> Block<T, L> {
+    pub fn new(m: usize, k: usize) -> Self {
+        let ld = m + k + 1;
+        let z = |len: usize| vec![[T::ZERO; L]; len];
+        Self {
+            m,
+            k,
+            ld,
+            vin: z(m),
+            v: z(m),
+            n: z(m),
+            mass: z(m * m),
+            g: z(k * m),
+            f: z(m * ld),
+            dinv: z(m),
+            odd: z(ld),
+            a: z((k + 1) * m),
+            h: z((k + 1) * m),
+            key: z(m),
+            pos: vec![[0; L]; m],
+            cn: z(k + 1),
+            beta: z(k + 1),
+            rdiag: z(k + 1),
+            w: z(m),
+            dir: z(m),
+            mdir: z(m),
+            c: z(k),
+            lam: z(k),
+            dv: z(m),
+            vp: z(m),
+            sg: vec![[0; L]; k],
+            e: [T::ZERO; L],
+        }
+    }
+
+    /// Solve impacts `ch.start + j ..` `+ L` of the scene and write them to the chunk, but
+    /// for those whose status (returned, `Status` as `u8`) is [`HANDBACK`]. `auto`: hand
+    /// back the impacts that `Method::Auto` solves again in twice the precision.
+    pub fn run(
+        &mut self,
+        scene: &Scene<'_, T>,
+        v: &Operand<'_, T>,
+        ch: &mut Chunk<'_, T>,
+        j: usize,
+        admissible_tol: T,
+        auto: bool,
+    ) -> [u8; L] {
+        with_dim!(self.m, d => self.run_in(d, scene, v, ch, j, admissible_tol, auto))
+    }
+
+    /// [`Block::run`] with the number of coordinates known to the compiler when small.
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    fn run_in<D: Dim>(
+        &mut self,
+        d: D,
+        scene: &Scene<'_, T>,
+        v: &Operand<'_, T>,
+        ch: &mut Chunk<'_, T>,
+        j: usize,
+        admissible_tol: T,
+        auto: bool,
+    ) -> [u8; L] {
+        let (m, k) = (d.m(), self.k);
+        let ld = m + k + 1;
+        let start = ch.start + j;
+        // `Local::load`: each operand scaled by its power of two.
+        let mut e = [[T::ZERO; L]; 1];
+        load(1, &scene.restitution, start, &mut e);
+        self.e = e[0];
+        load(m, v, start, &mut self.vin);
+        self.v.copy_from_slice(&self.vin);
+        load(m, &scene.normal, start, &mut self.n);
+        load(m * m, scene.mass.operand(), start, &mut self.mass);
+        if let Some(g) = &scene.bilateral {
+            load(k * m, g, start, &mut self.g);
+        }
+        let sv = scale_in(&mut self.v);
+        let sn0 = scale_in(&mut self.n);
+        // The masses' scaling is applied as they are copied into the factor (below).
+        let sm = scan(&self.mass);
+        let mut finite: [bool; L] =
+            lanes!(l => self.e[l].is_finite() & sv.finite[l] & sn0.finite[l] & sm.finite[l]);
+        let mut exact: [bool; L] = lanes!(l => sv.exact[l] & sn0.exact[l] & sm.exact[l]);
+        for t in 0..k {
+            let s = scale_in(&mut self.g[t * m..(t + 1) * m]);
+            self.sg[t] = s.e;
+            for l in 0..L {
+                finite[l] &= s.finite[l];
+                exact[l] &= s.exact[l];
+            }
+        }
+        let mut sn = sn0.e;
+
+        // `Reflect::metric`: `lower_columns` (the symmetry check), the border, `cholesky`.
+        // `tol · max_abs(scaled M)`: the largest scaled entry is the largest entry scaled
+        // (the multiply is monotone and exact there).
+        let fm = sm.f;
+        let lim: [T; L] = lanes!(l => T::EPSILON.sqrt() * (sm.mx[l] * fm[l]));
+        // Some |x − y| > lim ⇔ the largest (NaN passed over both ways) is.
+        let mut worst = [T::ZERO; L];
+        for jc in 0..m {
+            for i in jc..m {
+                let (x, y) = (
+                    mul(self.mass[i * m + jc], fm),
+                    mul(self.mass[jc * m + i], fm),
+                );
+                self.f[jc * ld + i] = x;
+                worst = max_of(worst, sub(x, y));
+            }
+            for t in 0..k {
+                self.f[jc * ld + m + t] = self.g[t * m + jc];
+            }
+            self.f[jc * ld + m + k] = self.n[jc];
+        }
+        let asym: [bool; L] = lanes!(l => worst[l] > lim[l]);
+        let tol = rank_tol::<T>();
+        let mut bad = asym;
+        // Columns two at a time (see `reduce_pair`) when the factor does not fit the first
+        // level of cache (it halves the traffic from the second), an odd last one alone.
+        let paired = m * ld * std::mem::size_of::<[T; L]>() > 24 << 10;
+        let mut jc = 0;
+        while jc < m {
+            let pair = paired & (jc + 1 < m);
+            let ajj = self.f[jc * ld + jc];
+            let anext = if pair {
+                self.f[(jc + 1) * ld + jc + 1]
+            } else {
+                [T::ZERO; L]
+            };
+            let mut r = jc;
+            if pair {
+                reduce_rows::<T, L, 1>(&mut self.f, ld, jc, jc);
+                r += 1;
+                while r + 4 <= ld {
+                    reduce_pair::<T, L, 4>(&mut self.f, &mut self.odd, ld, jc, r);
+                    r += 4;
+                }
+                while r < ld {
+                    reduce_pair::<T, L, 1>(&mut self.f, &mut self.odd, ld, jc, r);
+                    r += 1;
+                }
+            } else {
+                while r + 4 <= ld {
+                    reduce_rows::<T, L, 4>(&mut self.f, ld, jc, r);
+                    r += 4;
+                }
+                while r < ld {
+                    reduce_rows::<T, L, 1>(&mut self.f, ld, jc, r);
+                    r += 1;
+                }
+            }
+            self.pivot(ld, jc, ajj, tol, &mut bad);
+            if pair {
+                finish_next(&mut self.f, &self.odd, ld, jc);
+                self.pivot(ld, jc + 1, anext, tol, &mut bad);
+            }
+            jc += if pair { 2 } else { 1 };
+        }
+
+        // `Reflect::columns`: `A` by columns, each scaled by its power of two (and `G_j`,
+        // `n` with it), and their norms.
+        let mut hb = [false; L];
+        for jc in 0..=k {
+            for i in 0..m {
+                self.a[jc * m + i] = self.f[i * ld + m + jc];
+            }
+            let col = &mut self.a[jc * m..(jc + 1) * m];
+            let mx = max_abs(col);
+            let s: [i32; L] = lanes!(l => if mx[l] > T::ZERO { -mx[l].exponent() } else { 0 });
+            let fac: [T; L] = lanes!(l => T::pow2(s[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
+            for l in 0..L {
+                hb[l] |= s[l].abs() >= T::MAX_EXP;
+            }
+            for x in col.iter_mut() {
+                *x = mul(*x, fac);
+            }
+            let src = if jc < k {
+                &mut self.g[jc * m..(jc + 1) * m]
+            } else {
+                &mut self.n[..m]
+            };
+            for x in src.iter_mut() {
+                *x = mul(*x, fac);
+            }
+            if jc < k {
+                for l in 0..L {
+                    self.sg[jc][l] += s[l];
+                }
+            } else {
+                for l in 0..L {
+                    sn[l] += s[l];
+                }
+            }
+            // `norm2`: the plain sum of squares in range (or an all-zero column, 0).
+            let ss: [T; L] = ldot(m, &*col, &*col);
+            let root = sqrt(&ss);
+            self.cn[jc] = lanes!(l => if in_range(ss[l]) { root[l] } else { T::ZERO });
+            for l in 0..L {
+                hb[l] |= !in_range(ss[l]) & !(ss[l] == T::ZERO);
+            }
+        }
+
+        let mut dependent = [false; L];
+        let degenerate: [bool; L];
+        let r2: [T; L];
+        let cond: [T; L];
+        let mc = self.metric_condition(m);
+        if k == 0 {
+            // W = M⁻¹: the jump along L⁻ᵀñ, M W n = n.
+            let r = self.cn[0];
+            degenerate = lanes!(l => !(r[l] > T::ZERO));
+            self.dir.copy_from_slice(&self.a[..m]);
+            solve_lower_t(&self.f, ld, &self.dinv, m, &mut self.dir);
+            self.mdir.copy_from_slice(&self.n);
+            r2 = ldot(m, &self.a[..m], &self.a[..m]);
+            cond = mc;
+        } else {
+            self.order_rows(m);
+            let hq = self.householder_qr(m);
+            for l in 0..L {
+                hb[l] |= hq[l];
+            }
+            for t in 0..k {
+                let (rd, c) = (self.rdiag[t], self.cn[t]);
+                for l in 0..L {
+                    dependent[l] |= !(rd[l].abs() > tol * c[l]);
+                }
+            }
+            let r = self.rdiag[k];
+            let ck = self.cn[k];
+            degenerate = lanes!(l => !(r[l].abs() > tol * ck[l]));
+            self.build_q(m);
+            // W n = L⁻ᵀ(r q), M W n = L (r q), c = R11⁻¹ R12.
+            for wi in self.w.iter_mut() {
+                *wi = mul(r, *wi);
+            }
+            self.dir.copy_from_slice(&self.w);
+            solve_lower_t(&self.f, ld, &self.dinv, m, &mut self.dir);
+            mul_lower(&self.f, ld, m, &self.w, &mut self.mdir);
+            for i in (0..k).rev() {
+                let mut s = self.h[k * m + i];
+                for t in i + 1..k {
+                    let (x, y) = (self.h[t * m + i], self.c[t]);
+                    for l in 0..L {
+                        s[l] -= x[l] * y[l];
+                    }
+                }
+                self.c[i] = div(&s, &self.rdiag[i]);
+            }
+            r2 = lanes!(l => r[l] * r[l]);
+            let absr: [T; L] = lanes!(l => r[l].abs());
+            let q = div(&ck, &absr);
+            let mut cc: [T; L] = lanes!(l => q[l] * mc[l]);
+            let mut cg = [T::ONE; L];
+            for t in 0..k {
+                let a: [T; L] = lanes!(l => self.rdiag[t][l].abs());
+                let q = div(&self.cn[t], &a);
+                cg = lanes!(l => cg[l].max(q[l]));
+            }
+            for l in 0..L {
+                cc[l] *= cg[l];
+            }
+            cond = cc;
+        }
+
+        // `Reflect::apply`.
+        let (vs, dir, mdir) = (&self.v[..m], &self.dir[..m], &self.mdir[..m]);
+        let mut uu = [T::ZERO; L];
+        for i in 0..m {
+            let ui: [T; L] = ldot(m - i, &self.f[i * ld + i..], &vs[i..]);
+            for l in 0..L {
+                uu[l] += ui[l] * ui[l];
+            }
+        }
+        let mut inadmissible = [false; L];
+        let mut cgv = [T::ZERO; L];
+        if k > 0 {
+            let unorm = sqrt(&uu);
+            for t in 0..k {
+                let gv: [T; L] = ldot(m, &self.g[t * m..(t + 1) * m], vs);
+                let (cn, c) = (self.cn[t], self.c[t]);
+                for l in 0..L {
+                    inadmissible[l] |= gv[l].abs() > admissible_tol * cn[l] * unorm[l];
+                    cgv[l] += c[l] * gv[l];
+                }
+            }
+        }
+        let nv: [T; L] = dot2(m, &self.n[..m], vs);
+        let (a_r, gamma, beta_r, a1_r) = if k == 0 {
+            (nv, [T::ONE; L], [T::ZERO; L], nv)
+        } else {
+            let mv: [T; L] = ldot(m, mdir, vs);
+            let a1_r: [T; L] = lanes!(l => mv[l] + cgv[l]);
+            let uur: [T; L] = lanes!(l => uu[l] * r2[l]);
+            let (a, g, b) = reflection_size(&a1_r, &nv, &uur);
+            (a, g, lanes!(l => b[l] * r2[l]), a1_r)
+        };
+        let mu = div(&lanes!(l => (T::ONE + self.e[l]) * a_r[l]), &r2);
+        let acc = jump(
+            vs,
+            dir,
+            mdir,
+            &mu,
+            &gamma,
+            &beta_r,
+            &mut self.dv[..m],
+            &mut self.vp[..m],
+        );
+        let energy_error = div(
+            &lanes!(l => energy_change(
+                acc[l], mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], self.e[l], nv[l]
+            )),
+            &uu,
+        );
+        for t in 0..k {
+            let c = self.c[t];
+            self.lam[t] = lanes!(l => -mu[l] * c[l]);
+        }
+
+        // `Row::finish`: the scaling back is one exact multiply per entry, or handed back.
+        let lim = T::MAX_EXP;
+        let smu: [i32; L] = lanes!(l => sn[l] - sm.e[l] - sv.e[l]);
+        let mut out_exact: [bool; L] = lanes!(l => (sv.e[l].abs() < lim) & (smu[l].abs() < lim));
+        for t in 0..k {
+            let slam: [i32; L] = lanes!(l => self.sg[t][l] - sm.e[l] - sv.e[l]);
+            let fac: [T; L] = lanes!(l => T::pow2(slam[l].clamp(-lim, lim)));
+            for l in 0..L {
+                out_exact[l] &= slam[l].abs() < lim;
+                self.lam[t][l] *= fac[l];
+            }
+        }
+        let fmu: [T; L] = lanes!(l => T::pow2(smu[l].clamp(-lim, lim)));
+        let mu_out: [T; L] = lanes!(l => mu[l] * fmu[l]);
+        let escalate: [bool; L] = lanes!(l => auto & (cond[l] * T::EPSILON.sqrt() > T::ONE));
+        // The first that applies of: not finite, a scaling not exact (handed back), a bad
+        // mass, a norm off the plain path (handed back), dependent, degenerate,
+        // inadmissible, separating; then for a solved impact, a scaling back not exact or an
+        // escalation (handed back). Lowest precedence first, as whole-vector selects.
+        let status = Flags::new(Status::Ok)
+            .set(lanes!(l => !out_exact[l] | escalate[l]), HANDBACK)
+            .set(lanes!(l => !(nv[l] < T::ZERO)), Status::Separating as u8)
+            .set(inadmissible, Status::Inadmissible as u8)
+            .set(degenerate, Status::Degenerate as u8)
+            .set(dependent, Status::Dependent as u8)
+            .set(hb, HANDBACK)
+            .set(bad, Status::BadMass as u8)
+            .set(lanes!(l => !exact[l]), HANDBACK)
+            .set(lanes!(l => !finite[l]), Status::NonFinite as u8)
+            .0;
+        let down: [T; L] = lanes!(l => T::pow2((-sv.e[l]).clamp(-lim, lim)));
+        let res = Results {
+            mu: mu_out,
+            energy_error,
+            cond,
+            status,
+        };
+        self.store(m, &res, &down, ch, j);
+        status
+    }
+
+    /// Column `j` of the factor, reduced: its pivot checked against `ajj` (its diagonal
+    /// entry as given), its square root taken, the rest scaled by the reciprocal
+    /// (`linalg::cholesky`).
+    #[inline(always)]
+    fn pivot(&mut self, ld: usize, j: usize, ajj: [T; L], tol: T, bad: &mut [bool; L]) {
+        let col = &mut self.f[j * ld + j..(j + 1) * ld];
+        let d = col[0];
+        for l in 0..L {
+            bad[l] |= !(d[l] > tol * ajj[l]) | !(ajj[l] > T::ZERO);
+        }
+        let d = sqrt(&d);
+        col[0] = d;
+        let dinv = div(&[T::ONE; L], &d);
+        self.dinv[j] = dinv;
+        for c in col[1..].iter_mut() {
+            *c = mul(*c, dinv);
+        }
+    }
+
+    /// `(max L_ii / min L_ii)²` per lane (`Reflect::metric_condition`).
+    #[inline(always)]
+    fn metric_condition(&self, m: usize) -> [T; L] {
+        let ld = self.ld;
+        let (mut lo, mut hi) = (self.f[0], self.f[0]);
+        for i in 1..m {
+            let d = self.f[i * ld + i];
+            lo = lanes!(l => lo[l].min(d[l]));
+            hi = lanes!(l => hi[l].max(d[l]));
+        }
+        let r = div(&hi, &lo);
+        lanes!(l => r[l] * r[l])
+    }
+
+    /// Powell–Reid (`Reflect::order_rows`): each lane's rows of `A` by decreasing size,
+    /// copied into `h` in that order; `pos[i]` is row `i`'s place.
+    #[inline(always)]
+    fn order_rows(&mut self, m: usize) {
+        let k = self.k;
+        for i in 0..m {
+            let mut key = lanes!(l => self.a[i][l].abs());
+            for jc in 1..=k {
+                let x = self.a[jc * m + i];
+                key = lanes!(l => key[l].max(x[l].abs()));
+            }
+            self.key[i] = key;
+        }
+        // The counts as floating-point numbers (exact), by whole-vector masked additions.
+        for i in 0..m {
+            let key = self.key[i];
+            let mut before = [T::ZERO; L];
+            for t in &self.key[..i] {
+                before = count_ge(before, *t, key);
+            }
+            for t in &self.key[i + 1..m] {
+                before = count_gt(before, *t, key);
+            }
+            // A place is below m (it counts other rows); a lane with NaN sizes may give two
+            // rows one place, harmlessly (it is handed back or flagged). Stored as the
+            // entry's index among the column's `m·L`.
+            for l in 0..L {
+                let p = (before[l].to_f64() as usize).min(m - 1);
+                self.pos[i][l] = (p * L + l) as u32;
+            }
+        }
+        for jc in 0..=k {
+            let a = self.a[jc * m..(jc + 1) * m].as_flattened();
+            let h = self.h[jc * m..(jc + 1) * m].as_flattened_mut();
+            for (i, p) in self.pos[..m].iter().enumerate() {
+                for l in 0..L {
+                    h[p[l] as usize] = a[i * L + l];
+                }
+            }
+        }
+    }
+
+    /// Householder QR of the ordered `A` in `h` (`Reflect::householder_qr`); the lanes
+    /// whose column norm would leave the plain path (or be zero) are returned, to hand back.
+    #[inline(always)]
+    fn householder_qr(&mut self, m: usize) -> [bool; L] {
+        let k = self.k;
+        let mut hb = [false; L];
+        for j in 0..=k {
+            let (done, rest) = self.h.split_at_mut((j + 1) * m);
+            let col = &mut done[j * m..];
+            let ss: [T; L] = ldot(m - j, &col[j..], &col[j..]);
+            for l in 0..L {
+                hb[l] |= !in_range(ss[l]);
+            }
+            let nx = sqrt(&ss);
+            let x0 = col[j];
+            let alpha: [T; L] = lanes!(l => if x0[l] >= T::ZERO { -nx[l] } else { nx[l] });
+            col[j] = lanes!(l => x0[l] - alpha[l]);
+            let beta = div(&[T::ONE; L], &lanes!(l => nx[l] * (nx[l] + x0[l].abs())));
+            self.beta[j] = beta;
+            self.rdiag[j] = alpha;
+            let hv = &col[j..m];
+            for other in rest.chunks_exact_mut(m).take(k - j) {
+                let d: [T; L] = ldot(m - j, hv, &other[j..]);
+                let s: [T; L] = lanes!(l => beta[l] * d[l]);
+                for (o, x) in other[j..m].iter_mut().zip(hv) {
+                    *o = msub(*o, s, *x);
+                }
+            }
+        }
+        hb
+    }
+
+    /// `q = Q e_k` into `w`, built back to front, then returned to each lane's original row
+    /// order (`Reflect::build_q`).
+    #[inline(always)]
+    fn build_q(&mut self, m: usize) {
+        let k = self.k;
+        for x in self.key.iter_mut() {
+            *x = [T::ZERO; L];
+        }
+        self.key[k] = [T::ONE; L];
+        let w = &mut self.key[..m];
+        for j in (0..=k).rev() {
+            let hv = &self.h[j * m + j..(j + 1) * m];
+            let d: [T; L] = ldot(m - j, hv, &w[j..]);
+            let s: [T; L] = lanes!(l => self.beta[j][l] * d[l]);
+            for (x, y) in w[j..].iter_mut().zip(hv) {
+                *x = msub(*x, s, *y);
+            }
+        }
+        let w = w.as_flattened();
+        for (q, p) in self.w[..m].iter_mut().zip(&self.pos[..m]) {
+            for l in 0..L {
+                q[l] = w[p[l] as usize];
+            }
+        }
+    }
+
+    /// Write impacts `j..j + L` of the chunk: a solved impact's results scaled back, or a
+    /// flagged one (`v` unchanged, everything else zero), as `Row::finish` and
+    /// `Row::store`. The lanes handed back get values the per-impact path then writes over.
+    #[inline(always)]
+    fn store(
+        &mut self,
+        m: usize,
+        res: &Results<T, L>,
+        down: &[T; L],
+        ch: &mut Chunk<'_, T>,
+        j: usize,
+    ) {
+        let k = self.k;
+        let zero = T::ZERO;
+        let ok: [bool; L] = lanes!(l => res.status[l] == Status::Ok as u8);
+        for ((vp, dv), v) in self.vp[..m]
+            .iter_mut()
+            .zip(&mut self.dv[..m])
+            .zip(&self.vin[..m])
+        {
+            for l in 0..L {
+                let d = dv[l] * down[l];
+                vp[l] = if ok[l] { v[l] + d } else { v[l] };
+                dv[l] = if ok[l] { d } else { zero };
+            }
+        }
+        let pick = |x: &[T; L]| lanes!(l => if ok[l] { x[l] } else { zero });
+        let rows = j * m..(j + L) * m;
+        lanes_to_rows(m, &self.vp, &mut ch.v[rows.clone()]);
+        if !ch.dv.is_empty() {
+            lanes_to_rows(m, &self.dv, &mut ch.dv[rows]);
+        }
+        if k > 0 && !ch.lam.is_empty() {
+            for x in self.lam.iter_mut() {
+                *x = pick(x);
+            }
+            lanes_to_rows(k, &self.lam, &mut ch.lam[j * k..(j + L) * k]);
+        }
+        let at = j..j + L;
+        ch.mu[at.clone()].copy_from_slice(&pick(&res.mu));
+        ch.status[at.clone()].copy_from_slice(&res.status);
+        if !ch.energy_error.is_empty() {
+            ch.energy_error[at.clone()].copy_from_slice(&pick(&res.energy_error));
+        }
+        if !ch.cond.is_empty() {
+            ch.cond[at].copy_from_slice(&pick(&res.cond));
+        }
+    }
+}
+
+/// `x ← L⁻ᵀ x` lane by lane (`linalg::solve_lower_t`).
+#[inline(always)]
+fn solve_lower_t<T: Real, const L: usize>(
+    f: &[[T; L]],
+    ld: usize,
+    dinv: &[[T; L]],
+    m: usize,
+    x: &mut [[T; L]],
+) {
+    for p in (0..m).rev() {
+        let xp: [T; L] = lanes!(l => x[p][l] * dinv[p][l]);
+        x[p] = xp;
+        for (i, xi) in x[..p].iter_mut().enumerate() {
+            *xi = msub(*xi, xp, f[i * ld + p]);
+        }
+    }
+}
+
+/// `y ← L x` lane by lane, column by column (`linalg::mul_lower`).
+#[inline(always)]
+fn mul_lower<T: Real, const L: usize>(
+    f: &[[T; L]],
+    ld: usize,
+    m: usize,
+    x: &[[T; L]],
+    y: &mut [[T; L]],
+) {
+    for yi in y[..m].iter_mut() {
+        *yi = [T::ZERO; L];
+    }
+    for p in 0..m {
+        let xp = x[p];
+        for (yi, c) in y[p..m].iter_mut().zip(&f[p * ld + p..p * ld + m]) {
+            *yi = madd(*yi, *c, xp);
+        }
+    }
+}
