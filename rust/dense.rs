@@ -18,8 +18,10 @@
 //! [`Reflect::apply`]: crate::reflect::Reflect::apply
 
 use crate::batch::Chunk;
-use crate::lanes::Flags;
-use crate::lanes::{div, dot2, jump, lanes, load, reflection_size, sqrt, with_dim, Dim, HANDBACK};
+use crate::lanes::{
+    count_ge, count_gt, div, dot2, jump, lanes, load, madd, max_of, msub, mul, reflection_size,
+    sqrt, sub, with_dim, Dim, Flags, HANDBACK,
+};
 use crate::real::Real;
 use crate::reflect::{energy_change, in_range, rank_tol};
 use crate::scene::{Operand, Scene};
@@ -106,118 +108,6 @@ fn max_abs<T: Real, const L: usize>(x: &[[T; L]]) -> [T; L] {
     }
     max_of(max_of(m0, m1), max_of(m2, m3))
 }
-
-/// `vop!(name(a, b, ..) = f64 expr, f32 expr, portable expr)`: a lane-by-lane operation on
-/// whole vectors. With AVX-512 and a full vector of lanes (8 `f64` or 16 `f32`) it is
-/// written in intrinsics: then LLVM's loop vectorizer leaves the loops around it alone (it
-/// had vectorized them across the entries, each lane an interleaved stream of shuffles,
-/// instead of one instruction per entry). The same correctly rounded operations either way
-/// (no contraction into fused multiply-adds): the same bits.
-macro_rules! vop {
-    ($(#[$doc:meta])* $name:ident($($a:ident),*) = $pd:expr, $ps:expr, $any:expr) => {
-        $(#[$doc])*
-        #[inline(always)]
-        #[allow(unused_unsafe)]
-        fn $name<T: Real, const L: usize>($($a: [T; L]),*) -> [T; L] {
-            #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
-            {
-                use std::any::TypeId;
-                use std::arch::x86_64::*;
-                if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
-                    let mut o = [T::ZERO; L];
-                    // SAFETY: `T` is `f64` and `L` is 8: each array is one vector; AVX-512F
-                    // is the build's target.
-                    unsafe {
-                        $(let $a = _mm512_loadu_pd($a.as_ptr().cast());)*
-                        let r: __m512d = $pd;
-                        _mm512_storeu_pd(o.as_mut_ptr().cast(), r);
-                    }
-                    return o;
-                }
-                if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
-                    let mut o = [T::ZERO; L];
-                    // SAFETY: as above, `f32` and 16.
-                    unsafe {
-                        $(let $a = _mm512_loadu_ps($a.as_ptr().cast());)*
-                        let r: __m512 = $ps;
-                        _mm512_storeu_ps(o.as_mut_ptr().cast(), r);
-                    }
-                    return o;
-                }
-            }
-            $any
-        }
-    };
-}
-
-vop!(
-    /// `a·b` lane by lane.
-    mul(a, b) = _mm512_mul_pd(a, b), _mm512_mul_ps(a, b), lanes!(l => a[l] * b[l])
-);
-vop!(
-    /// `a − b` lane by lane.
-    sub(a, b) = _mm512_sub_pd(a, b), _mm512_sub_ps(a, b), lanes!(l => a[l] - b[l])
-);
-vop!(
-    /// `a − b·c` lane by lane (a product, then a difference).
-    msub(a, b, c) = _mm512_sub_pd(a, _mm512_mul_pd(b, c)),
-    _mm512_sub_ps(a, _mm512_mul_ps(b, c)),
-    lanes!(l => a[l] - b[l] * c[l])
-);
-vop!(
-    /// `a + b·c` lane by lane (a product, then a sum).
-    madd(a, b, c) = _mm512_add_pd(a, _mm512_mul_pd(b, c)),
-    _mm512_add_ps(a, _mm512_mul_ps(b, c)),
-    lanes!(l => a[l] + b[l] * c[l])
-);
-vop!(
-    /// The larger of `m` and `|x|` lane by lane, NaN passed over (`if |x| > m`).
-    max_of(m, x) = {
-        let a = _mm512_abs_pd(x);
-        _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(a, m), m, a)
-    },
-    {
-        let a = _mm512_abs_ps(x);
-        _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(a, m), m, a)
-    },
-    lanes!(l => {
-        let a = x[l].abs();
-        if a > m[l] { a } else { m[l] }
-    })
-);
-
-vop!(
-    /// `c + 1` in the lanes where `t ≥ key`, else `c`.
-    count_ge(c, t, key) = _mm512_mask_add_pd(
-        c,
-        _mm512_cmp_pd_mask::<_CMP_GE_OQ>(t, key),
-        c,
-        _mm512_set1_pd(1.0)
-    ),
-    _mm512_mask_add_ps(
-        c,
-        _mm512_cmp_ps_mask::<_CMP_GE_OQ>(t, key),
-        c,
-        _mm512_set1_ps(1.0)
-    ),
-    lanes!(l => if t[l] >= key[l] { c[l] + T::ONE } else { c[l] })
-);
-vop!(
-    /// `c + 1` in the lanes where `t > key`, else `c`.
-    count_gt(c, t, key) = _mm512_mask_add_pd(
-        c,
-        _mm512_cmp_pd_mask::<_CMP_GT_OQ>(t, key),
-        c,
-        _mm512_set1_pd(1.0)
-    ),
-    _mm512_mask_add_ps(
-        c,
-        _mm512_cmp_ps_mask::<_CMP_GT_OQ>(t, key),
-        c,
-        _mm512_set1_ps(1.0)
-    ),
-    lanes!(l => if t[l] > key[l] { c[l] + T::ONE } else { c[l] })
-);
 
 /// [`crate::real::dot`] lane by lane over the first `len` entries (four interleaved
 /// accumulators over whole groups of four, the tail into the first, joined
@@ -618,7 +508,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             }
             // `norm2`: the plain sum of squares in range (or an all-zero column, 0).
             let ss: [T; L] = ldot(m, &*col, &*col);
-            let root = sqrt(&ss);
+            let root = sqrt(ss);
             self.cn[jc] = lanes!(l => if in_range(ss[l]) { root[l] } else { T::ZERO });
             for l in 0..L {
                 hb[l] |= !in_range(ss[l]) & !(ss[l] == T::ZERO);
@@ -670,16 +560,16 @@ impl<T: Real, const L: usize> Block<T, L> {
                         s[l] -= x[l] * y[l];
                     }
                 }
-                self.c[i] = div(&s, &self.rdiag[i]);
+                self.c[i] = div(s, self.rdiag[i]);
             }
             r2 = lanes!(l => r[l] * r[l]);
             let absr: [T; L] = lanes!(l => r[l].abs());
-            let q = div(&ck, &absr);
+            let q = div(ck, absr);
             let mut cc: [T; L] = lanes!(l => q[l] * mc[l]);
             let mut cg = [T::ONE; L];
             for t in 0..k {
                 let a: [T; L] = lanes!(l => self.rdiag[t][l].abs());
-                let q = div(&self.cn[t], &a);
+                let q = div(self.cn[t], a);
                 cg = lanes!(l => cg[l].max(q[l]));
             }
             for l in 0..L {
@@ -700,7 +590,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let mut inadmissible = [false; L];
         let mut cgv = [T::ZERO; L];
         if k > 0 {
-            let unorm = sqrt(&uu);
+            let unorm = sqrt(uu);
             for t in 0..k {
                 let gv: [T; L] = ldot(m, &self.g[t * m..(t + 1) * m], vs);
                 let (cn, c) = (self.cn[t], self.c[t]);
@@ -720,7 +610,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             let (a, g, b) = reflection_size(&a1_r, &nv, &uur);
             (a, g, lanes!(l => b[l] * r2[l]), a1_r)
         };
-        let mu = div(&lanes!(l => (T::ONE + self.e[l]) * a_r[l]), &r2);
+        let mu = div(lanes!(l => (T::ONE + self.e[l]) * a_r[l]), r2);
         let acc = jump(
             vs,
             dir,
@@ -732,10 +622,10 @@ impl<T: Real, const L: usize> Block<T, L> {
             &mut self.vp[..m],
         );
         let energy_error = div(
-            &lanes!(l => energy_change(
+            lanes!(l => energy_change(
                 acc[l], mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], self.e[l], nv[l]
             )),
-            &uu,
+            uu,
         );
         for t in 0..k {
             let c = self.c[t];
@@ -793,9 +683,9 @@ impl<T: Real, const L: usize> Block<T, L> {
         for l in 0..L {
             bad[l] |= !(d[l] > tol * ajj[l]) | !(ajj[l] > T::ZERO);
         }
-        let d = sqrt(&d);
+        let d = sqrt(d);
         col[0] = d;
-        let dinv = div(&[T::ONE; L], &d);
+        let dinv = div([T::ONE; L], d);
         self.dinv[j] = dinv;
         for c in col[1..].iter_mut() {
             *c = mul(*c, dinv);
@@ -812,7 +702,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             lo = lanes!(l => lo[l].min(d[l]));
             hi = lanes!(l => hi[l].max(d[l]));
         }
-        let r = div(&hi, &lo);
+        let r = div(hi, lo);
         lanes!(l => r[l] * r[l])
     }
 
@@ -871,11 +761,11 @@ impl<T: Real, const L: usize> Block<T, L> {
             for l in 0..L {
                 hb[l] |= !in_range(ss[l]);
             }
-            let nx = sqrt(&ss);
+            let nx = sqrt(ss);
             let x0 = col[j];
             let alpha: [T; L] = lanes!(l => if x0[l] >= T::ZERO { -nx[l] } else { nx[l] });
             col[j] = lanes!(l => x0[l] - alpha[l]);
-            let beta = div(&[T::ONE; L], &lanes!(l => nx[l] * (nx[l] + x0[l].abs())));
+            let beta = div([T::ONE; L], lanes!(l => nx[l] * (nx[l] + x0[l].abs())));
             self.beta[j] = beta;
             self.rdiag[j] = alpha;
             let hv = &col[j..m];

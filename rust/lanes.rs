@@ -72,114 +72,126 @@ macro_rules! lanes {
 }
 pub(crate) use lanes;
 
-/// `a / b` lane by lane, as whole-vector divisions where the target has them: LLVM's cost
-/// model leaves lane-wise divisions (and square roots) scalar, one `vdivsd` per lane,
-/// several times slower. Both are correctly rounded: the same bits either way.
-#[inline(always)]
-pub fn div<T: Real, const L: usize>(a: &[T; L], b: &[T; L]) -> [T; L] {
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
-    if let Some(q) = wide::div(a, b) {
-        return q;
-    }
-    lanes!(l => a[l] / b[l])
-}
-
-/// `a · b` lane by lane as whole vectors, as [`div`] (for loops where LLVM's
-/// vectoriser groups the entries wrongly).
-#[inline(always)]
-pub fn mul<T: Real, const L: usize>(a: &[T; L], b: &[T; L]) -> [T; L] {
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
-    if let Some(p) = wide::mul(a, b) {
-        return p;
-    }
-    lanes!(l => a[l] * b[l])
-}
-
-/// `√a` lane by lane, as [`div`].
-#[inline(always)]
-pub fn sqrt<T: Real, const L: usize>(a: &[T; L]) -> [T; L] {
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
-    if let Some(r) = wide::sqrt(a) {
-        return r;
-    }
-    lanes!(l => a[l].sqrt())
-}
-
-#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
-mod wide {
-    use crate::real::Real;
-    use std::any::TypeId;
-    use std::arch::x86_64::*;
-
-    /// `f(a, b)` over whole vectors of 8 `f64` or 16 `f32`; `None` for other types and
-    /// lane counts. (The type tests fold away at compile time.)
-    #[inline(always)]
-    fn each<T: Real, const L: usize>(
-        a: &[T; L],
-        b: &[T; L],
-        f64s: impl Fn(__m512d, __m512d) -> __m512d,
-        f32s: impl Fn(__m512, __m512) -> __m512,
-    ) -> Option<[T; L]> {
-        let mut out = [T::ZERO; L];
-        let (pa, pb, po) = (a.as_ptr(), b.as_ptr(), out.as_mut_ptr());
-        if TypeId::of::<T>() == TypeId::of::<f64>() && L.is_multiple_of(8) {
-            for c in (0..L).step_by(8) {
-                // SAFETY: `T` is `f64`; entries `c..c + 8` are within the `L` of each array.
-                unsafe {
-                    let x = _mm512_loadu_pd(pa.add(c).cast());
-                    let y = _mm512_loadu_pd(pb.add(c).cast());
-                    _mm512_storeu_pd(po.add(c).cast(), f64s(x, y));
+/// `vop!(name(a, b, ..) = f64 expr, f32 expr, portable expr)`: a lane-by-lane operation on
+/// whole vectors. With AVX-512 and a full vector of lanes (8 `f64` or 16 `f32`) it is
+/// written in intrinsics: then LLVM's loop vectorizer leaves the loops around it alone (it
+/// had vectorized them across the entries, each lane an interleaved stream of shuffles,
+/// instead of one instruction per entry). The same correctly rounded operations either way
+/// (no contraction into fused multiply-adds): the same bits.
+macro_rules! vop {
+    ($(#[$doc:meta])* $name:ident($($a:ident),*) = $pd:expr, $ps:expr, $any:expr) => {
+        $(#[$doc])*
+        #[inline(always)]
+        #[allow(unused_unsafe)]
+        pub(crate) fn $name<T: Real, const L: usize>($($a: [T; L]),*) -> [T; L] {
+            #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+            {
+                use std::any::TypeId;
+                use std::arch::x86_64::*;
+                if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
+                    let mut o = [T::ZERO; L];
+                    // SAFETY: `T` is `f64` and `L` is 8: each array is one vector; AVX-512F
+                    // is the build's target.
+                    unsafe {
+                        $(let $a = _mm512_loadu_pd($a.as_ptr().cast());)*
+                        let r: __m512d = $pd;
+                        _mm512_storeu_pd(o.as_mut_ptr().cast(), r);
+                    }
+                    return o;
+                }
+                if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
+                    let mut o = [T::ZERO; L];
+                    // SAFETY: as above, `f32` and 16.
+                    unsafe {
+                        $(let $a = _mm512_loadu_ps($a.as_ptr().cast());)*
+                        let r: __m512 = $ps;
+                        _mm512_storeu_ps(o.as_mut_ptr().cast(), r);
+                    }
+                    return o;
                 }
             }
-            return Some(out);
+            $any
         }
-        if TypeId::of::<T>() == TypeId::of::<f32>() && L.is_multiple_of(16) {
-            for c in (0..L).step_by(16) {
-                // SAFETY: as above, for `f32`.
-                unsafe {
-                    let x = _mm512_loadu_ps(pa.add(c).cast());
-                    let y = _mm512_loadu_ps(pb.add(c).cast());
-                    _mm512_storeu_ps(po.add(c).cast(), f32s(x, y));
-                }
-            }
-            return Some(out);
-        }
-        None
-    }
-
-    #[inline(always)]
-    pub(super) fn div<T: Real, const L: usize>(a: &[T; L], b: &[T; L]) -> Option<[T; L]> {
-        // SAFETY (both closures): AVX-512F is the build's target (this module exists only then).
-        each(
-            a,
-            b,
-            |x, y| unsafe { _mm512_div_pd(x, y) },
-            |x, y| unsafe { _mm512_div_ps(x, y) },
-        )
-    }
-
-    #[inline(always)]
-    pub(super) fn mul<T: Real, const L: usize>(a: &[T; L], b: &[T; L]) -> Option<[T; L]> {
-        // SAFETY: as in `div`.
-        each(
-            a,
-            b,
-            |x, y| unsafe { _mm512_mul_pd(x, y) },
-            |x, y| unsafe { _mm512_mul_ps(x, y) },
-        )
-    }
-
-    #[inline(always)]
-    pub(super) fn sqrt<T: Real, const L: usize>(a: &[T; L]) -> Option<[T; L]> {
-        // SAFETY: as in `div`.
-        each(
-            a,
-            a,
-            |x, _| unsafe { _mm512_sqrt_pd(x) },
-            |x, _| unsafe { _mm512_sqrt_ps(x) },
-        )
-    }
+    };
 }
+
+vop!(
+    /// `a·b` lane by lane.
+    mul(a, b) = _mm512_mul_pd(a, b), _mm512_mul_ps(a, b), lanes!(l => a[l] * b[l])
+);
+vop!(
+    /// `a − b` lane by lane.
+    sub(a, b) = _mm512_sub_pd(a, b), _mm512_sub_ps(a, b), lanes!(l => a[l] - b[l])
+);
+vop!(
+    /// `a − b·c` lane by lane (a product, then a difference).
+    msub(a, b, c) = _mm512_sub_pd(a, _mm512_mul_pd(b, c)),
+    _mm512_sub_ps(a, _mm512_mul_ps(b, c)),
+    lanes!(l => a[l] - b[l] * c[l])
+);
+vop!(
+    /// `a + b·c` lane by lane (a product, then a sum).
+    madd(a, b, c) = _mm512_add_pd(a, _mm512_mul_pd(b, c)),
+    _mm512_add_ps(a, _mm512_mul_ps(b, c)),
+    lanes!(l => a[l] + b[l] * c[l])
+);
+vop!(
+    /// The larger of `m` and `|x|` lane by lane, NaN passed over (`if |x| > m`).
+    max_of(m, x) = {
+        let a = _mm512_abs_pd(x);
+        _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(a, m), m, a)
+    },
+    {
+        let a = _mm512_abs_ps(x);
+        _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(a, m), m, a)
+    },
+    lanes!(l => {
+        let a = x[l].abs();
+        if a > m[l] { a } else { m[l] }
+    })
+);
+
+vop!(
+    /// `c + 1` in the lanes where `t ≥ key`, else `c`.
+    count_ge(c, t, key) = _mm512_mask_add_pd(
+        c,
+        _mm512_cmp_pd_mask::<_CMP_GE_OQ>(t, key),
+        c,
+        _mm512_set1_pd(1.0)
+    ),
+    _mm512_mask_add_ps(
+        c,
+        _mm512_cmp_ps_mask::<_CMP_GE_OQ>(t, key),
+        c,
+        _mm512_set1_ps(1.0)
+    ),
+    lanes!(l => if t[l] >= key[l] { c[l] + T::ONE } else { c[l] })
+);
+vop!(
+    /// `c + 1` in the lanes where `t > key`, else `c`.
+    count_gt(c, t, key) = _mm512_mask_add_pd(
+        c,
+        _mm512_cmp_pd_mask::<_CMP_GT_OQ>(t, key),
+        c,
+        _mm512_set1_pd(1.0)
+    ),
+    _mm512_mask_add_ps(
+        c,
+        _mm512_cmp_ps_mask::<_CMP_GT_OQ>(t, key),
+        c,
+        _mm512_set1_ps(1.0)
+    ),
+    lanes!(l => if t[l] > key[l] { c[l] + T::ONE } else { c[l] })
+);
+vop!(
+    /// `a / b` lane by lane (LLVM leaves lane-wise divisions scalar otherwise: one `vdivsd`
+    /// per lane, several times slower).
+    div(a, b) = _mm512_div_pd(a, b), _mm512_div_ps(a, b), lanes!(l => a[l] / b[l])
+);
+vop!(
+    /// `√a` lane by lane (as [`div`]).
+    sqrt(a) = _mm512_sqrt_pd(a), _mm512_sqrt_ps(a), lanes!(l => a[l].sqrt())
+);
 
 /// Per-lane status codes built by precedence, lowest first: each [`Flags::set`] overrides
 /// what came before in the lanes where its condition holds (a vector select, where an
@@ -414,11 +426,11 @@ pub fn reflection_size<T: Real, const L: usize>(
         // of the turned branch would all be selected away.
         return (*a1, [T::ONE; L], [T::ZERO; L]);
     }
-    let q = div(&lanes!(l => (a1[l] - a2[l]) * (a1[l] + a2[l])), &tt);
+    let q = div(lanes!(l => (a1[l] - a2[l]) * (a1[l] + a2[l])), tt);
     let g2: [T; L] = lanes!(l => T::ONE + q[l]);
-    let root = sqrt(&g2);
+    let root = sqrt(g2);
     let gamma: [T; L] = lanes!(l => if g2[l] > T::ZERO { root[l] } else { T::ZERO });
-    let beta = div(&lanes!(l => a2[l] - gamma[l] * a1[l]), uu);
+    let beta = div(lanes!(l => a2[l] - gamma[l] * a1[l]), *uu);
     (
         lanes!(l => if head[l] { a1[l] } else { a2[l] }),
         lanes!(l => if head[l] { T::ONE } else { gamma[l] }),
@@ -448,7 +460,7 @@ mod tests {
             for i in 0..x.len() {
                 let a: [$t; $l] = std::array::from_fn(|l| x[(i + l) % x.len()]);
                 let b: [$t; $l] = std::array::from_fn(|l| x[(i * 7 + 3 * l + 1) % x.len()]);
-                let (q, r, p) = (div(&a, &b), sqrt(&a), mul(&a, &b));
+                let (q, r, p) = (div(a, b), sqrt(a), mul(a, b));
                 for l in 0..$l {
                     assert!(same(q[l], a[l] / b[l]), "{:?} / {:?}", a[l], b[l]);
                     assert!(same(p[l], a[l] * b[l]), "{:?} * {:?}", a[l], b[l]);

@@ -68,7 +68,7 @@ impl<T: Real, const L: usize> Span<T, L> {
 #[inline(always)]
 fn quotient<T: Real, const L: usize>(a: &[[T; L]], b: &[[T; L]], out: &mut [[T; L]]) {
     for ((o, a), b) in out.iter_mut().zip(a).zip(b) {
-        *o = div(a, b);
+        *o = div(*a, *b);
     }
 }
 
@@ -89,7 +89,7 @@ fn one_row_geometry<T: Real, const L: usize>(
     let (g, mass, rinv) = (&g[..m], &mass[..m], &mut rinv[..m]);
     let (mut gg, mut gn, mut nn) = ([T::ZERO; L], [T::ZERO; L], [T::ZERO; L]);
     for i in 0..m {
-        rinv[i] = div(&[T::ONE; L], &mass[i]);
+        rinv[i] = div([T::ONE; L], mass[i]);
         for l in 0..L {
             let r = rinv[i][l];
             let w = g[i][l] * r;
@@ -98,14 +98,14 @@ fn one_row_geometry<T: Real, const L: usize>(
             nn[l] += n[i][l] * (n[i][l] * r);
         }
     }
-    let c1 = div(&gn, &gg);
+    let c1 = div(gn, gg);
     let mut gp = [T::ZERO; L];
     for i in 0..m {
         for l in 0..L {
             gp[l] += (n[i][l] - c1[l] * g[i][l]) * (g[i][l] * rinv[i][l]);
         }
     }
-    let c2 = div(&gp, &gg);
+    let c2 = div(gp, gg);
     let mut pp = [T::ZERO; L];
     for i in 0..m {
         for l in 0..L {
@@ -265,7 +265,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let uu = dot3(m, mass, v, v);
         let nv: [T; L] = dot2(m, n, v);
         // a = n·v, γ = 1, β = 0; M W n = n.
-        let mu = div(&lanes!(l => (T::ONE + self.e[l]) * nv[l]), &r2);
+        let mu = div(lanes!(l => (T::ONE + self.e[l]) * nv[l]), r2);
         let (gamma, beta_r) = ([T::ONE; L], [T::ZERO; L]);
         let dt = jump(
             v,
@@ -281,10 +281,10 @@ impl<T: Real, const L: usize> Block<T, L> {
             mu,
             lam: [T::ZERO; L],
             energy_error: div(
-                &lanes!(l => energy_change(
+                lanes!(l => energy_change(
                     dt[l], mu[l], T::ONE, T::ZERO, nv[l], uu[l], self.e[l], nv[l]
                 )),
-                &uu,
+                uu,
             ),
             cond: [T::ONE; L],
             // The first that applies of: not safe (handed back), a bad mass, `r²` out of
@@ -321,12 +321,12 @@ impl<T: Real, const L: usize> Block<T, L> {
         );
         let (dir, mdir) = (&self.dir[..m], &self.mdir[..m]);
         let tol = rank_tol::<T>();
-        let cn = sqrt(&gg);
-        let kappa = sqrt(&div(&nn, &pp));
+        let cn = sqrt(gg);
+        let kappa = sqrt(div(nn, pp));
         // admissible: 2T = vᵀMv, |G v| against ‖L⁻¹gᵀ‖ ‖Lᵀv‖.
         let uu = dot3(m, mass, v, v);
         let gv: [T; L] = dot(m, g, v);
-        let unorm = sqrt(&uu);
+        let unorm = sqrt(uu);
         let inadmissible: [bool; L] = lanes!(l => gv[l].abs() > admissible_tol * cn[l] * unorm[l]);
         let nv: [T; L] = dot2(m, n, v);
         let a1_r: [T; L] = {
@@ -336,7 +336,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let uur: [T; L] = lanes!(l => uu[l] * pp[l]);
         let (a_r, gamma, b) = reflection_size(&a1_r, &nv, &uur);
         let beta_r: [T; L] = lanes!(l => b[l] * pp[l]);
-        let mu = div(&lanes!(l => (T::ONE + self.e[l]) * a_r[l]), &pp);
+        let mu = div(lanes!(l => (T::ONE + self.e[l]) * a_r[l]), pp);
         let acc = jump(
             v,
             dir,
@@ -348,10 +348,10 @@ impl<T: Real, const L: usize> Block<T, L> {
             &mut self.vp[..m],
         );
         let energy_error = div(
-            &lanes!(l => energy_change(
+            lanes!(l => energy_change(
                 acc[l], mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], self.e[l], nv[l]
             )),
-            &uu,
+            uu,
         );
         Results {
             mu,

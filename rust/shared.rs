@@ -152,7 +152,7 @@ impl<T: Real> Shared<T> {
         let mut inadmissible = [false; L];
         let mut cgv = [T::ZERO; L];
         if k > 0 {
-            let unorm = sqrt(&uu);
+            let unorm = sqrt(uu);
             for t in 0..k {
                 let gv: [T; L] = dot(m, &x.g[t * m..(t + 1) * m], vs);
                 for l in 0..L {
@@ -172,7 +172,7 @@ impl<T: Real> Shared<T> {
             let (a, g, b) = reflection_size(&a1_r, &nv, &uur);
             (a, g, lanes!(l => b[l] * geo.r2), a1_r)
         };
-        let mu = div(&lanes!(l => (T::ONE + e[l]) * a_r[l]), &[geo.r2; L]);
+        let mu = div(lanes!(l => (T::ONE + e[l]) * a_r[l]), [geo.r2; L]);
         // `Row::finish`: back to the input's units, each by one exact multiply.
         let lim = T::MAX_EXP;
         let smu: [i32; L] = lanes!(l => x.sn - x.sm - sv[l]);
@@ -197,10 +197,10 @@ impl<T: Real> Shared<T> {
         let (vin, dv, vp) = (&b.vin[..m], &mut b.dv[..m], &mut b.vp[..m]);
         let acc = jump(d, vin, vs, dir, mdir, &mu, &gamma, &beta_r, &down, dv, vp);
         let mut en = div(
-            &lanes!(l => energy_change(
+            lanes!(l => energy_change(
                 acc[l], mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], e[l], nv[l]
             )),
-            &uu,
+            uu,
         );
         let (mut mu_out, mut cond) = (mu_out, [geo.cond; L]);
         // Flagged lanes (rare): `v` unchanged, everything else zero.
@@ -300,7 +300,7 @@ fn scale_v<T: Real, D: Dim, const L: usize>(
     });
     let up: [T; L] = lanes!(l => T::pow2(sv[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
     for (vs, vi) in vs.iter_mut().zip(vin) {
-        *vs = mul(vi, &up);
+        *vs = mul(*vi, up);
     }
     (probe, sv)
 }
