@@ -20,76 +20,13 @@
 use crate::batch::Chunk;
 use crate::lanes::{
     count_ge, count_gt, div, dot2, jump, lanes, load, madd, max_of, msub, mul, reflection_size,
-    sqrt, sub, with_dim, Dim, Flags, HANDBACK,
+    scale_in, scan, sqrt, sub, with_dim, Dim, Flags, HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::{energy_change, in_range, rank_tol};
 use crate::scene::{Operand, Scene};
 use crate::status::Status;
 use crate::transpose::lanes_to_rows;
-
-/// One operand's scaling in the lanes (`local::load_scaled`): its exponent `e` and factor
-/// `2^e`, its largest magnitude, whether all its entries were finite, and whether the
-/// scaling is one exact multiply.
-struct Scaled<T, const L: usize> {
-    e: [i32; L],
-    f: [T; L],
-    mx: [T; L],
-    finite: [bool; L],
-    exact: [bool; L],
-}
-
-/// `x ← 2^e x` per lane with `e` bringing the largest magnitude into [1, 2)
-/// (`local::load_scaled`); a lane needing more than one multiply is not `exact`.
-#[inline(always)]
-fn scale_in<T: Real, const L: usize>(x: &mut [[T; L]]) -> Scaled<T, L> {
-    let s = scan(x);
-    for xi in x.iter_mut() {
-        *xi = mul(*xi, s.f);
-    }
-    s
-}
-
-/// The scaling of [`scale_in`], not applied.
-#[inline(always)]
-fn scan<T: Real, const L: usize>(x: &[[T; L]]) -> Scaled<T, L> {
-    // The maximum is exact and `Σ (x − x)` is 0 or NaN whatever the order: four chains.
-    let z = [T::ZERO; L];
-    let (mut m0, mut m1, mut m2, mut m3) = (z, z, z, z);
-    let (mut p0, mut p1, mut p2, mut p3) = (z, z, z, z);
-    let mut c = x.chunks_exact(4);
-    for q in &mut c {
-        m0 = max_of(m0, q[0]);
-        m1 = max_of(m1, q[1]);
-        m2 = max_of(m2, q[2]);
-        m3 = max_of(m3, q[3]);
-        p0 = madd(p0, [T::ONE; L], sub(q[0], q[0]));
-        p1 = madd(p1, [T::ONE; L], sub(q[1], q[1]));
-        p2 = madd(p2, [T::ONE; L], sub(q[2], q[2]));
-        p3 = madd(p3, [T::ONE; L], sub(q[3], q[3]));
-    }
-    for q in c.remainder() {
-        m0 = max_of(m0, *q);
-        p0 = madd(p0, [T::ONE; L], sub(*q, *q));
-    }
-    let mx = max_of(max_of(m0, m1), max_of(m2, m3));
-    let probe: [T; L] = lanes!(l => (p0[l] + p1[l]) + (p2[l] + p3[l]));
-    let finite: [bool; L] = lanes!(l => probe[l] == T::ZERO);
-    let e: [i32; L] = lanes!(l => if mx[l] == T::ZERO || !mx[l].is_finite() {
-        0
-    } else {
-        -mx[l].exponent()
-    });
-    let exact: [bool; L] = lanes!(l => e[l].abs() < T::MAX_EXP);
-    let f: [T; L] = lanes!(l => T::pow2(e[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
-    Scaled {
-        e,
-        f,
-        mx,
-        finite,
-        exact,
-    }
-}
 
 /// `max |xᵢ|` per lane (NaN passed over), as `linalg::max_abs`.
 #[inline(always)]

@@ -5,7 +5,7 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    by_fours, div, dot, dot2, dot3, lanes, load, mul, reflection_size, sqrt, with_dim, Dim,
+    by_fours, div, dot, dot2, dot3, lanes, load, reflection_size, scale_in, sqrt, with_dim, Dim,
     HANDBACK,
 };
 use crate::local::Local;
@@ -132,8 +132,10 @@ impl<T: Real> Shared<T> {
         // `Local::load_v`: v scaled so that its largest entry is in [1, 2).
         let e: [T; L] = lanes!(l => restitution.row(start + l)[0]);
         load(m, v, start, &mut b.vin);
-        let (probe, sv) = scale_v(d, &b.vin, &mut b.v);
-        let finite: [bool; L] = lanes!(l => (probe[l] == T::ZERO) & e[l].is_finite());
+        b.v[..m].copy_from_slice(&b.vin[..m]);
+        let scaled = scale_in(&mut b.v[..m]);
+        let sv = scaled.e;
+        let finite: [bool; L] = lanes!(l => scaled.finite[l] & e[l].is_finite());
         let vs = &b.v[..m];
         // `Reflect::admissible`: 2T = |Lᵀv|² (or vᵀMv), |G_j v| against ‖L⁻¹G_jᵀ‖ ‖Lᵀv‖.
         let uu: [T; L] = if x.dense {
@@ -271,38 +273,6 @@ fn jump<T: Real, D: Dim, const L: usize>(
             vp[i][l] = vin[i][l] + dvo;
         }
     })
-}
-
-/// `Local::load_v` lane by lane: `vs = 2^sv v` with the largest entry of each lane's `v` in
-/// [1, 2); returns `Σ (vᵢ − vᵢ)` (zero unless an entry is not finite) and `sv`. Not inlined,
-/// as [`jump`].
-#[inline(never)]
-#[allow(clippy::eq_op)]
-fn scale_v<T: Real, D: Dim, const L: usize>(
-    d: D,
-    vin: &[[T; L]],
-    vs: &mut [[T; L]],
-) -> ([T; L], [i32; L]) {
-    let m = d.m();
-    let (vin, vs) = (&vin[..m], &mut vs[..m]);
-    let mut mx = [T::ZERO; L];
-    let mut probe = [T::ZERO; L];
-    for vi in vin {
-        for l in 0..L {
-            probe[l] += vi[l] - vi[l];
-            mx[l] = mx[l].max(vi[l].abs());
-        }
-    }
-    let sv: [i32; L] = lanes!(l => if (mx[l] == T::ZERO) | !(probe[l] == T::ZERO) {
-        0
-    } else {
-        -mx[l].exponent()
-    });
-    let up: [T; L] = lanes!(l => T::pow2(sv[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
-    for (vs, vi) in vs.iter_mut().zip(vin) {
-        *vs = mul(*vi, up);
-    }
-    (probe, sv)
 }
 
 /// `λ_t = (−μ c_t) 2^(sg_t − sm − sv)` (`Row::finish`'s scaling back) into `lam`; returns
