@@ -124,6 +124,29 @@ vop!(
     sub(a, b) = _mm512_sub_pd(a, b), _mm512_sub_ps(a, b), lanes!(l => a[l] - b[l])
 );
 vop!(
+    /// `a + b` lane by lane.
+    add(a, b) = _mm512_add_pd(a, b), _mm512_add_ps(a, b), lanes!(l => a[l] + b[l])
+);
+vop!(
+    /// `−a` lane by lane (the sign flipped: exact, `−0` for `0`).
+    neg(a) = _mm512_castsi512_pd(_mm512_xor_si512(
+        _mm512_castpd_si512(a),
+        _mm512_set1_epi64(i64::MIN)
+    )),
+    _mm512_castsi512_ps(_mm512_xor_si512(
+        _mm512_castps_si512(a),
+        _mm512_set1_epi32(i32::MIN)
+    )),
+    lanes!(l => -a[l])
+);
+vop!(
+    /// The rounding error `a·b − p` of `p = a·b`, exactly ([`Real::two_prod`]'s: one fused
+    /// multiply-subtract, which every AVX-512 machine has).
+    prod_err(a, b, p) = _mm512_fmsub_pd(a, b, p),
+    _mm512_fmsub_ps(a, b, p),
+    lanes!(l => T::two_prod(a[l], b[l]).1)
+);
+vop!(
     /// `a − b·c` lane by lane (a product, then a difference).
     msub(a, b, c) = _mm512_sub_pd(a, _mm512_mul_pd(b, c)),
     _mm512_sub_ps(a, _mm512_mul_ps(b, c)),
@@ -151,6 +174,31 @@ vop!(
     })
 );
 
+vop!(
+    /// The smaller of `m` and `|x|` lane by lane, zeros and NaN passed over (`|x|` taken as
+    /// 1 if it is 0; `if |x| < m`).
+    min_nonzero(m, x) = {
+        let a = _mm512_abs_pd(x);
+        let zero = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a, _mm512_setzero_pd());
+        let b = _mm512_mask_blend_pd(zero, a, _mm512_set1_pd(1.0));
+        _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(b, m), m, b)
+    },
+    {
+        let a = _mm512_abs_ps(x);
+        let zero = _mm512_cmp_ps_mask::<_CMP_EQ_OQ>(a, _mm512_setzero_ps());
+        let b = _mm512_mask_blend_ps(zero, a, _mm512_set1_ps(1.0));
+        _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_LT_OQ>(b, m), m, b)
+    },
+    lanes!(l => {
+        let a = x[l].abs();
+        let b = if a == T::ZERO { T::ONE } else { a };
+        if b < m[l] { b } else { m[l] }
+    })
+);
+vop!(
+    /// `|x|` lane by lane.
+    abs(x) = _mm512_abs_pd(x), _mm512_abs_ps(x), lanes!(l => x[l].abs())
+);
 vop!(
     /// `c + 1` in the lanes where `t ≥ key`, else `c`.
     count_ge(c, t, key) = _mm512_mask_add_pd(
@@ -275,41 +323,29 @@ pub(crate) fn scan<T: Real, const L: usize>(x: &[[T; L]]) -> Scaled<T, L> {
 
 /// A column of entries: per lane (`[[T; L]]`, entry `i` of lane `l` at `[i][l]`), or the
 /// same for every lane (`[T]`, an operand shared by the block).
-pub trait Col<T> {
-    fn at(&self, i: usize, l: usize) -> T;
+pub trait Col<T, const L: usize> {
+    /// Entry `i` of every lane.
+    fn row(&self, i: usize) -> [T; L];
 }
 
-impl<T: Copy, const L: usize> Col<T> for [[T; L]] {
+impl<T: Copy, const L: usize> Col<T, L> for [[T; L]] {
     #[inline(always)]
-    fn at(&self, i: usize, l: usize) -> T {
-        self[i][l]
-    }
-}
-
-impl<T: Copy> Col<T> for [T] {
-    #[inline(always)]
-    fn at(&self, i: usize, _: usize) -> T {
+    fn row(&self, i: usize) -> [T; L] {
         self[i]
     }
 }
 
-/// `s += a·b` lane by lane, for entry `i`.
-#[inline(always)]
-fn fma_at<T: Real, A: Col<T> + ?Sized, B: Col<T> + ?Sized, const L: usize>(
-    s: &mut [T; L],
-    a: &A,
-    b: &B,
-    i: usize,
-) {
-    for l in 0..L {
-        s[l] += a.at(i, l) * b.at(i, l);
+impl<T: Copy, const L: usize> Col<T, L> for [T] {
+    #[inline(always)]
+    fn row(&self, i: usize) -> [T; L] {
+        [self[i]; L]
     }
 }
 
 /// `(s₀ + s₁) + (s₂ + s₃)` lane by lane.
 #[inline(always)]
 pub(crate) fn join<T: Real, const L: usize>(s: [[T; L]; 4]) -> [T; L] {
-    lanes!(l => (s[0][l] + s[1][l]) + (s[2][l] + s[3][l]))
+    add(add(s[0], s[1]), add(s[2], s[3]))
 }
 
 /// `by_fours!(len, |s, i| body)`: `Σᵢ body` over `i < len` with entry `i` into accumulator
@@ -351,7 +387,7 @@ pub(crate) use by_fours;
 /// accumulators over whole groups of four, the tail into the first. (The accumulators are
 /// named, not indexed, so that they stay in registers.)
 #[inline(always)]
-pub fn dot<T: Real, A: Col<T> + ?Sized, B: Col<T> + ?Sized, const L: usize>(
+pub fn dot<T: Real, A: Col<T, L> + ?Sized, B: Col<T, L> + ?Sized, const L: usize>(
     len: usize,
     a: &A,
     b: &B,
@@ -359,14 +395,14 @@ pub fn dot<T: Real, A: Col<T> + ?Sized, B: Col<T> + ?Sized, const L: usize>(
     let [mut s0, mut s1, mut s2, mut s3] = [[T::ZERO; L]; 4];
     let mut i = 0;
     while i + 4 <= len {
-        fma_at(&mut s0, a, b, i);
-        fma_at(&mut s1, a, b, i + 1);
-        fma_at(&mut s2, a, b, i + 2);
-        fma_at(&mut s3, a, b, i + 3);
+        s0 = madd(s0, a.row(i), b.row(i));
+        s1 = madd(s1, a.row(i + 1), b.row(i + 1));
+        s2 = madd(s2, a.row(i + 2), b.row(i + 2));
+        s3 = madd(s3, a.row(i + 3), b.row(i + 3));
         i += 4;
     }
     while i < len {
-        fma_at(&mut s0, a, b, i);
+        s0 = madd(s0, a.row(i), b.row(i));
         i += 1;
     }
     join([s0, s1, s2, s3])
@@ -375,23 +411,36 @@ pub fn dot<T: Real, A: Col<T> + ?Sized, B: Col<T> + ?Sized, const L: usize>(
 /// [`crate::real::dot3`] lane by lane over the first `len` entries: entry `i` into
 /// accumulator `i mod 4`.
 #[inline(always)]
-pub fn dot3<T: Real, A: Col<T> + ?Sized, const L: usize>(
+pub fn dot3<T: Real, A: Col<T, L> + ?Sized, const L: usize>(
     len: usize,
     a: &A,
     b: &[[T; L]],
     c: &[[T; L]],
 ) -> [T; L] {
     by_fours!(len, |s, i| {
-        for l in 0..L {
-            s[l] += a.at(i, l) * b[i][l] * c[i][l];
-        }
+        *s = madd(*s, mul(a.row(i), b[i]), c[i]);
     })
+}
+
+/// [`Real::two_prod`] lane by lane: `a·b = p + e` exactly.
+#[inline(always)]
+pub(crate) fn two_prod<T: Real, const L: usize>(a: [T; L], b: [T; L]) -> ([T; L], [T; L]) {
+    let p = mul(a, b);
+    (p, prod_err(a, b, p))
+}
+
+/// [`Real::two_sum`] lane by lane: `a + b = s + e` exactly.
+#[inline(always)]
+pub(crate) fn two_sum<T: Real, const L: usize>(a: [T; L], b: [T; L]) -> ([T; L], [T; L]) {
+    let s = add(a, b);
+    let bb = sub(s, a);
+    (s, add(sub(a, sub(s, bb)), sub(b, bb)))
 }
 
 /// [`crate::real::dot2`] (compensated) lane by lane over the first `len` entries: two
 /// error-free chains over the even and odd entries, joined error-free.
 #[inline(always)]
-pub fn dot2<T: Real, A: Col<T> + ?Sized, B: Col<T> + ?Sized, const L: usize>(
+pub fn dot2<T: Real, A: Col<T, L> + ?Sized, B: Col<T, L> + ?Sized, const L: usize>(
     len: usize,
     a: &A,
     b: &B,
@@ -399,12 +448,10 @@ pub fn dot2<T: Real, A: Col<T> + ?Sized, B: Col<T> + ?Sized, const L: usize>(
     // The step of a chain, a macro so that it is always inlined (see `by_fours!`).
     macro_rules! step {
         ($s:ident, $c:ident, $i:expr) => {
-            for l in 0..L {
-                let (p, ep) = T::two_prod(a.at($i, l), b.at($i, l));
-                let (t, es) = T::two_sum($s[l], p);
-                $s[l] = t;
-                $c[l] += ep + es;
-            }
+            let (p, ep) = two_prod(a.row($i), b.row($i));
+            let (t, es) = two_sum($s, p);
+            $s = t;
+            $c = add($c, add(ep, es));
         };
     }
     let ([mut s0, mut c0], [mut s1, mut c1]) = ([[T::ZERO; L]; 2], [[T::ZERO; L]; 2]);
@@ -416,10 +463,8 @@ pub fn dot2<T: Real, A: Col<T> + ?Sized, B: Col<T> + ?Sized, const L: usize>(
         }
         i += 2;
     }
-    lanes!(l => {
-        let (t, e) = T::two_sum(s0[l], s1[l]);
-        t + ((c0[l] + c1[l]) + e)
-    })
+    let (t, e) = two_sum(s0, s1);
+    add(t, add(add(c0, c1), e))
 }
 
 /// `dst[t][l]` = entry `t` of impact `start + l`'s row of `op`: the rows of `L` impacts
@@ -447,7 +492,7 @@ pub fn load<T: Real, const L: usize>(
 /// `Σ (v⁺ + v)ᵢ (γ M W n)ᵢ` with four interleaved accumulators (for the energy).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-pub fn jump<T: Real, D: Col<T> + ?Sized, const L: usize>(
+pub fn jump<T: Real, D: Col<T, L> + ?Sized, const L: usize>(
     v: &[[T; L]],
     dir: &D,
     mdir: &D,
@@ -459,15 +504,13 @@ pub fn jump<T: Real, D: Col<T> + ?Sized, const L: usize>(
 ) -> [T; L] {
     let m = v.len();
     let (dv, vp) = (&mut dv[..m], &mut vp[..m]);
+    let minus_mu = neg(*mu);
     by_fours!(m, |s, i| {
-        let (dvi, vpi) = (&mut dv[i], &mut vp[i]);
-        for l in 0..L {
-            let d = -mu[l] * (gamma[l] * dir.at(i, l) + beta_r[l] * v[i][l]);
-            dvi[l] = d;
-            let p = v[i][l] + d;
-            vpi[l] = p;
-            s[l] += (p + v[i][l]) * (gamma[l] * mdir.at(i, l));
-        }
+        let d = mul(minus_mu, madd(mul(*gamma, dir.row(i)), *beta_r, v[i]));
+        dv[i] = d;
+        let p = add(v[i], d);
+        vp[i] = p;
+        *s = madd(*s, add(p, v[i]), mul(*gamma, mdir.row(i)));
     })
 }
 

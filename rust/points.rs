@@ -15,7 +15,8 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    div, dot, dot2, dot3, jump, lanes, load, reflection_size, sqrt, with_dim, Dim, Flags, HANDBACK,
+    abs, add, div, dot, dot2, dot3, jump, lanes, load, madd, max_of, min_nonzero, msub, mul,
+    reflection_size, sqrt, with_dim, Dim, Flags, HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::{energy_change, in_range, rank_tol};
@@ -44,13 +45,9 @@ impl<T: Real, const L: usize> Span<T, L> {
     #[inline(always)]
     fn add(&mut self, x: &[[T; L]]) {
         for xi in x {
-            for l in 0..L {
-                let a = xi[l].abs();
-                self.probe[l] += a * T::ZERO;
-                self.hi[l] = if a > self.hi[l] { a } else { self.hi[l] };
-                let b = if a == T::ZERO { T::ONE } else { a };
-                self.lo[l] = if b < self.lo[l] { b } else { self.lo[l] };
-            }
+            self.probe = madd(self.probe, abs(*xi), [T::ZERO; L]);
+            self.hi = max_of(self.hi, *xi);
+            self.lo = min_nonzero(self.lo, *xi);
         }
     }
 
@@ -87,36 +84,31 @@ fn one_row_geometry<T: Real, const L: usize>(
 ) -> ([T; L], [T; L], [T; L], [T; L]) {
     let m = n.len();
     let (g, mass, rinv) = (&g[..m], &mass[..m], &mut rinv[..m]);
-    let (mut gg, mut gn, mut nn) = ([T::ZERO; L], [T::ZERO; L], [T::ZERO; L]);
+    let z = [T::ZERO; L];
+    let (mut gg, mut gn, mut nn) = (z, z, z);
     for i in 0..m {
-        rinv[i] = div([T::ONE; L], mass[i]);
-        for l in 0..L {
-            let r = rinv[i][l];
-            let w = g[i][l] * r;
-            gg[l] += g[i][l] * w;
-            gn[l] += n[i][l] * w;
-            nn[l] += n[i][l] * (n[i][l] * r);
-        }
+        let r = div([T::ONE; L], mass[i]);
+        rinv[i] = r;
+        let w = mul(g[i], r);
+        gg = madd(gg, g[i], w);
+        gn = madd(gn, n[i], w);
+        nn = madd(nn, n[i], mul(n[i], r));
     }
     let c1 = div(gn, gg);
-    let mut gp = [T::ZERO; L];
+    let mut gp = z;
     for i in 0..m {
-        for l in 0..L {
-            gp[l] += (n[i][l] - c1[l] * g[i][l]) * (g[i][l] * rinv[i][l]);
-        }
+        gp = madd(gp, msub(n[i], c1, g[i]), mul(g[i], rinv[i]));
     }
     let c2 = div(gp, gg);
-    let mut pp = [T::ZERO; L];
+    let mut pp = z;
     for i in 0..m {
-        for l in 0..L {
-            let p = (n[i][l] - c1[l] * g[i][l]) - c2[l] * g[i][l];
-            mdir[i][l] = p;
-            let d = p * rinv[i][l];
-            dir[i][l] = d;
-            pp[l] += p * d;
-        }
+        let p = msub(msub(n[i], c1, g[i]), c2, g[i]);
+        mdir[i] = p;
+        let d = mul(p, rinv[i]);
+        dir[i] = d;
+        pp = madd(pp, p, d);
     }
-    (gg, nn, pp, lanes!(l => c1[l] + c2[l]))
+    (gg, nn, pp, add(c1, c2))
 }
 
 /// One block's per-impact results (lane `l`).
