@@ -19,11 +19,11 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    count_ge, count_gt, div, dot2, jump, lanes, load, madd, max_of, msub, mul, reflection_size,
-    scale_in, scan, sqrt, sub, with_dim, Dim, Flags, HANDBACK,
+    count_ge, count_gt, div, dot2, energy_error, jump, lanes, load, madd, max_of, msub, mul,
+    reflection_size, scale_in, scan, sqrt, sub, with_dim, Dim, Flags, HANDBACK,
 };
 use crate::real::Real;
-use crate::reflect::{energy_change, in_range, rank_tol};
+use crate::reflect::{in_range, rank_tol};
 use crate::scene::{Operand, Scene};
 use crate::status::Status;
 use crate::transpose::lanes_to_rows;
@@ -558,12 +558,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             &mut self.dv[..m],
             &mut self.vp[..m],
         );
-        let energy_error = div(
-            lanes!(l => energy_change(
-                acc[l], mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], self.e[l], nv[l]
-            )),
-            uu,
-        );
+        let energy_error = energy_error(acc, mu, gamma, beta_r, a1_r, uu, self.e, nv);
         for t in 0..k {
             let c = self.c[t];
             self.lam[t] = lanes!(l => -mu[l] * c[l]);

@@ -241,6 +241,207 @@ vop!(
     sqrt(a) = _mm512_sqrt_pd(a), _mm512_sqrt_ps(a), lanes!(l => a[l].sqrt())
 );
 
+/// Which lanes a condition holds in: bit `l` for lane `l` (`L ≤ 64`). With AVX-512 it is
+/// the compare's own mask register; logic on it is integer logic, never a per-lane branch.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub(crate) struct Mask<const L: usize>(pub u64);
+
+impl<const L: usize> Mask<L> {
+    const FULL: u64 = if L >= 64 { u64::MAX } else { (1u64 << L) - 1 };
+
+    /// Whether the condition holds in every lane.
+    #[inline(always)]
+    pub fn all(self) -> bool {
+        self.0 & Self::FULL == Self::FULL
+    }
+
+    /// Whether it holds in lane `l`.
+    #[inline(always)]
+    pub fn get(self, l: usize) -> bool {
+        self.0 >> l & 1 == 1
+    }
+
+    /// The lanes as booleans.
+    #[inline(always)]
+    pub fn bools(self) -> [bool; L] {
+        lanes!(l => self.get(l))
+    }
+}
+
+impl<const L: usize> std::ops::BitOr for Mask<L> {
+    type Output = Self;
+    #[inline(always)]
+    fn bitor(self, o: Self) -> Self {
+        Self(self.0 | o.0)
+    }
+}
+
+impl<const L: usize> std::ops::BitAnd for Mask<L> {
+    type Output = Self;
+    #[inline(always)]
+    fn bitand(self, o: Self) -> Self {
+        Self(self.0 & o.0)
+    }
+}
+
+impl<const L: usize> std::ops::Not for Mask<L> {
+    type Output = Self;
+    #[inline(always)]
+    fn not(self) -> Self {
+        Self(!self.0 & Self::FULL)
+    }
+}
+
+/// `vcmp!(name, predicate, op)`: the lanes where `a op b` (IEEE: false if either is NaN).
+macro_rules! vcmp {
+    ($(#[$doc:meta])* $name:ident, $pred:ident, $op:tt) => {
+        $(#[$doc])*
+        #[inline(always)]
+        pub(crate) fn $name<T: Real, const L: usize>(a: [T; L], b: [T; L]) -> Mask<L> {
+            #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+            {
+                use std::any::TypeId;
+                use std::arch::x86_64::*;
+                if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
+                    // SAFETY: `T` is `f64` and `L` is 8: each array is one vector.
+                    let k = unsafe {
+                        _mm512_cmp_pd_mask::<$pred>(
+                            _mm512_loadu_pd(a.as_ptr().cast()),
+                            _mm512_loadu_pd(b.as_ptr().cast()),
+                        )
+                    };
+                    return Mask(k as u64);
+                }
+                if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
+                    // SAFETY: as above, `f32` and 16.
+                    let k = unsafe {
+                        _mm512_cmp_ps_mask::<$pred>(
+                            _mm512_loadu_ps(a.as_ptr().cast()),
+                            _mm512_loadu_ps(b.as_ptr().cast()),
+                        )
+                    };
+                    return Mask(k as u64);
+                }
+            }
+            let mut k = 0u64;
+            for l in 0..L {
+                k |= ((a[l] $op b[l]) as u64) << l;
+            }
+            Mask(k)
+        }
+    };
+}
+
+vcmp!(
+    /// The lanes where `a > b`.
+    gt, _CMP_GT_OQ, >
+);
+vcmp!(
+    /// The lanes where `a ≥ b`.
+    ge, _CMP_GE_OQ, >=
+);
+vcmp!(
+    /// The lanes where `a = b`.
+    eq, _CMP_EQ_OQ, ==
+);
+
+/// `a` in the lanes of `c`, else `b`.
+#[inline(always)]
+pub(crate) fn select<T: Real, const L: usize>(c: Mask<L>, a: [T; L], b: [T; L]) -> [T; L] {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    {
+        use std::any::TypeId;
+        use std::arch::x86_64::*;
+        if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
+            let mut o = [T::ZERO; L];
+            // SAFETY: `T` is `f64` and `L` is 8: each array is one vector.
+            unsafe {
+                let r = _mm512_mask_blend_pd(
+                    c.0 as u8,
+                    _mm512_loadu_pd(b.as_ptr().cast()),
+                    _mm512_loadu_pd(a.as_ptr().cast()),
+                );
+                _mm512_storeu_pd(o.as_mut_ptr().cast(), r);
+            }
+            return o;
+        }
+        if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
+            let mut o = [T::ZERO; L];
+            // SAFETY: as above, `f32` and 16.
+            unsafe {
+                let r = _mm512_mask_blend_ps(
+                    c.0 as u16,
+                    _mm512_loadu_ps(b.as_ptr().cast()),
+                    _mm512_loadu_ps(a.as_ptr().cast()),
+                );
+                _mm512_storeu_ps(o.as_mut_ptr().cast(), r);
+            }
+            return o;
+        }
+    }
+    lanes!(l => if c.get(l) { a[l] } else { b[l] })
+}
+
+/// The scaling of [`scan`] from the largest magnitudes `mx` (`≥ 0`, not NaN): the exponents
+/// `e = −exponent(mx)` (0 for a zero or infinite `mx`), the factors `2^e` (`e` clamped to
+/// `±MAX_EXP`), and the lanes where `|e| < MAX_EXP`. With AVX-512 by `getexp` and `scalef`
+/// on whole vectors, which give exactly the integer route's exponents and powers
+/// (subnormals included).
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+fn exponents<T: Real, const L: usize>(mx: [T; L]) -> ([i32; L], [T; L], Mask<L>) {
+    let lim = T::MAX_EXP;
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    {
+        use std::any::TypeId;
+        use std::arch::x86_64::*;
+        let keep = !(eq(mx, [T::ZERO; L]) | eq(mx, [T::from_f64(f64::INFINITY); L]));
+        if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
+            let (mut e, mut f) = ([0i32; L], [T::ZERO; L]);
+            // SAFETY: `T` is `f64` and `L` is 8: each array is one vector, `e` eight `i32`.
+            let exact = unsafe {
+                let zero = _mm512_setzero_pd();
+                let x = _mm512_loadu_pd(mx.as_ptr().cast());
+                let ed = _mm512_maskz_sub_pd(keep.0 as u8, zero, _mm512_getexp_pd(x));
+                let lm = _mm512_set1_pd(lim as f64);
+                let ec = _mm512_min_pd(_mm512_max_pd(ed, _mm512_sub_pd(zero, lm)), lm);
+                _mm256_storeu_si256(e.as_mut_ptr().cast(), _mm512_cvtpd_epi32(ed));
+                let p = _mm512_scalef_pd(_mm512_set1_pd(1.0), ec);
+                _mm512_storeu_pd(f.as_mut_ptr().cast(), p);
+                _mm512_cmp_pd_mask::<_CMP_LT_OQ>(_mm512_abs_pd(ed), lm)
+            };
+            return (e, f, Mask(exact as u64));
+        }
+        if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
+            let (mut e, mut f) = ([0i32; L], [T::ZERO; L]);
+            // SAFETY: as above, `f32` and 16, `e` sixteen `i32`.
+            let exact = unsafe {
+                let zero = _mm512_setzero_ps();
+                let x = _mm512_loadu_ps(mx.as_ptr().cast());
+                let ed = _mm512_maskz_sub_ps(keep.0 as u16, zero, _mm512_getexp_ps(x));
+                let lm = _mm512_set1_ps(lim as f32);
+                let ec = _mm512_min_ps(_mm512_max_ps(ed, _mm512_sub_ps(zero, lm)), lm);
+                _mm512_storeu_si512(e.as_mut_ptr().cast(), _mm512_cvtps_epi32(ed));
+                let p = _mm512_scalef_ps(_mm512_set1_ps(1.0), ec);
+                _mm512_storeu_ps(f.as_mut_ptr().cast(), p);
+                _mm512_cmp_ps_mask::<_CMP_LT_OQ>(_mm512_abs_ps(ed), lm)
+            };
+            return (e, f, Mask(exact as u64));
+        }
+    }
+    let e: [i32; L] = lanes!(l => if mx[l] == T::ZERO || !mx[l].is_finite() {
+        0
+    } else {
+        -mx[l].exponent()
+    });
+    let mut exact = 0u64;
+    for (l, e) in e.iter().enumerate() {
+        exact |= ((e.abs() < lim) as u64) << l;
+    }
+    let f: [T; L] = lanes!(l => T::pow2(e[l].clamp(-lim, lim)));
+    (e, f, Mask(exact))
+}
+
 /// Per-lane status codes built by precedence, lowest first: each [`Flags::set`] overrides
 /// what came before in the lanes where its condition holds (a vector select, where an
 /// `if`/`else` chain per lane stays scalar).
@@ -305,13 +506,8 @@ pub(crate) fn scan<T: Real, const L: usize>(x: &[[T; L]]) -> Scaled<T, L> {
     let mx = max_of(max_of(m0, m1), max_of(m2, m3));
     let probe: [T; L] = lanes!(l => (p0[l] + p1[l]) + (p2[l] + p3[l]));
     let finite: [bool; L] = lanes!(l => probe[l] == T::ZERO);
-    let e: [i32; L] = lanes!(l => if mx[l] == T::ZERO || !mx[l].is_finite() {
-        0
-    } else {
-        -mx[l].exponent()
-    });
-    let exact: [bool; L] = lanes!(l => e[l].abs() < T::MAX_EXP);
-    let f: [T; L] = lanes!(l => T::pow2(e[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
+    let (e, f, exact) = exponents(mx);
+    let exact = exact.bools();
     Scaled {
         e,
         f,
@@ -524,24 +720,46 @@ pub fn reflection_size<T: Real, const L: usize>(
     a2: &[T; L],
     uu: &[T; L],
 ) -> ([T; L], [T; L], [T; L]) {
-    let tt: [T; L] = lanes!(l => uu[l] - a1[l] * a1[l]);
-    let head: [bool; L] =
-        lanes!(l => (a1[l] * a1[l] >= tt[l]) | !(tt[l] > T::ZERO) | (a1[l] == a2[l]));
-    if head.iter().all(|&h| h) {
+    let (a1, a2, uu) = (*a1, *a2, *uu);
+    let (zero, one) = ([T::ZERO; L], [T::ONE; L]);
+    let tt = msub(uu, a1, a1);
+    let head = ge(mul(a1, a1), tt) | !gt(tt, zero) | eq(a1, a2);
+    if head.all() {
         // Every lane nearer head-on (the common case): the divisions and the square root
         // of the turned branch would all be selected away.
-        return (*a1, [T::ONE; L], [T::ZERO; L]);
+        return (a1, one, zero);
     }
-    let q = div(lanes!(l => (a1[l] - a2[l]) * (a1[l] + a2[l])), tt);
-    let g2: [T; L] = lanes!(l => T::ONE + q[l]);
-    let root = sqrt(g2);
-    let gamma: [T; L] = lanes!(l => if g2[l] > T::ZERO { root[l] } else { T::ZERO });
-    let beta = div(lanes!(l => a2[l] - gamma[l] * a1[l]), *uu);
+    let q = div(mul(sub(a1, a2), add(a1, a2)), tt);
+    let g2 = add(one, q);
+    let gamma = select(gt(g2, zero), sqrt(g2), zero);
+    let beta = div(msub(a2, gamma, a1), uu);
     (
-        lanes!(l => if head[l] { a1[l] } else { a2[l] }),
-        lanes!(l => if head[l] { T::ONE } else { gamma[l] }),
-        lanes!(l => if head[l] { T::ZERO } else { beta[l] }),
+        select(head, a1, a2),
+        select(head, one, gamma),
+        select(head, zero, beta),
     )
+}
+
+/// [`crate::reflect::energy_change`] lane by lane, the same operations in the same order,
+/// divided by `uu` (`vᵀMv`): the relative energy error.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn energy_error<T: Real, const L: usize>(
+    acc: [T; L],
+    mu: [T; L],
+    gamma: [T; L],
+    beta_r: [T; L],
+    a1_r: [T; L],
+    uu: [T; L],
+    e: [T; L],
+    nv: [T; L],
+) -> [T; L] {
+    let (zero, one) = ([T::ZERO; L], [T::ONE; L]);
+    let dt = mul(neg(mu), acc);
+    let vmv = msub(add(uu, uu), mu, madd(mul(gamma, a1_r), beta_r, uu));
+    let turned = msub(dt, mul(mu, beta_r), vmv);
+    let dt = select(!eq(beta_r, zero), turned, dt);
+    div(madd(dt, mul(sub(one, e), mu), nv), uu)
 }
 
 #[cfg(test)]
@@ -560,24 +778,56 @@ mod tests {
                 <$t>::MAX,
                 <$t>::MIN_POSITIVE,
             ]);
-            x.extend([<$t>::MIN_POSITIVE / 8.0, <$t>::EPSILON]);
+            x.extend([<$t>::MIN_POSITIVE / 8.0, <$t>::EPSILON, <$t>::from_bits(1)]);
+            x.extend([<$t>::MIN_POSITIVE * 3.0, (2.0 as $t).powi(<$t as Real>::MAX_EXP)]);
+            x.extend([(2.0 as $t).powi(<$t as Real>::MAX_EXP - 1), (2.0 as $t).powi(-<$t as Real>::MAX_EXP)]);
+            x.extend([1.5 * (2.0 as $t).powi(-<$t as Real>::MAX_EXP - 1), (2.0 as $t).powi(1 - <$t as Real>::MAX_EXP)]);
             x.extend((1..40).map(|i| i as $t * 0.37 - 5.0));
             let same = |a: $t, b: $t| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
             for i in 0..x.len() {
                 let a: [$t; $l] = std::array::from_fn(|l| x[(i + l) % x.len()]);
                 let b: [$t; $l] = std::array::from_fn(|l| x[(i * 7 + 3 * l + 1) % x.len()]);
                 let (q, r, p) = (div(a, b), sqrt(a), mul(a, b));
+                let (s, d, n, ab) = (add(a, b), sub(a, b), neg(a), abs(a));
+                let (e, lo, hi) = (prod_err(a, b, p), min_nonzero(b, a), max_of(b, a));
+                let (g, ge_, eq_) = (gt(a, b), ge(a, b), eq(a, b));
+                let pick = select(g, a, b);
                 for l in 0..$l {
                     assert!(same(q[l], a[l] / b[l]), "{:?} / {:?}", a[l], b[l]);
                     assert!(same(p[l], a[l] * b[l]), "{:?} * {:?}", a[l], b[l]);
                     assert!(same(r[l], a[l].sqrt()), "sqrt {:?}", a[l]);
+                    assert!(same(s[l], a[l] + b[l]), "{:?} + {:?}", a[l], b[l]);
+                    assert!(same(d[l], a[l] - b[l]), "{:?} - {:?}", a[l], b[l]);
+                    assert!(same(n[l], -a[l]) && same(ab[l], a[l].abs()), "-|{:?}|", a[l]);
+                    assert!(same(e[l], <$t as Real>::two_prod(a[l], b[l]).1), "{:?} * {:?}", a[l], b[l]);
+                    let z = if a[l].abs() == 0.0 { 1.0 } else { a[l].abs() };
+                    assert!(same(lo[l], if z < b[l] { z } else { b[l] }), "min {:?}", a[l]);
+                    let z = a[l].abs();
+                    assert!(same(hi[l], if z > b[l] { z } else { b[l] }), "max {:?}", a[l]);
+                    assert_eq!(g.get(l), a[l] > b[l]);
+                    assert_eq!(ge_.get(l), a[l] >= b[l]);
+                    assert_eq!(eq_.get(l), a[l] == b[l]);
+                    assert_eq!((!g).get(l), !(a[l] > b[l]));
+                    assert!(same(pick[l], if a[l] > b[l] { a[l] } else { b[l] }));
+                }
+                let (ex, f, exact) = exponents(a.map(|x| x.abs()));
+                for l in 0..$l {
+                    let m = a[l].abs();
+                    if m.is_nan() {
+                        continue;
+                    }
+                    let want = if m == 0.0 || !m.is_finite() { 0 } else { -m.exponent() };
+                    let lim = <$t as Real>::MAX_EXP;
+                    assert_eq!(ex[l], want, "exponent of {:?}", m);
+                    assert!(same(f[l], <$t as Real>::pow2(want.clamp(-lim, lim))), "2^e, {:?}", m);
+                    assert_eq!(exact.get(l), want.abs() < lim, "exact, {:?}", m);
                 }
             }
         }};
     }
 
     #[test]
-    fn vector_products_quotients_and_roots_give_the_scalar_bits() {
+    fn vector_operations_give_the_scalar_bits() {
         check!(f64, 8);
         check!(f64, 16);
         check!(f32, 16);

@@ -15,11 +15,11 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    abs, add, div, dot, dot2, dot3, jump, lanes, load, madd, max_of, min_nonzero, msub, mul,
-    reflection_size, sqrt, with_dim, Dim, Flags, HANDBACK,
+    abs, add, div, dot, dot2, dot3, energy_error, jump, lanes, load, madd, max_of, min_nonzero,
+    msub, mul, reflection_size, sqrt, with_dim, Dim, Flags, HANDBACK,
 };
 use crate::real::Real;
-use crate::reflect::{energy_change, in_range, rank_tol};
+use crate::reflect::{in_range, rank_tol};
 use crate::scene::{Operand, Scene};
 use crate::status::Status;
 use crate::transpose::lanes_to_rows;
@@ -272,12 +272,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         Results {
             mu,
             lam: [T::ZERO; L],
-            energy_error: div(
-                lanes!(l => energy_change(
-                    dt[l], mu[l], T::ONE, T::ZERO, nv[l], uu[l], self.e[l], nv[l]
-                )),
-                uu,
-            ),
+            energy_error: energy_error(dt, mu, [T::ONE; L], [T::ZERO; L], nv, uu, self.e, nv),
             cond: [T::ONE; L],
             // The first that applies of: not safe (handed back), a bad mass, `r²` out of
             // range (handed back), separating; else solved. Lowest precedence first, as
@@ -339,12 +334,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             &mut self.dv[..m],
             &mut self.vp[..m],
         );
-        let energy_error = div(
-            lanes!(l => energy_change(
-                acc[l], mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], self.e[l], nv[l]
-            )),
-            uu,
-        );
+        let energy_error = energy_error(acc, mu, gamma, beta_r, a1_r, uu, self.e, nv);
         Results {
             mu,
             lam: lanes!(l => -mu[l] * c[l]),

@@ -5,12 +5,12 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    by_fours, div, dot, dot2, dot3, lanes, load, reflection_size, scale_in, sqrt, with_dim, Dim,
-    HANDBACK,
+    abs, add, by_fours, div, dot, dot2, dot3, energy_error, gt, lanes, load, madd, mul, neg,
+    reflection_size, scale_in, sqrt, with_dim, Dim, Flags, Mask, HANDBACK,
 };
 use crate::local::Local;
 use crate::real::Real;
-use crate::reflect::{energy_change, Applied, Reflect};
+use crate::reflect::{Applied, Reflect};
 use crate::scene::Operand;
 use crate::status::Status;
 use crate::transpose::lanes_to_rows;
@@ -143,24 +143,20 @@ impl<T: Real> Shared<T> {
             for i in 0..m {
                 let col = &geo.l[i * geo.ld + i..i * geo.ld + m];
                 let ui: [T; L] = dot(m - i, col, &vs[i..]);
-                for l in 0..L {
-                    s[l] += ui[l] * ui[l];
-                }
+                s = madd(s, ui, ui);
             }
             s
         } else {
             dot3(m, &x.mass[..m], vs, vs)
         };
-        let mut inadmissible = [false; L];
+        let mut inadmissible = Mask(0);
         let mut cgv = [T::ZERO; L];
         if k > 0 {
             let unorm = sqrt(uu);
             for t in 0..k {
                 let gv: [T; L] = dot(m, &x.g[t * m..(t + 1) * m], vs);
-                for l in 0..L {
-                    inadmissible[l] |= gv[l].abs() > tol * geo.cn[t] * unorm[l];
-                    cgv[l] += geo.c[t] * gv[l];
-                }
+                inadmissible = inadmissible | gt(abs(gv), mul([tol * geo.cn[t]; L], unorm));
+                cgv = madd(cgv, [geo.c[t]; L], gv);
             }
         }
         let nv: [T; L] = dot2(m, &x.n[..m], vs);
@@ -169,12 +165,12 @@ impl<T: Real> Shared<T> {
             (nv, [T::ONE; L], [T::ZERO; L], nv)
         } else {
             let mv: [T; L] = dot(m, mdir, vs);
-            let a1_r: [T; L] = lanes!(l => mv[l] + cgv[l]);
-            let uur: [T; L] = lanes!(l => uu[l] * geo.r2);
+            let a1_r = add(mv, cgv);
+            let uur = mul(uu, [geo.r2; L]);
             let (a, g, b) = reflection_size(&a1_r, &nv, &uur);
-            (a, g, lanes!(l => b[l] * geo.r2), a1_r)
+            (a, g, mul(b, [geo.r2; L]), a1_r)
         };
-        let mu = div(lanes!(l => (T::ONE + e[l]) * a_r[l]), [geo.r2; L]);
+        let mu = div(mul(add([T::ONE; L], e), a_r), [geo.r2; L]);
         // `Row::finish`: back to the input's units, each by one exact multiply.
         let lim = T::MAX_EXP;
         let smu: [i32; L] = lanes!(l => x.sn - x.sm - sv[l]);
@@ -182,28 +178,20 @@ impl<T: Real> Shared<T> {
         let down: [T; L] = lanes!(l => T::pow2((-sv[l]).clamp(-lim, lim)));
         let exact = lam_out(&x.sg, x.sm, &geo.c[..k], &mu, &sv, exact, &mut b.lam);
         let mu_out: [T; L] = lanes!(l => mu[l] * T::pow2(smu[l].clamp(-lim, lim)));
-        let status: [u8; L] = lanes!(l => if !finite[l] {
-            Status::NonFinite as u8
-        } else if !exact[l] {
-            HANDBACK
-        } else if inadmissible[l] {
-            Status::Inadmissible as u8
-        } else if !(nv[l] < T::ZERO) {
-            Status::Separating as u8
-        } else {
-            Status::Ok as u8
-        });
+        // The first that applies of: not finite, not one exact multiply (handed back),
+        // inadmissible, separating; else solved (lowest precedence first).
+        let status = Flags::new(Status::Ok)
+            .set(lanes!(l => !(nv[l] < T::ZERO)), Status::Separating as u8)
+            .set(inadmissible.bools(), Status::Inadmissible as u8)
+            .set(lanes!(l => !exact[l]), HANDBACK)
+            .set(lanes!(l => !finite[l]), Status::NonFinite as u8)
+            .0;
         // The jump (`Reflect::apply` in the loaded units, then `Row::finish`) for every
         // lane: `Δv_s = −μ (γ W n + β v_s)`, out `Δv = 2^-sv Δv_s` and `v⁺ = v + Δv`, with
         // `Σ (v_s⁺ + v_s)ᵢ (γ M W n)ᵢ` (accumulator `i mod 4`) for the energy.
         let (vin, dv, vp) = (&b.vin[..m], &mut b.dv[..m], &mut b.vp[..m]);
         let acc = jump(d, vin, vs, dir, mdir, &mu, &gamma, &beta_r, &down, dv, vp);
-        let mut en = div(
-            lanes!(l => energy_change(
-                acc[l], mu[l], gamma[l], beta_r[l], a1_r[l], uu[l], e[l], nv[l]
-            )),
-            uu,
-        );
+        let mut en = energy_error(acc, mu, gamma, beta_r, a1_r, uu, e, nv);
         let (mut mu_out, mut cond) = (mu_out, [geo.cond; L]);
         // Flagged lanes (rare): `v` unchanged, everything else zero.
         let zero = T::ZERO;
@@ -243,8 +231,6 @@ impl<T: Real> Shared<T> {
 
 /// The jump of [`Block`]: `Δv_s = −μ (γ W n + β v_s)`, out `Δv = 2^-sv Δv_s` into `dv` and
 /// `v⁺ = v + Δv` into `vp`; returns `Σ (v_s⁺ + v_s)ᵢ (γ M W n)ᵢ` (accumulator `i mod 4`).
-/// Not inlined: alone, LLVM vectorises it across the lanes; inlined into the block it was
-/// left scalar.
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
 fn jump<T: Real, D: Dim, const L: usize>(
@@ -263,15 +249,14 @@ fn jump<T: Real, D: Dim, const L: usize>(
     let m = d.m();
     let (vin, vs, dir, mdir) = (&vin[..m], &vs[..m], &dir[..m], &mdir[..m]);
     let (dv, vp) = (&mut dv[..m], &mut vp[..m]);
+    let minus_mu = neg(*mu);
     by_fours!(m, |s, i| {
-        for l in 0..L {
-            let d = -mu[l] * (gamma[l] * dir[i] + beta_r[l] * vs[i][l]);
-            let p = vs[i][l] + d;
-            s[l] += (p + vs[i][l]) * (gamma[l] * mdir[i]);
-            let dvo = d * down[l];
-            dv[i][l] = dvo;
-            vp[i][l] = vin[i][l] + dvo;
-        }
+        let d = mul(minus_mu, madd(mul(*gamma, [dir[i]; L]), *beta_r, vs[i]));
+        let p = add(vs[i], d);
+        *s = madd(*s, add(p, vs[i]), mul(*gamma, [mdir[i]; L]));
+        let dvo = mul(d, *down);
+        dv[i] = dvo;
+        vp[i] = add(vin[i], dvo);
     })
 }
 
