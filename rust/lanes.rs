@@ -779,9 +779,18 @@ mod tests {
                 <$t>::MIN_POSITIVE,
             ]);
             x.extend([<$t>::MIN_POSITIVE / 8.0, <$t>::EPSILON, <$t>::from_bits(1)]);
-            x.extend([<$t>::MIN_POSITIVE * 3.0, (2.0 as $t).powi(<$t as Real>::MAX_EXP)]);
-            x.extend([(2.0 as $t).powi(<$t as Real>::MAX_EXP - 1), (2.0 as $t).powi(-<$t as Real>::MAX_EXP)]);
-            x.extend([1.5 * (2.0 as $t).powi(-<$t as Real>::MAX_EXP - 1), (2.0 as $t).powi(1 - <$t as Real>::MAX_EXP)]);
+            x.extend([
+                <$t>::MIN_POSITIVE * 3.0,
+                (2.0 as $t).powi(<$t as Real>::MAX_EXP),
+            ]);
+            x.extend([
+                (2.0 as $t).powi(<$t as Real>::MAX_EXP - 1),
+                (2.0 as $t).powi(-<$t as Real>::MAX_EXP),
+            ]);
+            x.extend([
+                1.5 * (2.0 as $t).powi(-<$t as Real>::MAX_EXP - 1),
+                (2.0 as $t).powi(1 - <$t as Real>::MAX_EXP),
+            ]);
             x.extend((1..40).map(|i| i as $t * 0.37 - 5.0));
             let same = |a: $t, b: $t| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
             for i in 0..x.len() {
@@ -798,12 +807,29 @@ mod tests {
                     assert!(same(r[l], a[l].sqrt()), "sqrt {:?}", a[l]);
                     assert!(same(s[l], a[l] + b[l]), "{:?} + {:?}", a[l], b[l]);
                     assert!(same(d[l], a[l] - b[l]), "{:?} - {:?}", a[l], b[l]);
-                    assert!(same(n[l], -a[l]) && same(ab[l], a[l].abs()), "-|{:?}|", a[l]);
-                    assert!(same(e[l], <$t as Real>::two_prod(a[l], b[l]).1), "{:?} * {:?}", a[l], b[l]);
+                    assert!(
+                        same(n[l], -a[l]) && same(ab[l], a[l].abs()),
+                        "-|{:?}|",
+                        a[l]
+                    );
+                    assert!(
+                        same(e[l], <$t as Real>::two_prod(a[l], b[l]).1),
+                        "{:?} * {:?}",
+                        a[l],
+                        b[l]
+                    );
                     let z = if a[l].abs() == 0.0 { 1.0 } else { a[l].abs() };
-                    assert!(same(lo[l], if z < b[l] { z } else { b[l] }), "min {:?}", a[l]);
+                    assert!(
+                        same(lo[l], if z < b[l] { z } else { b[l] }),
+                        "min {:?}",
+                        a[l]
+                    );
                     let z = a[l].abs();
-                    assert!(same(hi[l], if z > b[l] { z } else { b[l] }), "max {:?}", a[l]);
+                    assert!(
+                        same(hi[l], if z > b[l] { z } else { b[l] }),
+                        "max {:?}",
+                        a[l]
+                    );
                     assert_eq!(g.get(l), a[l] > b[l]);
                     assert_eq!(ge_.get(l), a[l] >= b[l]);
                     assert_eq!(eq_.get(l), a[l] == b[l]);
@@ -816,10 +842,18 @@ mod tests {
                     if m.is_nan() {
                         continue;
                     }
-                    let want = if m == 0.0 || !m.is_finite() { 0 } else { -m.exponent() };
+                    let want = if m == 0.0 || !m.is_finite() {
+                        0
+                    } else {
+                        -m.exponent()
+                    };
                     let lim = <$t as Real>::MAX_EXP;
                     assert_eq!(ex[l], want, "exponent of {:?}", m);
-                    assert!(same(f[l], <$t as Real>::pow2(want.clamp(-lim, lim))), "2^e, {:?}", m);
+                    assert!(
+                        same(f[l], <$t as Real>::pow2(want.clamp(-lim, lim))),
+                        "2^e, {:?}",
+                        m
+                    );
                     assert_eq!(exact.get(l), want.abs() < lim, "exact, {:?}", m);
                 }
             }

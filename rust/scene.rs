@@ -236,6 +236,16 @@ pub struct OutcomeMut<'a, T> {
     pub cond: &'a mut [T],
 }
 
+impl<T> OutcomeMut<'_, T> {
+    /// The bytes of all the buffers.
+    pub fn bytes(&self) -> usize {
+        let t = std::mem::size_of::<T>();
+        (self.v.len() + self.dv.len() + self.mu.len() + self.lam.len()) * t
+            + (self.energy_error.len() + self.cond.len()) * t
+            + self.status.len()
+    }
+}
+
 impl<T> Outcome<T> {
     pub fn as_mut(&mut self) -> OutcomeMut<'_, T> {
         OutcomeMut {

@@ -75,6 +75,8 @@ pub(crate) struct Block<T, const L: usize> {
     /// `v` as given, and scaled by `2^sv` per lane.
     vin: Vec<[T; L]>,
     v: Vec<[T; L]>,
+    /// `Lᵀv` (dense `M`).
+    u: Vec<[T; L]>,
     lam: Vec<[T; L]>,
     dv: Vec<[T; L]>,
     vp: Vec<[T; L]>,
@@ -85,6 +87,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         Self {
             vin: vec![[T::ZERO; L]; m],
             v: vec![[T::ZERO; L]; m],
+            u: vec![[T::ZERO; L]; m],
             lam: vec![[T::ZERO; L]; k],
             dv: vec![[T::ZERO; L]; m],
             vp: vec![[T::ZERO; L]; m],
@@ -139,13 +142,14 @@ impl<T: Real> Shared<T> {
         let vs = &b.v[..m];
         // `Reflect::admissible`: 2T = |Lᵀv|² (or vᵀMv), |G_j v| against ‖L⁻¹G_jᵀ‖ ‖Lᵀv‖.
         let uu: [T; L] = if x.dense {
-            let mut s = [T::ZERO; L];
-            for i in 0..m {
+            // `Lᵀv` first, then the sum of its squares in order: the sum's accumulator
+            // stays in a register (inside the loop of dots it went through memory).
+            let u = &mut b.u[..m];
+            for (i, ui) in u.iter_mut().enumerate() {
                 let col = &geo.l[i * geo.ld + i..i * geo.ld + m];
-                let ui: [T; L] = dot(m - i, col, &vs[i..]);
-                s = madd(s, ui, ui);
+                *ui = dot(m - i, col, &vs[i..]);
             }
-            s
+            u.iter().fold([T::ZERO; L], |s, &ui| madd(s, ui, ui))
         } else {
             dot3(m, &x.mass[..m], vs, vs)
         };

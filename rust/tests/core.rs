@@ -314,16 +314,24 @@ fn assert_same_bits(a: &Outcome<f64>, b: &Outcome<f64>, what: &str) {
     assert_eq!(bits(&a.cond), bits(&b.cond), "{what}: cond");
 }
 
-/// Impact `i` of a batch outcome as an outcome of one impact.
+/// Impact `i` of a batch outcome as an outcome of one impact (outputs not asked for stay
+/// empty).
 fn row(out: &Outcome<f64>, i: usize, m: usize, k: usize) -> Outcome<f64> {
+    let part = |x: &[f64], w: usize| {
+        if x.is_empty() {
+            vec![]
+        } else {
+            x[i * w..(i + 1) * w].to_vec()
+        }
+    };
     Outcome {
-        v: out.v[i * m..(i + 1) * m].to_vec(),
-        dv: out.dv[i * m..(i + 1) * m].to_vec(),
-        mu: vec![out.mu[i]],
-        lam: out.lam[i * k..(i + 1) * k].to_vec(),
+        v: part(&out.v, m),
+        dv: part(&out.dv, m),
+        mu: part(&out.mu, 1),
+        lam: part(&out.lam, k),
         status: vec![out.status[i]],
-        energy_error: vec![out.energy_error[i]],
-        cond: vec![out.cond[i]],
+        energy_error: part(&out.energy_error, 1),
+        cond: part(&out.cond, 1),
     }
 }
 
@@ -1559,6 +1567,62 @@ fn dense_blocks_give_the_bits_of_single_impacts() {
                 seen.insert(all.status[i]);
             }
             assert!(seen.len() >= if k == 0 { 5 } else { 6 }, "f32 {seen:?}");
+        }
+    }
+}
+
+/// A broadcast batch large enough for its outputs to be streamed around the caches
+/// (`stream::MIN_BYTES`) gives the bits of the same impacts in small, directly written
+/// batches: every output, whichever are asked for, on one thread and on two, with flagged
+/// and handed-back impacts among them.
+#[test]
+fn streamed_outputs_are_the_bits_of_small_batches() {
+    let mut rng = Rng(97);
+    let (m, k) = (12, 4);
+    let p = random_problem(&mut rng, m, k, true);
+    let count = 70_001; // > 16 MiB of outputs; not a multiple of the groups or lanes
+    let vs: Vec<f64> = (0..count)
+        .flat_map(|j| shared_velocity(&mut rng, &p, (j * 5) % 14))
+        .collect();
+    let e = [p.e];
+    let scene = Scene {
+        m,
+        k,
+        mass: Mass::Dense(Operand::shared(&p.mass)),
+        bilateral: Some(Operand::shared(&p.g)),
+        normal: Operand::shared(&p.n),
+        restitution: Operand::shared(&e),
+    };
+    let piece = 1000;
+    let base = Options {
+        threads: 1,
+        ..Options::default()
+    };
+    let small: Vec<Outcome<f64>> = vs
+        .chunks(piece * m)
+        .map(|c| solve(&scene, &operand(c, m), &base).unwrap())
+        .collect();
+    for threads in [1, 2] {
+        for lean in [false, true] {
+            let mut o = Options { threads, ..base };
+            if lean {
+                o.outputs.dv = false;
+                o.outputs.cond = false;
+            }
+            let all = solve(&scene, &operand(&vs, m), &o).unwrap();
+            assert_eq!(all.dv.is_empty(), lean);
+            let mut seen = std::collections::HashSet::new();
+            for j in 0..count {
+                let mut want = row(&small[j / piece], j % piece, m, k);
+                if lean {
+                    want.dv.clear();
+                    want.cond.clear();
+                }
+                let got = row(&all, j, m, k);
+                assert_same_bits(&got, &want, &format!("threads={threads} lean={lean} #{j}"));
+                seen.insert(all.status[j]);
+            }
+            assert!(seen.len() >= 4, "{seen:?}");
         }
     }
 }
