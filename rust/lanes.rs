@@ -144,7 +144,10 @@ vop!(
     /// multiply-subtract, which every AVX-512 machine has).
     prod_err(a, b, p) = _mm512_fmsub_pd(a, b, p),
     _mm512_fmsub_ps(a, b, p),
-    lanes!(l => T::two_prod(a[l], b[l]).1)
+    {
+        let _ = p; // recomputed: `Real::two_prod` takes the factors alone
+        lanes!(l => T::two_prod(a[l], b[l]).1)
+    }
 );
 vop!(
     /// `a − b·c` lane by lane (a product, then a difference).
