@@ -15,7 +15,7 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    abs, add, div, dot, dot2, dot3, energy_error, jump, lanes, load, madd, max_of, min_nonzero,
+    abs, add, div, dot, dot2, dot3, energy_error, eq, jump, lanes, load, madd, max_of, min_nonzero,
     msub, mul, reflection_size, sqrt, with_dim, Dim, Flags, HANDBACK,
 };
 use crate::real::Real;
@@ -87,7 +87,13 @@ fn one_row_geometry<T: Real, const L: usize>(
     let z = [T::ZERO; L];
     let (mut gg, mut gn, mut nn) = (z, z, z);
     for i in 0..m {
-        let r = div([T::ONE; L], mass[i]);
+        // The coordinates of one particle share its mass: their reciprocal is the same
+        // division, done once.
+        let r = if i > 0 && eq(mass[i], mass[i - 1]).all() {
+            rinv[i - 1]
+        } else {
+            div([T::ONE; L], mass[i])
+        };
         rinv[i] = r;
         let w = mul(g[i], r);
         gg = madd(gg, g[i], w);

@@ -1090,10 +1090,20 @@ fn particle(rng: &mut Rng, m: usize, k: usize, kind: u64) -> Problem {
 #[test]
 fn particle_blocks_give_the_bits_of_single_impacts() {
     let mut rng = Rng(61);
-    for k in [0, 1] {
+    // `shared`: a particle's coordinates share its mass (each mass repeated over three
+    // coordinates), but in one impact of 29: whole blocks reuse a reciprocal, some not.
+    for (k, shared) in [(0, false), (1, false), (1, true)] {
         for m in ((k + 1)..=9).chain([13]) {
             let ps: Vec<Problem> = (0..203)
-                .map(|i| particle(&mut rng, m, k, (i * 7 + m as u64) % 20))
+                .map(|i| {
+                    let mut p = particle(&mut rng, m, k, (i * 7 + m as u64) % 20);
+                    if shared && i % 29 != 5 {
+                        for t in (1..m).filter(|t| t % 3 != 0) {
+                            p.mass[t] = p.mass[t - 1];
+                        }
+                    }
+                    p
+                })
                 .collect();
             let b = Batch::of(&ps);
             for method in [Method::Auto, Method::Reflect] {
@@ -1102,10 +1112,14 @@ fn particle_blocks_give_the_bits_of_single_impacts() {
                 let mut seen = std::collections::HashSet::new();
                 for (i, p) in ps.iter().enumerate() {
                     let one = Batch::of(std::slice::from_ref(p)).solve(&o);
-                    assert_same_bits(&row(&all, i, m, k), &one, &format!("m={m} k={k} #{i}"));
+                    let what = format!("m={m} k={k} shared={shared} #{i}");
+                    assert_same_bits(&row(&all, i, m, k), &one, &what);
                     seen.insert(all.status[i]);
                 }
-                assert!(seen.len() >= if k == 0 { 4 } else { 6 }, "{seen:?}");
+                assert!(
+                    seen.len() >= if k == 0 || shared { 4 } else { 6 },
+                    "{seen:?}"
+                );
                 // f32: the same kernel with twice the lanes
                 let f = |x: &[f64]| -> Vec<f32> { x.iter().map(|&y| y as f32).collect() };
                 let (v, n, mass, g, e) = (f(&b.v), f(&b.n), f(&b.mass), f(&b.g), f(&b.e));
