@@ -67,6 +67,96 @@ fn ldot<T: Real, const L: usize>(len: usize, a: &[[T; L]], b: &[[T; L]]) -> [T; 
     lanes!(l => (s0[l] + s1[l]) + (s2[l] + s3[l]))
 }
 
+/// Entry indices among a column's `m·L` from the lanes' places `p` (counts, exact in `T`,
+/// `0 ≤ p < m`): `p·L + l`. With AVX-512, as whole vectors.
+#[inline(always)]
+fn places<T: Real, const L: usize>(p: [T; L], m: usize) -> [u32; L] {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    {
+        use std::any::TypeId;
+        use std::arch::x86_64::*;
+        let mut o = [0u32; L];
+        if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
+            // SAFETY: `T` is `f64` and `L` is 8: `p` is one vector, `o` eight `u32`.
+            unsafe {
+                let c = _mm512_cvttpd_epi32(_mm512_loadu_pd(p.as_ptr().cast()));
+                let c = _mm256_min_epi32(
+                    _mm256_max_epi32(c, _mm256_setzero_si256()),
+                    _mm256_set1_epi32(m as i32 - 1),
+                );
+                let iota = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+                let idx = _mm256_add_epi32(_mm256_slli_epi32::<3>(c), iota);
+                _mm256_storeu_si256(o.as_mut_ptr().cast(), idx);
+            }
+            return o;
+        }
+        if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
+            // SAFETY: as above, `f32` and 16, `o` sixteen `u32`.
+            unsafe {
+                let c = _mm512_cvttps_epi32(_mm512_loadu_ps(p.as_ptr().cast()));
+                let c = _mm512_min_epi32(
+                    _mm512_max_epi32(c, _mm512_setzero_si512()),
+                    _mm512_set1_epi32(m as i32 - 1),
+                );
+                let iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+                let idx = _mm512_add_epi32(_mm512_slli_epi32::<4>(c), iota);
+                _mm512_storeu_si512(o.as_mut_ptr().cast(), idx);
+            }
+            return o;
+        }
+    }
+    lanes!(l => ((p[l].to_f64() as usize).min(m - 1) * L + l) as u32)
+}
+
+/// `h`'s column `jc` = `a`'s with entry `i` of lane `l` moved to `pos[i][l]`, for every
+/// column, by vector scatters (AVX-512); `false` where there are none, for the scalar moves.
+#[inline(always)]
+fn scatter_rows<T: Real, const L: usize>(
+    a: &[[T; L]],
+    h: &mut [[T; L]],
+    pos: &[[u32; L]],
+    m: usize,
+    k: usize,
+) -> bool {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    {
+        use std::any::TypeId;
+        use std::arch::x86_64::*;
+        let (a, h) = (&a[..(k + 1) * m], &mut h[..(k + 1) * m]);
+        if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
+            for (a, h) in a.chunks_exact(m).zip(h.chunks_exact_mut(m)) {
+                let base = h.as_flattened_mut().as_mut_ptr();
+                for (x, p) in a.iter().zip(&pos[..m]) {
+                    // SAFETY: `T` is `f64` and `L` is 8; every index is `p·8 + l` with
+                    // `p < m` (`places`): inside the column's `m·8` entries.
+                    unsafe {
+                        let idx = _mm256_loadu_si256(p.as_ptr().cast());
+                        let v = _mm512_loadu_pd(x.as_ptr().cast());
+                        _mm512_i32scatter_pd::<8>(base.cast(), idx, v);
+                    }
+                }
+            }
+            return true;
+        }
+        if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
+            for (a, h) in a.chunks_exact(m).zip(h.chunks_exact_mut(m)) {
+                let base = h.as_flattened_mut().as_mut_ptr();
+                for (x, p) in a.iter().zip(&pos[..m]) {
+                    // SAFETY: as above, `f32` and 16.
+                    unsafe {
+                        let idx = _mm512_loadu_si512(p.as_ptr().cast());
+                        let v = _mm512_loadu_ps(x.as_ptr().cast());
+                        _mm512_i32scatter_ps::<4>(base.cast(), idx, v);
+                    }
+                }
+            }
+            return true;
+        }
+    }
+    let _ = (a, h, pos, m, k);
+    false
+}
+
 /// Rows `r..r + R` (`R` ≤ 4) of column `j` of the factor less the finished columns' share,
 /// as `linalg::reduce_rows`: `(c − Σ_even L_jp L_rp) − Σ_odd L_jp L_rp`. The rows' chains
 /// are named, not indexed, so that they stay in registers (independent chains: the
@@ -664,10 +754,10 @@ impl<T: Real, const L: usize> Block<T, L> {
             // A place is below m (it counts other rows); a lane with NaN sizes may give two
             // rows one place, harmlessly (it is handed back or flagged). Stored as the
             // entry's index among the column's `m·L`.
-            for l in 0..L {
-                let p = (before[l].to_f64() as usize).min(m - 1);
-                self.pos[i][l] = (p * L + l) as u32;
-            }
+            self.pos[i] = places(before, m);
+        }
+        if scatter_rows(&self.a, &mut self.h, &self.pos, m, k) {
+            return;
         }
         for jc in 0..=k {
             let a = self.a[jc * m..(jc + 1) * m].as_flattened();
