@@ -15,8 +15,8 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    abs, add, div, dot, dot2, dot3, energy_error, eq, jump, lanes, load, madd, max_of, min_nonzero,
-    msub, mul, reflection_size, sqrt, with_dim, Dim, Flags, HANDBACK,
+    abs, add, div, dot, dot2, dot3, energy_error, eq, gt, jump, lanes, load, madd, max_of,
+    min_nonzero, msub, mul, reflection_size, sqrt, with_dim, Dim, Flags, Mask, HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::{in_range, rank_tol};
@@ -25,12 +25,12 @@ use crate::status::Status;
 use crate::transpose::lanes_to_rows;
 
 /// The range of the lanes' entries: the largest magnitude, the smallest nonzero one, and
-/// `Σ 0·x` (NaN if any entry is not finite) — arithmetic only, no per-entry branches.
+/// the lanes holding a NaN — whole-vector operations, no per-entry branches.
 #[derive(Clone, Copy)]
 struct Span<T, const L: usize> {
     hi: [T; L],
     lo: [T; L],
-    probe: [T; L],
+    nan: Mask<L>,
 }
 
 impl<T: Real, const L: usize> Span<T, L> {
@@ -38,24 +38,24 @@ impl<T: Real, const L: usize> Span<T, L> {
         Self {
             hi: [T::ZERO; L],
             lo: [T::ONE; L],
-            probe: [T::ZERO; L],
+            nan: Mask(0),
         }
     }
 
     #[inline(always)]
     fn add(&mut self, x: &[[T; L]]) {
         for xi in x {
-            self.probe = madd(self.probe, abs(*xi), [T::ZERO; L]);
+            self.nan = self.nan | !eq(*xi, *xi);
             self.hi = max_of(self.hi, *xi);
             self.lo = min_nonzero(self.lo, *xi);
         }
     }
 
-    /// Every entry zero or of magnitude in `[2^-MAX_EXP/5, 2^MAX_EXP/5]`, as
-    /// `batch::safe_range`.
+    /// Every entry zero or of magnitude in `[2^-MAX_EXP/5, 2^MAX_EXP/5]` (an infinity is
+    /// not: it is the largest magnitude), as `batch::safe_range`.
     #[inline(always)]
     fn safe(&self, l: usize) -> bool {
-        (self.probe[l] == T::ZERO)
+        !self.nan.get(l)
             & (self.hi[l] <= T::ONE.ldexp(T::MAX_EXP / 5))
             & (self.lo[l] >= T::ONE.ldexp(-T::MAX_EXP / 5))
     }
@@ -199,13 +199,10 @@ impl<T: Real, const L: usize> Block<T, L> {
     ) -> [u8; L] {
         let safe = self.load(d, scene, v, ch.start + j);
         let m = d.m();
-        let pos: [bool; L] = lanes!(l => {
-            let mut p = true;
-            for mi in &self.mass[..m] {
-                p &= mi[l] > T::ZERO;
-            }
-            p
-        });
+        let pos = self.mass[..m]
+            .iter()
+            .fold(!Mask(0), |p, mi| p & gt(*mi, [T::ZERO; L]))
+            .bools();
         let mut res = if self.k == 0 {
             self.free(d, &safe, &pos)
         } else {
@@ -320,7 +317,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let uu = dot3(m, mass, v, v);
         let gv: [T; L] = dot(m, g, v);
         let unorm = sqrt(uu);
-        let inadmissible: [bool; L] = lanes!(l => gv[l].abs() > admissible_tol * cn[l] * unorm[l]);
+        let inadmissible = gt(abs(gv), mul(mul([admissible_tol; L], cn), unorm)).bools();
         let nv: [T; L] = dot2(m, n, v);
         let a1_r: [T; L] = {
             let mv: [T; L] = dot(m, mdir, v);
