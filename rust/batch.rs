@@ -515,6 +515,11 @@ impl<W: Real> Wide<W> {
 /// that half the digits may be lost (`cond > 1/sqrt(eps)`) is solved again in twice the
 /// precision. Rare on ordinary scenes; it is what keeps the default right on the hard ones.
 #[inline(always)]
+/// `Method::Auto`'s test: a solved impact whose condition estimate exceeds `1/√ε`.
+fn needs_wide<S: Real>(row: &Row<S>) -> bool {
+    row.status == Status::Ok && row.cond * S::EPSILON.sqrt() > S::ONE
+}
+
 fn escalate<S: Extend>(
     wide: &mut Option<Option<Wide<S::Wide>>>,
     scene: &Scene<'_, S>,
@@ -524,7 +529,7 @@ fn escalate<S: Extend>(
     tol: f64,
 ) {
     let Some(wide) = wide else { return };
-    if row.status == Status::Ok && row.cond * Real::sqrt(<S as Real>::EPSILON) > <S as Real>::ONE {
+    if needs_wide(row) {
         // Made on first use: most batches never need it.
         let dense = matches!(scene.mass, Mass::Dense(_));
         let w = wide.get_or_insert_with(|| Wide::new(scene.m, scene.k, dense));
@@ -809,6 +814,20 @@ fn run_shared<S: Extend, const L: usize>(
     );
     let auto = opts.method == Method::Auto;
     let blocks = shared.blocks(auto);
+    // A shared geometry too ill-conditioned for the working precision: every solved impact
+    // is solved again in twice the precision (`escalate`), against the geometry factored
+    // once in that precision — the same arithmetic as factoring it again per impact.
+    let wide_shared = (auto && shared.escalates()).then(|| {
+        Shared::<S::Wide>::new(
+            m,
+            k,
+            dense,
+            scene.mass.operand().row(0),
+            scene.bilateral.as_ref().map(|g| g.row(0)),
+            scene.normal.row(0),
+        )
+    });
+    let tol_wide = <S::Wide as Real>::from_f64(tol.to_f64());
     type State<S, const L: usize> = (
         Option<SharedBlock<S, L>>,
         Local<S>,
@@ -820,9 +839,17 @@ fn run_shared<S: Extend, const L: usize>(
         let one = |ch: &mut Chunk<'_, S>, j: usize| {
             let i = ch.start + j;
             let vi = v.row(i);
-            let status = shared.solve(vi, scene.restitution.row(i)[0], tol, x);
+            let e = scene.restitution.row(i)[0];
+            let status = shared.solve(vi, e, tol, x);
             row.finish(x, vi, status);
-            escalate(wide, scene, v, i, row, tol.to_f64());
+            match (&wide_shared, wide.as_mut()) {
+                (Some(ws), Some(w)) if needs_wide(row) => {
+                    let w = w.get_or_insert_with(|| Wide::new(m, k, dense));
+                    let status = ws.solve(vi, e, tol_wide, &mut w.x);
+                    row.finish(&w.x, vi, status);
+                }
+                _ => escalate(wide, scene, v, i, row, tol.to_f64()),
+            }
             row.store(ch, j);
         };
         let block_of = |ch: &mut Chunk<'_, S>, j: usize| {

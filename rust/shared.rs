@@ -99,7 +99,13 @@ impl<T: Real> Shared<T> {
     /// Whether [`Shared::run`] applies: the geometry is sound, and (`auto`) no impact will
     /// need solving again in twice the precision (the condition estimate is shared).
     pub(crate) fn blocks(&self, auto: bool) -> bool {
-        self.geometry.is_ok() && !(auto && self.refl.shared().cond * T::EPSILON.sqrt() > T::ONE)
+        self.geometry.is_ok() && !(auto && self.escalates())
+    }
+
+    /// Whether `Method::Auto` solves this geometry's impacts again in twice the precision
+    /// (`batch::escalate`'s test on the shared condition estimate).
+    pub(crate) fn escalates(&self) -> bool {
+        self.geometry.is_ok() && self.refl.shared().cond * T::EPSILON.sqrt() > T::ONE
     }
 
     /// Solve impacts `ch.start + j ..` `+ L` and write them to the chunk, but for those

@@ -1640,3 +1640,79 @@ fn streamed_outputs_are_the_bits_of_small_batches() {
         }
     }
 }
+
+/// A shared geometry too ill-conditioned for the working precision: under `Method::Auto`
+/// the broadcast batch solves its impacts again in twice the precision against the
+/// geometry factored once in it, and gets the bits of the same impacts solved one at a
+/// time (each escalated through the per-impact path) — in float32 (to float64) and
+/// float64 (to double-double).
+#[test]
+fn escalated_broadcasts_are_the_bits_of_single_impacts() {
+    macro_rules! check {
+        ($t:ty, $ratio:expr) => {{
+            let mut rng = Rng(113);
+            let (m, k) = (6, 0);
+            let mut mass = vec![0.0 as $t; m * m];
+            for i in 0..m {
+                mass[i * m + i] = 1.0 + rng.uniform() as $t;
+            }
+            mass[(m - 1) * m + m - 1] = $ratio; // cond ~ ratio > 1/√ε
+            mass[1] = 0.25;
+            mass[m] = 0.25;
+            let n: Vec<$t> = (0..m).map(|_| rng.uniform() as $t - 0.5).collect();
+            let count = 300;
+            let mut vs: Vec<$t> = (0..count * m).map(|_| rng.uniform() as $t - 0.5).collect();
+            for r in vs.chunks_mut(m) {
+                // approaching: n·v < 0
+                if r.iter().zip(&n).map(|(a, b)| a * b).sum::<$t>() > 0.0 {
+                    r.iter_mut().for_each(|x| *x = -*x);
+                }
+            }
+            vs[7 * m] = <$t>::NAN;
+            vs[9 * m..10 * m].iter_mut().for_each(|x| *x = -*x);
+            let e = [1.0 as $t];
+            let scene = Scene {
+                m,
+                k,
+                mass: Mass::Dense(Operand::shared(&mass)),
+                bilateral: None,
+                normal: Operand::shared(&n),
+                restitution: Operand::shared(&e),
+            };
+            let o = Options::default();
+            let all = solve(&scene, &operand(&vs, m), &o).unwrap();
+            let bits = |a: &[$t]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let mut escalated = 0;
+            for j in 0..count {
+                let one = solve(&scene, &operand(&vs[j * m..(j + 1) * m], m), &o).unwrap();
+                let at = |a: &[$t], w: usize| bits(&a[j * w..(j + 1) * w]);
+                let what = format!("{} #{j}", stringify!($t));
+                assert_eq!(at(&all.v, m), bits(&one.v), "{what} v");
+                assert_eq!(at(&all.dv, m), bits(&one.dv), "{what} dv");
+                assert_eq!(at(&all.lam, k), bits(&one.lam), "{what} lam");
+                assert_eq!(at(&all.mu, 1), bits(&one.mu), "{what} mu");
+                assert_eq!(at(&all.cond, 1), bits(&one.cond), "{what} cond");
+                assert_eq!(
+                    at(&all.energy_error, 1),
+                    bits(&one.energy_error),
+                    "{what} energy"
+                );
+                assert_eq!(all.status[j], one.status[0], "{what} status");
+                if all.status[j] == Status::Ok as u8 && all.cond[j] * <$t>::EPSILON.sqrt() > 1.0 {
+                    escalated += 1;
+                }
+            }
+            let mut hist = [0usize; 8];
+            all.status.iter().for_each(|&s| hist[s as usize] += 1);
+            assert!(
+                escalated > count / 4,
+                "{} escalated: {escalated} {hist:?} {:?}",
+                stringify!($t),
+                &all.cond[..6]
+            );
+            assert!(all.status.iter().any(|&s| s != Status::Ok as u8));
+        }};
+    }
+    check!(f32, 1e6);
+    check!(f64, 1e13);
+}
