@@ -836,19 +836,17 @@ fn run_shared<S: Extend, const L: usize>(
     );
     let work = |mut ch: Chunk<'_, S>, state: &mut State<S, L>| {
         let (block, x, row, wide) = state;
+        // Escalating against `wide_shared`: first every impact in the working precision
+        // (in blocks), then those solved there (all with the shared, too large condition
+        // estimate) again in twice the precision.
+        let second = wide_shared.is_some();
         let one = |ch: &mut Chunk<'_, S>, j: usize| {
             let i = ch.start + j;
             let vi = v.row(i);
-            let e = scene.restitution.row(i)[0];
-            let status = shared.solve(vi, e, tol, x);
+            let status = shared.solve(vi, scene.restitution.row(i)[0], tol, x);
             row.finish(x, vi, status);
-            match (&wide_shared, wide.as_mut()) {
-                (Some(ws), Some(w)) if needs_wide(row) => {
-                    let w = w.get_or_insert_with(|| Wide::new(m, k, dense));
-                    let status = ws.solve(vi, e, tol_wide, &mut w.x);
-                    row.finish(&w.x, vi, status);
-                }
-                _ => escalate(wide, scene, v, i, row, tol.to_f64()),
+            if !second {
+                escalate(wide, scene, v, i, row, tol.to_f64());
             }
             row.store(ch, j);
         };
@@ -856,7 +854,20 @@ fn run_shared<S: Extend, const L: usize>(
             let block = block.get_or_insert_with(|| SharedBlock::new(m, k));
             shared.run(block, v, &scene.restitution, ch, j, tol)
         };
-        in_blocks(&mut ch, blocks, block_of, one);
+        in_blocks(&mut ch, blocks || second, block_of, one);
+        if let (Some(ws), Some(w)) = (&wide_shared, wide.as_mut()) {
+            let w = w.get_or_insert_with(|| Wide::new(m, k, dense));
+            for j in 0..ch.len {
+                if ch.status[j] == Status::Ok as u8 {
+                    let i = ch.start + j;
+                    let vi = v.row(i);
+                    let e = scene.restitution.row(i)[0];
+                    let status = ws.solve(vi, e, tol_wide, &mut w.x);
+                    row.finish(&w.x, vi, status);
+                    row.store(&mut ch, j);
+                }
+            }
+        }
     };
     let init = || {
         (
