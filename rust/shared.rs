@@ -272,7 +272,7 @@ fn jump<T: Real, D: Dim, const L: usize>(
 
 /// `λ_t = (−μ c_t) 2^(sg_t − sm − sv)` (`Row::finish`'s scaling back) into `lam`; returns
 /// `exact` and-ed with whether each exponent is below `MAX_EXP` (one exact multiply).
-/// Not inlined, as [`jump`].
+/// Not inlined: alone, LLVM vectorises its integer exponent arithmetic across the lanes.
 #[inline(never)]
 fn lam_out<T: Real, const L: usize>(
     sg: &[i32],
