@@ -19,7 +19,7 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    count_ge, count_gt, div, dot2, energy_error, jump, lanes, load, madd, max_of, msub, mul,
+    count_ge, count_gt, div, dot, dot2, energy_error, jump, lanes, load, madd, max_of, msub, mul,
     reflection_size, scale_in, scan, sqrt, sub, with_dim, Dim, Flags, HANDBACK,
 };
 use crate::real::Real;
@@ -44,27 +44,6 @@ fn max_abs<T: Real, const L: usize>(x: &[[T; L]]) -> [T; L] {
         m0 = max_of(m0, *q);
     }
     max_of(max_of(m0, m1), max_of(m2, m3))
-}
-
-/// [`crate::real::dot`] lane by lane over the first `len` entries (four interleaved
-/// accumulators over whole groups of four, the tail into the first, joined
-/// `(s₀ + s₁) + (s₂ + s₃)`), in whole-vector steps.
-#[inline(always)]
-fn ldot<T: Real, const L: usize>(len: usize, a: &[[T; L]], b: &[[T; L]]) -> [T; L] {
-    let (a, b) = (&a[..len], &b[..len]);
-    let z = [T::ZERO; L];
-    let (mut s0, mut s1, mut s2, mut s3) = (z, z, z, z);
-    let (mut ca, mut cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    for (x, y) in (&mut ca).zip(&mut cb) {
-        s0 = madd(s0, x[0], y[0]);
-        s1 = madd(s1, x[1], y[1]);
-        s2 = madd(s2, x[2], y[2]);
-        s3 = madd(s3, x[3], y[3]);
-    }
-    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
-        s0 = madd(s0, *x, *y);
-    }
-    lanes!(l => (s0[l] + s1[l]) + (s2[l] + s3[l]))
 }
 
 /// Entry indices among a column's `m·L` from the lanes' places `p` (counts, exact in `T`,
@@ -534,7 +513,7 @@ impl<T: Real, const L: usize> Block<T, L> {
                 }
             }
             // `norm2`: the plain sum of squares in range (or an all-zero column, 0).
-            let ss: [T; L] = ldot(m, &*col, &*col);
+            let ss: [T; L] = dot(m, &*col, &*col);
             let root = sqrt(ss);
             self.cn[jc] = lanes!(l => if in_range(ss[l]) { root[l] } else { T::ZERO });
             for l in 0..L {
@@ -554,7 +533,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             self.dir.copy_from_slice(&self.a[..m]);
             solve_lower_t(&self.f, ld, &self.dinv, m, &mut self.dir);
             self.mdir.copy_from_slice(&self.n);
-            r2 = ldot(m, &self.a[..m], &self.a[..m]);
+            r2 = dot(m, &self.a[..m], &self.a[..m]);
             cond = mc;
         } else {
             self.order_rows(m);
@@ -609,7 +588,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let (vs, dir, mdir) = (&self.v[..m], &self.dir[..m], &self.mdir[..m]);
         let mut uu = [T::ZERO; L];
         for i in 0..m {
-            let ui: [T; L] = ldot(m - i, &self.f[i * ld + i..], &vs[i..]);
+            let ui: [T; L] = dot(m - i, &self.f[i * ld + i..], &vs[i..]);
             for l in 0..L {
                 uu[l] += ui[l] * ui[l];
             }
@@ -619,7 +598,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         if k > 0 {
             let unorm = sqrt(uu);
             for t in 0..k {
-                let gv: [T; L] = ldot(m, &self.g[t * m..(t + 1) * m], vs);
+                let gv: [T; L] = dot(m, &self.g[t * m..(t + 1) * m], vs);
                 let (cn, c) = (self.cn[t], self.c[t]);
                 for l in 0..L {
                     inadmissible[l] |= gv[l].abs() > admissible_tol * cn[l] * unorm[l];
@@ -631,7 +610,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let (a_r, gamma, beta_r, a1_r) = if k == 0 {
             (nv, [T::ONE; L], [T::ZERO; L], nv)
         } else {
-            let mv: [T; L] = ldot(m, mdir, vs);
+            let mv: [T; L] = dot(m, mdir, vs);
             let a1_r: [T; L] = lanes!(l => mv[l] + cgv[l]);
             let uur: [T; L] = lanes!(l => uu[l] * r2[l]);
             let (a, g, b) = reflection_size(&a1_r, &nv, &uur);
@@ -779,7 +758,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         for j in 0..=k {
             let (done, rest) = self.h.split_at_mut((j + 1) * m);
             let col = &mut done[j * m..];
-            let ss: [T; L] = ldot(m - j, &col[j..], &col[j..]);
+            let ss: [T; L] = dot(m - j, &col[j..], &col[j..]);
             for l in 0..L {
                 hb[l] |= !in_range(ss[l]);
             }
@@ -792,7 +771,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             self.rdiag[j] = alpha;
             let hv = &col[j..m];
             for other in rest.chunks_exact_mut(m).take(k - j) {
-                let d: [T; L] = ldot(m - j, hv, &other[j..]);
+                let d: [T; L] = dot(m - j, hv, &other[j..]);
                 let s: [T; L] = lanes!(l => beta[l] * d[l]);
                 for (o, x) in other[j..m].iter_mut().zip(hv) {
                     *o = msub(*o, s, *x);
@@ -814,7 +793,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let w = &mut self.key[..m];
         for j in (0..=k).rev() {
             let hv = &self.h[j * m + j..(j + 1) * m];
-            let d: [T; L] = ldot(m - j, hv, &w[j..]);
+            let d: [T; L] = dot(m - j, hv, &w[j..]);
             let s: [T; L] = lanes!(l => self.beta[j][l] * d[l]);
             for (x, y) in w[j..].iter_mut().zip(hv) {
                 *x = msub(*x, s, *y);
