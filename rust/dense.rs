@@ -19,32 +19,14 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    count_ge, count_gt, div, dot, dot2, energy_error, jump, lanes, load, madd, max_of, msub, mul,
-    reflection_size, scale_in, scan, sqrt, sub, with_dim, Dim, Flags, HANDBACK,
+    count_ge, count_gt, div, dot, dot2, energy_error, jump, lanes, load, madd, max_abs, max_of,
+    msub, mul, reflection_size, scale_in, scan, sqrt, sub, with_dim, Dim, Flags, HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::{in_range, rank_tol};
 use crate::scene::{Operand, Scene};
 use crate::status::Status;
 use crate::transpose::lanes_to_rows;
-
-/// `max |xᵢ|` per lane (NaN passed over), as `linalg::max_abs`.
-#[inline(always)]
-fn max_abs<T: Real, const L: usize>(x: &[[T; L]]) -> [T; L] {
-    let z = [T::ZERO; L];
-    let (mut m0, mut m1, mut m2, mut m3) = (z, z, z, z);
-    let mut c = x.chunks_exact(4);
-    for q in &mut c {
-        m0 = max_of(m0, q[0]);
-        m1 = max_of(m1, q[1]);
-        m2 = max_of(m2, q[2]);
-        m3 = max_of(m3, q[3]);
-    }
-    for q in c.remainder() {
-        m0 = max_of(m0, *q);
-    }
-    max_of(max_of(m0, m1), max_of(m2, m3))
-}
 
 /// Entry indices among a column's `m·L` from the lanes' places `p` (counts, exact in `T`,
 /// `0 ≤ p < m`): `p·L + l`. With AVX-512, as whole vectors.

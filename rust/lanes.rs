@@ -484,30 +484,41 @@ pub(crate) fn scale_in<T: Real, const L: usize>(x: &mut [[T; L]]) -> Scaled<T, L
     s
 }
 
-/// The scaling of [`scale_in`], not applied.
+/// `max |xᵢ|` per lane (NaN passed over), as `linalg::max_abs`: four chains (the maximum
+/// is exact whatever the order).
 #[inline(always)]
-pub(crate) fn scan<T: Real, const L: usize>(x: &[[T; L]]) -> Scaled<T, L> {
-    // The maximum is exact and `Σ (x − x)` is 0 or NaN whatever the order: four chains.
+pub(crate) fn max_abs<T: Real, const L: usize>(x: &[[T; L]]) -> [T; L] {
     let z = [T::ZERO; L];
     let (mut m0, mut m1, mut m2, mut m3) = (z, z, z, z);
-    let (mut p0, mut p1, mut p2, mut p3) = (z, z, z, z);
     let mut c = x.chunks_exact(4);
     for q in &mut c {
         m0 = max_of(m0, q[0]);
         m1 = max_of(m1, q[1]);
         m2 = max_of(m2, q[2]);
         m3 = max_of(m3, q[3]);
-        p0 = madd(p0, [T::ONE; L], sub(q[0], q[0]));
-        p1 = madd(p1, [T::ONE; L], sub(q[1], q[1]));
-        p2 = madd(p2, [T::ONE; L], sub(q[2], q[2]));
-        p3 = madd(p3, [T::ONE; L], sub(q[3], q[3]));
     }
     for q in c.remainder() {
         m0 = max_of(m0, *q);
-        p0 = madd(p0, [T::ONE; L], sub(*q, *q));
     }
-    let mx = max_of(max_of(m0, m1), max_of(m2, m3));
-    let probe: [T; L] = lanes!(l => (p0[l] + p1[l]) + (p2[l] + p3[l]));
+    max_of(max_of(m0, m1), max_of(m2, m3))
+}
+
+/// The scaling of [`scale_in`], not applied.
+#[inline(always)]
+pub(crate) fn scan<T: Real, const L: usize>(x: &[[T; L]]) -> Scaled<T, L> {
+    let mx = max_abs(x);
+    // `Σ (x − x)` is 0 or NaN (an entry not finite) whatever the order: two chains.
+    let z = [T::ZERO; L];
+    let (mut p0, mut p1) = (z, z);
+    let mut c = x.chunks_exact(2);
+    for q in &mut c {
+        p0 = add(p0, sub(q[0], q[0]));
+        p1 = add(p1, sub(q[1], q[1]));
+    }
+    for q in c.remainder() {
+        p0 = add(p0, sub(*q, *q));
+    }
+    let probe = add(p0, p1);
     let finite: [bool; L] = lanes!(l => probe[l] == T::ZERO);
     let (e, f, exact) = exponents(mx);
     let exact = exact.bools();
