@@ -297,9 +297,26 @@ fn check_against_oracle(out: &Outcome<f64>, i: usize, p: &Problem, tol: f64) -> 
     Ok(())
 }
 
-fn assert_same_bits(a: &Outcome<f64>, b: &Outcome<f64>, what: &str) {
-    fn bits(x: &[f64]) -> Vec<u64> {
-        x.iter().map(|v| v.to_bits()).collect()
+/// The bits of a float, widened.
+trait Bits: Copy {
+    fn bits(self) -> u64;
+}
+
+impl Bits for f64 {
+    fn bits(self) -> u64 {
+        self.to_bits()
+    }
+}
+
+impl Bits for f32 {
+    fn bits(self) -> u64 {
+        self.to_bits().into()
+    }
+}
+
+fn assert_same_bits<T: Bits>(a: &Outcome<T>, b: &Outcome<T>, what: &str) {
+    fn bits<T: Bits>(x: &[T]) -> Vec<u64> {
+        x.iter().map(|v| v.bits()).collect()
     }
     assert_eq!(bits(&a.v), bits(&b.v), "{what}: v");
     assert_eq!(bits(&a.dv), bits(&b.dv), "{what}: dv");
@@ -316,8 +333,8 @@ fn assert_same_bits(a: &Outcome<f64>, b: &Outcome<f64>, what: &str) {
 
 /// Impact `i` of a batch outcome as an outcome of one impact (outputs not asked for stay
 /// empty).
-fn row(out: &Outcome<f64>, i: usize, m: usize, k: usize) -> Outcome<f64> {
-    let part = |x: &[f64], w: usize| {
+fn row<T: Copy>(out: &Outcome<T>, i: usize, m: usize, k: usize) -> Outcome<T> {
+    let part = |x: &[T], w: usize| {
         if x.is_empty() {
             vec![]
         } else {
@@ -1130,26 +1147,7 @@ fn particle_blocks_give_the_bits_of_single_impacts() {
                     let (mi, gi, ni, ei) = (r(&mass, m), r(&g, k * m), r(&n, m), r(&e, 1));
                     let s1 = scene_of(m, k, false, &mi, &gi, &ni, &ei);
                     let one = solve(&s1, &operand(&r(&v, m), m), &o).unwrap();
-                    let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                    assert_eq!(bits(&all.v[i * m..(i + 1) * m]), bits(&one.v), "f32 v #{i}");
-                    assert_eq!(
-                        bits(&all.dv[i * m..(i + 1) * m]),
-                        bits(&one.dv),
-                        "f32 dv #{i}"
-                    );
-                    assert_eq!(
-                        bits(&all.lam[i * k..(i + 1) * k]),
-                        bits(&one.lam),
-                        "f32 lam"
-                    );
-                    assert_eq!(all.mu[i].to_bits(), one.mu[0].to_bits(), "f32 mu #{i}");
-                    assert_eq!(all.status[i], one.status[0], "f32 status #{i}");
-                    assert_eq!(all.cond[i].to_bits(), one.cond[0].to_bits(), "f32 cond");
-                    assert_eq!(
-                        all.energy_error[i].to_bits(),
-                        one.energy_error[0].to_bits(),
-                        "f32 energy_error #{i}"
-                    );
+                    assert_same_bits(&row(&all, i, m, k), &one, &format!("f32 #{i}"));
                 }
             }
         }
@@ -1557,27 +1555,8 @@ fn dense_blocks_give_the_bits_of_single_impacts() {
                 let (mi, gi, ni, ei) = (r(&mass, m * m), r(&g, k * m), r(&n, m), r(&e, 1));
                 let s1 = scene_of(m, k, true, &mi, &gi, &ni, &ei);
                 let one = solve(&s1, &operand(&r(&v, m), m), &o).unwrap();
-                let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 let what = format!("f32 m={m} k={k} #{i}");
-                assert_eq!(all.status[i], one.status[0], "{what} status");
-                assert_eq!(bits(&all.v[i * m..(i + 1) * m]), bits(&one.v), "{what} v");
-                assert_eq!(
-                    bits(&all.dv[i * m..(i + 1) * m]),
-                    bits(&one.dv),
-                    "{what} dv"
-                );
-                assert_eq!(
-                    bits(&all.lam[i * k..(i + 1) * k]),
-                    bits(&one.lam),
-                    "{what} lam"
-                );
-                assert_eq!(all.mu[i].to_bits(), one.mu[0].to_bits(), "{what} mu");
-                assert_eq!(all.cond[i].to_bits(), one.cond[0].to_bits(), "{what} cond");
-                assert_eq!(
-                    all.energy_error[i].to_bits(),
-                    one.energy_error[0].to_bits(),
-                    "{what} energy_error"
-                );
+                assert_same_bits(&row(&all, i, m, k), &one, &what);
                 seen.insert(all.status[i]);
             }
             assert!(seen.len() >= if k == 0 { 5 } else { 6 }, "f32 {seen:?}");
@@ -1681,23 +1660,11 @@ fn escalated_broadcasts_are_the_bits_of_single_impacts() {
             };
             let o = Options::default();
             let all = solve(&scene, &operand(&vs, m), &o).unwrap();
-            let bits = |a: &[$t]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             let mut escalated = 0;
             for j in 0..count {
                 let one = solve(&scene, &operand(&vs[j * m..(j + 1) * m], m), &o).unwrap();
-                let at = |a: &[$t], w: usize| bits(&a[j * w..(j + 1) * w]);
                 let what = format!("{} #{j}", stringify!($t));
-                assert_eq!(at(&all.v, m), bits(&one.v), "{what} v");
-                assert_eq!(at(&all.dv, m), bits(&one.dv), "{what} dv");
-                assert_eq!(at(&all.lam, k), bits(&one.lam), "{what} lam");
-                assert_eq!(at(&all.mu, 1), bits(&one.mu), "{what} mu");
-                assert_eq!(at(&all.cond, 1), bits(&one.cond), "{what} cond");
-                assert_eq!(
-                    at(&all.energy_error, 1),
-                    bits(&one.energy_error),
-                    "{what} energy"
-                );
-                assert_eq!(all.status[j], one.status[0], "{what} status");
+                assert_same_bits(&row(&all, j, m, k), &one, &what);
                 if all.status[j] == Status::Ok as u8 && all.cond[j] * <$t>::EPSILON.sqrt() > 1.0 {
                     escalated += 1;
                 }
