@@ -421,9 +421,20 @@ impl<T: Real, const L: usize> Block<T, L> {
         // Columns two at a time (see `reduce_pair`) when the factor does not fit the first
         // level of cache (it halves the traffic from the second), an odd last one alone.
         let paired = m * ld * std::mem::size_of::<[T; L]>() > 24 << 10;
+        // The next block's operands are asked for while this one factors, a part per column
+        // (all at once they queue behind each other and stall the loads). Measured on 10⁵
+        // impacts: 12–14 % faster at m = 12 and 16 (the load of `M` waits on memory
+        // otherwise), 5 % at m = 20, nothing at m = 24 and 3 % slower at m = 32, where the
+        // arithmetic dominates and the caches' own prefetchers keep up.
+        let ahead = m * m * L * std::mem::size_of::<T>() <= 32 << 10;
         let mut jc = 0;
         while jc < m {
             let pair = paired & (jc + 1 < m);
+            if ahead {
+                // Column `jc` costs about `jc` of `m²/2`: the parts grow with it.
+                let (a, b) = (jc * jc, (jc + 1 + pair as usize).pow(2));
+                scene.prefetch(v, start + L, L, a, b, m * m);
+            }
             let ajj = self.f[jc * ld + jc];
             let anext = if pair {
                 self.f[(jc + 1) * ld + jc + 1]

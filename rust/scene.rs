@@ -52,6 +52,18 @@ impl<'a, T> Operand<'a, T> {
     pub fn span(&self, start: usize, count: usize) -> Option<&'a [T]> {
         (!self.shared).then(|| &self.data[start * self.len..(start + count) * self.len])
     }
+    /// Ask the caches for the entries `[a, b)` of every `parts` of the rows of impacts
+    /// `start..start + count`, as far as they exist; nothing if shared. A hint: no effect
+    /// on any result.
+    #[inline(always)]
+    pub fn prefetch(&self, start: usize, count: usize, a: usize, b: usize, parts: usize) {
+        if self.shared {
+            return;
+        }
+        let total = count * self.len;
+        let at = |x: usize| (start * self.len + total * x / parts).min(self.data.len());
+        crate::transpose::prefetch(&self.data[at(a)..at(b)]);
+    }
     /// The row of impact `i`.
     #[inline(always)]
     pub fn row(&self, i: usize) -> &'a [T] {
@@ -97,6 +109,26 @@ pub struct Scene<'a, T> {
 }
 
 impl<T> Scene<'_, T> {
+    /// Ask the caches for entries `[a, b)` of every `parts` of the per-impact operands'
+    /// rows of impacts `start..start + count`, velocities `v` included (see
+    /// [`Operand::prefetch`]).
+    #[inline(always)]
+    pub fn prefetch(
+        &self,
+        v: &Operand<'_, T>,
+        start: usize,
+        count: usize,
+        a: usize,
+        b: usize,
+        parts: usize,
+    ) {
+        self.mass.operand().prefetch(start, count, a, b, parts);
+        if let Some(g) = &self.bilateral {
+            g.prefetch(start, count, a, b, parts);
+        }
+        self.normal.prefetch(start, count, a, b, parts);
+        v.prefetch(start, count, a, b, parts);
+    }
     /// The batch size implied by the operands (with the velocities `v`), or a shape error.
     pub fn batch_size(&self, v: &Operand<'_, T>) -> Result<usize, Error> {
         let mut n: Option<usize> = None;

@@ -34,6 +34,26 @@ pub fn lanes_to_rows<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mu
     portable::lanes_to_rows(m, src, dst);
 }
 
+/// Ask for every cache line `src` touches to be brought to the second-level cache (a hint:
+/// no effect on any result).
+#[inline(always)]
+pub fn prefetch<T>(src: &[T]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T1};
+        let p = src.as_ptr().cast::<i8>();
+        let lead = p as usize % 64;
+        let mut o = 0;
+        while o < lead + std::mem::size_of_val(src) {
+            // SAFETY: a prefetch never faults; the address is one of `src`'s lines.
+            unsafe { _mm_prefetch::<_MM_HINT_T1>(p.wrapping_sub(lead).wrapping_add(o)) };
+            o += 64;
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = src;
+}
+
 /// The entry-by-entry moves (any target, any lane count).
 mod portable {
     #[inline(always)]
