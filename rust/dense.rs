@@ -20,7 +20,8 @@
 use crate::batch::Chunk;
 use crate::lanes::{
     count_ge, count_gt, div, dot, dot2, energy_error, jump, lanes, load, madd, max_abs, max_of,
-    msub, mul, reflection_size, scale_in, scan, sqrt, sub, with_dim, Dim, Flags, HANDBACK,
+    msub, mul, reflection_size, scale_in, scale_into, scan, sqrt, sub, with_dim, Dim, Flags,
+    HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::{in_range, rank_tol};
@@ -371,13 +372,12 @@ impl<T: Real, const L: usize> Block<T, L> {
         load(1, &scene.restitution, start, &mut e);
         self.e = e[0];
         load(m, v, start, &mut self.vin);
-        self.v.copy_from_slice(&self.vin);
         load(m, &scene.normal, start, &mut self.n);
         load(m * m, scene.mass.operand(), start, &mut self.mass);
         if let Some(g) = &scene.bilateral {
             load(k * m, g, start, &mut self.g);
         }
-        let sv = scale_in(&mut self.v);
+        let sv = scale_into(&self.vin, &mut self.v);
         let sn0 = scale_in(&mut self.n);
         // The masses' scaling is applied as they are copied into the factor (below).
         let sm = scan(&self.mass);
@@ -523,10 +523,9 @@ impl<T: Real, const L: usize> Block<T, L> {
             // W = M⁻¹: the jump along L⁻ᵀñ, M W n = n.
             let r = self.cn[0];
             degenerate = lanes!(l => !(r[l] > T::ZERO));
-            self.dir.copy_from_slice(&self.a[..m]);
-            solve_lower_t(&self.f, ld, &self.dinv, m, &mut self.dir);
-            self.mdir.copy_from_slice(&self.n);
             r2 = dot(m, &self.a[..m], &self.a[..m]);
+            // `dir` by the solve of `L⁻ᵀ ñ` out of place; `mdir` is `n` (read from there).
+            solve_lower_t_into(&self.f, ld, &self.dinv, m, &self.a[..m], &mut self.dir);
             cond = mc;
         } else {
             self.order_rows(m);
@@ -548,8 +547,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             for wi in self.w.iter_mut() {
                 *wi = mul(r, *wi);
             }
-            self.dir.copy_from_slice(&self.w);
-            solve_lower_t(&self.f, ld, &self.dinv, m, &mut self.dir);
+            solve_lower_t_into(&self.f, ld, &self.dinv, m, &self.w, &mut self.dir);
             mul_lower(&self.f, ld, m, &self.w, &mut self.mdir);
             for i in (0..k).rev() {
                 let mut s = self.h[k * m + i];
@@ -578,7 +576,12 @@ impl<T: Real, const L: usize> Block<T, L> {
         }
 
         // `Reflect::apply`.
-        let (vs, dir, mdir) = (&self.v[..m], &self.dir[..m], &self.mdir[..m]);
+        let mdir = if k == 0 {
+            &self.n[..m]
+        } else {
+            &self.mdir[..m]
+        };
+        let (vs, dir) = (&self.v[..m], &self.dir[..m]);
         let mut uu = [T::ZERO; L];
         for i in 0..m {
             let ui: [T; L] = dot(m - i, &self.f[i * ld + i..], &vs[i..]);
@@ -850,20 +853,28 @@ impl<T: Real, const L: usize> Block<T, L> {
     }
 }
 
-/// `x ← L⁻ᵀ x` lane by lane (`linalg::solve_lower_t`).
+/// `x ← L⁻ᵀ b` lane by lane (`linalg::solve_lower_t`, out of place: its first step reads
+/// `b`, instead of a copy of `b` into `x` first, which was a call of `memmove`). `m ≥ 1`.
 #[inline(always)]
-fn solve_lower_t<T: Real, const L: usize>(
+fn solve_lower_t_into<T: Real, const L: usize>(
     f: &[[T; L]],
     ld: usize,
     dinv: &[[T; L]],
     m: usize,
+    b: &[[T; L]],
     x: &mut [[T; L]],
 ) {
-    for p in (0..m).rev() {
-        let xp: [T; L] = lanes!(l => x[p][l] * dinv[p][l]);
+    let p = m - 1;
+    let xp = mul(b[p], dinv[p]);
+    x[p] = xp;
+    for i in 0..p {
+        x[i] = msub(b[i], xp, f[i * ld + p]);
+    }
+    for p in (0..m - 1).rev() {
+        let xp = mul(x[p], dinv[p]);
         x[p] = xp;
-        for (i, xi) in x[..p].iter_mut().enumerate() {
-            *xi = msub(*xi, xp, f[i * ld + p]);
+        for i in 0..p {
+            x[i] = msub(x[i], xp, f[i * ld + p]);
         }
     }
 }

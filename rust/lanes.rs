@@ -484,6 +484,20 @@ pub(crate) fn scale_in<T: Real, const L: usize>(x: &mut [[T; L]]) -> Scaled<T, L
     s
 }
 
+/// [`scale_in`] from `x` into `dst`, `x` left as it is (instead of a copy, then scaling
+/// the copy: the copy of a few hundred bytes was a call of `memmove`).
+#[inline(always)]
+pub(crate) fn scale_into<T: Real, const L: usize>(
+    x: &[[T; L]],
+    dst: &mut [[T; L]],
+) -> Scaled<T, L> {
+    let s = scan(x);
+    for (d, xi) in dst[..x.len()].iter_mut().zip(x) {
+        *d = mul(*xi, s.f);
+    }
+    s
+}
+
 /// `max |xᵢ|` per lane (NaN passed over), as `linalg::max_abs`: four chains (the maximum
 /// is exact whatever the order).
 #[inline(always)]

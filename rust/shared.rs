@@ -6,7 +6,7 @@
 use crate::batch::Chunk;
 use crate::lanes::{
     abs, add, by_fours, div, dot, dot2, dot3, energy_error, gt, lanes, load, madd, mul, neg,
-    reflection_size, scale_in, sqrt, with_dim, Dim, Flags, Mask, HANDBACK,
+    reflection_size, scale_into, sqrt, with_dim, Dim, Flags, Mask, HANDBACK,
 };
 use crate::local::Local;
 use crate::real::Real;
@@ -141,8 +141,7 @@ impl<T: Real> Shared<T> {
         // `Local::load_v`: v scaled so that its largest entry is in [1, 2).
         let e: [T; L] = lanes!(l => restitution.row(start + l)[0]);
         load(m, v, start, &mut b.vin);
-        b.v[..m].copy_from_slice(&b.vin[..m]);
-        let scaled = scale_in(&mut b.v[..m]);
+        let scaled = scale_into(&b.vin[..m], &mut b.v[..m]);
         let sv = scaled.e;
         let finite: [bool; L] = lanes!(l => scaled.finite[l] & e[l].is_finite());
         let vs = &b.v[..m];

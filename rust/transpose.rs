@@ -209,8 +209,14 @@ mod wide {
         while c0 < m {
             let w = (m - c0).min(N);
             let r: [V; N] = std::array::from_fn(|l| V::load_first(w, src.add(l * m + c0)));
-            for (t, c) in V::transpose(r).iter().enumerate().take(w) {
-                V::store(dst.add((c0 + t) * N), *c);
+            let c = V::transpose(r);
+            // Every index a constant once the loop is unrolled, so that `c` stays in
+            // registers (an iterator over its first `w` spilled it and moved it with
+            // `memmove`).
+            for (t, c) in c.iter().enumerate() {
+                if t < w {
+                    V::store(dst.add((c0 + t) * N), *c);
+                }
             }
             c0 += N;
         }
