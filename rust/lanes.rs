@@ -701,8 +701,8 @@ pub fn load<T: Real, const L: usize>(
     start: usize,
     dst: &mut [[T; L]],
 ) {
-    match op.span(start, L) {
-        Some(rows) if m == 1 => dst[0].copy_from_slice(&rows[..L]),
+    match op.span::<L>(start) {
+        Some(rows) if m == 1 => dst[0] = std::array::from_fn(|l| rows.row(l)[0]),
         Some(rows) => rows_to_lanes(m, rows, dst),
         None => {
             for (d, &x) in dst[..m].iter_mut().zip(&op.row(start)[..m]) {

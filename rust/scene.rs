@@ -1,19 +1,33 @@
 //! How a batch of impact problems is described to the core: borrowed, row-major operands,
 //! each either per impact or shared by the whole batch (NumPy broadcasting, stride 0).
 
-use crate::real::Real;
+use std::marker::PhantomData;
 
-/// One input array: `rows × len`, row-major, where `rows` is the batch size (one row per
-/// impact) or 1 (shared by every impact, factored once).
+use crate::real::Real;
+use crate::transpose::Rows;
+
+/// One input array: `rows × len`, each row `len` contiguous entries, the rows `stride ≥ len`
+/// entries apart (a NumPy view of every other field, a column block of a state array: no
+/// copy), where `rows` is the batch size (one row per impact) or 1 (shared by every
+/// impact, factored once). Only the rows are ever read: the memory between them is not
+/// the operand's (another thread may be writing it).
 #[derive(Clone, Copy, Debug)]
 pub struct Operand<'a, T> {
-    data: &'a [T],
+    first: *const T,
+    rows: usize,
     len: usize,
-    shared: bool,
+    stride: usize,
+    _rows: PhantomData<&'a [T]>,
 }
 
+// SAFETY: an `Operand` is a shared borrow of its rows (see `from_raw_parts`), as `&[T]`.
+unsafe impl<T: Sync> Send for Operand<'_, T> {}
+// SAFETY: as above.
+unsafe impl<T: Sync> Sync for Operand<'_, T> {}
+
 impl<'a, T> Operand<'a, T> {
-    /// `data` holds `rows` rows of `len` entries; `rows == 1` means shared.
+    /// `data` holds `rows` rows of `len` entries, one after another; `rows == 1` means
+    /// shared.
     pub fn new(data: &'a [T], len: usize) -> Result<Self, Error> {
         if len == 0 || !data.len().is_multiple_of(len) {
             return Err(Error::Shape(format!(
@@ -21,25 +35,36 @@ impl<'a, T> Operand<'a, T> {
                 data.len()
             )));
         }
-        Ok(Self {
-            data,
+        // SAFETY: row `i` is `data[i·len..(i + 1)·len]`, borrowed for `'a`.
+        Ok(unsafe { Self::from_raw_parts(data.as_ptr(), data.len() / len, len, len) })
+    }
+    /// `rows` rows of `len` entries, row `i` at `first + i·stride`; `rows == 1` means
+    /// shared.
+    ///
+    /// # Safety
+    /// For every `i < rows`, the `len` entries at `first + i·stride` are initialised,
+    /// properly aligned, and neither freed nor written for `'a` (as if borrowed by a
+    /// `&'a [T]` each); `stride ≥ len` (rows do not overlap), `len ≥ 1`.
+    pub unsafe fn from_raw_parts(first: *const T, rows: usize, len: usize, stride: usize) -> Self {
+        debug_assert!(len >= 1 && stride >= len);
+        Self {
+            first,
+            rows,
             len,
-            shared: data.len() == len,
-        })
+            stride,
+            _rows: PhantomData,
+        }
     }
     /// A shared operand (one row for the whole batch).
     pub fn shared(data: &'a [T]) -> Self {
-        Self {
-            len: data.len(),
-            data,
-            shared: true,
-        }
+        // SAFETY: the one row is `data`, borrowed for `'a`.
+        unsafe { Self::from_raw_parts(data.as_ptr(), 1, data.len(), data.len()) }
     }
     pub fn rows(&self) -> usize {
-        self.data.len() / self.len
+        self.rows
     }
     pub fn is_shared(&self) -> bool {
-        self.shared
+        self.rows == 1
     }
     pub fn len(&self) -> usize {
         self.len
@@ -47,31 +72,46 @@ impl<'a, T> Operand<'a, T> {
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
-    /// The rows of impacts `start..start + count`, one after another; `None` if shared.
+    /// The rows of impacts `start..start + L`, in place; `None` if shared.
     #[inline(always)]
-    pub fn span(&self, start: usize, count: usize) -> Option<&'a [T]> {
-        (!self.shared).then(|| &self.data[start * self.len..(start + count) * self.len])
+    pub fn span<const L: usize>(&self, start: usize) -> Option<Rows<'a, T, L>> {
+        if self.is_shared() {
+            return None;
+        }
+        assert!(
+            start + L <= self.rows,
+            "rows {start}.. of an operand of {}",
+            self.rows
+        );
+        // SAFETY: rows `start..start + L` exist (checked), each `len` entries borrowed for
+        // `'a` (`Operand::from_raw_parts`).
+        Some(unsafe {
+            Rows::from_raw_parts(self.first.add(start * self.stride), self.len, self.stride)
+        })
     }
     /// Ask the caches for the entries `[a, b)` of every `parts` of the rows of impacts
-    /// `start..start + count`, as far as they exist; nothing if shared. A hint: no effect
-    /// on any result.
+    /// `start..start + count` (those that exist; nothing if shared), the gaps between rows
+    /// included. A hint: no effect on any result, and nothing is read.
     #[inline(always)]
     pub fn prefetch(&self, start: usize, count: usize, a: usize, b: usize, parts: usize) {
-        if self.shared {
+        if self.is_shared() || start >= self.rows {
             return;
         }
-        let total = count * self.len;
-        let at = |x: usize| (start * self.len + total * x / parts).min(self.data.len());
-        crate::transpose::prefetch(&self.data[at(a)..at(b)]);
+        let end = (start + count).min(self.rows);
+        let total = (end - 1 - start) * self.stride + self.len;
+        let at = |x: usize| total * x / parts;
+        let bytes = (at(b) - at(a)) * std::mem::size_of::<T>();
+        let p = self.first.wrapping_add(start * self.stride + at(a));
+        crate::transpose::prefetch(p.cast(), bytes);
     }
     /// The row of impact `i`.
     #[inline(always)]
     pub fn row(&self, i: usize) -> &'a [T] {
-        if self.shared {
-            self.data
-        } else {
-            &self.data[i * self.len..(i + 1) * self.len]
-        }
+        let i = if self.is_shared() { 0 } else { i };
+        assert!(i < self.rows, "row {i} of an operand of {} rows", self.rows);
+        // SAFETY: row `i < rows` is `len` valid entries borrowed for `'a`
+        // (`from_raw_parts`).
+        unsafe { std::slice::from_raw_parts(self.first.add(i * self.stride), self.len) }
     }
 }
 

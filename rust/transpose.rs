@@ -1,24 +1,75 @@
-//! The moves between a batch's rows and a block's lanes: `L` consecutive rows of `m`
-//! entries (one impact each, contiguous as the caller's C-ordered arrays hold them) into
-//! `m` columns of `L` lanes, and back.
+//! The moves between a batch's rows and a block's lanes: `L` rows of `m` entries (one
+//! impact each; in, each row contiguous, anywhere; out, one after another as the caller's
+//! C-ordered arrays hold them) into `m` columns of `L` lanes, and back.
 //!
 //! These are pure moves of bits. With AVX-512 and a full vector of lanes (8 × 64-bit or
 //! 16 × 32-bit entries) the rows are loaded as vectors and transposed in registers, 8 × 8
 //! (16 × 16) entries at a time: 3 (4) shuffles per register instead of one insert or
 //! extract per entry. Elsewhere, and for other lane counts, an entry-by-entry loop.
 
-/// `dst[t][l] = src[l·m + t]` for `t < m`, `l < L`: `src` holds `L` rows of `m` entries.
-#[inline(always)]
-pub fn rows_to_lanes<T: Copy, const L: usize>(m: usize, src: &[T], dst: &mut [[T; L]]) {
-    let (src, dst) = (&src[..L * m], &mut dst[..m]);
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
-    if let Some(w) = Wide::of::<T, L>() {
-        // SAFETY: `src` holds `L·m` and `dst` `m·L` entries of `T`, whose size is the
-        // width `w` handles.
-        unsafe { w.rows_to_lanes(m, src.as_ptr().cast(), dst.as_mut_ptr().cast()) };
-        return;
+use std::marker::PhantomData;
+
+/// `L` rows read in place: row `l` is `len` entries at `first + l·stride` (`stride ≥ len`),
+/// each borrowed for `'a`, the memory between them not (see [`crate::scene::Operand`]).
+#[derive(Clone, Copy)]
+pub struct Rows<'a, T, const L: usize> {
+    first: *const T,
+    len: usize,
+    stride: usize,
+    _rows: PhantomData<&'a [T]>,
+}
+
+impl<'a, T, const L: usize> Rows<'a, T, L> {
+    /// # Safety
+    /// For every `l < L`, the `len` entries at `first + l·stride` are valid as a `&'a [T]`.
+    #[inline(always)]
+    pub unsafe fn from_raw_parts(first: *const T, len: usize, stride: usize) -> Self {
+        Self {
+            first,
+            len,
+            stride,
+            _rows: PhantomData,
+        }
     }
-    portable::rows_to_lanes(m, src, dst);
+    /// Row `l`.
+    #[inline(always)]
+    pub fn row(&self, l: usize) -> &'a [T] {
+        assert!(l < L);
+        // SAFETY: row `l < L` is valid for `'a` (`from_raw_parts`).
+        unsafe { std::slice::from_raw_parts(self.first.add(l * self.stride), self.len) }
+    }
+}
+
+/// `dst[t][l] = rows[l][t]` for `t < m`, `l < L`: the first `m` entries of each row.
+#[inline(always)]
+pub fn rows_to_lanes<T: Copy, const L: usize>(m: usize, rows: Rows<'_, T, L>, dst: &mut [[T; L]]) {
+    assert!(m <= rows.len);
+    if rows.stride == m {
+        moves(m, rows.first, m, &mut dst[..m]);
+    } else {
+        strided(m, rows, dst);
+    }
+
+    /// Rows apart by more than their length: out of line, so that the common case's code
+    /// (inlined into every kernel, the stride a constant) stays as small as before.
+    #[inline(never)]
+    fn strided<T: Copy, const L: usize>(m: usize, rows: Rows<'_, T, L>, dst: &mut [[T; L]]) {
+        moves(m, rows.first, rows.stride, &mut dst[..m]);
+    }
+
+    /// Row `l < L` is `m` entries at `src + l·stride` (checked by the caller's `Rows`).
+    #[inline(always)]
+    fn moves<T: Copy, const L: usize>(m: usize, src: *const T, stride: usize, dst: &mut [[T; L]]) {
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+        if let Some(w) = Wide::of::<T, L>() {
+            // SAFETY: row `l` holds `m` entries at `src + l·stride`, `dst` `m·L`, of `T`,
+            // whose size is the width `w` handles.
+            unsafe { w.rows_to_lanes(m, src.cast(), stride, dst.as_mut_ptr().cast()) };
+            return;
+        }
+        // SAFETY: as above.
+        unsafe { portable::rows_to_lanes(m, src, stride, dst) };
+    }
 }
 
 /// `dst[l·m + t] = src[t][l]` for `t < m`, `l < L`: the lanes out to `L` rows of `m`.
@@ -34,33 +85,40 @@ pub fn lanes_to_rows<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mu
     portable::lanes_to_rows(m, src, dst);
 }
 
-/// Ask for every cache line `src` touches to be brought to the second-level cache (a hint:
-/// no effect on any result).
+/// Ask for every cache line of the `bytes` bytes at `p` to be brought to the second-level
+/// cache. A hint: nothing is read, no effect on any result, and any address will do.
 #[inline(always)]
-pub fn prefetch<T>(src: &[T]) {
+pub fn prefetch(p: *const u8, bytes: usize) {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T1};
-        let p = src.as_ptr().cast::<i8>();
         let lead = p as usize % 64;
         let mut o = 0;
-        while o < lead + std::mem::size_of_val(src) {
-            // SAFETY: a prefetch never faults; the address is one of `src`'s lines.
-            unsafe { _mm_prefetch::<_MM_HINT_T1>(p.wrapping_sub(lead).wrapping_add(o)) };
+        while o < lead + bytes {
+            // SAFETY: a prefetch never faults, whatever the address.
+            unsafe { _mm_prefetch::<_MM_HINT_T1>(p.wrapping_sub(lead).wrapping_add(o).cast()) };
             o += 64;
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = src;
+    let _ = (p, bytes);
 }
 
 /// The entry-by-entry moves (any target, any lane count).
 mod portable {
     #[inline(always)]
-    pub(super) fn rows_to_lanes<T: Copy, const L: usize>(m: usize, src: &[T], dst: &mut [[T; L]]) {
+    /// # Safety
+    /// Row `l < L` is `m` readable entries at `src + l·stride`.
+    pub(super) unsafe fn rows_to_lanes<T: Copy, const L: usize>(
+        m: usize,
+        src: *const T,
+        stride: usize,
+        dst: &mut [[T; L]],
+    ) {
         for (t, d) in dst[..m].iter_mut().enumerate() {
             for l in 0..L {
-                d[l] = src[l * m + t];
+                // SAFETY: entry `t < m` of row `l < L` (see above).
+                d[l] = unsafe { *src.add(l * stride + t) };
             }
         }
     }
@@ -98,16 +156,23 @@ mod wide {
             }
         }
 
-        /// `dst` (`m` vectors) from `src` (`L` rows of `m`), `T` seen as 64- or 32-bit
-        /// entries.
+        /// `dst` (`m` vectors) from `L` rows of `m` at `src`, `stride` entries apart, `T`
+        /// seen as 64- or 32-bit entries.
         ///
         /// # Safety
-        /// `src` readable for `L·m` entries, `dst` writable for `m·L`, entries of this width.
+        /// Row `l < L` readable for `m` entries at `src + l·stride`, `dst` writable for
+        /// `m·L`, entries of this width; `L` is the vector's count of entries.
         #[inline(always)]
-        pub(super) unsafe fn rows_to_lanes(self, m: usize, src: *const u8, dst: *mut u8) {
+        pub(super) unsafe fn rows_to_lanes(
+            self,
+            m: usize,
+            src: *const u8,
+            stride: usize,
+            dst: *mut u8,
+        ) {
             match self {
-                Wide::B64 => rows_to_lanes::<__m512d, 8>(m, src.cast(), dst.cast()),
-                Wide::B32 => rows_to_lanes::<__m512, 16>(m, src.cast(), dst.cast()),
+                Wide::B64 => rows_to_lanes::<__m512d, 8>(m, src.cast(), stride, dst.cast()),
+                Wide::B32 => rows_to_lanes::<__m512, 16>(m, src.cast(), stride, dst.cast()),
             }
         }
 
@@ -198,17 +263,19 @@ mod wide {
         }
     }
 
-    /// `N` rows of `m` at `src` into `m` vectors at `dst`, `N` columns at a time.
+    /// `N` rows of `m` at `src` (`stride` entries apart) into `m` vectors at `dst`, `N`
+    /// columns at a time.
     #[inline(always)]
     unsafe fn rows_to_lanes<V: Vector<N>, const N: usize>(
         m: usize,
         src: *const V::Entry,
+        stride: usize,
         dst: *mut V::Entry,
     ) {
         let mut c0 = 0;
         while c0 < m {
             let w = (m - c0).min(N);
-            let r: [V; N] = std::array::from_fn(|l| V::load_first(w, src.add(l * m + c0)));
+            let r: [V; N] = std::array::from_fn(|l| V::load_first(w, src.add(l * stride + c0)));
             let c = V::transpose(r);
             // Every index a constant once the loop is unrolled, so that `c` stays in
             // registers (an iterator over its first `w` spilled it and moved it with
@@ -342,15 +409,17 @@ mod wide {
 mod tests {
     use super::*;
 
-    type Moves<T, const L: usize> = (
-        fn(usize, &[T], &mut [[T; L]]),
-        fn(usize, &[[T; L]], &mut [T]),
-    );
+    type In<T, const L: usize> = fn(usize, Rows<'_, T, L>, &mut [[T; L]]);
+    type Moves<T, const L: usize> = (In<T, L>, fn(usize, &[[T; L]], &mut [T]));
 
     fn check<T: Copy + PartialEq + std::fmt::Debug + From<u16>, const L: usize>() {
         let both: [Moves<T, L>; 2] = [
             (rows_to_lanes, lanes_to_rows),
-            (portable::rows_to_lanes, portable::lanes_to_rows),
+            (
+                // SAFETY: `Rows` vouches for its rows.
+                |m, r, d| unsafe { portable::rows_to_lanes(m, r.first, r.stride, d) },
+                portable::lanes_to_rows,
+            ),
         ];
         for (rows_to_lanes, lanes_to_rows) in both {
             check_moves(rows_to_lanes, lanes_to_rows);
@@ -358,13 +427,18 @@ mod tests {
     }
 
     fn check_moves<T: Copy + PartialEq + std::fmt::Debug + From<u16>, const L: usize>(
-        rows_to_lanes: fn(usize, &[T], &mut [[T; L]]),
+        rows_to_lanes: In<T, L>,
         lanes_to_rows: fn(usize, &[[T; L]], &mut [T]),
     ) {
-        for m in 1..=40 {
-            let src: Vec<T> = (0..L * m).map(|i| T::from(i as u16)).collect();
+        for (m, gap) in (1..=40).flat_map(|m| [(m, 0), (m, 3)]) {
+            // Rows `m + gap` apart, the gap's entries not to be read into the lanes.
+            let stride = m + gap;
+            let all: Vec<T> = (0..L * stride).map(|i| T::from(i as u16)).collect();
+            // SAFETY: row `l` is `all[l·stride..(l + 1)·stride]`.
+            let rows = unsafe { Rows::<T, L>::from_raw_parts(all.as_ptr(), stride, stride) };
+            let src: Vec<T> = (0..L).flat_map(|l| rows.row(l)[..m].to_vec()).collect();
             let mut lanes = vec![[T::from(9999); L]; m + 1];
-            rows_to_lanes(m, &src, &mut lanes);
+            rows_to_lanes(m, rows, &mut lanes);
             for t in 0..m {
                 for l in 0..L {
                     assert_eq!(lanes[t][l], src[l * m + t], "m {m} t {t} l {l}");

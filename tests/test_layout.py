@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import carom
 import numpy as np
 import pytest
@@ -130,16 +132,30 @@ def _views(rng, s):
         big[..., 1::2] = np.nan
         return big[..., ::2]
 
+    def rows(a):
+        # each impact's entries contiguous, the impacts further apart (some columns of a
+        # wider array, NaN between): read in place by the core
+        flat = a.reshape(a.shape[0], -1)
+        big = np.full((flat.shape[0], flat.shape[1] + 3), np.nan, a.dtype)
+        big[:, 1 : 1 + flat.shape[1]] = flat
+        return big[:, 1 : 1 + flat.shape[1]].reshape(a.shape)
+
     def reversed_rows(a):
         return np.ascontiguousarray(a[::-1])[::-1]
 
     def swapped(a):
         return np.ascontiguousarray(np.swapaxes(a, -1, -2)).swapaxes(-1, -2)
 
-    return {"fortran": fortran, "strided": strided, "negative": reversed_rows, "swapped": swapped}
+    return {
+        "fortran": fortran,
+        "strided": strided,
+        "rows": rows,
+        "negative": reversed_rows,
+        "swapped": swapped,
+    }
 
 
-@pytest.mark.parametrize("view", ["fortran", "strided", "negative", "swapped"])
+@pytest.mark.parametrize("view", ["fortran", "strided", "rows", "negative", "swapped"])
 @pytest.mark.parametrize("name", ["v", "normal", "mass", "mass_matrix", "bilateral", "restitution"])
 def test_views_read_as_contiguous_copies(rng, view, name):
     dense = name != "mass"
@@ -155,6 +171,90 @@ def test_views_read_as_contiguous_copies(rng, view, name):
     args[name] = x
     got = carom.impact(args.pop("v"), args.pop("normal"), **args)
     assert_results_identical(got, want, f"{view} {name}")
+
+
+def _core_inputs(call):
+    """The array arguments of the core call(s) that ``call()`` makes."""
+    seen = []
+    names = ("impact_f64", "impact_f32", "impact_into_f64", "impact_into_f32")
+    saved = {n: getattr(carom._core, n) for n in names}
+
+    def spy(f):
+        def g(*a):
+            seen.extend(x for x in a if isinstance(x, np.ndarray))
+            return f(*a)
+
+        return g
+
+    try:
+        for n, f in saved.items():
+            setattr(carom._core, n, spy(f))
+        call()
+    finally:
+        for n, f in saved.items():
+            setattr(carom._core, n, f)
+    return seen
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize(
+    "scene", ["particles k=0", "particles k=1", "rigid k=2", "robot m=12", "broadcast"]
+)
+def test_column_blocks_of_a_state_array_are_read_in_place(scene, dtype):
+    """Velocities, normals, masses, ... taken as columns of wider arrays (a state array
+    ``[q, v]``, a table of per-impact parameters) reach the core without a copy, on every
+    kernel (blocks, their tails and hand-backs), and give the bits of contiguous copies."""
+    from carom import scenes
+
+    sc = {
+        "particles k=0": lambda: scenes.particles(1003, 6, 0, 1),
+        "particles k=1": lambda: scenes.particles(1003, 6, 1, 2),
+        "rigid k=2": lambda: scenes.rigid_bodies(203, 3),
+        "robot m=12": lambda: scenes.robot(203, 12, 4, 4),
+        "broadcast": lambda: scenes.broadcast(1003, 12, 5),
+    }[scene]()
+    kw = {k: (a.astype(dtype) if isinstance(a, np.ndarray) else a) for k, a in sc.kwargs.items()}
+    v = sc.v.astype(dtype)
+    v[::97] *= -1  # separating
+    v[5::131, 0] = np.nan  # not finite
+    n = v.shape[0]
+    kw["restitution"] = np.linspace(0.0, 1.0, n).astype(dtype)
+    want = carom.impact(v, **{k: np.ascontiguousarray(a) for k, a in kw.items()})
+
+    def column_block(a):
+        flat = a.reshape(n, -1)
+        state = np.full((n, 2 * flat.shape[1] + 1), np.nan, dtype)
+        state[:, 1 : 1 + flat.shape[1]] = flat
+        return state[:, 1 : 1 + flat.shape[1]].reshape(a.shape)
+
+    views = {k: (column_block(a) if a.shape[:1] == (n,) else a) for k, a in kw.items()}
+    vv = column_block(v)
+    got = carom.impact(vv, **views)
+    assert_results_identical(got, want, f"{scene} {dtype.__name__} column blocks")
+    passed = _core_inputs(lambda: carom.impact(vv, **views))
+    for name, a in [("v", vv), *views.items()]:
+        if isinstance(a, np.ndarray) and a.shape[:1] == (n,):
+            assert any(np.shares_memory(a, x) for x in passed), f"{name} was copied"
+    # into reused buffers too
+    out = carom.impact(vv, **views)
+    carom.impact(vv, **views, out=out)
+    assert_results_identical(out, want, f"{scene} out=")
+
+
+def test_unaligned_arrays_are_copied(rng):
+    """Rows the core cannot read in place (misaligned, from a byte buffer at an odd offset)
+    are copied first, contiguous or not."""
+    s = _scene(rng, (10,), dense=True)
+    want = carom.impact(s.v, s.normal, **s.kwargs())
+    buf = np.zeros(10 * 7 * 8 + 1, np.uint8)[1:].view(np.float64)
+    for shape, view in [((10, 5), np.s_[:, :]), ((10, 7), np.s_[:, 1:6])]:
+        raw = buf[: math.prod(shape)].reshape(shape)[view]
+        raw[...] = s.normal
+        assert not raw.flags.aligned
+        got = carom.impact(s.v, raw, **s.kwargs())
+        assert_results_identical(got, want, f"unaligned normal {shape}")
+        passed = _core_inputs(lambda raw=raw: carom.impact(s.v, raw, **s.kwargs()))
+        assert all(x.flags.aligned for x in passed)
 
 
 def test_sliced_and_negative_stride_batches(rng):

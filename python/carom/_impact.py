@@ -100,6 +100,12 @@ def impact(
         ``sqrt(eps)`` of the dtype.
     threads : int, optional
         Worker threads (default: all cores).
+
+        Every array argument is read in place when each impact's entries are contiguous
+        and aligned, at any positive stride between impacts: ``state[:, m:]`` of a state
+        array ``[q, v]``, or one field of a table of per-impact parameters, costs no copy.
+        Any other layout (Fortran order, negative or zero strides, other dtypes) is
+        copied first; the results are the same bits either way.
     outputs : sequence of str, optional
         The optional outputs to compute, among ``"dv"``, ``"lam"``, ``"energy_error"``,
         ``"cond"`` (default: all). ``v``, ``mu`` and ``status`` are always returned; an

@@ -1,9 +1,10 @@
 """Checking and broadcasting the arguments of an impact call.
 
 Shared by the Rust-backed :func:`carom.impact` and the NumPy oracle :mod:`carom.reference`, so
-both raise the same errors and see the same batch. Every operand comes out as a C-contiguous
-2-D array ``(rows, core)`` whose ``rows`` is either the batch size ``N`` (one entry per impact)
-or 1 (shared by the whole batch, so the core can factor it once).
+both raise the same errors and see the same batch. Every operand comes out as a 2-D array
+``(rows, core)`` with contiguous rows (C-contiguous, or a view of a larger array read in
+place) whose ``rows`` is either the batch size ``N`` (one entry per impact) or 1 (shared by
+the whole batch, so the core can factor it once).
 """
 
 from __future__ import annotations
@@ -64,17 +65,39 @@ def _need_ndim(a: np.ndarray, name: str, ndim: int, what: str) -> None:
         raise ValueError(f"{name} must have shape {what}, got shape {a.shape}")
 
 
+def _contiguous(a: np.ndarray, dtype) -> np.ndarray:
+    """``a`` as a C-contiguous, aligned array of ``dtype`` (a copy only if it is not)."""
+    return np.require(a, dtype=dtype, requirements=["C", "A"])
+
+
+def _rows(a: np.ndarray, dtype) -> np.ndarray:
+    """``a`` (2-D) itself if the core can read it in place — of ``dtype``, aligned, each row
+    contiguous, the rows at a positive stride (C-contiguous, or a view of some columns of a
+    larger array) — else a C-contiguous copy."""
+    size = a.itemsize
+    in_place = (
+        a.dtype == dtype
+        and a.flags.aligned
+        and (a.shape[1] <= 1 or a.strides[1] == size)
+        and a.strides[0] > 0
+        and a.strides[0] % size == 0
+        and a.strides[0] >= a.shape[1] * size
+    )
+    return a if in_place else _contiguous(a, dtype)
+
+
 def _flatten(a: np.ndarray, core_ndim: int, batch_shape, n: int, dtype) -> np.ndarray:
-    """``a`` (batch..., core...) as a C-contiguous (N|1, prod(core)) array of ``dtype``."""
+    """``a`` (batch..., core...) as a (N|1, prod(core)) array of ``dtype`` whose rows are
+    contiguous (C-contiguous, or a view with its rows in place: no copy)."""
     core = a.shape[a.ndim - core_ndim :]
     size = math.prod(core)
     own = a.shape[: a.ndim - core_ndim]
     if math.prod(own) == 1:
-        return np.ascontiguousarray(a.reshape(1, size), dtype=dtype)
+        return _contiguous(a.reshape(1, size), dtype)
     if own == tuple(batch_shape):  # the common case: no broadcasting needed
-        return np.ascontiguousarray(a.reshape(n, size), dtype=dtype)
+        return _rows(a.reshape(n, size), dtype)
     full = np.broadcast_to(a, tuple(batch_shape) + core).reshape(n, size)
-    return np.ascontiguousarray(full, dtype=dtype)
+    return _contiguous(full, dtype)
 
 
 def prepare(
@@ -176,7 +199,7 @@ def prepare(
     if n != 1 and all(a.shape[0] == 1 for a in flat.values()) and e.size == 1:
         # Only an empty operand (bilateral with k = 0 rows) carries the batch shape.
         key = "v" if need_v else "normal"
-        flat[key] = np.ascontiguousarray(np.broadcast_to(flat[key], (n, m)))
+        flat[key] = _contiguous(np.broadcast_to(flat[key], (n, m)), dtype)
     tol = _SQRT_EPS[dtype] if admissible_tol is None else float(admissible_tol)
     if not (tol >= 0 and math.isfinite(tol)):
         raise ValueError(f"admissible_tol must be a finite number >= 0, got {admissible_tol!r}")

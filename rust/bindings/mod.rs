@@ -37,23 +37,32 @@ fn enter<R: Send>(py: Python<'_>, f: impl FnOnce() -> Result<R, Error> + Send) -
         .map_err(PyErr::from)
 }
 
-fn slice<'a, T: numpy::Element>(a: &'a PyReadonlyArray2<'_, T>, name: &str) -> PyResult<&'a [T]> {
-    if !a.is_c_contiguous() {
-        return Err(PyValueError::new_err(format!(
-            "{name} must be C-contiguous"
-        )));
-    }
-    a.as_slice()
-        .map_err(|_| PyValueError::new_err(format!("{name} must be C-contiguous")))
-}
-
+/// The core's view of a 2-D input: C-contiguous, or rows each contiguous at any positive
+/// row stride (a view of some columns of a larger array), read in place.
 fn operand<'a, T: numpy::Element>(
     a: &'a PyReadonlyArray2<'_, T>,
     name: &str,
 ) -> PyResult<Operand<'a, T>> {
-    let s = slice(a, name)?;
-    let len = a.shape()[1];
-    Ok(Operand::new(s, len)?)
+    let (rows, len) = (a.shape()[0], a.shape()[1]);
+    if let Ok(s) = a.as_slice() {
+        return Ok(Operand::new(s, len)?);
+    }
+    let size = std::mem::size_of::<T>() as isize;
+    let st = a.strides();
+    let unit_rows = len <= 1 || st[1] == size;
+    let apart = st[0] > 0 && st[0] % size == 0 && st[0] / size >= len as isize;
+    let aligned = (a.data() as usize).is_multiple_of(std::mem::align_of::<T>());
+    if len == 0 || !unit_rows || !apart || !aligned {
+        return Err(PyValueError::new_err(format!(
+            "{name} must be C-contiguous, or have contiguous, aligned rows at a positive \
+             stride (got strides {st:?} for shape {:?})",
+            a.shape()
+        )));
+    }
+    // SAFETY: NumPy holds each of the `rows` rows of `len` entries at `data + i·st[0]`
+    // (aligned, checked), valid while the array lives; the read-only borrow `a` keeps it
+    // alive and not mutably borrowed for `'a`. The rows do not overlap (stride ≥ len).
+    Ok(unsafe { Operand::from_raw_parts(a.data(), rows, len, (st[0] / size) as usize) })
 }
 
 fn method(name: &str) -> PyResult<Method> {

@@ -1683,3 +1683,69 @@ fn escalated_broadcasts_are_the_bits_of_single_impacts() {
     check!(f32, 1e6);
     check!(f64, 1e13);
 }
+
+/// `data`'s rows of `len` entries, each followed by `gap` NaNs (the rest of a wider array).
+fn padded(data: &[f64], len: usize, gap: usize) -> Vec<f64> {
+    data.chunks(len.max(1))
+        .flat_map(|r| r.iter().copied().chain(std::iter::repeat_n(f64::NAN, gap)))
+        .collect()
+}
+
+/// The rows of `padded(.., len, gap)` read in place.
+fn strided(data: &[f64], len: usize, gap: usize) -> Operand<'_, f64> {
+    // SAFETY: row `i` is `data[i·(len + gap)..][..len]`, borrowed for the operand's life.
+    unsafe { Operand::from_raw_parts(data.as_ptr(), data.len() / (len + gap), len, len + gap) }
+}
+
+/// Rows read in place at a stride (NumPy views of some columns of a larger array) give the
+/// bits of the same rows one after another, on every path: particle, dense and broadcast
+/// blocks with their tails and hand-backs, the general path; the gaps (NaN) never read.
+#[test]
+fn strided_operands_give_the_bits_of_contiguous_ones() {
+    let mut rng = Rng(83);
+    for (m, k, dense) in [
+        (6, 0, false),
+        (6, 1, false),
+        (3, 2, false),
+        (12, 4, true),
+        (5, 0, true),
+    ] {
+        let b = big_batch(&mut rng, 203, m, k, dense);
+        let ml = if dense { m * m } else { m };
+        let (v, n, mass, g, e) = (
+            padded(&b.v, m, 3),
+            padded(&b.n, m, 1),
+            padded(&b.mass, ml, 5),
+            padded(&b.g, k * m, 2),
+            padded(&b.e, 1, 1),
+        );
+        let scene = Scene {
+            m,
+            k,
+            mass: if dense {
+                Mass::Dense(strided(&mass, ml, 5))
+            } else {
+                Mass::Diagonal(strided(&mass, ml, 5))
+            },
+            bilateral: (k > 0).then(|| strided(&g, k * m, 2)),
+            normal: strided(&n, m, 1),
+            restitution: strided(&e, 1, 1),
+        };
+        for o in [
+            Options::default(),
+            opts(Method::Reflect, Precision::Extended),
+            opts(Method::Schur, Precision::Working),
+        ] {
+            let want = b.solve(&o);
+            let got = solve(&scene, &strided(&v, m, 3), &o).unwrap();
+            assert_same_bits(&got, &want, &format!("m={m} k={k} dense={dense} {o:?}"));
+            assert!(got.status.contains(&(Status::Ok as u8)));
+            // Shared geometry, velocities at a stride (the broadcast blocks).
+            let p = Batch::of(&[random_problem(&mut rng, m, k, dense)]);
+            let shared = p.scene();
+            let want = solve(&shared, &operand(&b.v, m), &o).unwrap();
+            let got = solve(&shared, &strided(&v, m, 3), &o).unwrap();
+            assert_same_bits(&got, &want, &format!("shared m={m} k={k} dense={dense}"));
+        }
+    }
+}
