@@ -100,12 +100,6 @@ def impact(
         ``sqrt(eps)`` of the dtype.
     threads : int, optional
         Worker threads (default: all cores).
-
-        Every array argument is read in place when each impact's entries are contiguous
-        and aligned, at any positive stride between impacts: ``state[:, m:]`` of a state
-        array ``[q, v]``, or one field of a table of per-impact parameters, costs no copy.
-        Any other layout (Fortran order, negative or zero strides, other dtypes) is
-        copied first; the results are the same bits either way.
     outputs : sequence of str, optional
         The optional outputs to compute, among ``"dv"``, ``"lam"``, ``"energy_error"``,
         ``"cond"`` (default: all). ``v``, ``mu`` and ``status`` are always returned; an
@@ -133,6 +127,12 @@ def impact(
     ``energy_error = 0`` and ``cond = 0``. ``ValueError`` is raised only for what is wrong
     with the call as a whole (shapes, dtypes, options, restitution outside [0, 1]).
     float32 inputs give float32 results; integers are converted to float64.
+
+    Every array argument is read in place when each impact's entries are contiguous and
+    aligned, at any positive stride between impacts: ``state[:, m:]`` of a state array
+    ``[q, v]``, or one field of a table of per-impact parameters, costs no copy. Any other
+    layout (Fortran order, negative or zero strides, other dtypes) is copied first; the
+    results are the same bits either way.
     """
     if outputs is None and threads is None and admissible_tol is None and out is None:
         # One float64 impact: straight to the core (None: needs the general path).
