@@ -24,6 +24,7 @@ import json
 import math
 import os
 import platform
+import random
 import subprocess
 import sys
 import textwrap
@@ -898,13 +899,21 @@ def _peer_modules() -> dict:
 
 def _interleaved(impls: dict, repeat: int, budget: float, first: Callable) -> dict:
     """Best time of each implementation, timed round-robin (one run of each per round), so
-    that a change of load on a shared machine hits every implementation alike. After its
-    first run each result goes to ``first(name, result)`` and is then dropped. Stops after
-    ``repeat`` rounds, or after 2 once ``budget`` seconds are spent."""
+    that a change of load on a shared machine hits every implementation alike. The first
+    round runs them in the order given, each later one in a shuffled order (seeded), so
+    that none always runs right after the same other: a numba ``prange`` leaves its
+    OpenMP workers spinning for milliseconds, which slowed whatever ran next by ~15 %
+    (measured on the dense scene; a rotation keeps the neighbours and did not help, a
+    pause after every run slowed every implementation).
+    After its first run each result goes to ``first(name, result)`` and is then dropped.
+    Stops after ``repeat`` rounds, or after 2 once ``budget`` seconds are spent."""
     best = dict.fromkeys(impls, math.inf)
+    names = list(impls)
+    order = random.Random(len(names))
     start = time.perf_counter()
     for r in range(max(1, repeat)):
-        for name, fn in impls.items():
+        for name in names if r == 0 else order.sample(names, len(names)):
+            fn = impls[name]
             t = time.perf_counter()
             out = fn()
             best[name] = min(best[name], time.perf_counter() - t)
