@@ -44,9 +44,9 @@ impl<'a, T> Operand<'a, T> {
     /// # Safety
     /// For every `i < rows`, the `len` entries at `first + i·stride` are initialised,
     /// properly aligned, and neither freed nor written for `'a` (as if borrowed by a
-    /// `&'a [T]` each); `stride ≥ len` (rows do not overlap), `len ≥ 1`.
+    /// `&'a [T]` each); `stride ≥ len` (rows do not overlap).
     pub unsafe fn from_raw_parts(first: *const T, rows: usize, len: usize, stride: usize) -> Self {
-        debug_assert!(len >= 1 && stride >= len);
+        debug_assert!(stride >= len);
         Self {
             first,
             rows,
@@ -94,10 +94,10 @@ impl<'a, T> Operand<'a, T> {
     /// included. A hint: no effect on any result, and nothing is read.
     #[inline(always)]
     pub fn prefetch(&self, start: usize, count: usize, a: usize, b: usize, parts: usize) {
-        if self.is_shared() || start >= self.rows {
+        let end = (start + count).min(self.rows);
+        if self.is_shared() || end <= start {
             return;
         }
-        let end = (start + count).min(self.rows);
         let total = (end - 1 - start) * self.stride + self.len;
         let at = |x: usize| total * x / parts;
         let bytes = (at(b) - at(a)) * std::mem::size_of::<T>();

@@ -45,7 +45,8 @@ impl<'a, T, const L: usize> Rows<'a, T, L> {
 pub fn rows_to_lanes<T: Copy, const L: usize>(m: usize, rows: Rows<'_, T, L>, dst: &mut [[T; L]]) {
     assert!(m <= rows.len);
     if rows.stride == m {
-        moves(m, rows.first, m, &mut dst[..m]);
+        // SAFETY: `rows` vouches for its `L` rows of `len ≥ m` entries.
+        unsafe { moves(m, rows.first, m, &mut dst[..m]) };
     } else {
         strided(m, rows, dst);
     }
@@ -54,16 +55,23 @@ pub fn rows_to_lanes<T: Copy, const L: usize>(m: usize, rows: Rows<'_, T, L>, ds
     /// (inlined into every kernel, the stride a constant) stays as small as before.
     #[inline(never)]
     fn strided<T: Copy, const L: usize>(m: usize, rows: Rows<'_, T, L>, dst: &mut [[T; L]]) {
-        moves(m, rows.first, rows.stride, &mut dst[..m]);
+        // SAFETY: `rows` vouches for its `L` rows of `len ≥ m` entries.
+        unsafe { moves(m, rows.first, rows.stride, &mut dst[..m]) };
     }
 
-    /// Row `l < L` is `m` entries at `src + l·stride` (checked by the caller's `Rows`).
+    /// # Safety
+    /// Row `l < L` is `m` readable entries at `src + l·stride`.
     #[inline(always)]
-    fn moves<T: Copy, const L: usize>(m: usize, src: *const T, stride: usize, dst: &mut [[T; L]]) {
+    unsafe fn moves<T: Copy, const L: usize>(
+        m: usize,
+        src: *const T,
+        stride: usize,
+        dst: &mut [[T; L]],
+    ) {
         #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
         if let Some(w) = Wide::of::<T, L>() {
-            // SAFETY: row `l` holds `m` entries at `src + l·stride`, `dst` `m·L`, of `T`,
-            // whose size is the width `w` handles.
+            // SAFETY: as above, `dst` holds `m·L` entries of `T`, whose size is the width
+            // `w` handles.
             unsafe { w.rows_to_lanes(m, src.cast(), stride, dst.as_mut_ptr().cast()) };
             return;
         }
@@ -106,9 +114,9 @@ pub fn prefetch(p: *const u8, bytes: usize) {
 
 /// The entry-by-entry moves (any target, any lane count).
 mod portable {
-    #[inline(always)]
     /// # Safety
     /// Row `l < L` is `m` readable entries at `src + l·stride`.
+    #[inline(always)]
     pub(super) unsafe fn rows_to_lanes<T: Copy, const L: usize>(
         m: usize,
         src: *const T,
