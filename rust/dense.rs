@@ -423,7 +423,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let paired = m * ld * std::mem::size_of::<[T; L]>() > 24 << 10;
         // The next block's operands are asked for while this one factors, a part per column
         // (all at once they queue behind each other and stall the loads). Measured on 10⁵
-        // impacts: 12–14 % faster at m = 12 and 16 (the load of `M` waits on memory
+        // impacts: 10–13 % faster at m = 12 and 16 (the load of `M` waits on memory
         // otherwise), 5 % at m = 20, nothing at m = 24 and 3 % slower at m = 32, where the
         // arithmetic dominates and the caches' own prefetchers keep up.
         let ahead = m * m * L * std::mem::size_of::<T>() <= 32 << 10;
