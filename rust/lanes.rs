@@ -445,6 +445,163 @@ fn exponents<T: Real, const L: usize>(mx: [T; L]) -> ([i32; L], [T; L], Mask<L>)
     (e, f, Mask(exact))
 }
 
+/// The range of the entries folded in, lane by lane, to tell whether every one is zero or
+/// of a magnitude in `[lo, hi]` (no NaN; `batch::safe_range` over a block's operands).
+///
+/// With AVX-512 and a full vector of lanes it folds the magnitudes' bit patterns with
+/// integer maxima and minima, no compares (the patterns of nonnegative floats are ordered
+/// as their values, a NaN's is above infinity's, and a zero's, less one, wraps to the
+/// largest): three instructions per entry, none on the compare port that the float
+/// version's four compares queued on. Then `hi` and `lo` hold the largest magnitude's
+/// pattern and the smallest nonzero one's less one. Elsewhere they hold the values (NaN
+/// passed over, zeros taken as 1) and `nan` the lanes that had one.
+#[derive(Clone, Copy)]
+pub(crate) struct Range<T, const L: usize> {
+    hi: [T; L],
+    lo: [T; L],
+    nan: Mask<L>,
+}
+
+/// `Range`'s two folds of bit patterns: `(max(hi, |x|), min(lo, |x| − 1))`, and the test
+/// `hi ≤ top, lo ≥ bottom − 1` (all unsigned).
+#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+macro_rules! range_bits {
+    ($hi:expr, $lo:expr, $x:expr, $load:ident, $store:ident, $and:ident, $one:ident,
+     $sub:ident, $max:ident, $min:ident, $mask:expr) => {{
+        use std::arch::x86_64::*;
+        let (hi, lo) = ($hi, $lo);
+        let (mut h, mut w) = ($load(hi.as_ptr().cast()), $load(lo.as_ptr().cast()));
+        let (mask, one) = ($one($mask), $one(1));
+        for x in $x {
+            let a = $and($load(x.as_ptr().cast()), mask);
+            h = $max(h, a);
+            w = $min(w, $sub(a, one));
+        }
+        $store(hi.as_mut_ptr().cast(), h);
+        $store(lo.as_mut_ptr().cast(), w);
+    }};
+}
+
+impl<T: Real, const L: usize> Range<T, L> {
+    /// Bit patterns (see the type) in this build and lane count.
+    #[inline(always)]
+    fn bits() -> bool {
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+        {
+            use std::any::TypeId;
+            (TypeId::of::<T>() == TypeId::of::<f64>() && L == 8)
+                || (TypeId::of::<T>() == TypeId::of::<f32>() && L == 16)
+        }
+        #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
+        false
+    }
+
+    /// Nothing folded in yet: in range.
+    #[inline(always)]
+    pub fn new() -> Self {
+        let mut r = Self {
+            hi: [T::ZERO; L],
+            lo: [T::ONE; L],
+            nan: Mask(0),
+        };
+        if Self::bits() {
+            // `lo` is the pattern of 1 less one: the pattern of 1's predecessor.
+            r.lo = [T::ONE - T::EPSILON / (T::ONE + T::ONE); L];
+        }
+        r
+    }
+
+    /// Fold in the entries `x`.
+    #[inline(always)]
+    #[allow(unused_unsafe)]
+    pub fn add(&mut self, x: &[[T; L]]) {
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+        {
+            use std::any::TypeId;
+            if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
+                // SAFETY: `T` is `f64` and `L` is 8: each array is one vector of 8 × 64 bits.
+                unsafe {
+                    range_bits!(
+                        &mut self.hi,
+                        &mut self.lo,
+                        x,
+                        _mm512_loadu_si512,
+                        _mm512_storeu_si512,
+                        _mm512_and_si512,
+                        _mm512_set1_epi64,
+                        _mm512_sub_epi64,
+                        _mm512_max_epu64,
+                        _mm512_min_epu64,
+                        i64::MAX
+                    )
+                };
+                return;
+            }
+            if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
+                // SAFETY: as above, 16 × 32 bits.
+                unsafe {
+                    range_bits!(
+                        &mut self.hi,
+                        &mut self.lo,
+                        x,
+                        _mm512_loadu_si512,
+                        _mm512_storeu_si512,
+                        _mm512_and_si512,
+                        _mm512_set1_epi32,
+                        _mm512_sub_epi32,
+                        _mm512_max_epu32,
+                        _mm512_min_epu32,
+                        i32::MAX
+                    )
+                };
+                return;
+            }
+        }
+        for xi in x {
+            self.nan = self.nan | !eq(*xi, *xi);
+            self.hi = max_of(self.hi, *xi);
+            self.lo = min_nonzero(self.lo, *xi);
+        }
+    }
+
+    /// The lanes whose entries are all zero or of magnitude in `[bottom, top]` (positive
+    /// normal numbers), none NaN.
+    #[inline(always)]
+    #[allow(unused_unsafe)]
+    pub fn within(&self, bottom: T, top: T) -> Mask<L> {
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+        {
+            use std::any::TypeId;
+            use std::arch::x86_64::*;
+            let (hi, lo) = (self.hi.as_ptr().cast(), self.lo.as_ptr().cast());
+            if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
+                let (b, t) = ([bottom; 1], [top; 1]);
+                // SAFETY: `T` is `f64` and `L` is 8: each array is one vector; `b` and `t`
+                // are one `f64` each.
+                let k = unsafe {
+                    let b: i64 = std::ptr::read(b.as_ptr().cast());
+                    let t: i64 = std::ptr::read(t.as_ptr().cast());
+                    _mm512_cmple_epu64_mask(_mm512_loadu_si512(hi), _mm512_set1_epi64(t))
+                        & _mm512_cmpge_epu64_mask(_mm512_loadu_si512(lo), _mm512_set1_epi64(b - 1))
+                };
+                return Mask(k as u64);
+            }
+            if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
+                let (b, t) = ([bottom; 1], [top; 1]);
+                // SAFETY: as above, `f32` and 16.
+                let k = unsafe {
+                    let b: i32 = std::ptr::read(b.as_ptr().cast());
+                    let t: i32 = std::ptr::read(t.as_ptr().cast());
+                    _mm512_cmple_epu32_mask(_mm512_loadu_si512(hi), _mm512_set1_epi32(t))
+                        & _mm512_cmpge_epu32_mask(_mm512_loadu_si512(lo), _mm512_set1_epi32(b - 1))
+                };
+                return Mask(k as u64);
+            }
+        }
+        !self.nan & !gt(self.hi, [top; L]) & ge(self.lo, [bottom; L])
+    }
+}
+
 /// Per-lane status codes built by precedence, lowest first: each [`Flags::set`] overrides
 /// what came before in the lanes where its condition holds (a vector select, where an
 /// `if`/`else` chain per lane stays scalar).
@@ -886,6 +1043,61 @@ mod tests {
                 }
             }
         }};
+    }
+
+    /// `Range::within` against the scalar test (`batch::safe_range`'s) on entries at and
+    /// next to the ends of the range, zeros, subnormals, infinities and NaN, several folds.
+    macro_rules! check_range {
+        ($t:ty, $l:literal) => {{
+            let e = <$t as Real>::MAX_EXP / 5;
+            let (bottom, top) = ((2.0 as $t).powi(-e), (2.0 as $t).powi(e));
+            let next = |x: $t, d: i32| <$t>::from_bits((x.to_bits() as i64 + d as i64) as _);
+            let mut x: Vec<$t> = vec![0.0, -0.0, 1.0, -3.5, bottom, top, -bottom, -top];
+            x.extend([
+                next(bottom, -1),
+                next(top, 1),
+                -next(top, -1),
+                next(bottom, 1),
+            ]);
+            x.extend([<$t>::INFINITY, -<$t>::INFINITY, <$t>::NAN, -<$t>::NAN]);
+            x.extend([<$t>::MAX, <$t>::MIN_POSITIVE, <$t>::from_bits(1), 1e-3, 7e5]);
+            let ok = |a: $t| (a.abs() >= bottom && a.abs() <= top) || a == 0.0;
+            for i in 0..400usize {
+                let rows: Vec<[$t; $l]> = (0..(i % 4))
+                    .map(|t| {
+                        std::array::from_fn(|l| {
+                            let j = (i * 31 + t * 17 + l * 7 + (i * l) / 5) % (x.len() * 3);
+                            if j < x.len() {
+                                x[j]
+                            } else {
+                                0.25 + j as $t
+                            }
+                        })
+                    })
+                    .collect();
+                let mut r = Range::<$t, $l>::new();
+                r.add(&rows[..rows.len() / 2]);
+                r.add(&rows[rows.len() / 2..]);
+                let got = r.within(bottom, top);
+                for l in 0..$l {
+                    let want = rows.iter().all(|row| ok(row[l]));
+                    assert_eq!(
+                        got.get(l),
+                        want,
+                        "{:?}",
+                        rows.iter().map(|r| r[l]).collect::<Vec<_>>()
+                    );
+                }
+            }
+        }};
+    }
+
+    #[test]
+    fn range_is_the_scalar_safe_range() {
+        check_range!(f64, 8);
+        check_range!(f64, 16);
+        check_range!(f32, 16);
+        check_range!(f64, 4);
     }
 
     #[test]

@@ -15,51 +15,14 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    abs, add, div, dot, dot2, dot3, energy_error, eq, gt, jump, lanes, load, madd, max_of,
-    min_nonzero, msub, mul, reflection_size, sqrt, with_dim, Dim, Flags, Mask, HANDBACK,
+    abs, add, div, dot, dot2, dot3, energy_error, eq, gt, jump, lanes, load, madd, msub, mul,
+    reflection_size, sqrt, sub, with_dim, Dim, Flags, Mask, Range, HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::{in_range, rank_tol};
 use crate::scene::{Operand, Scene};
 use crate::status::Status;
 use crate::transpose::lanes_to_rows;
-
-/// The range of the lanes' entries: the largest magnitude, the smallest nonzero one, and
-/// the lanes holding a NaN — whole-vector operations, no per-entry branches.
-#[derive(Clone, Copy)]
-struct Span<T, const L: usize> {
-    hi: [T; L],
-    lo: [T; L],
-    nan: Mask<L>,
-}
-
-impl<T: Real, const L: usize> Span<T, L> {
-    fn new() -> Self {
-        Self {
-            hi: [T::ZERO; L],
-            lo: [T::ONE; L],
-            nan: Mask(0),
-        }
-    }
-
-    #[inline(always)]
-    fn add(&mut self, x: &[[T; L]]) {
-        for xi in x {
-            self.nan = self.nan | !eq(*xi, *xi);
-            self.hi = max_of(self.hi, *xi);
-            self.lo = min_nonzero(self.lo, *xi);
-        }
-    }
-
-    /// Every entry zero or of magnitude in `[2^-MAX_EXP/5, 2^MAX_EXP/5]` (an infinity is
-    /// not: it is the largest magnitude), as `batch::safe_range`.
-    #[inline(always)]
-    fn safe(&self, l: usize) -> bool {
-        !self.nan.get(l)
-            & (self.hi[l] <= T::ONE.ldexp(T::MAX_EXP / 5))
-            & (self.lo[l] >= T::ONE.ldexp(-T::MAX_EXP / 5))
-    }
-}
 
 /// `out = a / b` entry by entry.
 #[inline(always)]
@@ -239,14 +202,18 @@ impl<T: Real, const L: usize> Block<T, L> {
         if let Some(g) = &scene.bilateral {
             load(m, g, start, &mut self.g);
         }
-        let mut span = Span::new();
-        span.add(&self.v[..m]);
-        span.add(&self.n[..m]);
-        span.add(&self.mass[..m]);
+        let mut range = Range::new();
+        range.add(&self.v[..m]);
+        range.add(&self.n[..m]);
+        range.add(&self.mass[..m]);
         if scene.bilateral.is_some() {
-            span.add(&self.g[..m]);
+            range.add(&self.g[..m]);
         }
-        lanes!(l => self.e[l].is_finite() & span.safe(l))
+        // Every entry zero or of magnitude in `[2^-MAX_EXP/5, 2^MAX_EXP/5]` (an infinity is
+        // not: it is the largest magnitude), as `batch::safe_range`; `e` finite.
+        let (bottom, top) = (T::ONE.ldexp(-T::MAX_EXP / 5), T::ONE.ldexp(T::MAX_EXP / 5));
+        let finite = eq(sub(self.e, self.e), [T::ZERO; L]);
+        (finite & range.within(bottom, top)).bools()
     }
 
     /// No bilateral rows (`Reflect::point_masses_free`, then `apply` with `k = 0`).
