@@ -178,7 +178,8 @@ fn chunks<S>(
 /// forked child). A call of a few impacts on the calling thread takes its worker from, and
 /// gives it back to, [`SPARE`]: making one (a few dozen small vectors) would cost more
 /// than solving them. `flags` completes `m`, `k` and the worker's type as the description
-/// of what `init` makes.
+/// of what `init` makes. `cost`: about how long one impact takes, in nanoseconds
+/// ([`cost_ns`]); a batch of less than [`PARALLEL_NS`] of work stays on the calling thread.
 #[allow(clippy::too_many_arguments)]
 fn drive<S: Send + Copy + Default, W: 'static>(
     threads: usize,
@@ -188,10 +189,16 @@ fn drive<S: Send + Copy + Default, W: 'static>(
     k: usize,
     flags: usize,
     streamed: bool,
+    cost: usize,
     init: impl Fn() -> W + Sync + Send,
     work: impl Fn(Chunk<'_, S>, &mut W) + Sync + Send,
 ) -> Result<(), Error> {
-    let size = chunk_size(n, m);
+    let threads = if n.saturating_mul(cost) < PARALLEL_NS {
+        1
+    } else {
+        threads
+    };
+    let size = chunk_size(n, m, cost);
     with_threads(threads, |parallel| {
         let list = chunks(out, n, m, k, size);
         if parallel && list.len() > 1 {
@@ -251,12 +258,42 @@ fn spare_give<W: 'static>(key: SpareKey, w: W) {
     });
 }
 
-/// Impacts per chunk: enough to amortise the scheduling and the scratch space, small enough
-/// to balance the threads (the results do not depend on it).
-fn chunk_size(n: usize, m: usize) -> usize {
+/// Less work than this (ns, single thread) is not worth the other threads: waking them
+/// costs tens of µs, and while they spin down afterwards they take the cores from the
+/// caller. (Measured with `bench --scaling`: particles m = 6 went 4× slower at 100 impacts
+/// on two threads than on one, and gained only from a few thousand on.)
+const PARALLEL_NS: usize = 60_000;
+/// Chunks of at least this much work (ns) each: a worker's scratch space and a task's
+/// scheduling cost about a µs.
+const CHUNK_NS: usize = 8_000;
+
+/// About how long one impact takes on one thread, in nanoseconds (a current x86-64 core;
+/// `bench --scaling`): by path, `blocked` for the batch-major kernels (points, dense,
+/// broadcast), `wide` for twice the working precision. An estimate for the scheduling only:
+/// which thread solves an impact never changes its bits.
+fn cost_ns(m: usize, k: usize, dense: bool, blocked: bool, wide: bool) -> usize {
+    let c = match (blocked, dense) {
+        (true, true) => 40 + 3 * m * m,
+        (true, false) => 4 * m * (k + 1),
+        (false, _) => 250 + 2 * m * m * (k + 1),
+    };
+    if wide {
+        8 * c
+    } else {
+        c
+    }
+}
+
+/// Impacts per chunk: enough to amortise the scheduling and the scratch space (at least
+/// [`CHUNK_NS`] of work), small enough to balance the threads (the results do not depend
+/// on it).
+fn chunk_size(n: usize, m: usize, cost: usize) -> usize {
     let threads = rayon::current_num_threads().max(1);
     let cap = (1 << 20) / (m * m + 8 * m).max(1);
-    (n / (8 * threads)).clamp(64, cap.max(64)).min(n.max(1))
+    let least = (CHUNK_NS / cost.max(1)).max(64);
+    (n / (8 * threads))
+        .clamp(least, cap.max(least))
+        .min(n.max(1))
 }
 
 #[inline(always)]
@@ -572,6 +609,13 @@ fn run<S: Extend, C: Real, K: Kernel<C>>(
         k,
         flags(dense, auto),
         false,
+        cost_ns(
+            m,
+            k,
+            dense,
+            false,
+            C::EPSILON.to_f64() < S::EPSILON.to_f64(),
+        ),
         init,
         work,
     )
@@ -670,6 +714,7 @@ fn run_points<S: Extend, const L: usize>(
         k,
         flags(false, auto),
         false,
+        cost_ns(m, k, false, true, false),
         init,
         work,
     )
@@ -722,6 +767,7 @@ fn run_dense<S: Extend, const L: usize>(
         k,
         flags(true, auto),
         false,
+        cost_ns(m, k, true, true, false),
         init,
         work,
     )
@@ -889,6 +935,7 @@ fn run_shared<S: Extend, const L: usize>(
         k,
         flags(dense, auto),
         streamed,
+        cost_ns(m, 0, false, true, false),
         init,
         work,
     )
@@ -954,7 +1001,8 @@ pub fn impact_map<S: Extend>(
             }
         }
     };
-    with_threads(opts.threads, |parallel| {
+    let worth = n.saturating_mul(cost_ns(m, k, dense, false, false)) >= PARALLEL_NS;
+    with_threads(if worth { opts.threads } else { 1 }, |parallel| {
         if parallel && n > 1 {
             p.par_chunks_mut(m * m)
                 .zip(st.par_iter_mut())
@@ -968,4 +1016,35 @@ pub fn impact_map<S: Extend>(
         }
     })?;
     Ok((p, st))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Which threads `drive` solves a batch on: the calling one for less than
+    /// `PARALLEL_NS` of work, the pool's for more; every impact exactly once either way.
+    #[test]
+    fn small_batches_stay_on_the_calling_thread() {
+        let (m, k, cost) = (6, 0, 20);
+        for (n, pooled) in [
+            (10, false),
+            (PARALLEL_NS / cost - 1, false),
+            (20 * PARALLEL_NS / cost, true),
+        ] {
+            let mut out = allocate::<f64>(n, m, k, &Outputs::default());
+            let seen = Mutex::new((vec![0u32; n], false, false));
+            let work = |ch: Chunk<'_, f64>, _: &mut ()| {
+                let mut s = seen.lock().unwrap();
+                (0..ch.len).for_each(|j| s.0[ch.start + j] += 1);
+                let on_pool = rayon::current_thread_index().is_some();
+                s.1 |= on_pool;
+                s.2 |= !on_pool;
+            };
+            drive(2, out.as_mut(), n, m, k, 0, false, cost, || (), work).unwrap();
+            let (count, on_pool, on_caller) = seen.into_inner().unwrap();
+            assert!(count.iter().all(|&c| c == 1), "n = {n}: every impact once");
+            assert_eq!((on_pool, on_caller), (pooled, !pooled), "n = {n}");
+        }
+    }
 }

@@ -10,8 +10,10 @@
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-/// Vectors smaller than this are cheap to get fresh and are not kept.
-pub const MIN_BYTES: usize = 1 << 20;
+/// Vectors smaller than this are cheap to get fresh and are not kept. (Measured: a batch of
+/// 16 000 particle impacts, 1.9 MB of outputs in arrays of 16 KB to 768 KB, spent longer in
+/// the page faults of fresh memory than in the solve.)
+pub const MIN_BYTES: usize = 1 << 14;
 /// At most this many bytes are kept in all.
 pub const MAX_BYTES: usize = 1 << 29;
 /// At most this many vectors of one element type are kept (a few batches' outputs).
