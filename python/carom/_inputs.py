@@ -67,6 +67,9 @@ def _need_ndim(a: np.ndarray, name: str, ndim: int, what: str) -> None:
 
 def _contiguous(a: np.ndarray, dtype) -> np.ndarray:
     """``a`` as a C-contiguous, aligned array of ``dtype`` (a copy only if it is not)."""
+    flags = a.flags
+    if flags.c_contiguous and flags.aligned and a.dtype == dtype:
+        return a  # the common case, without np.require's few µs
     return np.require(a, dtype=dtype, requirements=["C", "A"])
 
 
@@ -74,10 +77,13 @@ def _rows(a: np.ndarray, dtype) -> np.ndarray:
     """``a`` (2-D) itself if the core can read it in place — of ``dtype``, aligned, each row
     contiguous, the rows at a positive stride (C-contiguous, or a view of some columns of a
     larger array) — else a C-contiguous copy."""
+    flags = a.flags
+    if flags.c_contiguous and flags.aligned and a.dtype == dtype:
+        return a
     size = a.itemsize
     in_place = (
         a.dtype == dtype
-        and a.flags.aligned
+        and flags.aligned
         and (a.shape[1] <= 1 or a.strides[1] == size)
         and a.strides[0] > 0
         and a.strides[0] % size == 0
@@ -176,8 +182,11 @@ def prepare(
         bad = e[~((e >= 0) & (e <= 1))].ravel()[0]
         raise ValueError(f"restitution must lie in [0, 1], got {bad!r}")
 
-    floats = [a.dtype for a in arrays.values() if a.dtype in _FLOATS]
-    dtype = np.dtype(np.result_type(*floats)) if floats else np.dtype(np.float64)
+    floats = {a.dtype for a in arrays.values() if a.dtype in _FLOATS}
+    if len(floats) == 1:
+        dtype = floats.pop()
+    else:
+        dtype = np.dtype(np.result_type(*floats)) if floats else np.dtype(np.float64)
 
     core_ndim = {"v": 1, "normal": 1, "mass": 1, "mass_matrix": 2, "bilateral": 2}
     shapes = {name: a.shape[: a.ndim - core_ndim[name]] for name, a in arrays.items()}
@@ -209,11 +218,15 @@ def prepare(
         m=m,
         k=k,
         dtype=dtype,
-        v=flat.get("v", np.zeros((1, m), dtype)),
+        v=flat["v"] if "v" in flat else np.zeros((1, m), dtype),
         normal=flat["normal"],
         mass=flat.get("mass"),
         mass_matrix=flat.get("mass_matrix"),
         bilateral=flat.get("bilateral"),
-        restitution=_flatten(e.reshape(e.shape + (1,)), 1, batch_shape, n, dtype).reshape(-1),
+        restitution=(
+            np.full(1, e, dtype)
+            if e.ndim == 0
+            else _flatten(e.reshape(e.shape + (1,)), 1, batch_shape, n, dtype).reshape(-1)
+        ),
         admissible_tol=tol,
     )
