@@ -96,3 +96,47 @@ def test_outputs_that_overlap_each_other_are_named(rng):
     buf = carom.impact(s.v, s.normal, **s.kwargs())
     with pytest.raises(ValueError, match=r"out\.dv and out\.v overlap"):
         carom.impact(s.v, s.normal, out=buf._replace(dv=buf.v), **s.kwargs())
+
+
+def test_overlap_test_is_numpys_may_share_memory():
+    """The core's one-call overlap test (`_core.overlapping`, used by `out=`) against
+    np.may_share_memory on views of one buffer: slices, steps, reversed and transposed
+    views, broadcasts (stride 0), empty and one-entry arrays, and separate arrays."""
+    from carom import _core
+
+    base = np.arange(240.0).reshape(12, 20)
+    raw = np.zeros(64, np.uint8)
+    views = [
+        base,
+        base[:3],
+        base[3:6],
+        base[5:, 2:7],
+        base[:, ::-1],
+        base[::-2, 1],
+        base[::3, ::4],
+        base.T,
+        base[6:, 19],
+        base[11, :],
+        base[11, 5:5],
+        base[:0],
+        base[2, 3:4],
+        np.broadcast_to(base[7, 4], (5, 3)),
+        np.broadcast_to(base[0], (4, 20)),
+        base.reshape(-1)[17:60:7],
+        np.zeros(5),
+        np.zeros((3, 0)),
+        raw[1:33].view(np.float64),
+        raw[8:16].view(np.float64),
+        raw.view(np.uint16)[20:],
+    ]
+    got = set(_core.overlapping(views))
+    want = {
+        (i, j)
+        for j in range(len(views))
+        for i in range(j)
+        if np.may_share_memory(views[i], views[j])
+    }
+    assert got == want
+    assert len(want) > 40 and len(want) < len(views) * (len(views) - 1) // 2
+    pairs = _core.overlapping(views)
+    assert pairs == sorted(pairs, key=lambda p: (p[1], p[0]))

@@ -13,6 +13,7 @@ __all__ = [
     "impact_map_f32",
     "impact_map_f64",
     "impact_one",
+    "overlapping",
     "release_buffers",
 ]
 
@@ -65,6 +66,7 @@ def impact_map_f32(
 def _after_fork() -> None: ...
 def default_threads() -> int: ...
 def release_buffers() -> int: ...
+def overlapping(arrays: list[np.ndarray]) -> list[tuple[int, int]]: ...
 def impact_one(
     v: object,
     normal: object,

@@ -219,17 +219,17 @@ def _into(p: Problem, args, out, want) -> Impact:
             )
         flat[name] = a.reshape(-1)
     given = [(name, a) for name, a in flat.items() if a is not None]
-    for i, (name, a) in enumerate(given):
-        for other, b in given[:i]:
-            if np.may_share_memory(a, b):
-                raise ValueError(f"out.{name} and out.{other} overlap in memory")
-    # An input that is also written (an update in place, out.v is v): solve from a copy.
-    args = tuple(
-        x.copy()
-        if isinstance(x, np.ndarray) and any(np.may_share_memory(x, a) for _, a in given)
-        else x
-        for x in args
-    )
+    inputs = [i for i, x in enumerate(args) if isinstance(x, np.ndarray)]
+    # Every pair of arrays whose memory bounds meet (np.may_share_memory's test), in one call.
+    copy = set()
+    for i, j in _core.overlapping([a for _, a in given] + [args[t] for t in inputs]):
+        if j < len(given):
+            raise ValueError(f"out.{given[j][0]} and out.{given[i][0]} overlap in memory")
+        if i < len(given):
+            # An input that is also written (an update in place, out.v is v): solve from a
+            # copy.
+            copy.add(inputs[j - len(given)])
+    args = tuple(x.copy() if t in copy else x for t, x in enumerate(args))
     run = _core.impact_into_f32 if p.dtype == np.float32 else _core.impact_into_f64
     run(*args, tuple(flat.values()))
     return Impact(

@@ -5,8 +5,8 @@
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use numpy::{
-    IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray2,
-    PyReadwriteArray1, PyUntypedArrayMethods,
+    IntoPyArray, PyArray1, PyArray2, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods,
+    PyReadonlyArray2, PyReadwriteArray1, PyUntypedArray, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -182,6 +182,51 @@ fn recycled<T: Recyclable>(py: Python<'_>, v: Vec<T>) -> PyResult<Bound<'_, PyAr
     let view = unsafe { numpy::ndarray::ArrayView1::from_shape_ptr(v.len(), v.as_ptr()) };
     let owner = Bound::new(py, Recycled(T::owned(v)))?;
     Ok(unsafe { PyArray1::borrow_from_array(&view, owner.into_any()) })
+}
+
+/// The pairs `(i, j)`, `i < j`, of the arrays whose memory bounds intersect (NumPy's
+/// `may_share_memory`: the extents alone; an empty array shares nothing), ordered by `j`
+/// then `i`. Reads only the arrays' headers; one call for the many pairs of an `out=` call.
+#[pyfunction]
+fn overlapping(arrays: Vec<Bound<'_, PyUntypedArray>>) -> Vec<(usize, usize)> {
+    let extents: Vec<Option<(isize, isize)>> = arrays
+        .iter()
+        .map(|a| {
+            if a.len() == 0 {
+                return None;
+            }
+            // SAFETY: the header of a live array (held by `arrays`): its data pointer and
+            // `ndim` strides.
+            let (data, strides) = unsafe {
+                let p = a.as_array_ptr();
+                (
+                    (*p).data as isize,
+                    std::slice::from_raw_parts((*p).strides, a.ndim()),
+                )
+            };
+            let (mut lo, mut hi) = (data, data + a.dtype().itemsize() as isize);
+            for (&d, &s) in a.shape().iter().zip(strides) {
+                let reach = (d as isize - 1) * s;
+                if reach < 0 {
+                    lo += reach;
+                } else {
+                    hi += reach;
+                }
+            }
+            Some((lo, hi))
+        })
+        .collect();
+    let mut pairs = Vec::new();
+    for (j, b) in extents.iter().enumerate() {
+        for (i, a) in extents[..j].iter().enumerate() {
+            if let (Some(a), Some(b)) = (a, b) {
+                if a.0 < b.1 && b.0 < a.1 {
+                    pairs.push((i, j));
+                }
+            }
+        }
+    }
+    pairs
 }
 
 /// Drop the result memory kept for reuse ([`crate::pool`]); returns the bytes released.
@@ -523,6 +568,6 @@ mod _core {
     #[pymodule_export]
     use super::{
         _after_fork, default_threads, impact_f32, impact_f64, impact_into_f32, impact_into_f64,
-        impact_map_f32, impact_map_f64, impact_one, release_buffers,
+        impact_map_f32, impact_map_f64, impact_one, overlapping, release_buffers,
     };
 }
