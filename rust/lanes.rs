@@ -613,9 +613,70 @@ impl<const L: usize> Flags<L> {
         Self([s as u8; L])
     }
 
+    /// `code` in the lanes where `cond` holds. With AVX-512BW one byte blend under the mask.
     #[inline(always)]
-    pub fn set(self, cond: [bool; L], code: u8) -> Self {
-        Self(lanes!(l => if cond[l] { code } else { self.0[l] }))
+    pub fn set(self, cond: impl Cond<L>, code: u8) -> Self {
+        let c = cond.mask();
+        #[cfg(all(
+            target_arch = "x86_64",
+            target_feature = "avx512bw",
+            target_feature = "avx512vl"
+        ))]
+        if L == 8 || L == 16 {
+            use std::arch::x86_64::*;
+            let mut o = self.0;
+            // SAFETY: `o` is `L` = 8 or 16 bytes, loaded and stored as such; AVX-512BW and
+            // VL are the build's target.
+            unsafe {
+                let p = o.as_mut_ptr().cast::<__m128i>();
+                let old = if L == 8 {
+                    _mm_loadl_epi64(p)
+                } else {
+                    _mm_loadu_si128(p)
+                };
+                let r = _mm_mask_blend_epi8(c.0 as u16, old, _mm_set1_epi8(code as i8));
+                if L == 8 {
+                    _mm_storel_epi64(p, r)
+                } else {
+                    _mm_storeu_si128(p, r)
+                }
+            }
+            return Self(o);
+        }
+        Self(lanes!(l => if c.get(l) { code } else { self.0[l] }))
+    }
+
+    /// The lanes whose code is `code`.
+    #[inline(always)]
+    pub fn is(&self, code: u8) -> Mask<L> {
+        let mut k = 0u64;
+        for l in 0..L {
+            k |= ((self.0[l] == code) as u64) << l;
+        }
+        Mask(k)
+    }
+}
+
+/// A condition per lane, for [`Flags::set`]: a [`Mask`], or one boolean per lane.
+pub(crate) trait Cond<const L: usize> {
+    fn mask(self) -> Mask<L>;
+}
+
+impl<const L: usize> Cond<L> for Mask<L> {
+    #[inline(always)]
+    fn mask(self) -> Mask<L> {
+        self
+    }
+}
+
+impl<const L: usize> Cond<L> for [bool; L] {
+    #[inline(always)]
+    fn mask(self) -> Mask<L> {
+        let mut k = 0u64;
+        for (l, b) in self.iter().enumerate() {
+            k |= (*b as u64) << l;
+        }
+        Mask(k)
     }
 }
 

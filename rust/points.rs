@@ -16,13 +16,21 @@
 use crate::batch::Chunk;
 use crate::lanes::{
     abs, add, div, dot, dot2, dot3, energy_error, eq, gt, jump, lanes, load, madd, msub, mul,
-    reflection_size, sqrt, sub, with_dim, Dim, Flags, Mask, Range, HANDBACK,
+    reflection_size, select, sqrt, sub, with_dim, Dim, Flags, Mask, Range, HANDBACK,
 };
 use crate::real::Real;
-use crate::reflect::{in_range, rank_tol};
+use crate::reflect::rank_tol;
 use crate::scene::{Operand, Scene};
 use crate::status::Status;
 use crate::transpose::lanes_to_rows;
+
+/// The lanes where `|x|` lies strictly inside `2^±MAX_EXP/2` (`reflect::in_range`).
+#[inline(always)]
+fn in_range<T: Real, const L: usize>(x: [T; L]) -> Mask<L> {
+    let a = abs(x);
+    let (lo, hi) = (T::ONE.ldexp(-T::MAX_EXP / 2), T::ONE.ldexp(T::MAX_EXP / 2));
+    gt(a, [lo; L]) & gt([hi; L], a)
+}
 
 /// `out = a / b` entry by entry.
 #[inline(always)]
@@ -164,20 +172,17 @@ impl<T: Real, const L: usize> Block<T, L> {
         let m = d.m();
         let pos = self.mass[..m]
             .iter()
-            .fold(!Mask(0), |p, mi| p & gt(*mi, [T::ZERO; L]))
-            .bools();
+            .fold(!Mask(0), |p, mi| p & gt(*mi, [T::ZERO; L]));
         let mut res = if self.k == 0 {
-            self.free(d, &safe, &pos)
+            self.free(d, safe, pos)
         } else {
-            self.one_row(d, &safe, &pos, admissible_tol)
+            self.one_row(d, safe, pos, admissible_tol)
         };
         if auto {
-            for l in 0..L {
-                // `batch::escalate`'s test, `cond · sqrt(eps) > 1`.
-                if res.status[l] == Status::Ok as u8 && res.cond[l] * T::EPSILON.sqrt() > T::ONE {
-                    res.status[l] = HANDBACK;
-                }
-            }
+            // `batch::escalate`'s test, `cond · sqrt(eps) > 1`.
+            let ill = gt(mul(res.cond, [T::EPSILON.sqrt(); L]), [T::ONE; L]);
+            let ok = Flags(res.status).is(Status::Ok as u8);
+            res.status = Flags(res.status).set(ok & ill, HANDBACK).0;
         }
         self.store(d, &res, ch, j);
         res.status
@@ -191,7 +196,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         scene: &Scene<'_, T>,
         v: &Operand<'_, T>,
         start: usize,
-    ) -> [bool; L] {
+    ) -> Mask<L> {
         let m = d.m();
         let mut e = [[T::ZERO; L]; 1];
         load(1, &scene.restitution, start, &mut e);
@@ -213,12 +218,12 @@ impl<T: Real, const L: usize> Block<T, L> {
         // not: it is the largest magnitude), as `batch::safe_range`; `e` finite.
         let (bottom, top) = (T::ONE.ldexp(-T::MAX_EXP / 5), T::ONE.ldexp(T::MAX_EXP / 5));
         let finite = eq(sub(self.e, self.e), [T::ZERO; L]);
-        (finite & range.within(bottom, top)).bools()
+        finite & range.within(bottom, top)
     }
 
     /// No bilateral rows (`Reflect::point_masses_free`, then `apply` with `k = 0`).
     #[inline(always)]
-    fn free<D: Dim>(&mut self, d: D, safe: &[bool; L], pos: &[bool; L]) -> Results<T, L> {
+    fn free<D: Dim>(&mut self, d: D, safe: Mask<L>, pos: Mask<L>) -> Results<T, L> {
         let m = d.m();
         let (v, n, mass) = (&self.v[..m], &self.n[..m], &self.mass[..m]);
         quotient(n, mass, &mut self.dir[..m]);
@@ -248,10 +253,10 @@ impl<T: Real, const L: usize> Block<T, L> {
             // range (handed back), separating; else solved. Lowest precedence first, as
             // whole-vector selects.
             status: Flags::new(Status::Ok)
-                .set(lanes!(l => !(nv[l] < T::ZERO)), Status::Separating as u8)
-                .set(lanes!(l => !in_range(r2[l])), HANDBACK)
-                .set(lanes!(l => !pos[l]), Status::BadMass as u8)
-                .set(lanes!(l => !safe[l]), HANDBACK)
+                .set(!gt([T::ZERO; L], nv), Status::Separating as u8)
+                .set(!in_range(r2), HANDBACK)
+                .set(!pos, Status::BadMass as u8)
+                .set(!safe, HANDBACK)
                 .0,
         }
     }
@@ -262,8 +267,8 @@ impl<T: Real, const L: usize> Block<T, L> {
     fn one_row<D: Dim>(
         &mut self,
         d: D,
-        safe: &[bool; L],
-        pos: &[bool; L],
+        safe: Mask<L>,
+        pos: Mask<L>,
         admissible_tol: T,
     ) -> Results<T, L> {
         let m = d.m();
@@ -284,7 +289,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let uu = dot3(m, mass, v, v);
         let gv: [T; L] = dot(m, g, v);
         let unorm = sqrt(uu);
-        let inadmissible = gt(abs(gv), mul(mul([admissible_tol; L], cn), unorm)).bools();
+        let inadmissible = gt(abs(gv), mul(mul([admissible_tol; L], cn), unorm));
         let nv: [T; L] = dot2(m, n, v);
         let a1_r: [T; L] = {
             let mv: [T; L] = dot(m, mdir, v);
@@ -313,16 +318,13 @@ impl<T: Real, const L: usize> Block<T, L> {
             // The first that applies of: not safe, a bad mass, `‖g‖²`/`‖n‖²` out of range,
             // degenerate, `r²` out of range, inadmissible, separating; else solved.
             status: Flags::new(Status::Ok)
-                .set(lanes!(l => !(nv[l] < T::ZERO)), Status::Separating as u8)
+                .set(!gt([T::ZERO; L], nv), Status::Separating as u8)
                 .set(inadmissible, Status::Inadmissible as u8)
-                .set(lanes!(l => !in_range(pp[l])), HANDBACK)
-                .set(
-                    lanes!(l => !(pp[l] > tol * tol * nn[l])),
-                    Status::Degenerate as u8,
-                )
-                .set(lanes!(l => !(in_range(gg[l]) & in_range(nn[l]))), HANDBACK)
-                .set(lanes!(l => !pos[l]), Status::BadMass as u8)
-                .set(lanes!(l => !safe[l]), HANDBACK)
+                .set(!in_range(pp), HANDBACK)
+                .set(!gt(pp, mul([tol * tol; L], nn)), Status::Degenerate as u8)
+                .set(!(in_range(gg) & in_range(nn)), HANDBACK)
+                .set(!pos, Status::BadMass as u8)
+                .set(!safe, HANDBACK)
                 .0,
         }
     }
@@ -333,19 +335,17 @@ impl<T: Real, const L: usize> Block<T, L> {
     #[inline(always)]
     fn store<D: Dim>(&mut self, d: D, res: &Results<T, L>, ch: &mut Chunk<'_, T>, j: usize) {
         let (m, k) = (d.m(), self.k);
-        let zero = T::ZERO;
-        let ok: [bool; L] = lanes!(l => res.status[l] == Status::Ok as u8);
+        let zero = [T::ZERO; L];
+        let ok = Flags(res.status).is(Status::Ok as u8);
         for ((vp, dv), v) in self.vp[..m]
             .iter_mut()
             .zip(&mut self.dv[..m])
             .zip(&self.v[..m])
         {
-            for l in 0..L {
-                vp[l] = if ok[l] { vp[l] } else { v[l] };
-                dv[l] = if ok[l] { dv[l] } else { zero };
-            }
+            *vp = select(ok, *vp, *v);
+            *dv = select(ok, *dv, zero);
         }
-        let pick = |x: &[T; L]| lanes!(l => if ok[l] { x[l] } else { zero });
+        let pick = |x: &[T; L]| select(ok, *x, zero);
         let rows = j * m..(j + L) * m;
         lanes_to_rows(m, &self.vp, &mut ch.v[rows.clone()]);
         if !ch.dv.is_empty() {
