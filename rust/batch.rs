@@ -258,11 +258,12 @@ fn spare_give<W: 'static>(key: SpareKey, w: W) {
     });
 }
 
-/// Less work than this (ns, single thread) is not worth the other threads: waking them
-/// costs tens of µs, and while they spin down afterwards they take the cores from the
-/// caller. (Measured with `bench --scaling`: particles m = 6 went 4× slower at 100 impacts
-/// on two threads than on one, and gained only from a few thousand on.)
-const PARALLEL_NS: usize = 60_000;
+/// Less work than this (ns, single thread, as [`cost_ns`] estimates it) is not worth the
+/// other threads: waking them costs tens of µs here, and while they spin down afterwards
+/// they take the cores from the caller. (Measured, whole calls from Python alternating one
+/// and two threads: particles m = 6, k = 1 ran 8 % slower on two threads at 3000 impacts,
+/// 15 % faster at 10 000; at 100 impacts, before this threshold, 4× slower.)
+const PARALLEL_NS: usize = 150_000;
 /// Chunks of at least this much work (ns) each: a worker's scratch space and a task's
 /// scheduling cost about a µs.
 const CHUNK_NS: usize = 8_000;
