@@ -462,23 +462,49 @@ pub(crate) struct Range<T, const L: usize> {
     nan: Mask<L>,
 }
 
-/// `Range`'s two folds of bit patterns: `(max(hi, |x|), min(lo, |x| − 1))`, and the test
-/// `hi ≤ top, lo ≥ bottom − 1` (all unsigned).
+/// `Range`'s two folds of bit patterns, `(max(hi, |x|), min(lo, |x| − 1))` (all unsigned),
+/// on one vector of 64- or 32-bit entries.
 #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
 macro_rules! range_bits {
-    ($hi:expr, $lo:expr, $x:expr, $load:ident, $store:ident, $and:ident, $one:ident,
-     $sub:ident, $max:ident, $min:ident, $mask:expr) => {{
+    (64, $hi:expr, $lo:expr, $x:expr) => {
+        range_bits!(
+            $hi,
+            $lo,
+            $x,
+            _mm512_set1_epi64,
+            _mm512_sub_epi64,
+            _mm512_max_epu64,
+            _mm512_min_epu64,
+            i64::MAX
+        )
+    };
+    (32, $hi:expr, $lo:expr, $x:expr) => {
+        range_bits!(
+            $hi,
+            $lo,
+            $x,
+            _mm512_set1_epi32,
+            _mm512_sub_epi32,
+            _mm512_max_epu32,
+            _mm512_min_epu32,
+            i32::MAX
+        )
+    };
+    ($hi:expr, $lo:expr, $x:expr, $set1:ident, $sub:ident, $max:ident, $min:ident, $mask:expr) => {{
         use std::arch::x86_64::*;
         let (hi, lo) = ($hi, $lo);
-        let (mut h, mut w) = ($load(hi.as_ptr().cast()), $load(lo.as_ptr().cast()));
-        let (mask, one) = ($one($mask), $one(1));
+        let (mut h, mut w) = (
+            _mm512_loadu_si512(hi.as_ptr().cast()),
+            _mm512_loadu_si512(lo.as_ptr().cast()),
+        );
+        let (mask, one) = ($set1($mask), $set1(1));
         for x in $x {
-            let a = $and($load(x.as_ptr().cast()), mask);
+            let a = _mm512_and_si512(_mm512_loadu_si512(x.as_ptr().cast()), mask);
             h = $max(h, a);
             w = $min(w, $sub(a, one));
         }
-        $store(hi.as_mut_ptr().cast(), h);
-        $store(lo.as_mut_ptr().cast(), w);
+        _mm512_storeu_si512(hi.as_mut_ptr().cast(), h);
+        _mm512_storeu_si512(lo.as_mut_ptr().cast(), w);
     }};
 }
 
@@ -520,40 +546,12 @@ impl<T: Real, const L: usize> Range<T, L> {
             use std::any::TypeId;
             if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
                 // SAFETY: `T` is `f64` and `L` is 8: each array is one vector of 8 × 64 bits.
-                unsafe {
-                    range_bits!(
-                        &mut self.hi,
-                        &mut self.lo,
-                        x,
-                        _mm512_loadu_si512,
-                        _mm512_storeu_si512,
-                        _mm512_and_si512,
-                        _mm512_set1_epi64,
-                        _mm512_sub_epi64,
-                        _mm512_max_epu64,
-                        _mm512_min_epu64,
-                        i64::MAX
-                    )
-                };
+                unsafe { range_bits!(64, &mut self.hi, &mut self.lo, x) };
                 return;
             }
             if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
                 // SAFETY: as above, 16 × 32 bits.
-                unsafe {
-                    range_bits!(
-                        &mut self.hi,
-                        &mut self.lo,
-                        x,
-                        _mm512_loadu_si512,
-                        _mm512_storeu_si512,
-                        _mm512_and_si512,
-                        _mm512_set1_epi32,
-                        _mm512_sub_epi32,
-                        _mm512_max_epu32,
-                        _mm512_min_epu32,
-                        i32::MAX
-                    )
-                };
+                unsafe { range_bits!(32, &mut self.hi, &mut self.lo, x) };
                 return;
             }
         }
@@ -574,28 +572,36 @@ impl<T: Real, const L: usize> Range<T, L> {
             use std::any::TypeId;
             use std::arch::x86_64::*;
             let (hi, lo) = (self.hi.as_ptr().cast(), self.lo.as_ptr().cast());
+            // `hi ≤ top`, `lo ≥ bottom − 1` on the patterns (all unsigned).
+            macro_rules! test {
+                ($i:ty, $set1:ident, $le:ident, $ge:ident) => {{
+                    let (b, t) = ([bottom; 1], [top; 1]);
+                    // SAFETY: `T` has the width of `$i` and `L` fills one vector: each array
+                    // is one vector; `b` and `t` are one `T` each.
+                    let k = unsafe {
+                        let b: $i = std::ptr::read(b.as_ptr().cast());
+                        let t: $i = std::ptr::read(t.as_ptr().cast());
+                        $le(_mm512_loadu_si512(hi), $set1(t))
+                            & $ge(_mm512_loadu_si512(lo), $set1(b - 1))
+                    };
+                    return Mask(k as u64);
+                }};
+            }
             if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
-                let (b, t) = ([bottom; 1], [top; 1]);
-                // SAFETY: `T` is `f64` and `L` is 8: each array is one vector; `b` and `t`
-                // are one `f64` each.
-                let k = unsafe {
-                    let b: i64 = std::ptr::read(b.as_ptr().cast());
-                    let t: i64 = std::ptr::read(t.as_ptr().cast());
-                    _mm512_cmple_epu64_mask(_mm512_loadu_si512(hi), _mm512_set1_epi64(t))
-                        & _mm512_cmpge_epu64_mask(_mm512_loadu_si512(lo), _mm512_set1_epi64(b - 1))
-                };
-                return Mask(k as u64);
+                test!(
+                    i64,
+                    _mm512_set1_epi64,
+                    _mm512_cmple_epu64_mask,
+                    _mm512_cmpge_epu64_mask
+                );
             }
             if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
-                let (b, t) = ([bottom; 1], [top; 1]);
-                // SAFETY: as above, `f32` and 16.
-                let k = unsafe {
-                    let b: i32 = std::ptr::read(b.as_ptr().cast());
-                    let t: i32 = std::ptr::read(t.as_ptr().cast());
-                    _mm512_cmple_epu32_mask(_mm512_loadu_si512(hi), _mm512_set1_epi32(t))
-                        & _mm512_cmpge_epu32_mask(_mm512_loadu_si512(lo), _mm512_set1_epi32(b - 1))
-                };
-                return Mask(k as u64);
+                test!(
+                    i32,
+                    _mm512_set1_epi32,
+                    _mm512_cmple_epu32_mask,
+                    _mm512_cmpge_epu32_mask
+                );
             }
         }
         !self.nan & !gt(self.hi, [top; L]) & ge(self.lo, [bottom; L])
