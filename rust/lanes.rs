@@ -348,6 +348,15 @@ vcmp!(
     eq, _CMP_EQ_OQ, ==
 );
 
+/// The lanes where `|x|` lies strictly inside `2^±MAX_EXP/2` ([`crate::reflect::in_range`]
+/// lane by lane).
+#[inline(always)]
+pub(crate) fn in_range<T: Real, const L: usize>(x: [T; L]) -> Mask<L> {
+    let a = abs(x);
+    let (lo, hi) = (T::ONE.ldexp(-T::MAX_EXP / 2), T::ONE.ldexp(T::MAX_EXP / 2));
+    gt(a, [lo; L]) & gt([hi; L], a)
+}
+
 /// `a` in the lanes of `c`, else `b`.
 #[inline(always)]
 pub(crate) fn select<T: Real, const L: usize>(c: Mask<L>, a: [T; L], b: [T; L]) -> [T; L] {

@@ -15,22 +15,14 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    abs, add, div, dot, dot2, dot3, energy_error, eq, gt, jump, lanes, load, madd, msub, mul,
-    reflection_size, select, sqrt, sub, with_dim, Dim, Flags, Mask, Range, HANDBACK,
+    abs, add, div, dot, dot2, dot3, energy_error, eq, gt, in_range, jump, lanes, load, madd, msub,
+    mul, reflection_size, select, sqrt, sub, with_dim, Dim, Flags, Mask, Range, HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::rank_tol;
 use crate::scene::{Operand, Scene};
 use crate::status::Status;
 use crate::transpose::lanes_to_rows;
-
-/// The lanes where `|x|` lies strictly inside `2^±MAX_EXP/2` (`reflect::in_range`).
-#[inline(always)]
-fn in_range<T: Real, const L: usize>(x: [T; L]) -> Mask<L> {
-    let a = abs(x);
-    let (lo, hi) = (T::ONE.ldexp(-T::MAX_EXP / 2), T::ONE.ldexp(T::MAX_EXP / 2));
-    gt(a, [lo; L]) & gt([hi; L], a)
-}
 
 /// `out = a / b` entry by entry.
 #[inline(always)]
