@@ -191,7 +191,7 @@ impl<T: Real> Shared<T> {
         // inadmissible, separating; else solved (lowest precedence first).
         let status = Flags::new(Status::Ok)
             .set(lanes!(l => !(nv[l] < T::ZERO)), Status::Separating as u8)
-            .set(inadmissible.bools(), Status::Inadmissible as u8)
+            .set(inadmissible, Status::Inadmissible as u8)
             .set(lanes!(l => !exact[l]), HANDBACK)
             .set(lanes!(l => !finite[l]), Status::NonFinite as u8)
             .0;
