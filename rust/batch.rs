@@ -2,10 +2,10 @@
 //! (allocated once per worker, never per impact), runs the chosen kernel on each impact and
 //! writes the results out. Four paths, one arithmetic: point masses with no or one
 //! bilateral row straight from the batch (`run_points`), operands shared by the batch
-//! factored once (`run_shared`), per-impact dense masses in batch-major blocks
-//! (`run_dense`), and the general per-impact path (`run`), which loads and scales each
-//! impact (and takes the blocks' tails and hand-backs). `Method::Auto` re-solves ill-conditioned impacts in twice the
-//! precision (`escalate`). Every impact is computed independently, so the results are the
+//! factored once (`run_shared`), per-impact dense masses (and point masses with more
+//! rows) in batch-major blocks (`run_dense`), and the general per-impact path (`run`),
+//! which loads and scales each impact (and takes the blocks' tails and hand-backs).
+//! `Method::Auto` re-solves ill-conditioned impacts in twice the precision (`escalate`). Every impact is computed independently, so the results are the
 //! same bits whatever the thread count, chunking, or batch it came in.
 
 use std::any::{Any, TypeId};
@@ -352,9 +352,7 @@ fn run_reflect<S: Extend, const L: usize>(
     match opts.precision {
         Precision::Working if broadcast(scene, n) => run_shared::<S, L>(scene, v, opts, n, out),
         Precision::Working if points(scene) => run_points::<S, L>(scene, v, opts, n, out),
-        Precision::Working if matches!(scene.mass, Mass::Dense(_)) => {
-            run_dense::<S, L>(scene, v, opts, n, out)
-        }
+        Precision::Working if blocked(scene) => run_dense::<S, L>(scene, v, opts, n, out),
         Precision::Working => run::<S, S, Reflect<S>>(scene, v, opts, n, out),
         Precision::Extended => run::<S, S::Wide, Reflect<S::Wide>>(scene, v, opts, n, out),
     }
@@ -627,6 +625,12 @@ fn points<S>(scene: &Scene<'_, S>) -> bool {
     matches!(scene.mass, Mass::Diagonal(_)) && scene.k <= 1
 }
 
+/// Per-impact operands the batch-major general kernel ([`crate::dense`]) takes: a dense
+/// `M`, or point masses with more bilateral rows than [`points`] takes.
+fn blocked<S>(scene: &Scene<'_, S>) -> bool {
+    matches!(scene.mass, Mass::Dense(_)) || scene.k >= 2
+}
+
 /// Every entry zero or of magnitude in [2^-200, 2^200] (f64; [2^-24, 2^24] for f32), so
 /// finite: then no product of a few of them can over- or underflow, and computing in the
 /// input's own units gives the same bits as the scaled general path.
@@ -721,9 +725,10 @@ fn run_points<S: Extend, const L: usize>(
     )
 }
 
-/// The dense path: per-impact dense `M` (and `G`, `n`). Blocks of `L` impacts go through
-/// the batch-major kernel ([`crate::dense`]); the impacts it hands back, and a chunk's
-/// tail, are solved one by one through the general path. The same bits either way.
+/// The dense path: per-impact dense `M` or point masses with two bilateral rows or more
+/// (and `G`, `n`). Blocks of `L` impacts go through the batch-major kernel
+/// ([`crate::dense`]); the impacts it hands back, and a chunk's tail, are solved one by one
+/// through the general path. The same bits either way.
 fn run_dense<S: Extend, const L: usize>(
     scene: &Scene<'_, S>,
     v: &Operand<'_, S>,
@@ -734,13 +739,14 @@ fn run_dense<S: Extend, const L: usize>(
     let (m, k) = (scene.m, scene.k);
     let tol = admissible_tol::<S>(opts);
     let auto = opts.method == Method::Auto;
+    let dense = matches!(scene.mass, Mass::Dense(_));
     type State<S, const L: usize> = (Option<DenseBlock<S, L>>, Worker<S, S, Reflect<S>>);
     let work = |mut ch: Chunk<'_, S>, (block, w): &mut State<S, L>| {
         in_blocks(
             &mut ch,
             true,
             |ch, j| {
-                let block = block.get_or_insert_with(|| DenseBlock::new(m, k));
+                let block = block.get_or_insert_with(|| DenseBlock::new(m, k, dense));
                 block.run(scene, v, ch, j, tol, auto)
             },
             |ch, j| {
@@ -753,7 +759,7 @@ fn run_dense<S: Extend, const L: usize>(
     };
     let init = || {
         let worker = Worker {
-            x: Local::<S>::new(m, k, true),
+            x: Local::<S>::new(m, k, dense),
             kernel: Reflect::new(m, k),
             row: Row::new(m, k),
             wide: auto.then_some(None),
@@ -766,9 +772,9 @@ fn run_dense<S: Extend, const L: usize>(
         n,
         m,
         k,
-        flags(true, auto),
+        flags(dense, auto),
         false,
-        cost_ns(m, k, true, true, false),
+        cost_ns(m, k, dense, true, false),
         init,
         work,
     )

@@ -1,10 +1,11 @@
-//! The dense-mass kernel, batch-major ([`crate::lanes`]): per-impact `M` (dense SPD), `G`,
-//! `n`, `v`, solved `L` impacts at a time.
+//! The per-impact reflection, batch-major ([`crate::lanes`]): per-impact `M` (dense SPD, or
+//! point masses with two bilateral rows or more), `G`, `n`, `v`, solved `L` impacts at a
+//! time.
 //!
 //! Each lane runs exactly the scalar operations of the per-impact path, in the same order:
 //! [`Local::load`] (every operand scaled by a power of two), [`Reflect::geometry`] (the
-//! symmetry check of `lower_columns`, the bordered Cholesky with the same even/odd chains per
-//! entry, the scaled columns and their norms, the Powell–Reid row order — a permutation of
+//! symmetry check of `lower_columns` and the bordered Cholesky with the same even/odd chains
+//! per entry, or for point masses their positivity and square roots, the scaled columns and their norms, the Powell–Reid row order — a permutation of
 //! its own per lane, applied while copying —, Householder QR, the rank checks, `q`, `L⁻ᵀ`,
 //! `L`, `c`, the condition estimate), [`Reflect::apply`] and `batch::Row::finish`'s scaling
 //! back: an impact gets the same bits in a block as alone. Branches are per-lane selects. A
@@ -19,9 +20,9 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    count_ge, count_gt, div, dot, dot2, energy_error, jump, lanes, load, madd, max_abs, max_of,
-    msub, mul, reflection_size, scale_in, scale_into, scan, sqrt, sub, with_dim, Dim, Flags,
-    HANDBACK,
+    count_ge, count_gt, div, dot, dot2, dot3, energy_error, jump, lanes, load, madd, max_abs,
+    max_of, msub, mul, reflection_size, scale_in, scale_into, scan, sqrt, sub, with_dim, Dim,
+    Flags, Scaled, HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::{in_range, rank_tol};
@@ -263,20 +264,24 @@ struct Results<T, const L: usize> {
     status: [u8; L],
 }
 
-/// Scratch space for one block of `L` dense impacts (entry `t` of lane `l` at `[t][l]`).
+/// Scratch space for one block of `L` impacts (entry `t` of lane `l` at `[t][l]`).
 /// Allocated once per worker.
 pub(crate) struct Block<T, const L: usize> {
     m: usize,
     k: usize,
+    /// A dense `M` (else point masses, `M = diag(mass)`).
+    dense: bool,
     /// `m + k + 1`: the factor's columns, `L` over the border `[G; nᵀ]`.
     ld: usize,
     /// `v` as given, and scaled.
     vin: Vec<[T; L]>,
     v: Vec<[T; L]>,
     n: Vec<[T; L]>,
+    /// `m·m` entries (dense) or `m` masses.
     mass: Vec<[T; L]>,
     g: Vec<[T; L]>,
-    /// The factor (column `j` at `f[j·ld..]`) and the reciprocals of its diagonal.
+    /// The factor (dense: column `j` at `f[j·ld..]`; point masses: `sqrt(mass)`) and the
+    /// reciprocals of its diagonal.
     f: Vec<[T; L]>,
     dinv: Vec<[T; L]>,
     /// The odd chains of a column factored a step ahead (see `reduce_pair`).
@@ -302,19 +307,24 @@ pub(crate) struct Block<T, const L: usize> {
 }
 
 impl<T: Real, const L: usize> Block<T, L> {
-    pub fn new(m: usize, k: usize) -> Self {
+    /// Scratch for `m` coordinates, `k` bilateral rows, and dense masses or point masses
+    /// (then `k ≥ 2`: with fewer rows the per-impact path takes `Reflect::point_geometry`,
+    /// whose arithmetic this kernel does not repeat).
+    pub fn new(m: usize, k: usize, dense: bool) -> Self {
+        debug_assert!(dense || k >= 2);
         let ld = m + k + 1;
         let z = |len: usize| vec![[T::ZERO; L]; len];
         Self {
             m,
             k,
+            dense,
             ld,
             vin: z(m),
             v: z(m),
             n: z(m),
-            mass: z(m * m),
+            mass: z(if dense { m * m } else { m }),
             g: z(k * m),
-            f: z(m * ld),
+            f: z(if dense { m * ld } else { m }),
             dinv: z(m),
             odd: z(ld),
             a: z((k + 1) * m),
@@ -373,14 +383,19 @@ impl<T: Real, const L: usize> Block<T, L> {
         self.e = e[0];
         load(m, v, start, &mut self.vin);
         load(m, &scene.normal, start, &mut self.n);
-        load(m * m, scene.mass.operand(), start, &mut self.mass);
+        let masses = if self.dense { m * m } else { m };
+        load(masses, scene.mass.operand(), start, &mut self.mass);
         if let Some(g) = &scene.bilateral {
             load(k * m, g, start, &mut self.g);
         }
         let sv = scale_into(&self.vin, &mut self.v);
         let sn0 = scale_in(&mut self.n);
-        // The masses' scaling is applied as they are copied into the factor (below).
-        let sm = scan(&self.mass);
+        // Dense, the masses' scaling is applied as they are copied into the factor.
+        let sm = if self.dense {
+            scan(&self.mass)
+        } else {
+            scale_in(&mut self.mass)
+        };
         let mut finite: [bool; L] =
             lanes!(l => self.e[l].is_finite() & sv.finite[l] & sn0.finite[l] & sm.finite[l]);
         let mut exact: [bool; L] = lanes!(l => sv.exact[l] & sn0.exact[l] & sm.exact[l]);
@@ -394,89 +409,30 @@ impl<T: Real, const L: usize> Block<T, L> {
         }
         let mut sn = sn0.e;
 
-        // `Reflect::metric`: `lower_columns` (the symmetry check), the border, `cholesky`.
-        // `tol · max_abs(scaled M)`: the largest scaled entry is the largest entry scaled
-        // (the multiply is monotone and exact there).
-        let fm = sm.f;
-        let lim: [T; L] = lanes!(l => T::EPSILON.sqrt() * (sm.mx[l] * fm[l]));
-        // Some |x − y| > lim ⇔ the largest (NaN passed over both ways) is.
-        let mut worst = [T::ZERO; L];
-        for jc in 0..m {
-            for i in jc..m {
-                let (x, y) = (
-                    mul(self.mass[i * m + jc], fm),
-                    mul(self.mass[jc * m + i], fm),
-                );
-                self.f[jc * ld + i] = x;
-                worst = max_of(worst, sub(x, y));
-            }
-            for t in 0..k {
-                self.f[jc * ld + m + t] = self.g[t * m + jc];
-            }
-            self.f[jc * ld + m + k] = self.n[jc];
-        }
-        let asym: [bool; L] = lanes!(l => worst[l] > lim[l]);
         let tol = rank_tol::<T>();
-        let mut bad = asym;
-        // Columns two at a time (see `reduce_pair`) when the factor does not fit the first
-        // level of cache (it halves the traffic from the second), an odd last one alone.
-        let paired = m * ld * std::mem::size_of::<[T; L]>() > 24 << 10;
-        // The next block's operands are asked for while this one factors, a part per column
-        // (all at once they queue behind each other and stall the loads). Measured on 10⁵
-        // impacts: 10–13 % faster at m = 12 and 16 (the load of `M` waits on memory
-        // otherwise), 5 % at m = 20, nothing at m = 24 and 3 % slower at m = 32, where the
-        // arithmetic dominates and the caches' own prefetchers keep up.
-        let ahead = m * m * L * std::mem::size_of::<T>() <= 32 << 10;
-        let mut jc = 0;
-        while jc < m {
-            let pair = paired & (jc + 1 < m);
-            if ahead {
-                // Column `jc` costs about `jc` of `m²/2`: the parts grow with it.
-                let (a, b) = (jc * jc, (jc + 1 + pair as usize).pow(2));
-                scene.prefetch(v, start + L, L, a, b, m * m);
-            }
-            let ajj = self.f[jc * ld + jc];
-            let anext = if pair {
-                self.f[(jc + 1) * ld + jc + 1]
-            } else {
-                [T::ZERO; L]
-            };
-            let mut r = jc;
-            if pair {
-                reduce_rows::<T, L, 1>(&mut self.f, ld, jc, jc);
-                r += 1;
-                while r + 4 <= ld {
-                    reduce_pair::<T, L, 4>(&mut self.f, &mut self.odd, ld, jc, r);
-                    r += 4;
-                }
-                while r < ld {
-                    reduce_pair::<T, L, 1>(&mut self.f, &mut self.odd, ld, jc, r);
-                    r += 1;
-                }
-            } else {
-                while r + 4 <= ld {
-                    reduce_rows::<T, L, 4>(&mut self.f, ld, jc, r);
-                    r += 4;
-                }
-                while r < ld {
-                    reduce_rows::<T, L, 1>(&mut self.f, ld, jc, r);
-                    r += 1;
-                }
-            }
-            self.pivot(ld, jc, ajj, tol, &mut bad);
-            if pair {
-                finish_next(&mut self.f, &self.odd, ld, jc);
-                self.pivot(ld, jc + 1, anext, tol, &mut bad);
-            }
-            jc += if pair { 2 } else { 1 };
-        }
+        let bad = if self.dense {
+            self.cholesky(m, &sm, scene, v, start)
+        } else {
+            self.diagonal_factor(m)
+        };
 
         // `Reflect::columns`: `A` by columns, each scaled by its power of two (and `G_j`,
         // `n` with it), and their norms.
         let mut hb = [false; L];
         for jc in 0..=k {
-            for i in 0..m {
-                self.a[jc * m + i] = self.f[i * ld + m + jc];
+            if self.dense {
+                for i in 0..m {
+                    self.a[jc * m + i] = self.f[i * ld + m + jc];
+                }
+            } else {
+                let b = if jc < k {
+                    &self.g[jc * m..(jc + 1) * m]
+                } else {
+                    &self.n[..m]
+                };
+                for i in 0..m {
+                    self.a[jc * m + i] = mul(b[i], self.dinv[i]);
+                }
             }
             let col = &mut self.a[jc * m..(jc + 1) * m];
             let mx = max_abs(col);
@@ -518,14 +474,18 @@ impl<T: Real, const L: usize> Block<T, L> {
         let degenerate: [bool; L];
         let r2: [T; L];
         let cond: [T; L];
-        let mc = self.metric_condition(m);
+        let mc = if self.dense {
+            self.metric_condition(m)
+        } else {
+            [T::ONE; L]
+        };
         if k == 0 {
             // W = M⁻¹: the jump along L⁻ᵀñ, M W n = n.
             let r = self.cn[0];
             degenerate = lanes!(l => !(r[l] > T::ZERO));
             r2 = dot(m, &self.a[..m], &self.a[..m]);
             // `dir` by the solve of `L⁻ᵀ ñ` out of place; `mdir` is `n` (read from there).
-            solve_lower_t_into(&self.f, ld, &self.dinv, m, &self.a[..m], &mut self.dir);
+            self.metric_solve_t(m, ld, false);
             cond = mc;
         } else {
             self.order_rows(m);
@@ -547,8 +507,14 @@ impl<T: Real, const L: usize> Block<T, L> {
             for wi in self.w.iter_mut() {
                 *wi = mul(r, *wi);
             }
-            solve_lower_t_into(&self.f, ld, &self.dinv, m, &self.w, &mut self.dir);
-            mul_lower(&self.f, ld, m, &self.w, &mut self.mdir);
+            self.metric_solve_t(m, ld, true);
+            if self.dense {
+                mul_lower(&self.f, ld, m, &self.w, &mut self.mdir);
+            } else {
+                for i in 0..m {
+                    self.mdir[i] = mul(self.f[i], self.w[i]);
+                }
+            }
             for i in (0..k).rev() {
                 let mut s = self.h[k * m + i];
                 for t in i + 1..k {
@@ -582,13 +548,19 @@ impl<T: Real, const L: usize> Block<T, L> {
             &self.mdir[..m]
         };
         let (vs, dir) = (&self.v[..m], &self.dir[..m]);
-        let mut uu = [T::ZERO; L];
-        for i in 0..m {
-            let ui: [T; L] = dot(m - i, &self.f[i * ld + i..], &vs[i..]);
-            for l in 0..L {
-                uu[l] += ui[l] * ui[l];
+        // 2T = vᵀMv = |Lᵀv|² (`Reflect::admissible`).
+        let uu = if self.dense {
+            let mut uu = [T::ZERO; L];
+            for i in 0..m {
+                let ui: [T; L] = dot(m - i, &self.f[i * ld + i..], &vs[i..]);
+                for l in 0..L {
+                    uu[l] += ui[l] * ui[l];
+                }
             }
-        }
+            uu
+        } else {
+            dot3(m, &self.mass[..m], vs, vs)
+        };
         let mut inadmissible = [false; L];
         let mut cgv = [T::ZERO; L];
         if k > 0 {
@@ -670,6 +642,114 @@ impl<T: Real, const L: usize> Block<T, L> {
         status
     }
 
+    /// `Reflect::metric` for a dense `M`: `lower_columns` (the symmetry check), the border
+    /// `[G; nᵀ]` below it, `cholesky`, all in `f`. Returns the lanes whose `M` is not SPD
+    /// (or not symmetric). `sm`: the masses' scaling, applied as they are copied.
+    #[inline(always)]
+    fn cholesky(
+        &mut self,
+        m: usize,
+        sm: &Scaled<T, L>,
+        scene: &Scene<'_, T>,
+        v: &Operand<'_, T>,
+        start: usize,
+    ) -> [bool; L] {
+        let k = self.k;
+        let ld = m + k + 1;
+        let tol = rank_tol::<T>();
+        // `tol · max_abs(scaled M)`: the largest scaled entry is the largest entry scaled
+        // (the multiply is monotone and exact there).
+        let fm = sm.f;
+        let lim: [T; L] = lanes!(l => T::EPSILON.sqrt() * (sm.mx[l] * fm[l]));
+        // Some |x − y| > lim ⇔ the largest (NaN passed over both ways) is.
+        let mut worst = [T::ZERO; L];
+        for jc in 0..m {
+            for i in jc..m {
+                let (x, y) = (
+                    mul(self.mass[i * m + jc], fm),
+                    mul(self.mass[jc * m + i], fm),
+                );
+                self.f[jc * ld + i] = x;
+                worst = max_of(worst, sub(x, y));
+            }
+            for t in 0..k {
+                self.f[jc * ld + m + t] = self.g[t * m + jc];
+            }
+            self.f[jc * ld + m + k] = self.n[jc];
+        }
+        let asym: [bool; L] = lanes!(l => worst[l] > lim[l]);
+        let mut bad = asym;
+        // Columns two at a time (see `reduce_pair`) when the factor does not fit the first
+        // level of cache (it halves the traffic from the second), an odd last one alone.
+        let paired = m * ld * std::mem::size_of::<[T; L]>() > 24 << 10;
+        // The next block's operands are asked for while this one factors, a part per column
+        // (all at once they queue behind each other and stall the loads). Measured on 10⁵
+        // impacts: 10–13 % faster at m = 12 and 16 (the load of `M` waits on memory
+        // otherwise), 5 % at m = 20, nothing at m = 24 and 3 % slower at m = 32, where the
+        // arithmetic dominates and the caches' own prefetchers keep up.
+        let ahead = m * m * L * std::mem::size_of::<T>() <= 32 << 10;
+        let mut jc = 0;
+        while jc < m {
+            let pair = paired & (jc + 1 < m);
+            if ahead {
+                // Column `jc` costs about `jc` of `m²/2`: the parts grow with it.
+                let (a, b) = (jc * jc, (jc + 1 + pair as usize).pow(2));
+                scene.prefetch(v, start + L, L, a, b, m * m);
+            }
+            let ajj = self.f[jc * ld + jc];
+            let anext = if pair {
+                self.f[(jc + 1) * ld + jc + 1]
+            } else {
+                [T::ZERO; L]
+            };
+            let mut r = jc;
+            if pair {
+                reduce_rows::<T, L, 1>(&mut self.f, ld, jc, jc);
+                r += 1;
+                while r + 4 <= ld {
+                    reduce_pair::<T, L, 4>(&mut self.f, &mut self.odd, ld, jc, r);
+                    r += 4;
+                }
+                while r < ld {
+                    reduce_pair::<T, L, 1>(&mut self.f, &mut self.odd, ld, jc, r);
+                    r += 1;
+                }
+            } else {
+                while r + 4 <= ld {
+                    reduce_rows::<T, L, 4>(&mut self.f, ld, jc, r);
+                    r += 4;
+                }
+                while r < ld {
+                    reduce_rows::<T, L, 1>(&mut self.f, ld, jc, r);
+                    r += 1;
+                }
+            }
+            self.pivot(ld, jc, ajj, tol, &mut bad);
+            if pair {
+                finish_next(&mut self.f, &self.odd, ld, jc);
+                self.pivot(ld, jc + 1, anext, tol, &mut bad);
+            }
+            jc += if pair { 2 } else { 1 };
+        }
+        bad
+    }
+
+    /// `Reflect::metric` and `Reflect::diagonal_factor` for point masses: `f` holds
+    /// `sqrt(mass)` (of the loaded, scaled masses), `dinv` its reciprocals. Returns the
+    /// lanes with a mass that is not positive.
+    #[inline(always)]
+    fn diagonal_factor(&mut self, m: usize) -> [bool; L] {
+        let mut pos = [true; L];
+        for i in 0..m {
+            let x = self.mass[i];
+            pos = lanes!(l => pos[l] & (x[l] > T::ZERO));
+            let r = sqrt(x);
+            self.f[i] = r;
+            self.dinv[i] = div([T::ONE; L], r);
+        }
+        lanes!(l => !pos[l])
+    }
+
     /// Column `j` of the factor, reduced: its pivot checked against `ajj` (its diagonal
     /// entry as given), its square root taken, the rest scaled by the reciprocal
     /// (`linalg::cholesky`).
@@ -686,6 +766,20 @@ impl<T: Real, const L: usize> Block<T, L> {
         self.dinv[j] = dinv;
         for c in col[1..].iter_mut() {
             *c = mul(*c, dinv);
+        }
+    }
+
+    /// `dir ← L⁻ᵀ b` with `b` the last column of `A` (`k = 0`) or `w` (`Reflect::
+    /// metric_solve_t`): by the solve out of place, or one product per entry (point masses).
+    #[inline(always)]
+    fn metric_solve_t(&mut self, m: usize, ld: usize, from_w: bool) {
+        let b = if from_w { &self.w[..m] } else { &self.a[..m] };
+        if self.dense {
+            solve_lower_t_into(&self.f, ld, &self.dinv, m, b, &mut self.dir);
+        } else {
+            for i in 0..m {
+                self.dir[i] = mul(b[i], self.dinv[i]);
+            }
         }
     }
 

@@ -1384,14 +1384,23 @@ fn small_calls_of_mixed_kinds_match_their_batches() {
 }
 
 // ------------------------------------------------------------------------------------------
-// The batch-major dense-mass kernel against one impact at a time
+// The batch-major general kernel (dense masses, point masses with k ≥ 2) against one
+// impact at a time
 
-/// A dense-mass impact of a kind picked by `kind`: benign (of varied conditioning), or one of
-/// the cases the block kernel must flag or hand back exactly as the per-impact path does.
-/// `big` is the exponent of the huge and tiny scalings (600 for f64, 100 for f32), `edge`
-/// one near the end of the range, where scaling takes more than one multiply (1010, 124).
-fn dense_impact(rng: &mut Rng, m: usize, k: usize, kind: u64, big: i32, edge: i32) -> Problem {
-    let mut p = random_problem(rng, m, k, true);
+/// An impact with a dense `M` (or point masses) of a kind picked by `kind`: benign (of
+/// varied conditioning), or one of the cases the block kernel must flag or hand back exactly
+/// as the per-impact path does. `big` is the exponent of the huge and tiny scalings (600 for
+/// f64, 100 for f32), `edge` one near the end of the range, where scaling takes more than one
+/// multiply (1010, 124).
+fn block_impact(
+    rng: &mut Rng,
+    (m, k, dense): (usize, usize, bool),
+    kind: u64,
+    big: i32,
+    edge: i32,
+) -> Problem {
+    let mut p = random_problem(rng, m, k, dense);
+    let last = p.mass.len() - 1;
     let two = |e: i32| 2f64.powi(e);
     let sign = rng.uniform() > 0.0;
     let big = if sign { big } else { -big };
@@ -1406,18 +1415,22 @@ fn dense_impact(rng: &mut Rng, m: usize, k: usize, kind: u64, big: i32, edge: i3
                 .map(|_| two((span * rng.uniform()).round() as i32))
                 .collect();
             for i in 0..m {
+                if !dense {
+                    p.mass[i] *= d[i] * d[i];
+                    continue;
+                }
                 for j in 0..m {
                     p.mass[i * m + j] *= d[i] * d[j];
                 }
             }
         }
         6 => p.n.iter_mut().for_each(|x| *x = -*x), // separating
-        7 => p.mass[m * m - 1] = -1.0,              // not positive definite
-        8 if m > 1 => p.mass[1] += 1e-3,            // not symmetric
+        7 => p.mass[last] = -1.0,                   // not positive definite
+        8 if m > 1 && dense => p.mass[1] += 1e-3,   // not symmetric
         8 => p.mass[0] = 0.0,
         9 => p.v[0] = f64::INFINITY,
         10 => p.e = f64::NAN,
-        11 => p.mass[m * m / 2] = f64::NAN,
+        11 => p.mass[last / 2] = f64::NAN,
         12 => p.mass.iter_mut().for_each(|x| *x *= two(big)),
         13 => p.n.iter_mut().for_each(|x| *x *= two(big)),
         14 => p.v.iter_mut().for_each(|x| *x *= two(big)),
@@ -1431,6 +1444,7 @@ fn dense_impact(rng: &mut Rng, m: usize, k: usize, kind: u64, big: i32, edge: i3
             }
         }
         16 => p.n.iter_mut().for_each(|x| *x = 0.0), // degenerate
+        17 if !dense => p.mass[m - 1] = f64::from_bits(1), // the least subnormal mass
         17 => {
             // a zero row and column: singular M
             for i in 0..m {
@@ -1462,7 +1476,8 @@ fn dense_impact(rng: &mut Rng, m: usize, k: usize, kind: u64, big: i32, edge: i3
             }
         }
         25 if k >= 1 => p.g[..m].iter_mut().for_each(|x| *x = 0.0), // a zero row
-        26 => p.mass[m * m - 1] = 0.0,
+        26 => p.mass[last] = 0.0,
+        27 if !dense => p.mass[0] *= two(-40),
         27 => {
             // a tiny diagonal block: huge mass ratios
             for i in 0..m {
@@ -1476,7 +1491,7 @@ fn dense_impact(rng: &mut Rng, m: usize, k: usize, kind: u64, big: i32, edge: i3
             // Powell-Reid order keeps ties in place)
             p.mass.iter_mut().for_each(|x| *x = 0.0);
             for i in 0..m {
-                p.mass[i * m + i] = 2.0;
+                p.mass[if dense { i * m + i } else { i }] = 2.0;
             }
             for t in 0..k {
                 p.g[t * m + m - 1] = p.g[t * m];
@@ -1516,15 +1531,29 @@ fn dense_blocks_give_the_bits_of_single_impacts() {
     let mut dims = Vec::new();
     for m in sizes {
         for k in 0..=4usize.min(m - 1) {
-            dims.push((m, k));
+            dims.push((m, k, true));
+            // point masses take the block with two rows or more
+            if k >= 2 {
+                dims.push((m, k, false));
+            }
         }
     }
-    dims.push((32, 6));
+    dims.push((32, 6, true));
+    dims.push((32, 6, false));
     let kinds = 34;
-    for &(m, k) in &dims {
+    for &(m, k, dense) in &dims {
         let count = if m > 16 { 91 } else { 203 };
+        let width = if dense { m * m } else { m };
         let ps: Vec<Problem> = (0..count)
-            .map(|i| dense_impact(&mut rng, m, k, (i * 7 + m as u64) % kinds, 600, 1010))
+            .map(|i| {
+                block_impact(
+                    &mut rng,
+                    (m, k, dense),
+                    (i * 7 + m as u64) % kinds,
+                    600,
+                    1010,
+                )
+            })
             .collect();
         let b = Batch::of(&ps);
         for method in [Method::Auto, Method::Reflect] {
@@ -1533,29 +1562,33 @@ fn dense_blocks_give_the_bits_of_single_impacts() {
             let mut seen = std::collections::HashSet::new();
             for (i, p) in ps.iter().enumerate() {
                 let one = Batch::of(std::slice::from_ref(p)).solve(&o);
-                assert_same_bits(&row(&all, i, m, k), &one, &format!("m={m} k={k} #{i}"));
+                let what = format!("m={m} k={k} dense={dense} #{i}");
+                assert_same_bits(&row(&all, i, m, k), &one, &what);
                 seen.insert(all.status[i]);
             }
             assert!(seen.len() >= if k == 0 { 5 } else { 7 }, "{seen:?}");
         }
         // f32: the same kernel with twice the lanes
         let ps: Vec<Problem> = (0..count)
-            .map(|i| dense_impact(&mut rng, m, k, (i * 7 + m as u64 + 11) % kinds, 100, 124))
+            .map(|i| {
+                let kind = (i * 7 + m as u64 + 11) % kinds;
+                block_impact(&mut rng, (m, k, dense), kind, 100, 124)
+            })
             .collect();
         let b = Batch::of(&ps);
         let f = |x: &[f64]| -> Vec<f32> { x.iter().map(|&y| y as f32).collect() };
         let (v, n, mass, g, e) = (f(&b.v), f(&b.n), f(&b.mass), f(&b.g), f(&b.e));
-        let scene = scene_of(m, k, true, &mass, &g, &n, &e);
+        let scene = scene_of(m, k, dense, &mass, &g, &n, &e);
         for method in [Method::Auto, Method::Reflect] {
             let o = opts(method, Precision::Working);
             let all = solve(&scene, &operand(&v, m), &o).unwrap();
             let mut seen = std::collections::HashSet::new();
             for i in 0..ps.len() {
                 let r = |a: &[f32], w: usize| a[i * w..(i + 1) * w].to_vec();
-                let (mi, gi, ni, ei) = (r(&mass, m * m), r(&g, k * m), r(&n, m), r(&e, 1));
-                let s1 = scene_of(m, k, true, &mi, &gi, &ni, &ei);
+                let (mi, gi, ni, ei) = (r(&mass, width), r(&g, k * m), r(&n, m), r(&e, 1));
+                let s1 = scene_of(m, k, dense, &mi, &gi, &ni, &ei);
                 let one = solve(&s1, &operand(&r(&v, m), m), &o).unwrap();
-                let what = format!("f32 m={m} k={k} #{i}");
+                let what = format!("f32 m={m} k={k} dense={dense} #{i}");
                 assert_same_bits(&row(&all, i, m, k), &one, &what);
                 seen.insert(all.status[i]);
             }
