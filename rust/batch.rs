@@ -32,7 +32,6 @@ use crate::scene::{
 use crate::schur::Schur;
 use crate::shared::{Block as SharedBlock, Shared};
 use crate::status::Status;
-use crate::stream::{self, Staging};
 
 /// A per-impact solver with its own scratch space.
 pub trait Kernel<C: Real>: Send + 'static {
@@ -128,6 +127,46 @@ pub(crate) struct Chunk<'a, S> {
     pub(crate) cond: &'a mut [S],
 }
 
+/// As a block of impacts starts, the outputs of the block this many blocks ahead are asked
+/// for, owned for writing ([`Chunk::write_ahead`]): the stores into the result arrays then
+/// find their lines in the cache instead of each waiting for its line to be read (with the
+/// store buffer full, the block's own stores into its scratch waited behind them).
+/// Measured on the bench scenes in alternating processes: particles (10⁶, two threads)
+/// k = 1 17.0 → 14.6 ns, k = 0 12.7 → 10.4 ns; broadcast (2·10⁶, m = 12) 27.2 → 24.3 ns
+/// on two threads and 52.4 → 42.9 ns on one, where streaming its outputs with
+/// non-temporal stores (kept until then) had given 6 %. From 4 to 8 blocks ahead alike; 12
+/// and 24 less good.
+const WRITE_AHEAD: usize = 6;
+
+impl<S> Chunk<'_, S> {
+    /// Ask for the output lines of the `count` impacts [`WRITE_AHEAD`] blocks of `count`
+    /// after impact `j` of the chunk (if the chunk holds them) to be owned for writing
+    /// ([`crate::transpose::prefetch_write`]). A hint only: nothing is read or written.
+    #[inline(always)]
+    pub(crate) fn write_ahead(&self, j: usize, count: usize, m: usize, k: usize) {
+        let j = j + WRITE_AHEAD * count;
+        if j + count > self.len {
+            return;
+        }
+        let size = std::mem::size_of::<S>();
+        let ask = |x: &[S], w: usize| {
+            if !x.is_empty() {
+                let p = x.as_ptr().wrapping_add(j * w).cast::<u8>();
+                crate::transpose::prefetch_write(p, count * w * size);
+            }
+        };
+        ask(self.v, m);
+        ask(self.dv, m);
+        ask(self.mu, 1);
+        ask(self.lam, k);
+        ask(self.energy_error, 1);
+        ask(self.cond, 1);
+        if !self.status.is_empty() {
+            crate::transpose::prefetch_write(self.status.as_ptr().wrapping_add(j), count);
+        }
+    }
+}
+
 fn chunks<S>(
     out: OutcomeMut<'_, S>,
     n: usize,
@@ -188,7 +227,6 @@ fn drive<S: Send + Copy + Default, W: 'static>(
     m: usize,
     k: usize,
     flags: usize,
-    streamed: bool,
     cost: usize,
     init: impl Fn() -> W + Sync + Send,
     work: impl Fn(Chunk<'_, S>, &mut W) + Sync + Send,
@@ -202,16 +240,13 @@ fn drive<S: Send + Copy + Default, W: 'static>(
     with_threads(threads, |parallel| {
         let list = chunks(out, n, m, k, size);
         if parallel && list.len() > 1 {
-            list.into_par_iter().for_each_init(
-                || (init(), Staging::new(m, k, streamed)),
-                |(w, st), ch| st.run(ch, |ch| work(ch, w)),
-            );
+            list.into_par_iter()
+                .for_each_init(init, |w, ch| work(ch, w));
         } else {
             let key = (n <= FEW).then(|| (TypeId::of::<W>(), [m, k, flags]));
             let mut w = key.and_then(spare_take).unwrap_or_else(init);
-            let mut st = Staging::new(m, k, streamed);
             for ch in list {
-                st.run(ch, |ch| work(ch, &mut w));
+                work(ch, &mut w);
             }
             if let Some(key) = key {
                 spare_give(key, w);
@@ -607,7 +642,6 @@ fn run<S: Extend, C: Real, K: Kernel<C>>(
         m,
         k,
         flags(dense, auto),
-        false,
         cost_ns(
             m,
             k,
@@ -718,7 +752,6 @@ fn run_points<S: Extend, const L: usize>(
         m,
         k,
         flags(false, auto),
-        false,
         cost_ns(m, k, false, true, false),
         init,
         work,
@@ -773,7 +806,6 @@ fn run_dense<S: Extend, const L: usize>(
         m,
         k,
         flags(dense, auto),
-        false,
         cost_ns(m, k, dense, true, false),
         init,
         work,
@@ -930,10 +962,6 @@ fn run_shared<S: Extend, const L: usize>(
             auto.then_some(None),
         )
     };
-    // The broadcast path's traffic is mostly its outputs (only `v` comes in per impact):
-    // a large batch's are streamed around the caches ([`stream`]; measured: ~6 % faster
-    // on two threads, where the particle kernels, less bound by memory, lost as much).
-    let streamed = out.bytes() >= stream::MIN_BYTES;
     drive(
         opts.threads,
         out,
@@ -941,7 +969,6 @@ fn run_shared<S: Extend, const L: usize>(
         m,
         k,
         flags(dense, auto),
-        streamed,
         cost_ns(m, 0, false, true, false),
         init,
         work,
@@ -1048,7 +1075,7 @@ mod tests {
                 s.1 |= on_pool;
                 s.2 |= !on_pool;
             };
-            drive(2, out.as_mut(), n, m, k, 0, false, cost, || (), work).unwrap();
+            drive(2, out.as_mut(), n, m, k, 0, cost, || (), work).unwrap();
             let (count, on_pool, on_caller) = seen.into_inner().unwrap();
             assert!(count.iter().all(|&c| c == 1), "n = {n}: every impact once");
             assert_eq!((on_pool, on_caller), (pooled, !pooled), "n = {n}");

@@ -32,7 +32,6 @@ pub mod scene;
 pub mod schur;
 pub mod shared;
 pub mod status;
-mod stream;
 mod transpose;
 
 #[cfg(feature = "python")]

@@ -138,6 +138,7 @@ impl<T: Real> Shared<T> {
         let x = &self.x;
         let geo = self.refl.shared();
         let start = ch.start + j;
+        ch.write_ahead(j, L, m, k);
         // `Local::load_v`: v scaled so that its largest entry is in [1, 2).
         let e: [T; L] = lanes!(l => restitution.row(start + l)[0]);
         load(m, v, start, &mut b.vin);

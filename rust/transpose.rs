@@ -112,6 +112,26 @@ pub fn prefetch(p: *const u8, bytes: usize) {
     let _ = (p, bytes);
 }
 
+/// Ask for every cache line of the `bytes` bytes at `p` to be brought to the first-level
+/// cache, owned for writing (`prefetchw`): a later store then need not wait for the line.
+/// A hint: nothing is read or written, and any address will do.
+#[inline(always)]
+pub fn prefetch_write(p: *const u8, bytes: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_ET0};
+        let lead = p as usize % 64;
+        let mut o = 0;
+        while o < lead + bytes {
+            // SAFETY: a prefetch never faults, whatever the address.
+            unsafe { _mm_prefetch::<_MM_HINT_ET0>(p.wrapping_sub(lead).wrapping_add(o).cast()) };
+            o += 64;
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (p, bytes);
+}
+
 /// The entry-by-entry moves (any target, any lane count).
 mod portable {
     /// # Safety

@@ -1597,16 +1597,16 @@ fn dense_blocks_give_the_bits_of_single_impacts() {
     }
 }
 
-/// A broadcast batch large enough for its outputs to be streamed around the caches
-/// (`stream::MIN_BYTES`) gives the bits of the same impacts in small, directly written
-/// batches: every output, whichever are asked for, on one thread and on two, with flagged
-/// and handed-back impacts among them.
+/// A large broadcast batch (many chunks, its outputs' lines asked for ahead of the blocks,
+/// more than the caches hold) gives the bits of the same impacts in small batches: every
+/// output, whichever are asked for, on one thread and on two, with flagged and handed-back
+/// impacts among them.
 #[test]
-fn streamed_outputs_are_the_bits_of_small_batches() {
+fn large_broadcasts_are_the_bits_of_small_batches() {
     let mut rng = Rng(97);
     let (m, k) = (12, 4);
     let p = random_problem(&mut rng, m, k, true);
-    let count = 70_001; // > 16 MiB of outputs; not a multiple of the groups or lanes
+    let count = 70_001; // > 16 MiB of outputs; not a multiple of the chunks or lanes
     let vs: Vec<f64> = (0..count)
         .flat_map(|j| shared_velocity(&mut rng, &p, (j * 5) % 14))
         .collect();
