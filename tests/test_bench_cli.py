@@ -90,6 +90,8 @@ def test_bytes_per_impact():
 def test_copy_bandwidth_is_plausible():
     bw = _bench.copy_bandwidth(8, 2)
     assert 1e8 < bw < 1e12
+    two = _bench.copy_bandwidth(8, 2, threads=2)
+    assert 1e8 < two < 1e12
 
 
 @pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba not installed")

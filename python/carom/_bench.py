@@ -372,12 +372,28 @@ def methods_table(args) -> list[dict]:
 # 2. peers: hand-vectorised NumPy, numba, JAX, Pinocchio
 
 
-def copy_bandwidth(mbytes: int = 512, repeat: int = 5) -> float:
-    """Memory-copy bandwidth in bytes/s (read + write) of ``np.copyto`` on ``mbytes`` MB."""
+def copy_bandwidth(mbytes: int = 512, repeat: int = 5, threads: int = 1) -> float:
+    """Memory-copy bandwidth in bytes/s (read + write) of ``np.copyto`` on ``mbytes`` MB,
+    split over ``threads`` threads (NumPy releases the GIL for the copy): one core alone
+    does not reach the machine's bandwidth (here two cores copy ~1.8x as fast as one)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     n = mbytes * (1 << 20) // 8
     src = np.ones(n)
     dst = np.zeros(n)
-    sec, _ = _best(lambda: np.copyto(dst, src), repeat)
+    threads = max(1, int(threads))
+    if threads == 1:
+        sec, _ = _best(lambda: np.copyto(dst, src), repeat)
+        return 2 * 8 * n / sec
+    cuts = np.linspace(0, n, threads + 1).astype(int)
+    parts = [(dst[a:b], src[a:b]) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+    with ThreadPoolExecutor(threads) as pool:
+
+        def copy():
+            for f in [pool.submit(np.copyto, d, s) for d, s in parts]:
+                f.result()
+
+        sec, _ = _best(copy, repeat)
     return 2 * 8 * n / sec
 
 
@@ -943,8 +959,15 @@ def peers_table(args) -> list[dict]:
     )
     notes = [f"{name}: not installed (or disabled), skipped" for name, ok in have.items() if not ok]
 
-    bw = copy_bandwidth(64 if q else 512, 3 if q else 5)
-    print(f"memory-copy bandwidth (np.copyto, read + write): {bw / 1e9:.1f} GB/s")
+    # The yardstick uses the cores carom uses: one thread's copy is well below the
+    # machine's bandwidth (printed too, for comparison with earlier figures).
+    used = _threads_used(threads)
+    bw1 = copy_bandwidth(64 if q else 512, 3 if q else 5)
+    bw = max(bw1, copy_bandwidth(64 if q else 512, 3 if q else 5, used)) if used > 1 else bw1
+    print(
+        f"memory-copy bandwidth (np.copyto, read + write): {bw / 1e9:.1f} GB/s on {used} "
+        f"thread(s), {bw1 / 1e9:.1f} GB/s on one"
+    )
 
     nb = jx = None
     if have["numba"]:
@@ -1222,7 +1245,7 @@ def peers_table(args) -> list[dict]:
             {"table": "targets", "scene": scene_label, "target": target, "got": got, "pass": ok}
         )
     print(_table(vrows, ["scene", "target", "measured", ""], right={2}))
-    records.append({"table": "bandwidth", "copy_bytes_per_s": bw})
+    records.append({"table": "bandwidth", "copy_bytes_per_s": bw, "one_thread_bytes_per_s": bw1})
     for note in notes:
         print("note:", note)
     return records
