@@ -5,8 +5,9 @@
 //! factored once (`run_shared`), per-impact dense masses (and point masses with more
 //! rows) in batch-major blocks (`run_dense`), and the general per-impact path (`run`),
 //! which loads and scales each impact (and takes the blocks' tails and hand-backs).
-//! `Method::Auto` re-solves ill-conditioned impacts in twice the precision (`escalate`). Every impact is computed independently, so the results are the
-//! same bits whatever the thread count, chunking, or batch it came in.
+//! `Method::Auto` re-solves ill-conditioned impacts in twice the precision (`escalate`).
+//! Every impact is computed independently, so the results are the same bits whatever the
+//! thread count, chunking, or batch it came in.
 
 use std::any::{Any, TypeId};
 use std::cell::RefCell;

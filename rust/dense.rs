@@ -5,14 +5,15 @@
 //! Each lane runs exactly the scalar operations of the per-impact path, in the same order:
 //! [`Local::load`] (every operand scaled by a power of two), [`Reflect::geometry`] (the
 //! symmetry check of `lower_columns` and the bordered Cholesky with the same even/odd chains
-//! per entry, or for point masses their positivity and square roots, the scaled columns and their norms, the Powell–Reid row order — a permutation of
-//! its own per lane, applied while copying —, Householder QR, the rank checks, `q`, `L⁻ᵀ`,
-//! `L`, `c`, the condition estimate), [`Reflect::apply`] and `batch::Row::finish`'s scaling
-//! back: an impact gets the same bits in a block as alone. Branches are per-lane selects. A
-//! lane the block cannot finish in the same arithmetic — a scaling that is not one exact
-//! multiply, a norm that would take `norm2`'s scaled fallback (or its zero shortcut inside
-//! the QR), an ill-conditioned impact `Method::Auto` solves again in twice the precision —
-//! is marked [`HANDBACK`] for the per-impact path.
+//! per entry, or for point masses their positivity and square roots; the scaled columns and
+//! their norms, the Powell–Reid row order — a permutation of its own per lane, applied
+//! while copying —, Householder QR, the rank checks, `q`, `L⁻ᵀ`, `L`, `c`, the condition
+//! estimate), [`Reflect::apply`] and `batch::Row::finish`'s scaling back: an impact gets
+//! the same bits in a block as alone. Branches are per-lane selects. A lane the block
+//! cannot finish in the same arithmetic — a scaling that is not one exact multiply, a norm
+//! that would take `norm2`'s scaled fallback (or its zero shortcut inside the QR), an
+//! ill-conditioned impact `Method::Auto` solves again in twice the precision — is marked
+//! [`HANDBACK`] for the per-impact path.
 //!
 //! [`Local::load`]: crate::local::Local::load
 //! [`Reflect::geometry`]: crate::reflect::Reflect::geometry

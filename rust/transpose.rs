@@ -98,16 +98,7 @@ pub fn lanes_to_rows<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mu
 #[inline(always)]
 pub fn prefetch(p: *const u8, bytes: usize) {
     #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T1};
-        let lead = p as usize % 64;
-        let mut o = 0;
-        while o < lead + bytes {
-            // SAFETY: a prefetch never faults, whatever the address.
-            unsafe { _mm_prefetch::<_MM_HINT_T1>(p.wrapping_sub(lead).wrapping_add(o).cast()) };
-            o += 64;
-        }
-    }
+    lines::<{ std::arch::x86_64::_MM_HINT_T1 }>(p, bytes);
     #[cfg(not(target_arch = "x86_64"))]
     let _ = (p, bytes);
 }
@@ -118,18 +109,24 @@ pub fn prefetch(p: *const u8, bytes: usize) {
 #[inline(always)]
 pub fn prefetch_write(p: *const u8, bytes: usize) {
     #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_ET0};
-        let lead = p as usize % 64;
-        let mut o = 0;
-        while o < lead + bytes {
-            // SAFETY: a prefetch never faults, whatever the address.
-            unsafe { _mm_prefetch::<_MM_HINT_ET0>(p.wrapping_sub(lead).wrapping_add(o).cast()) };
-            o += 64;
-        }
-    }
+    lines::<{ std::arch::x86_64::_MM_HINT_ET0 }>(p, bytes);
     #[cfg(not(target_arch = "x86_64"))]
     let _ = (p, bytes);
+}
+
+/// One prefetch of kind `HINT` for every cache line of the `bytes` bytes at `p`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn lines<const HINT: i32>(p: *const u8, bytes: usize) {
+    let lead = p as usize % 64;
+    let mut o = 0;
+    while o < lead + bytes {
+        // SAFETY: a prefetch never faults, whatever the address.
+        unsafe {
+            std::arch::x86_64::_mm_prefetch::<HINT>(p.wrapping_sub(lead).wrapping_add(o).cast())
+        };
+        o += 64;
+    }
 }
 
 /// The entry-by-entry moves (any target, any lane count).
