@@ -21,12 +21,12 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    count_ge, count_gt, div, dot, dot2, dot3, energy_error, jump, lanes, load, madd, max_abs,
-    max_of, msub, mul, reflection_size, scale_in, scale_into, scan, sqrt, sub, with_dim, Dim,
-    Flags, Scaled, HANDBACK,
+    count_ge, count_gt, div, dot, dot2, dot3, energy_error, eq, in_range, jump, lanes, load,
+    madd, max_abs, max_of, msub, mul, reflection_size, scale_in, scale_into, scan, select,
+    sqrt, sub, with_dim, Cond, Dim, Flags, Mask, Scaled, HANDBACK,
 };
 use crate::real::Real;
-use crate::reflect::{in_range, rank_tol};
+use crate::reflect::rank_tol;
 use crate::scene::{Operand, Scene};
 use crate::status::Status;
 use crate::transpose::lanes_to_rows;
@@ -419,7 +419,7 @@ impl<T: Real, const L: usize> Block<T, L> {
 
         // `Reflect::columns`: `A` by columns, each scaled by its power of two (and `G_j`,
         // `n` with it), and their norms.
-        let mut hb = [false; L];
+        let mut hb = Mask(0);
         for jc in 0..=k {
             if self.dense {
                 for i in 0..m {
@@ -439,9 +439,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             let mx = max_abs(col);
             let s: [i32; L] = lanes!(l => if mx[l] > T::ZERO { -mx[l].exponent() } else { 0 });
             let fac: [T; L] = lanes!(l => T::pow2(s[l].clamp(-T::MAX_EXP, T::MAX_EXP)));
-            for l in 0..L {
-                hb[l] |= s[l].abs() >= T::MAX_EXP;
-            }
+            hb = hb | lanes!(l => s[l].abs() >= T::MAX_EXP).mask();
             for x in col.iter_mut() {
                 *x = mul(*x, fac);
             }
@@ -464,11 +462,9 @@ impl<T: Real, const L: usize> Block<T, L> {
             }
             // `norm2`: the plain sum of squares in range (or an all-zero column, 0).
             let ss: [T; L] = dot(m, &*col, &*col);
-            let root = sqrt(ss);
-            self.cn[jc] = lanes!(l => if in_range(ss[l]) { root[l] } else { T::ZERO });
-            for l in 0..L {
-                hb[l] |= !in_range(ss[l]) & !(ss[l] == T::ZERO);
-            }
+            let (plain, zero) = (in_range(ss), [T::ZERO; L]);
+            self.cn[jc] = select(plain, sqrt(ss), zero);
+            hb = hb | (!plain & !eq(ss, zero));
         }
 
         let mut dependent = [false; L];
@@ -490,10 +486,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             cond = mc;
         } else {
             self.order_rows(m);
-            let hq = self.householder_qr(m);
-            for l in 0..L {
-                hb[l] |= hq[l];
-            }
+            hb = hb | self.householder_qr(m);
             for t in 0..k {
                 let (rd, c) = (self.rdiag[t], self.cn[t]);
                 for l in 0..L {
@@ -843,16 +836,14 @@ impl<T: Real, const L: usize> Block<T, L> {
     /// Householder QR of the ordered `A` in `h` (`Reflect::householder_qr`); the lanes
     /// whose column norm would leave the plain path (or be zero) are returned, to hand back.
     #[inline(always)]
-    fn householder_qr(&mut self, m: usize) -> [bool; L] {
+    fn householder_qr(&mut self, m: usize) -> Mask<L> {
         let k = self.k;
-        let mut hb = [false; L];
+        let mut hb = Mask(0);
         for j in 0..=k {
             let (done, rest) = self.h.split_at_mut((j + 1) * m);
             let col = &mut done[j * m..];
             let ss: [T; L] = dot(m - j, &col[j..], &col[j..]);
-            for l in 0..L {
-                hb[l] |= !in_range(ss[l]);
-            }
+            hb = hb | !in_range(ss);
             let nx = sqrt(ss);
             let x0 = col[j];
             let alpha: [T; L] = lanes!(l => if x0[l] >= T::ZERO { -nx[l] } else { nx[l] });
