@@ -21,9 +21,9 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    count_ge, count_gt, div, dot, dot2, dot3, energy_error, eq, in_range, jump, lanes, load,
-    madd, max_abs, max_of, msub, mul, reflection_size, scale_in, scale_into, scan, select,
-    sqrt, sub, with_dim, Cond, Dim, Flags, Mask, Scaled, HANDBACK,
+    count_ge, count_gt, div, dot, dot2, dot3, energy_error, eq, in_range, jump, lanes, load, madd,
+    max_abs, max_of, msub, mul, reflection_size, scale_in, scale_into, scan, select, sqrt, sub,
+    with_dim, Cond, Dim, Flags, Mask, Scaled, HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::rank_tol;
