@@ -664,11 +664,7 @@ impl<const L: usize> Flags<L> {
     /// The lanes whose code is `code`.
     #[inline(always)]
     pub fn is(&self, code: u8) -> Mask<L> {
-        let mut k = 0u64;
-        for l in 0..L {
-            k |= ((self.0[l] == code) as u64) << l;
-        }
-        Mask(k)
+        lanes!(l => self.0[l] == code).mask()
     }
 }
 
