@@ -6,13 +6,13 @@ from numpy.typing import NDArray
 __all__ = [
     "_after_fork",
     "default_threads",
+    "impact_direct",
     "impact_f32",
     "impact_f64",
     "impact_into_f32",
     "impact_into_f64",
     "impact_map_f32",
     "impact_map_f64",
-    "impact_one",
     "overlapping",
     "release_buffers",
 ]
@@ -67,16 +67,21 @@ def _after_fork() -> None: ...
 def default_threads() -> int: ...
 def release_buffers() -> int: ...
 def overlapping(arrays: list[np.ndarray]) -> list[tuple[int, int]]: ...
-def impact_one(
+def impact_direct(
     v: object,
     normal: object,
     mass: object,
     mass_matrix: object,
     bilateral: object,
-    restitution: float,
+    restitution: object,
     method_name: str,
     precision_name: str,
-) -> tuple[_F64, _F64, float, _F64, int, float, float] | None: ...
+    threads: int,
+) -> (
+    tuple[np.ndarray, np.ndarray, float, np.ndarray, int, float, float]
+    | tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, _U8, np.ndarray, np.ndarray]
+    | None
+): ...
 def impact_into_f64(
     v: _F64,
     normal: _F64,

@@ -134,18 +134,24 @@ def impact(
     layout (Fortran order, negative or zero strides, other dtypes) is copied first; the
     results are the same bits either way.
     """
-    if outputs is None and threads is None and admissible_tol is None and out is None:
-        # One float64 impact: straight to the core (None: needs the general path).
-        one = (
-            _core.impact_one(
-                v, normal, mass, mass_matrix, bilateral, restitution, method, precision
-            )
-            if type(restitution) is float and type(method) is str and type(precision) is str
-            else None
+    if (
+        outputs is None
+        and admissible_tol is None
+        and out is None
+        and (threads is None or (type(threads) is int and threads >= 1))
+        and type(method) is str
+        and type(precision) is str
+    ):
+        # Arrays the core reads as they are (one dtype, C-contiguous, a 1-D batch or
+        # shared): straight to the core. None: needs the general path.
+        direct = _core.impact_direct(
+            v, normal, mass, mass_matrix, bilateral, restitution, method, precision, threads or 0
         )
-        if one is not None:
-            vp, dv, mu, lam, status, energy, cond = one
-            return Impact(vp, dv, mu, lam, _STATUS[status], energy, cond)
+        if direct is not None:
+            vp, dv, mu, lam, status, energy, cond = direct
+            if type(status) is int:
+                status = _STATUS[status]
+            return Impact(vp, dv, mu, lam, status, energy, cond)
     nthreads = _check_options(method, precision, threads)
     want = _check_outputs(outputs)
     p = prepare(

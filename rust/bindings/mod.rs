@@ -4,9 +4,12 @@
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
+mod direct;
+
+use numpy::ndarray::{Array, ArrayView, Dimension, IntoDimension};
 use numpy::{
-    IntoPyArray, PyArray1, PyArray2, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods,
-    PyReadonlyArray2, PyReadwriteArray1, PyUntypedArray, PyUntypedArrayMethods,
+    IntoPyArray, PyArray, PyArray1, PyArrayDescrMethods, PyArrayMethods, PyReadonlyArray2,
+    PyReadwriteArray1, PyUntypedArray, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -25,16 +28,20 @@ impl From<Error> for PyErr {
 
 /// Run core work without the GIL, turning a panic into a Python exception.
 fn enter<R: Send>(py: Python<'_>, f: impl FnOnce() -> Result<R, Error> + Send) -> PyResult<R> {
-    py.detach(|| catch_unwind(AssertUnwindSafe(f)))
-        .map_err(|p| {
-            let msg = p
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
-                .unwrap_or_default();
-            PyRuntimeError::new_err(format!("carom internal error (please report): {msg}"))
-        })?
-        .map_err(PyErr::from)
+    caught(py.detach(|| catch_unwind(AssertUnwindSafe(f))))
+}
+
+/// The result of core work run under `catch_unwind`, a panic as a Python exception.
+fn caught<R>(r: std::thread::Result<Result<R, Error>>) -> PyResult<R> {
+    r.map_err(|p| {
+        let msg = p
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_default();
+        PyRuntimeError::new_err(format!("carom internal error (please report): {msg}"))
+    })?
+    .map_err(PyErr::from)
 }
 
 /// The core's view of a 2-D input: C-contiguous, or rows each contiguous at any positive
@@ -118,13 +125,13 @@ type MapArrays<'py, T> = (Bound<'py, PyArray1<T>>, Bound<'py, PyArray1<u8>>);
 
 fn to_numpy<T: Recyclable>(py: Python<'_>, o: Outcome<T>) -> PyResult<Arrays<'_, T>> {
     Ok((
-        recycled(py, o.v)?,
-        recycled(py, o.dv)?,
-        recycled(py, o.mu)?,
-        recycled(py, o.lam)?,
-        recycled(py, o.status)?,
-        recycled(py, o.energy_error)?,
-        recycled(py, o.cond)?,
+        flat(py, o.v)?,
+        flat(py, o.dv)?,
+        flat(py, o.mu)?,
+        flat(py, o.lam)?,
+        flat(py, o.status)?,
+        flat(py, o.energy_error)?,
+        flat(py, o.cond)?,
     ))
 }
 
@@ -172,16 +179,35 @@ impl Recyclable for u8 {
     }
 }
 
-/// A 1-D NumPy array over `v` without copying; a large `v` is owned by a [`Recycled`].
-fn recycled<T: Recyclable>(py: Python<'_>, v: Vec<T>) -> PyResult<Bound<'_, PyArray1<T>>> {
-    if v.len() * std::mem::size_of::<T>() < crate::pool::MIN_BYTES {
-        return Ok(v.into_pyarray(py));
+/// A 1-D NumPy array over `v` (see [`recycled`]).
+fn flat<T: Recyclable>(py: Python<'_>, v: Vec<T>) -> PyResult<Bound<'_, PyArray1<T>>> {
+    let n = v.len();
+    recycled(py, v, [n])
+}
+
+/// A NumPy array of shape `dim` over `v` without copying; a large `v` is owned by a
+/// [`Recycled`].
+fn recycled<T: Recyclable, D: Dimension>(
+    py: Python<'_>,
+    v: Vec<T>,
+    dim: impl IntoDimension<Dim = D>,
+) -> PyResult<Bound<'_, PyArray<T, D>>> {
+    let dim = dim.into_dimension();
+    if dim.size() != v.len() {
+        return Err(PyRuntimeError::new_err(
+            "carom internal error (please report): result of the wrong size",
+        ));
     }
-    // SAFETY: the view is of `v`'s heap buffer, which moving `v` into its owner does not
-    // move; the owner never touches the vector until it is dropped with the array.
-    let view = unsafe { numpy::ndarray::ArrayView1::from_shape_ptr(v.len(), v.as_ptr()) };
+    if v.len() * std::mem::size_of::<T>() < crate::pool::MIN_BYTES {
+        let a = Array::from_shape_vec(dim, v).expect("the size was checked");
+        return Ok(a.into_pyarray(py));
+    }
+    // SAFETY: the view is of `v`'s heap buffer (of `dim.size()` entries, checked), which
+    // moving `v` into its owner does not move; the owner never touches the vector until it
+    // is dropped with the array.
+    let view = unsafe { ArrayView::from_shape_ptr(dim, v.as_ptr()) };
     let owner = Bound::new(py, Recycled(T::owned(v)))?;
-    Ok(unsafe { PyArray1::borrow_from_array(&view, owner.into_any()) })
+    Ok(unsafe { PyArray::borrow_from_array(&view, owner.into_any()) })
 }
 
 /// The pairs `(i, j)`, `i < j`, of the arrays whose memory bounds intersect (NumPy's
@@ -435,122 +461,6 @@ macro_rules! entry_points {
 entry_points!(impact_f64, impact_into_f64, impact_map_f64, f64);
 entry_points!(impact_f32, impact_into_f32, impact_map_f32, f32);
 
-/// The fast path of `carom.impact` for one impact given as float64 NumPy arrays (1-D `v`,
-/// `normal`, `mass` or 2-D `mass_matrix`, optional 2-D `bilateral`), skipping the batch
-/// machinery of the Python layer. Returns `None` for anything else (other types, shapes,
-/// layouts, options), which the general path then handles — including raising the errors.
-#[pyfunction]
-#[pyo3(signature = (v, normal, mass, mass_matrix, bilateral, restitution, method_name, precision_name))]
-#[allow(clippy::too_many_arguments)]
-fn impact_one<'py>(
-    py: Python<'py>,
-    v: &Bound<'py, PyAny>,
-    normal: &Bound<'py, PyAny>,
-    mass: &Bound<'py, PyAny>,
-    mass_matrix: &Bound<'py, PyAny>,
-    bilateral: &Bound<'py, PyAny>,
-    restitution: f64,
-    method_name: &str,
-    precision_name: &str,
-) -> PyResult<Option<OneResult<'py>>> {
-    let (Ok(method), Ok(precision)) = (method(method_name), precision(precision_name)) else {
-        return Ok(None);
-    };
-    if !(0.0..=1.0).contains(&restitution)
-        || (matches!(method, Method::Schur | Method::Kkt) && precision == Precision::Extended)
-    {
-        return Ok(None);
-    }
-    let (Ok(v), Ok(normal)) = (v.cast::<PyArray1<f64>>(), normal.cast::<PyArray1<f64>>()) else {
-        return Ok(None);
-    };
-    let m = v.len();
-    if m == 0 || normal.len() != m {
-        return Ok(None);
-    }
-    let (metric, dense) = match (mass.is_none(), mass_matrix.is_none()) {
-        (false, true) => match mass.cast::<PyArray1<f64>>() {
-            Ok(a) if a.len() == m => (a.as_untyped().clone(), false),
-            _ => return Ok(None),
-        },
-        (true, false) => match mass_matrix.cast::<PyArray2<f64>>() {
-            Ok(a) if a.shape() == [m, m] => (a.as_untyped().clone(), true),
-            _ => return Ok(None),
-        },
-        _ => return Ok(None),
-    };
-    let g = if bilateral.is_none() {
-        None
-    } else {
-        match bilateral.cast::<PyArray2<f64>>() {
-            Ok(a) if a.shape()[1] == m && a.shape()[0] < m => Some(a.clone()),
-            _ => return Ok(None),
-        }
-    };
-    let contiguous = v.is_c_contiguous()
-        && normal.is_c_contiguous()
-        && metric.is_c_contiguous()
-        && g.as_ref().is_none_or(|g| g.is_c_contiguous());
-    if !contiguous {
-        return Ok(None);
-    }
-    let (v, normal) = (v.readonly(), normal.readonly());
-    let metric = metric.cast_into::<PyArrayDyn<f64>>()?.readonly();
-    let g = g.map(|g| g.readonly());
-    let (Ok(vs), Ok(ns), Ok(ms)) = (v.as_slice(), normal.as_slice(), metric.as_slice()) else {
-        return Ok(None);
-    };
-    let gs = match &g {
-        Some(g) => match g.as_slice() {
-            Ok(s) => Some(s),
-            Err(_) => return Ok(None),
-        },
-        None => None,
-    };
-    let k = gs.map_or(0, |g| g.len() / m);
-    let e = [restitution];
-    let scene = Scene {
-        m,
-        k,
-        mass: if dense {
-            Mass::Dense(Operand::shared(ms))
-        } else {
-            Mass::Diagonal(Operand::shared(ms))
-        },
-        bilateral: gs.filter(|g| !g.is_empty()).map(Operand::shared),
-        normal: Operand::shared(ns),
-        restitution: Operand::shared(&e),
-    };
-    let opts = Options {
-        method,
-        precision,
-        threads: 1,
-        ..Options::default()
-    };
-    let vo = Operand::shared(vs);
-    let o = catch_unwind(AssertUnwindSafe(|| crate::batch::solve(&scene, &vo, &opts)))
-        .map_err(|_| PyRuntimeError::new_err("carom internal error (please report)"))??;
-    Ok(Some((
-        o.v.into_pyarray(py),
-        o.dv.into_pyarray(py),
-        o.mu[0],
-        o.lam.into_pyarray(py),
-        o.status[0],
-        o.energy_error[0],
-        o.cond[0],
-    )))
-}
-
-type OneResult<'py> = (
-    Bound<'py, PyArray1<f64>>,
-    Bound<'py, PyArray1<f64>>,
-    f64,
-    Bound<'py, PyArray1<f64>>,
-    u8,
-    f64,
-    f64,
-);
-
 /// Call in a forked child: rayon's threads do not survive fork, so run serially there.
 #[pyfunction]
 fn _after_fork() {
@@ -566,8 +476,10 @@ fn default_threads() -> usize {
 #[pymodule]
 mod _core {
     #[pymodule_export]
+    use super::direct::impact_direct;
+    #[pymodule_export]
     use super::{
         _after_fork, default_threads, impact_f32, impact_f64, impact_into_f32, impact_into_f64,
-        impact_map_f32, impact_map_f64, impact_one, overlapping, release_buffers,
+        impact_map_f32, impact_map_f64, overlapping, release_buffers,
     };
 }

@@ -1,0 +1,237 @@
+"""The direct path of ``carom.impact``: a call whose arrays the core reads as they are (one
+dtype, C-contiguous, each per impact of a 1-D batch or shared) goes straight to the core.
+It must be taken when it can be, and give exactly what the general path (``prepare`` and
+the flattened entry points) gives — same bits, same types, same shapes — on benign and on
+nasty impacts; every other call must go the general way, with its errors."""
+
+from __future__ import annotations
+
+import itertools
+
+import carom
+import numpy as np
+import pytest
+from carom import _core, stress
+from carom._impact import OPTIONAL_OUTPUTS
+from conftest import RESULT_FIELDS, assert_bits_equal, random_scene
+
+#: Naming every optional output is the same request as the default, through the general path.
+GENERAL = {"outputs": OPTIONAL_OUTPUTS}
+
+
+def direct(v, normal, mass=None, mass_matrix=None, bilateral=None, restitution=1.0, **opt):
+    """What the direct path returns for these arguments (None: not taken)."""
+    return _core.impact_direct(
+        v,
+        normal,
+        mass,
+        mass_matrix,
+        bilateral,
+        restitution,
+        opt.get("method", "auto"),
+        opt.get("precision", "working"),
+        opt.get("threads") or 0,
+    )
+
+
+def assert_same_call(kw, taken=True, **opt):
+    """``carom.impact(**kw, **opt)`` takes the direct path iff ``taken``, and its result is
+    the general path's, field by field: same Python types, shapes, dtypes and bits."""
+    assert (direct(**kw, **opt) is not None) == taken
+    got = carom.impact(**kw, **opt)
+    want = carom.impact(**kw, **opt, **GENERAL)
+    for f in RESULT_FIELDS:
+        a, b = getattr(got, f), getattr(want, f)
+        assert type(a) is type(b), f"{f}: {type(a).__name__} != {type(b).__name__}"
+        assert_bits_equal(a, b, f)
+    return got
+
+
+def _share(kw, names):
+    """``kw`` with the operands in ``names`` replaced by their first impact's (shared)."""
+    out = dict(kw)
+    for name in names:
+        a = out.get(name)
+        if name == "restitution" and isinstance(a, np.ndarray) and a.ndim == 1:
+            out[name] = np.array(a[0])  # 0-d, of the array's dtype
+        elif isinstance(a, np.ndarray) and a.ndim > 1:
+            out[name] = np.ascontiguousarray(a[0])
+    return out
+
+
+def _kw(scene):
+    kw = {"v": scene.v, "normal": scene.normal, **scene.kwargs()}
+    return {key: a for key, a in kw.items() if a is not None}
+
+
+OPERANDS = ("v", "normal", "mass", "mass_matrix", "bilateral", "restitution")
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("dense", [False, True])
+@pytest.mark.parametrize("k", [0, 1, 3])
+def test_every_mix_of_shared_and_per_impact_operands(rng, dtype, dense, k):
+    s = random_scene(rng, (7,), m=6, k=k, dense=dense)
+    kw = {key: np.asarray(a, dtype) for key, a in _kw(s).items()}
+    present = [name for name in OPERANDS if name in kw]
+    for r in range(len(present) + 1):
+        for names in itertools.combinations(present, r):
+            got = assert_same_call(_share(kw, names))
+            if set(names) == set(present):  # everything shared: one impact
+                assert isinstance(got.status, carom.Status) and isinstance(got.mu, float)
+            else:
+                assert got.v.shape == (7, 6) and got.lam.shape == (7, k)
+
+
+@pytest.mark.parametrize("name", sorted(stress.CASES))
+@pytest.mark.parametrize("method", ["auto", "reflect", "schur", "kkt"])
+def test_nasty_impacts_match_the_general_path(name, method):
+    case = stress.make(name, seed=3, size=24)
+    assert_same_call(case.inputs, method=method)
+    assert_same_call(case.inputs, method="reflect", precision="extended")
+    # one impact alone, 1-D arrays
+    one = {
+        key: (a[0] if isinstance(a, np.ndarray) and a.ndim else a) for key, a in case.inputs.items()
+    }
+    assert_same_call(one, method=method)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_flagged_impacts_in_a_batch(rng, dtype):
+    s = random_scene(rng, (6,), m=5, k=2, dense=False, restitution=1.0)
+    kw = {key: np.array(a, dtype) for key, a in _kw(s).items()}
+    kw["v"][1, 0] = np.nan  # NONFINITE
+    kw["mass"][2, 3] = 0.0  # BAD_MASS
+    kw["normal"][3] = 0.0  # DEGENERATE
+    kw["bilateral"][4, 1] = kw["bilateral"][4, 0]  # DEPENDENT
+    kw["v"][5] = -kw["v"][5]  # separating
+    got = assert_same_call(kw)
+    assert len(set(got.status[:5].tolist())) >= 4
+
+
+@pytest.mark.parametrize(
+    "e",
+    [1.0, 0.0, 0.5, 1, 0, np.float64(0.3), np.array(0.7), "per-impact"],
+    ids=["1.0", "0.0", "0.5", "int1", "int0", "np.float64", "0-d", "per-impact"],
+)
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_restitution_forms(rng, e, dtype):
+    s = random_scene(rng, (5,), m=4, k=1, dense=True)
+    kw = {key: np.asarray(a, dtype) for key, a in _kw(s).items() if key != "restitution"}
+    if isinstance(e, str):
+        e = rng.uniform(0, 1, 5).astype(dtype)
+    elif isinstance(e, np.ndarray):
+        e = e.astype(dtype)
+    assert_same_call({**kw, "restitution": e})
+    assert_same_call({**_share(kw, ["v", "normal", "mass_matrix", "bilateral"]), "restitution": e})
+
+
+@pytest.mark.parametrize("shared", [False, True])
+def test_bilateral_without_rows(rng, shared):
+    s = random_scene(rng, (6,), m=4, k=0, dense=True)
+    kw = _kw(s)
+    got = assert_same_call({**kw, "bilateral": np.zeros((0, 4) if shared else (6, 0, 4))})
+    assert got.lam.shape == (6, 0)
+    for f in RESULT_FIELDS:
+        assert_bits_equal(getattr(got, f), getattr(carom.impact(**kw), f), f)
+
+
+@pytest.mark.parametrize("threads", [None, 1, 2])
+def test_threads_and_a_large_batch(rng, threads):
+    s = random_scene(rng, (4099,), m=6, k=1, dense=False)
+    got = assert_same_call(_kw(s), threads=threads)
+    one = carom.impact(**_kw(s), threads=1)
+    for f in RESULT_FIELDS:
+        assert_bits_equal(getattr(got, f), getattr(one, f), f)
+
+
+def _general_only(rng):
+    """Calls the direct path must leave to the general one (name, kwargs)."""
+    s = random_scene(rng, (4,), m=5, k=2, dense=False)
+    kw = _kw(s)
+    f32 = {key: np.asarray(a, np.float32) for key, a in kw.items()}
+    yield "mixed dtypes", {**kw, "normal": f32["normal"]}
+    yield "float32 restitution with float64", {**kw, "restitution": f32["restitution"]}
+    yield (
+        "Fortran mass_matrix",
+        {
+            **{key: a for key, a in kw.items() if key != "mass"},
+            "mass_matrix": np.asfortranarray(np.broadcast_to(np.eye(5), (4, 5, 5)) * 2.0),
+        },
+    )
+    yield "a column view", {**kw, "v": np.hstack([kw["v"], kw["v"]])[:, :5]}
+    yield "restitution broadcast from (1,)", {**kw, "restitution": kw["restitution"][:1]}
+    yield "(1, m) against (N, m)", {**kw, "v": kw["v"][:1]}
+    yield "2-D batch", {key: a[None] for key, a in kw.items()}
+    yield "lists", {key: np.asarray(a).tolist() for key, a in kw.items()}
+    yield "integers", {**kw, "v": np.zeros((4, 5), np.int64)}
+    yield "bool restitution", {**kw, "restitution": True}
+    yield "empty batch", {key: a[:0] for key, a in kw.items()}
+    one = {key: a[0] for key, a in kw.items() if key != "bilateral"}
+    yield "batch only in an empty bilateral", {**one, "bilateral": np.zeros((3, 0, 5))}
+    yield "empty bilateral against another batch", {**kw, "bilateral": np.zeros((1, 0, 5))}
+
+
+def test_other_layouts_take_the_general_path(rng):
+    for what, kw in _general_only(rng):
+        assert direct(**kw) is None, what
+        got = carom.impact(**kw)
+        want = carom.impact(**kw, **GENERAL)
+        for f in RESULT_FIELDS:
+            assert_bits_equal(getattr(got, f), getattr(want, f), f"{what}: {f}")
+
+
+@pytest.mark.parametrize(
+    "change, opt",
+    [
+        ({"restitution": 1.5}, {}),
+        ({"restitution": -0.0 - 1e-300}, {}),
+        ({"restitution": float("nan")}, {}),
+        ({"restitution": "nan-array"}, {}),
+        ({}, {"method": "nope"}),
+        ({}, {"precision": "quad"}),
+        ({}, {"method": "schur", "precision": "extended"}),
+        ({"mass": "both"}, {}),
+        ({"mass": None}, {}),
+        ({"normal": "short"}, {}),
+        ({"bilateral": "too many rows"}, {}),
+        ({}, {"threads": 0}),
+    ],
+)
+def test_bad_calls_raise_the_general_errors(rng, change, opt):
+    s = random_scene(rng, (3,), m=4, k=1, dense=False)
+    kw = _kw(s)
+    for key, val in change.items():
+        if val == "nan-array":
+            val = np.array([0.5, np.nan, 0.5])
+        elif val == "both":
+            kw["mass_matrix"] = np.broadcast_to(np.eye(4), (3, 4, 4)).copy()
+            continue
+        elif val == "short":
+            val = kw["normal"][:, :3].copy()
+        elif val == "too many rows":
+            val = np.ones((3, 4, 4))
+        kw[key] = val
+    kw = {key: a for key, a in kw.items() if a is not None}
+    if "threads" not in opt:
+        assert direct(**kw, **opt) is None
+    with pytest.raises(ValueError) as general:
+        carom.impact(**kw, **opt, **GENERAL)
+    with pytest.raises(ValueError) as got:
+        carom.impact(**kw, **opt)
+    assert str(got.value) == str(general.value)
+
+
+def test_inputs_stay_untouched_and_outputs_are_fresh(rng):
+    s = random_scene(rng, (9,), m=6, k=2, dense=True)
+    kw = _kw(s)
+    before = {key: np.array(a, copy=True) for key, a in kw.items()}
+    r1 = carom.impact(**kw)
+    r2 = carom.impact(**kw)
+    for key, a in kw.items():
+        assert_bits_equal(a, before[key], key)
+    for f in ("v", "dv", "mu", "lam", "status", "energy_error", "cond"):
+        a, b = getattr(r1, f), getattr(r2, f)
+        assert not np.shares_memory(a, b), f
+        assert a.flags.writeable and a.flags.c_contiguous, f
+    assert not any(np.shares_memory(r1.v, a) for a in kw.values() if isinstance(a, np.ndarray))
