@@ -12,11 +12,15 @@ import carom
 import numpy as np
 import pytest
 from carom import _core, stress
-from carom._impact import OPTIONAL_OUTPUTS
+from carom._impact import OPTIONAL_OUTPUTS, _check_outputs
 from conftest import RESULT_FIELDS, assert_bits_equal, random_scene
 
-#: Naming every optional output is the same request as the default, through the general path.
-GENERAL = {"outputs": OPTIONAL_OUTPUTS}
+
+def general(**kw):
+    """``carom.impact(**kw)`` through the general path (the direct one switched off)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(_core, "impact_direct", lambda *args: None)
+        return carom.impact(**kw)
 
 
 def direct(v, normal, mass=None, mass_matrix=None, bilateral=None, restitution=1.0, **opt):
@@ -31,6 +35,9 @@ def direct(v, normal, mass=None, mass_matrix=None, bilateral=None, restitution=1
         opt.get("method", "auto"),
         opt.get("precision", "working"),
         opt.get("threads") or 0,
+        opt.get("admissible_tol"),
+        _check_outputs(opt.get("outputs")),
+        opt.get("out"),
     )
 
 
@@ -39,7 +46,7 @@ def assert_same_call(kw, taken=True, **opt):
     the general path's, field by field: same Python types, shapes, dtypes and bits."""
     assert (direct(**kw, **opt) is not None) == taken
     got = carom.impact(**kw, **opt)
-    want = carom.impact(**kw, **opt, **GENERAL)
+    want = general(**kw, **opt)
     for f in RESULT_FIELDS:
         a, b = getattr(got, f), getattr(want, f)
         assert type(a) is type(b), f"{f}: {type(a).__name__} != {type(b).__name__}"
@@ -94,6 +101,14 @@ def test_nasty_impacts_match_the_general_path(name, method):
         key: (a[0] if isinstance(a, np.ndarray) and a.ndim else a) for key, a in case.inputs.items()
     }
     assert_same_call(one, method=method)
+    # an update in place (out.v is v) on the direct path: read from a copy, as the
+    # general path does — impacts handed back to the per-impact path read v again
+    ref = general(**case.inputs, method=method)
+    v = case.inputs["v"].copy()
+    out = _out_like(ref)._replace(v=v)
+    assert direct(**{**case.inputs, "v": v}, out=out, method=method) is not None
+    for f in RESULT_FIELDS:
+        assert_bits_equal(getattr(out, f), getattr(ref, f), f"in place: {f}")
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
@@ -176,7 +191,7 @@ def test_other_layouts_take_the_general_path(rng):
     for what, kw in _general_only(rng):
         assert direct(**kw) is None, what
         got = carom.impact(**kw)
-        want = carom.impact(**kw, **GENERAL)
+        want = general(**kw)
         for f in RESULT_FIELDS:
             assert_bits_equal(getattr(got, f), getattr(want, f), f"{what}: {f}")
 
@@ -215,11 +230,11 @@ def test_bad_calls_raise_the_general_errors(rng, change, opt):
     kw = {key: a for key, a in kw.items() if a is not None}
     if "threads" not in opt:
         assert direct(**kw, **opt) is None
-    with pytest.raises(ValueError) as general:
-        carom.impact(**kw, **opt, **GENERAL)
+    with pytest.raises(ValueError) as want:
+        general(**kw, **opt)
     with pytest.raises(ValueError) as got:
         carom.impact(**kw, **opt)
-    assert str(got.value) == str(general.value)
+    assert str(got.value) == str(want.value)
 
 
 def test_inputs_stay_untouched_and_outputs_are_fresh(rng):
@@ -235,3 +250,77 @@ def test_inputs_stay_untouched_and_outputs_are_fresh(rng):
         assert not np.shares_memory(a, b), f
         assert a.flags.writeable and a.flags.c_contiguous, f
     assert not any(np.shares_memory(r1.v, a) for a in kw.values() if isinstance(a, np.ndarray))
+
+
+@pytest.mark.parametrize("outputs", [None, (), ("dv",), ("lam", "cond"), OPTIONAL_OUTPUTS])
+@pytest.mark.parametrize("tol", [None, 0.0, 1e-3])
+def test_outputs_and_admissible_tol(rng, outputs, tol):
+    s = random_scene(rng, (6,), m=5, k=2, dense=True)
+    kw = _kw(s)
+    kw["v"] = kw["v"] + 1e-4 * rng.standard_normal(kw["v"].shape)  # some inadmissible
+    got = assert_same_call(kw, outputs=outputs, admissible_tol=tol)
+    for name in OPTIONAL_OUTPUTS:
+        assert (getattr(got, name) is None) == (outputs is not None and name not in outputs)
+    one = {key: a[0] for key, a in kw.items()}
+    assert_same_call(one, outputs=outputs, admissible_tol=tol)
+
+
+def _out_like(result, drop=()):
+    """Fresh arrays of the shapes and dtypes of ``result``, garbage-filled; ``drop``: None."""
+    fields = {}
+    for f in RESULT_FIELDS:
+        a = np.asarray(getattr(result, f))  # for one impact a Python number, a Status
+        status = f == "status"
+        fill = np.full(a.shape, 7 if status else np.nan, np.uint8 if status else result.v.dtype)
+        fields[f] = None if f in drop else fill
+    return carom.Impact(**fields)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("batch", [(), (9,)])
+@pytest.mark.parametrize("drop", [(), ("dv", "cond"), ("lam", "energy_error")])
+def test_out_arrays_are_written_in_place(rng, dtype, batch, drop):
+    s = random_scene(rng, batch, m=5, k=2, dense=False)
+    kw = {key: np.asarray(a, dtype) for key, a in _kw(s).items()}
+    ref = general(**kw)
+    out = _out_like(ref, drop)
+    assert direct(**kw, out=out) is not None
+    out = _out_like(ref, drop)  # the call above wrote it already
+    got = carom.impact(**kw, out=out)
+    for f in RESULT_FIELDS:
+        if f in drop:
+            assert getattr(got, f) is None
+            continue
+        assert getattr(got, f) is getattr(out, f), f
+        want = np.asarray(getattr(ref, f), getattr(out, f).dtype)  # a Status, for one
+        assert_bits_equal(getattr(got, f), want, f)
+
+
+def test_out_that_overlaps(rng):
+    s = random_scene(rng, (8,), m=5, k=1, dense=False)
+    kw = _kw(s)
+    ref = general(**kw)
+    # an update in place: out.v is v, and out.mu is the restitution (read from copies)
+    for name in ("v", "restitution"):
+        field = "v" if name == "v" else "mu"
+        for call in (direct, carom.impact):
+            args = {key: np.array(a, copy=True) for key, a in kw.items()}
+            out = _out_like(ref)._replace(**{field: args[name]})
+            assert call(**args, out=out) is not None
+            for f in RESULT_FIELDS:
+                assert_bits_equal(getattr(out, f), getattr(ref, f), f"{name} in place: {f}")
+    # outputs that share memory raise, as on the general path
+    out = _out_like(ref)
+    out = out._replace(cond=out.energy_error)
+    assert direct(**kw, out=out) is None
+    with pytest.raises(ValueError, match="overlap"):
+        carom.impact(**kw, out=out)
+    # a wrong shape or dtype or layout: the general path's error
+    for bad in (
+        out._replace(cond=None, mu=np.zeros(7)),
+        _out_like(ref)._replace(status=np.zeros(8, np.int64)),
+        _out_like(ref)._replace(v=np.zeros((5, 8)).T),
+    ):
+        assert direct(**kw, out=bad) is None
+        with pytest.raises(ValueError, match="out"):
+            carom.impact(**kw, out=bad)

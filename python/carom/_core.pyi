@@ -77,11 +77,10 @@ def impact_direct(
     method_name: str,
     precision_name: str,
     threads: int,
-) -> (
-    tuple[np.ndarray, np.ndarray, float, np.ndarray, int, float, float]
-    | tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, _U8, np.ndarray, np.ndarray]
-    | None
-): ...
+    admissible_tol: float | None,
+    outputs: tuple[bool, bool, bool, bool],
+    out: tuple[object, ...] | None,
+) -> tuple[object, ...] | None: ...
 def impact_into_f64(
     v: _F64,
     normal: _F64,

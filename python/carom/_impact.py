@@ -135,19 +135,33 @@ def impact(
     results are the same bits either way.
     """
     if (
-        outputs is None
-        and admissible_tol is None
-        and out is None
+        (out is None or isinstance(out, Impact))
+        and (admissible_tol is None or type(admissible_tol) is float)
         and (threads is None or (type(threads) is int and threads >= 1))
         and type(method) is str
         and type(precision) is str
     ):
         # Arrays the core reads as they are (one dtype, C-contiguous, a 1-D batch or
-        # shared): straight to the core. None: needs the general path.
+        # shared; `out` arrays of the result's kind, sharing no memory): straight to the
+        # core. None: needs the general path.
+        want = _check_outputs(outputs)
         direct = _core.impact_direct(
-            v, normal, mass, mass_matrix, bilateral, restitution, method, precision, threads or 0
+            v,
+            normal,
+            mass,
+            mass_matrix,
+            bilateral,
+            restitution,
+            method,
+            precision,
+            threads or 0,
+            admissible_tol,
+            want,
+            out,
         )
         if direct is not None:
+            if out is not None:
+                return _written(out, want)
             vp, dv, mu, lam, status, energy, cond = direct
             if type(status) is int:
                 status = _STATUS[status]
@@ -238,8 +252,18 @@ def _into(p: Problem, args, out, want) -> Impact:
     args = tuple(x.copy() if t in copy else x for t, x in enumerate(args))
     run = _core.impact_into_f32 if p.dtype == np.float32 else _core.impact_into_f64
     run(*args, tuple(flat.values()))
-    return Impact(
-        **{name: getattr(out, name) if flat[name] is not None else None for name in shapes}
+    return _written(out, want)
+
+
+def _written(out: Impact, want) -> Impact:
+    """``out``'s arrays as the result: ``None`` for an optional output not written (not
+    given, or not asked for)."""
+    return out._replace(
+        **{
+            name: None
+            for name, asked in zip(OPTIONAL_OUTPUTS, want, strict=True)
+            if not asked or getattr(out, name) is None
+        }
     )
 
 

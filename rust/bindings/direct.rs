@@ -1,31 +1,45 @@
 //! The direct path of `carom.impact`: a call whose arrays the core can read as they are —
 //! one dtype (float64 or float32), C-contiguous, each either one entry per impact of a
 //! 1-D batch or one shared by the whole batch — goes straight from NumPy to the core,
-//! without the Python layer's checking and broadcasting (~10 µs, which is most of the cost
-//! of a small batch). Anything else returns `None`, and the general path handles it,
-//! raising its errors: this path only ever accepts calls the general one would accept, and
-//! gives them the same arrays, so the results are the same bits.
+//! without the Python layer's checking and broadcasting (~15 µs, which was most of the
+//! cost of a small batch), and so do its results into the caller's arrays (`out=`) when
+//! they are of the right kind and share no memory with each other or with the inputs.
+//! Anything else returns `None`, and the general path handles it, raising its errors:
+//! this path only ever accepts calls the general one would accept, and gives the core the
+//! same arrays, so the results are the same bits.
 
-use numpy::{Element, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::{
+    Element, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArray,
+    PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use pyo3::types::{PyFloat, PyInt, PyTuple};
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use super::{caught, enter, method, precision, recycled, Recyclable};
+use super::{caught, enter, extent, meet, method, precision, recycled, Recyclable};
 use crate::batch::Extend;
 use crate::real::Real;
-use crate::scene::{Mass, Method, Operand, Options, Precision, Scene};
+use crate::scene::{Mass, Method, Operand, Options, OutcomeMut, Outputs, Precision, Scene};
 
 /// An array argument the core can read in place: of `T`, C-contiguous, aligned, with
 /// `core` trailing dimensions and at most one batch dimension before them.
 struct Arg<'py, T: Element> {
-    a: PyReadonlyArrayDyn<'py, T>,
+    data: Data<'py, T>,
+    shape: Vec<usize>,
+    /// The address range of its entries.
+    span: Option<(isize, isize)>,
     /// The batch dimension's length, `None` for an operand shared by the batch.
     batch: Option<usize>,
 }
 
-impl<'py, T: Element> Arg<'py, T> {
+/// An argument's entries: borrowed in place, or copied (an input the call also writes).
+enum Data<'py, T: Element> {
+    Borrowed(PyReadonlyArrayDyn<'py, T>),
+    Copied(Vec<T>),
+}
+
+impl<'py, T: Element + Copy> Arg<'py, T> {
     fn new(x: &Bound<'py, PyAny>, core: usize) -> Option<Self> {
         let a = x.cast::<PyArrayDyn<T>>().ok()?;
         let nd = a.ndim();
@@ -33,22 +47,37 @@ impl<'py, T: Element> Arg<'py, T> {
         if !(nd == core || nd == core + 1) || !a.is_c_contiguous() || !aligned {
             return None;
         }
-        let batch = (nd > core).then(|| a.shape()[0]);
         Some(Self {
-            a: a.try_readonly().ok()?,
-            batch,
+            shape: a.shape().to_vec(),
+            span: extent(a.as_untyped()),
+            batch: (nd > core).then(|| a.shape()[0]),
+            data: Data::Borrowed(a.try_readonly().ok()?),
         })
     }
 
     /// The trailing (per-impact) dimensions.
     fn core(&self) -> &[usize] {
-        let s = self.a.shape();
-        &s[usize::from(self.batch.is_some())..]
+        &self.shape[usize::from(self.batch.is_some())..]
+    }
+
+    fn entries(&self) -> Option<&[T]> {
+        match &self.data {
+            Data::Borrowed(a) => a.as_slice().ok(),
+            Data::Copied(v) => Some(v),
+        }
+    }
+
+    /// Read from a copy if the entries share memory with any of `written`.
+    fn copy_if_written(&mut self, written: &[Option<(isize, isize)>]) -> Option<()> {
+        if written.iter().any(|&w| meet(self.span, w)) {
+            self.data = Data::Copied(self.entries()?.to_vec()); // the borrow ends here
+        }
+        Some(())
     }
 
     /// The core's view: one row per impact, or the one shared row.
     fn operand(&self, len: usize) -> Option<Operand<'_, T>> {
-        let data = self.a.as_slice().ok()?;
+        let data = self.entries()?;
         match self.batch {
             Some(_) => Operand::new(data, len).ok(),
             None => Some(Operand::shared(data)),
@@ -74,8 +103,7 @@ impl<'py, T: Element + Real> Restitution<'py, T> {
         }
         let e = Arg::new(x, 0)?;
         let zero_one = T::ZERO..=T::ONE;
-        e.a.as_slice()
-            .ok()?
+        e.entries()?
             .iter()
             .all(|x| zero_one.contains(x))
             .then_some(Self::Array(e))
@@ -85,6 +113,13 @@ impl<'py, T: Element + Real> Restitution<'py, T> {
         match self {
             Self::Number(_) => None,
             Self::Array(a) => a.batch,
+        }
+    }
+
+    fn arg_mut(&mut self) -> Option<&mut Arg<'py, T>> {
+        match self {
+            Self::Number(_) => None,
+            Self::Array(a) => Some(a),
         }
     }
 
@@ -120,6 +155,37 @@ pub(super) struct Call<'a, 'py> {
     pub method: Method,
     pub precision: Precision,
     pub threads: usize,
+    /// NaN: the dtype's default.
+    pub admissible_tol: f64,
+    pub want: Outputs,
+    /// The caller's result arrays (a `carom.Impact`), or `None`.
+    pub out: Option<&'a Bound<'py, PyTuple>>,
+}
+
+/// One of the caller's result arrays (`out=`) as the core writes it: `Some(None)` if not
+/// written, `None` if it cannot be written in place as it is — of another dtype or shape,
+/// not C-contiguous, aligned and writeable.
+fn target<'py, U: Element>(
+    x: &Option<Bound<'py, PyAny>>,
+    shape: &[usize],
+) -> Option<Option<PyReadwriteArrayDyn<'py, U>>> {
+    let Some(x) = x else {
+        return Some(None);
+    };
+    let a = x.cast::<PyArrayDyn<U>>().ok()?;
+    let aligned = (a.data() as usize).is_multiple_of(std::mem::align_of::<U>());
+    if a.shape() != shape || !a.is_c_contiguous() || !aligned {
+        return None;
+    }
+    a.try_readwrite().ok().map(Some)
+}
+
+/// `a`'s entries, or nothing for an output not written.
+fn entries<'a, U: Element>(a: &'a mut Option<PyReadwriteArrayDyn<'_, U>>) -> Option<&'a mut [U]> {
+    match a {
+        Some(a) => a.as_slice_mut().ok(),
+        None => Some(&mut []),
+    }
 }
 
 /// Solve `call` in `T` if its arrays can be read as they are; `None` otherwise.
@@ -134,14 +200,15 @@ fn solve<'py, T: Recyclable + Real + Extend>(
     {
         return bail; // not available: the general path raises
     }
-    let (Some(v), Some(normal)) = (Arg::<T>::new(call.v, 1), Arg::<T>::new(call.normal, 1)) else {
+    let (Some(mut v), Some(mut normal)) = (Arg::<T>::new(call.v, 1), Arg::<T>::new(call.normal, 1))
+    else {
         return bail;
     };
     let m = v.core()[0];
     if m == 0 || normal.core() != [m] {
         return bail;
     }
-    let (metric, dense) = match (call.mass.is_none(), call.mass_matrix.is_none()) {
+    let (mut metric, dense) = match (call.mass.is_none(), call.mass_matrix.is_none()) {
         (false, true) => match Arg::<T>::new(call.mass, 1) {
             Some(a) if a.core() == [m] => (a, false),
             _ => return bail,
@@ -152,7 +219,7 @@ fn solve<'py, T: Recyclable + Real + Extend>(
         },
         _ => return bail,
     };
-    let g = if call.bilateral.is_none() {
+    let mut g = if call.bilateral.is_none() {
         None
     } else {
         match Arg::<T>::new(call.bilateral, 2) {
@@ -160,7 +227,7 @@ fn solve<'py, T: Recyclable + Real + Extend>(
             _ => return bail,
         }
     };
-    let Some(e) = Restitution::<T>::new(call.restitution) else {
+    let Some(mut e) = Restitution::<T>::new(call.restitution) else {
         return bail;
     };
     let k = g.as_ref().map_or(0, |g| g.core()[0]);
@@ -172,6 +239,61 @@ fn solve<'py, T: Recyclable + Real + Extend>(
     if k == 0 && g_batch.is_some() && g_batch != n {
         // A batch carried by rows the core never reads: the general path broadcasts.
         return bail;
+    }
+    let mut want = call.want;
+    let mut dests = None;
+    if let Some(out) = call.out {
+        // Into the caller's arrays: those given and asked for, no two sharing memory
+        // (else the general path raises); an input one of them overlaps (`out.v` is `v`,
+        // an update in place) is read from a copy, as on the general path.
+        let items: Vec<_> = out.iter().collect();
+        let Ok(items) = <[Bound<'py, PyAny>; 7]>::try_from(items) else {
+            return bail;
+        };
+        let asked = [
+            true,
+            want.dv,
+            true,
+            want.lam,
+            true,
+            want.energy_error,
+            want.cond,
+        ];
+        let mut written: [Option<Bound<'py, PyAny>>; 7] = Default::default();
+        let mut spans = Vec::with_capacity(7);
+        for (i, x) in items.into_iter().enumerate() {
+            if x.is_none() || !asked[i] {
+                if i % 2 == 0 && i < 5 {
+                    return bail; // `v`, `mu`, `status` are required
+                }
+                continue;
+            }
+            let Ok(a) = x.cast::<PyUntypedArray>() else {
+                return bail;
+            };
+            let span = extent(a);
+            if spans.iter().any(|&s| meet(s, span)) {
+                return bail;
+            }
+            spans.push(span);
+            written[i] = Some(x);
+        }
+        want = Outputs {
+            dv: written[1].is_some(),
+            lam: written[3].is_some(),
+            energy_error: written[5].is_some(),
+            cond: written[6].is_some(),
+        };
+        let inputs = [&mut v, &mut normal, &mut metric]
+            .into_iter()
+            .chain(g.as_mut())
+            .chain(e.arg_mut());
+        for arg in inputs {
+            if arg.copy_if_written(&spans).is_none() {
+                return bail;
+            }
+        }
+        dests = Some(written);
     }
     let operands = (
         v.operand(m),
@@ -205,8 +327,52 @@ fn solve<'py, T: Recyclable + Real + Extend>(
         method: call.method,
         precision: call.precision,
         threads: call.threads,
-        ..Options::default()
+        admissible_tol: call.admissible_tol,
+        outputs: want,
     };
+    if let Some(dests) = dests {
+        let b: &[usize] = n.as_slice();
+        let shape = |core: &[usize]| [b, core].concat();
+        let (Some(Some(mut tv)), Some(mut tdv), Some(Some(mut tmu)), Some(mut tlam)) = (
+            target::<T>(&dests[0], &shape(&[m])),
+            target::<T>(&dests[1], &shape(&[m])),
+            target::<T>(&dests[2], &shape(&[])),
+            target::<T>(&dests[3], &shape(&[k])),
+        ) else {
+            return bail;
+        };
+        let (Some(Some(mut tst)), Some(mut ten), Some(mut tco)) = (
+            target::<u8>(&dests[4], &shape(&[])),
+            target::<T>(&dests[5], &shape(&[])),
+            target::<T>(&dests[6], &shape(&[])),
+        ) else {
+            return bail;
+        };
+        let (Ok(v_), Ok(mu), Ok(status)) =
+            (tv.as_slice_mut(), tmu.as_slice_mut(), tst.as_slice_mut())
+        else {
+            return bail;
+        };
+        let (Some(dv), Some(lam), Some(energy_error), Some(cond)) = (
+            entries(&mut tdv),
+            entries(&mut tlam),
+            entries(&mut ten),
+            entries(&mut tco),
+        ) else {
+            return bail;
+        };
+        let bufs = OutcomeMut {
+            v: v_,
+            dv,
+            mu,
+            lam,
+            status,
+            energy_error,
+            cond,
+        };
+        enter(py, || crate::batch::solve_into(&scene, &vo, &opts, bufs))?;
+        return Ok(Some(PyTuple::empty(py)));
+    }
     let run = || crate::batch::solve(&scene, &vo, &opts);
     // One impact (~1 µs) keeps the GIL: releasing and taking it back would cost a tenth of
     // the call.
@@ -214,26 +380,29 @@ fn solve<'py, T: Recyclable + Real + Extend>(
         None => caught(catch_unwind(AssertUnwindSafe(run)))?,
         Some(_) => enter(py, run)?,
     };
+    let w = want;
     let out = match n {
         // One impact: Python numbers, a `Status` code.
         None => (
             recycled(py, o.v, [m])?,
-            recycled(py, o.dv, [m])?,
+            w.dv.then(|| recycled(py, o.dv, [m])).transpose()?,
             o.mu[0].to_f64(),
-            recycled(py, o.lam, [k])?,
+            w.lam.then(|| recycled(py, o.lam, [k])).transpose()?,
             o.status[0],
-            o.energy_error[0].to_f64(),
-            o.cond[0].to_f64(),
+            w.energy_error.then(|| o.energy_error[0].to_f64()),
+            w.cond.then(|| o.cond[0].to_f64()),
         )
             .into_pyobject(py)?,
         Some(n) => (
             recycled(py, o.v, [n, m])?,
-            recycled(py, o.dv, [n, m])?,
+            w.dv.then(|| recycled(py, o.dv, [n, m])).transpose()?,
             recycled(py, o.mu, [n])?,
-            recycled(py, o.lam, [n, k])?,
+            w.lam.then(|| recycled(py, o.lam, [n, k])).transpose()?,
             recycled(py, o.status, [n])?,
-            recycled(py, o.energy_error, [n])?,
-            recycled(py, o.cond, [n])?,
+            w.energy_error
+                .then(|| recycled(py, o.energy_error, [n]))
+                .transpose()?,
+            w.cond.then(|| recycled(py, o.cond, [n])).transpose()?,
         )
             .into_pyobject(py)?,
     };
@@ -242,10 +411,11 @@ fn solve<'py, T: Recyclable + Real + Extend>(
 
 /// The direct path of `carom.impact` (see the module docs): the results as
 /// `(v, dv, mu, lam, status, energy_error, cond)` — arrays over the batch, or for one
-/// impact `v`, `dv`, `lam` arrays and the rest Python numbers — or `None` if the call
-/// needs the general path.
+/// impact `v`, `dv`, `lam` arrays and the rest Python numbers; `None` for an optional
+/// output not in `outputs` (`dv`, `lam`, `energy_error`, `cond`) — or, written into `out`,
+/// an empty tuple; or `None` if the call needs the general path.
 #[pyfunction]
-#[pyo3(signature = (v, normal, mass, mass_matrix, bilateral, restitution, method_name, precision_name, threads))]
+#[pyo3(signature = (v, normal, mass, mass_matrix, bilateral, restitution, method_name, precision_name, threads, admissible_tol, outputs, out))]
 #[allow(clippy::too_many_arguments)]
 pub(super) fn impact_direct<'py>(
     py: Python<'py>,
@@ -258,10 +428,16 @@ pub(super) fn impact_direct<'py>(
     method_name: &str,
     precision_name: &str,
     threads: usize,
+    admissible_tol: Option<f64>,
+    outputs: (bool, bool, bool, bool),
+    out: Option<Bound<'py, PyTuple>>,
 ) -> PyResult<Option<Bound<'py, PyTuple>>> {
     let (Ok(method), Ok(precision)) = (method(method_name), precision(precision_name)) else {
         return Ok(None);
     };
+    if admissible_tol.is_some_and(|t| !(t >= 0.0 && t.is_finite())) {
+        return Ok(None);
+    }
     let call = Call {
         v,
         normal,
@@ -272,6 +448,14 @@ pub(super) fn impact_direct<'py>(
         method,
         precision,
         threads,
+        admissible_tol: admissible_tol.unwrap_or(f64::NAN),
+        want: Outputs {
+            dv: outputs.0,
+            lam: outputs.1,
+            energy_error: outputs.2,
+            cond: outputs.3,
+        },
+        out: out.as_ref(),
     };
     if v.cast::<PyArrayDyn<f64>>().is_ok() {
         solve::<f64>(py, &call)

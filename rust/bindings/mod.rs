@@ -210,45 +210,49 @@ fn recycled<T: Recyclable, D: Dimension>(
     Ok(unsafe { PyArray::borrow_from_array(&view, owner.into_any()) })
 }
 
+/// The address range `[lo, hi)` an array's entries span (`None` for an empty array): its
+/// data pointer, shape and strides, as NumPy's `may_share_memory` sees it.
+fn extent(a: &Bound<'_, PyUntypedArray>) -> Option<(isize, isize)> {
+    if a.len() == 0 {
+        return None;
+    }
+    // SAFETY: the header of a live array (borrowed by `a`): its data pointer and `ndim`
+    // strides.
+    let (data, strides) = unsafe {
+        let p = a.as_array_ptr();
+        (
+            (*p).data as isize,
+            std::slice::from_raw_parts((*p).strides, a.ndim()),
+        )
+    };
+    let (mut lo, mut hi) = (data, data + a.dtype().itemsize() as isize);
+    for (&d, &s) in a.shape().iter().zip(strides) {
+        let reach = (d as isize - 1) * s;
+        if reach < 0 {
+            lo += reach;
+        } else {
+            hi += reach;
+        }
+    }
+    Some((lo, hi))
+}
+
+/// Whether two extents (see [`extent`]) intersect.
+fn meet(a: Option<(isize, isize)>, b: Option<(isize, isize)>) -> bool {
+    matches!((a, b), (Some(a), Some(b)) if a.0 < b.1 && b.0 < a.1)
+}
+
 /// The pairs `(i, j)`, `i < j`, of the arrays whose memory bounds intersect (NumPy's
 /// `may_share_memory`: the extents alone; an empty array shares nothing), ordered by `j`
 /// then `i`. Reads only the arrays' headers; one call for the many pairs of an `out=` call.
 #[pyfunction]
 fn overlapping(arrays: Vec<Bound<'_, PyUntypedArray>>) -> Vec<(usize, usize)> {
-    let extents: Vec<Option<(isize, isize)>> = arrays
-        .iter()
-        .map(|a| {
-            if a.len() == 0 {
-                return None;
-            }
-            // SAFETY: the header of a live array (held by `arrays`): its data pointer and
-            // `ndim` strides.
-            let (data, strides) = unsafe {
-                let p = a.as_array_ptr();
-                (
-                    (*p).data as isize,
-                    std::slice::from_raw_parts((*p).strides, a.ndim()),
-                )
-            };
-            let (mut lo, mut hi) = (data, data + a.dtype().itemsize() as isize);
-            for (&d, &s) in a.shape().iter().zip(strides) {
-                let reach = (d as isize - 1) * s;
-                if reach < 0 {
-                    lo += reach;
-                } else {
-                    hi += reach;
-                }
-            }
-            Some((lo, hi))
-        })
-        .collect();
+    let extents: Vec<_> = arrays.iter().map(extent).collect();
     let mut pairs = Vec::new();
-    for (j, b) in extents.iter().enumerate() {
-        for (i, a) in extents[..j].iter().enumerate() {
-            if let (Some(a), Some(b)) = (a, b) {
-                if a.0 < b.1 && b.0 < a.1 {
-                    pairs.push((i, j));
-                }
+    for (j, &b) in extents.iter().enumerate() {
+        for (i, &a) in extents[..j].iter().enumerate() {
+            if meet(a, b) {
+                pairs.push((i, j));
             }
         }
     }
