@@ -34,7 +34,7 @@ def direct(v, normal, mass=None, mass_matrix=None, bilateral=None, restitution=1
         restitution,
         opt.get("method", "auto"),
         opt.get("precision", "working"),
-        opt.get("threads") or 0,
+        opt.get("threads"),
         opt.get("admissible_tol"),
         _check_outputs(opt.get("outputs")),
         opt.get("out"),
@@ -324,3 +324,32 @@ def test_out_that_overlaps(rng):
         assert direct(**kw, out=bad) is None
         with pytest.raises(ValueError, match="out"):
             carom.impact(**kw, out=bad)
+
+
+@pytest.mark.parametrize(
+    "opt, taken",
+    [
+        ({"threads": 2}, True),
+        ({"threads": np.int64(2)}, False),
+        ({"admissible_tol": 1e-3}, True),
+        ({"admissible_tol": np.float64(1e-3)}, False),
+        ({"admissible_tol": 0}, False),
+        ({"method": np.str_("reflect")}, True),
+        ({"precision": "extended"}, True),
+    ],
+)
+def test_option_forms(rng, opt, taken):
+    """Plain Python options go direct; other forms the general path accepts go that way."""
+    s = random_scene(rng, (5,), m=4, k=1, dense=True)
+    assert_same_call(_kw(s), taken=taken, **opt)
+
+
+@pytest.mark.parametrize("opt", [{"threads": True}, {"threads": -1}, {"admissible_tol": -1.0}])
+def test_bad_options_raise_the_general_errors(rng, opt):
+    s = random_scene(rng, (5,), m=4, k=1, dense=True)
+    assert direct(**_kw(s), **opt) is None
+    with pytest.raises(ValueError) as want:
+        general(**_kw(s), **opt)
+    with pytest.raises(ValueError) as got:
+        carom.impact(**_kw(s), **opt)
+    assert str(got.value) == str(want.value)

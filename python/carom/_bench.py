@@ -1382,7 +1382,10 @@ def scaling_table(args) -> list[dict]:
     rows.insert(1, ["1 (1-D)", _fmt_ns(sec), f"{1 / sec / 1e6:.2f}", f"{sec * 1e6:.1f}"])
     records.append({"table": "scaling-n", "n": 1, "one_d": True, "seconds": sec})
     print(_table(rows, ["N", "ns/impact", "M impacts/s", "µs/call"], right={0, 1, 2, 3}))
-    print("(N = 1 is a batch of shape (1, 6); 1 (1-D) passes 1-D arrays, the single-impact path)")
+    print(
+        "(N = 1 is a batch of shape (1, 6); 1 (1-D) passes 1-D arrays: one impact, Python "
+        "numbers back)"
+    )
 
     # ---- threads
     scene = base

@@ -15,9 +15,12 @@ OPTIONAL_OUTPUTS = ("dv", "lam", "energy_error", "cond")
 _STATUS = list(Status)
 
 
+_ALL_OUTPUTS = (True, True, True, True)
+
+
 def _check_outputs(outputs) -> tuple[bool, bool, bool, bool]:
     if outputs is None:
-        return (True, True, True, True)
+        return _ALL_OUTPUTS
     if isinstance(outputs, str):
         outputs = (outputs,)
     names = set(outputs)
@@ -134,17 +137,11 @@ def impact(
     layout (Fortran order, negative or zero strides, other dtypes) is copied first; the
     results are the same bits either way.
     """
-    if (
-        (out is None or isinstance(out, Impact))
-        and (admissible_tol is None or type(admissible_tol) is float)
-        and (threads is None or (type(threads) is int and threads >= 1))
-        and type(method) is str
-        and type(precision) is str
-    ):
+    if out is None or type(out) is Impact:
         # Arrays the core reads as they are (one dtype, C-contiguous, a 1-D batch or
-        # shared; `out` arrays of the result's kind, sharing no memory): straight to the
+        # shared; `out` arrays of the result's kind) and plain options: straight to the
         # core. None: needs the general path.
-        want = _check_outputs(outputs)
+        want = _ALL_OUTPUTS if outputs is None else _check_outputs(outputs)
         direct = _core.impact_direct(
             v,
             normal,
@@ -154,7 +151,7 @@ def impact(
             restitution,
             method,
             precision,
-            threads or 0,
+            threads,
             admissible_tol,
             want,
             out,

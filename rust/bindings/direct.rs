@@ -13,7 +13,7 @@ use numpy::{
     PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
-use pyo3::types::{PyFloat, PyInt, PyTuple};
+use pyo3::types::{PyFloat, PyInt, PyString, PyTuple};
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
@@ -26,7 +26,9 @@ use crate::scene::{Mass, Method, Operand, Options, OutcomeMut, Outputs, Precisio
 /// `core` trailing dimensions and at most one batch dimension before them.
 struct Arg<'py, T: Element> {
     data: Data<'py, T>,
-    shape: Vec<usize>,
+    /// Its dimensions (at most three: a batch and two per impact), zero after.
+    shape: [usize; 3],
+    ndim: usize,
     /// The address range of its entries.
     span: Option<(isize, isize)>,
     /// The batch dimension's length, `None` for an operand shared by the batch.
@@ -47,8 +49,11 @@ impl<'py, T: Element + Copy> Arg<'py, T> {
         if !(nd == core || nd == core + 1) || !a.is_c_contiguous() || !aligned {
             return None;
         }
+        let mut shape = [0; 3];
+        shape.get_mut(..nd)?.copy_from_slice(a.shape());
         Some(Self {
-            shape: a.shape().to_vec(),
+            shape,
+            ndim: nd,
             span: extent(a.as_untyped()),
             batch: (nd > core).then(|| a.shape()[0]),
             data: Data::Borrowed(a.try_readonly().ok()?),
@@ -57,7 +62,7 @@ impl<'py, T: Element + Copy> Arg<'py, T> {
 
     /// The trailing (per-impact) dimensions.
     fn core(&self) -> &[usize] {
-        &self.shape[usize::from(self.batch.is_some())..]
+        &self.shape[usize::from(self.batch.is_some())..self.ndim]
     }
 
     fn entries(&self) -> Option<&[T]> {
@@ -425,19 +430,47 @@ pub(super) fn impact_direct<'py>(
     mass_matrix: &Bound<'py, PyAny>,
     bilateral: &Bound<'py, PyAny>,
     restitution: &Bound<'py, PyAny>,
-    method_name: &str,
-    precision_name: &str,
-    threads: usize,
-    admissible_tol: Option<f64>,
+    method_name: &Bound<'py, PyAny>,
+    precision_name: &Bound<'py, PyAny>,
+    threads: &Bound<'py, PyAny>,
+    admissible_tol: &Bound<'py, PyAny>,
     outputs: (bool, bool, bool, bool),
     out: Option<Bound<'py, PyTuple>>,
 ) -> PyResult<Option<Bound<'py, PyTuple>>> {
-    let (Ok(method), Ok(precision)) = (method(method_name), precision(precision_name)) else {
+    // The options as the general path would take them, or that path: names as `str`,
+    // `threads` None or a positive `int`, `admissible_tol` None or a finite `float` ≥ 0.
+    let (Ok(m), Ok(p)) = (
+        method_name.cast::<PyString>(),
+        precision_name.cast::<PyString>(),
+    ) else {
         return Ok(None);
     };
-    if admissible_tol.is_some_and(|t| !(t >= 0.0 && t.is_finite())) {
+    let (Ok(m), Ok(p)) = (m.to_str(), p.to_str()) else {
         return Ok(None);
-    }
+    };
+    let (Ok(method), Ok(precision)) = (method(m), precision(p)) else {
+        return Ok(None);
+    };
+    let threads = if threads.is_none() {
+        0
+    } else {
+        match threads
+            .cast_exact::<PyInt>()
+            .ok()
+            .and_then(|t| t.extract::<usize>().ok())
+        {
+            Some(t) if t >= 1 => t,
+            _ => return Ok(None),
+        }
+    };
+    let admissible_tol = if admissible_tol.is_none() {
+        f64::NAN
+    } else {
+        match admissible_tol.cast_exact::<PyFloat>().map(|t| t.value()) {
+            Ok(t) if t >= 0.0 && t.is_finite() => t,
+            _ => return Ok(None),
+        }
+    };
     let call = Call {
         v,
         normal,
@@ -448,7 +481,7 @@ pub(super) fn impact_direct<'py>(
         method,
         precision,
         threads,
-        admissible_tol: admissible_tol.unwrap_or(f64::NAN),
+        admissible_tol,
         want: Outputs {
             dv: outputs.0,
             lam: outputs.1,
