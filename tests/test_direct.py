@@ -353,3 +353,74 @@ def test_bad_options_raise_the_general_errors(rng, opt):
     with pytest.raises(ValueError) as got:
         carom.impact(**_kw(s), **opt)
     assert str(got.value) == str(want.value)
+
+
+# ---------------------------------------------------------------------------------------
+# impact_map
+
+
+def general_map(**kw):
+    """``carom.impact_map(**kw)`` through the general path (the direct one switched off)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(_core, "impact_map_direct", lambda *args: None)
+        return carom.impact_map(**kw)
+
+
+def map_direct(normal, mass=None, mass_matrix=None, bilateral=None, restitution=1.0, **opt):
+    return _core.impact_map_direct(
+        normal, mass, mass_matrix, bilateral, restitution, opt.get("threads")
+    )
+
+
+def assert_same_map(kw, taken=True):
+    kw = {key: a for key, a in kw.items() if key != "v"}
+    assert (map_direct(**kw) is not None) == taken
+    got, want = carom.impact_map(**kw, return_status=True), general_map(**kw, return_status=True)
+    for a, b in zip(got, want, strict=True):
+        assert type(a) is type(b)
+        assert_bits_equal(a, b, "impact_map")
+    if np.any(want[1]):  # flagged: both raise, with the same message
+        with pytest.raises(ValueError) as e1:
+            carom.impact_map(**kw)
+        with pytest.raises(ValueError) as e2:
+            general_map(**kw)
+        assert str(e1.value) == str(e2.value)
+    else:
+        assert_bits_equal(carom.impact_map(**kw), want[0], "impact_map")
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("dense", [False, True])
+@pytest.mark.parametrize("k", [0, 2])
+def test_impact_map_matches_the_general_path(rng, dtype, dense, k):
+    s = random_scene(rng, (5,), m=4, k=k, dense=dense)
+    kw = {key: np.asarray(a, dtype) for key, a in _kw(s).items() if key != "v"}
+    present = [name for name in OPERANDS if name in kw]
+    for r in range(len(present) + 1):
+        for names in itertools.combinations(present, r):
+            assert_same_map(_share(kw, names))
+    assert_same_map({**kw, "restitution": 0.5})
+
+
+def test_impact_map_flagged_and_bad_calls(rng):
+    s = random_scene(rng, (4,), m=4, k=1, dense=False)
+    kw = {key: a for key, a in _kw(s).items() if key != "v"}
+    kw["normal"] = kw["normal"].copy()
+    kw["normal"][2] = 0.0  # DEGENERATE
+    assert_same_map(kw)
+    for call in (carom.impact_map, general_map):
+        with pytest.raises(ValueError, match=r"index \(2,\) is DEGENERATE"):
+            call(**kw)
+    # not direct: a Fortran mass, a 2-D batch, lists, a broadcast restitution, bad values
+    assert_same_map({**kw, "normal": np.asfortranarray(kw["normal"])}, taken=False)
+    assert_same_map({key: a[None] for key, a in kw.items()}, taken=False)
+    assert_same_map({key: np.asarray(a).tolist() for key, a in kw.items()}, taken=False)
+    assert_same_map({**kw, "restitution": kw["restitution"][:1]}, taken=False)
+    for bad in ({"restitution": 2.0}, {"mass": None}, {"threads": 0}):
+        args = {key: a for key, a in {**kw, **bad}.items() if a is not None}
+        assert map_direct(**args) is None
+        with pytest.raises(ValueError) as want:
+            general_map(**args)
+        with pytest.raises(ValueError) as got:
+            carom.impact_map(**args)
+        assert str(got.value) == str(want.value)

@@ -7,6 +7,7 @@ __all__ = [
     "_after_fork",
     "default_threads",
     "impact_direct",
+    "impact_map_direct",
     "impact_f32",
     "impact_f64",
     "impact_into_f32",
@@ -81,6 +82,14 @@ def impact_direct(
     outputs: tuple[bool, bool, bool, bool],
     out: tuple[object, ...] | None,
 ) -> tuple[object, ...] | None: ...
+def impact_map_direct(
+    normal: object,
+    mass: object,
+    mass_matrix: object,
+    bilateral: object,
+    restitution: object,
+    threads: object,
+) -> tuple[np.ndarray, _U8] | None: ...
 def impact_into_f64(
     v: _F64,
     normal: _F64,

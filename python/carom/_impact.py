@@ -310,26 +310,32 @@ def impact_map(
         (``DEGENERATE``, ``BAD_MASS``, ``DEPENDENT``, ``NONFINITE``) gets ``P = I``. Without
         it, a flagged problem raises ``ValueError`` naming its index and status.
     """
-    nthreads = _check_options("auto", "working", threads)
-    p = prepare(
-        None,
-        normal,
-        mass=mass,
-        mass_matrix=mass_matrix,
-        bilateral=bilateral,
-        restitution=restitution,
-        need_v=False,
-    )
-    mass_arr, dense = _mass_of(p)
-    run = _core.impact_map_f32 if p.dtype == np.float32 else _core.impact_map_f64
-    pm, status = run(p.normal, mass_arr, dense, p.bilateral, p.restitution.reshape(-1, 1), nthreads)
-    pm = pm.reshape(p.batch_shape + (p.m, p.m))
-    status = status.reshape(p.batch_shape)
+    # Arrays the core reads as they are: straight to it (None: the general path).
+    direct = _core.impact_map_direct(normal, mass, mass_matrix, bilateral, restitution, threads)
+    if direct is not None:
+        pm, status = direct
+    else:
+        nthreads = _check_options("auto", "working", threads)
+        p = prepare(
+            None,
+            normal,
+            mass=mass,
+            mass_matrix=mass_matrix,
+            bilateral=bilateral,
+            restitution=restitution,
+            need_v=False,
+        )
+        mass_arr, dense = _mass_of(p)
+        run = _core.impact_map_f32 if p.dtype == np.float32 else _core.impact_map_f64
+        e = p.restitution.reshape(-1, 1)
+        pm, status = run(p.normal, mass_arr, dense, p.bilateral, e, nthreads)
+        pm = pm.reshape(p.batch_shape + (p.m, p.m))
+        status = status.reshape(p.batch_shape)
     if return_status:
         return pm, status
-    bad = np.flatnonzero(status.reshape(-1) != Status.OK)
-    if bad.size:
-        idx = np.unravel_index(bad[0], p.batch_shape) if p.batch_shape else ()
+    if status.any():  # anything but Status.OK (0)
+        bad = np.flatnonzero(status.reshape(-1) != Status.OK)
+        idx = np.unravel_index(bad[0], status.shape) if status.shape else ()
         raise ValueError(
             f"impact_map: problem at index {tuple(int(i) for i in idx)} is "
             f"{Status(int(status.reshape(-1)[bad[0]])).name} ({bad.size} flagged in all); "

@@ -17,6 +17,8 @@ use pyo3::types::{PyFloat, PyInt, PyString, PyTuple};
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
+use numpy::ndarray::IxDyn;
+
 use super::{caught, enter, extent, meet, method, precision, recycled, Recyclable};
 use crate::batch::Extend;
 use crate::real::Real;
@@ -149,6 +151,126 @@ fn batch_of(batches: impl IntoIterator<Item = Option<usize>>) -> Option<Option<u
     Some(n)
 }
 
+/// The operands of a call, each readable as it is, and the batch they agree on.
+struct Problem<'py, T: Element> {
+    /// `None` for `impact_map` (no velocities).
+    v: Option<Arg<'py, T>>,
+    normal: Arg<'py, T>,
+    metric: Arg<'py, T>,
+    dense: bool,
+    g: Option<Arg<'py, T>>,
+    e: Restitution<'py, T>,
+    m: usize,
+    k: usize,
+    /// The batch length; `None` for one impact (every operand shared).
+    n: Option<usize>,
+}
+
+impl<'py, T: Element + Real> Problem<'py, T> {
+    /// The operands as the core can read them, or `None` (the general path's business:
+    /// another layout, dtype or shape, broadcasting, an empty batch, anything it rejects).
+    fn new(
+        v: Option<&Bound<'py, PyAny>>,
+        normal: &Bound<'py, PyAny>,
+        mass: &Bound<'py, PyAny>,
+        mass_matrix: &Bound<'py, PyAny>,
+        bilateral: &Bound<'py, PyAny>,
+        restitution: &Bound<'py, PyAny>,
+    ) -> Option<Self> {
+        let normal = Arg::<T>::new(normal, 1)?;
+        let m = normal.core()[0];
+        let v = match v {
+            Some(v) => Some(Arg::<T>::new(v, 1).filter(|v| v.core() == [m])?),
+            None => None,
+        };
+        if m == 0 {
+            return None;
+        }
+        let (metric, dense) = match (mass.is_none(), mass_matrix.is_none()) {
+            (false, true) => (Arg::<T>::new(mass, 1).filter(|a| a.core() == [m])?, false),
+            (true, false) => (
+                Arg::<T>::new(mass_matrix, 2).filter(|a| a.core() == [m, m])?,
+                true,
+            ),
+            _ => return None,
+        };
+        let g = if bilateral.is_none() {
+            None
+        } else {
+            Some(Arg::<T>::new(bilateral, 2).filter(|a| a.core()[1] == m && a.core()[0] < m)?)
+        };
+        let e = Restitution::<T>::new(restitution)?;
+        let k = g.as_ref().map_or(0, |g| g.core()[0]);
+        let g_batch = g.as_ref().and_then(|g| g.batch);
+        let rows = [
+            v.as_ref().and_then(|v| v.batch),
+            normal.batch,
+            metric.batch,
+            e.batch(),
+        ];
+        let n = batch_of(rows.into_iter().chain([g_batch.filter(|_| k > 0)]))?;
+        if k == 0 && g_batch.is_some() && g_batch != n {
+            // A batch carried by rows the core never reads: the general path broadcasts.
+            return None;
+        }
+        Some(Self {
+            v,
+            normal,
+            metric,
+            dense,
+            g,
+            e,
+            m,
+            k,
+            n,
+        })
+    }
+
+    /// Read from copies the inputs that share memory with any of `written`.
+    fn copy_if_written(&mut self, written: &[Option<(isize, isize)>]) -> Option<()> {
+        let inputs = [
+            Some(&mut self.normal),
+            Some(&mut self.metric),
+            self.v.as_mut(),
+        ]
+        .into_iter()
+        .flatten()
+        .chain(self.g.as_mut())
+        .chain(self.e.arg_mut());
+        for arg in inputs {
+            arg.copy_if_written(written)?;
+        }
+        Some(())
+    }
+
+    /// The core's view of the problem, and of the velocities (if given).
+    fn scene(&self) -> Option<(Scene<'_, T>, Option<Operand<'_, T>>)> {
+        let (m, k) = (self.m, self.k);
+        let mass = self.metric.operand(if self.dense { m * m } else { m })?;
+        let bilateral = match &self.g {
+            Some(g) if k > 0 => Some(g.operand(k * m)?),
+            _ => None,
+        };
+        let v = match &self.v {
+            Some(v) => Some(v.operand(m)?),
+            None => None,
+        };
+        let scene = Scene {
+            m,
+            k,
+            mass: if self.dense {
+                Mass::Dense(mass)
+            } else {
+                Mass::Diagonal(mass)
+            },
+            bilateral,
+            normal: self.normal.operand(m)?,
+            restitution: self.e.operand()?,
+        };
+        Some((scene, v))
+    }
+}
+
 /// The arguments of `carom.impact` as the Python layer received them.
 pub(super) struct Call<'a, 'py> {
     pub v: &'a Bound<'py, PyAny>,
@@ -205,46 +327,17 @@ fn solve<'py, T: Recyclable + Real + Extend>(
     {
         return bail; // not available: the general path raises
     }
-    let (Some(mut v), Some(mut normal)) = (Arg::<T>::new(call.v, 1), Arg::<T>::new(call.normal, 1))
-    else {
+    let Some(mut p) = Problem::<T>::new(
+        Some(call.v),
+        call.normal,
+        call.mass,
+        call.mass_matrix,
+        call.bilateral,
+        call.restitution,
+    ) else {
         return bail;
     };
-    let m = v.core()[0];
-    if m == 0 || normal.core() != [m] {
-        return bail;
-    }
-    let (mut metric, dense) = match (call.mass.is_none(), call.mass_matrix.is_none()) {
-        (false, true) => match Arg::<T>::new(call.mass, 1) {
-            Some(a) if a.core() == [m] => (a, false),
-            _ => return bail,
-        },
-        (true, false) => match Arg::<T>::new(call.mass_matrix, 2) {
-            Some(a) if a.core() == [m, m] => (a, true),
-            _ => return bail,
-        },
-        _ => return bail,
-    };
-    let mut g = if call.bilateral.is_none() {
-        None
-    } else {
-        match Arg::<T>::new(call.bilateral, 2) {
-            Some(a) if a.core()[1] == m && a.core()[0] < m => Some(a),
-            _ => return bail,
-        }
-    };
-    let Some(mut e) = Restitution::<T>::new(call.restitution) else {
-        return bail;
-    };
-    let k = g.as_ref().map_or(0, |g| g.core()[0]);
-    let g_batch = g.as_ref().and_then(|g| g.batch);
-    let rows = [v.batch, normal.batch, metric.batch, e.batch()];
-    let Some(n) = batch_of(rows.into_iter().chain([g_batch.filter(|_| k > 0)])) else {
-        return bail;
-    };
-    if k == 0 && g_batch.is_some() && g_batch != n {
-        // A batch carried by rows the core never reads: the general path broadcasts.
-        return bail;
-    }
+    let (m, k, n) = (p.m, p.k, p.n);
     let mut want = call.want;
     let mut dests = None;
     if let Some(out) = call.out {
@@ -289,44 +382,13 @@ fn solve<'py, T: Recyclable + Real + Extend>(
             energy_error: written[5].is_some(),
             cond: written[6].is_some(),
         };
-        let inputs = [&mut v, &mut normal, &mut metric]
-            .into_iter()
-            .chain(g.as_mut())
-            .chain(e.arg_mut());
-        for arg in inputs {
-            if arg.copy_if_written(&spans).is_none() {
-                return bail;
-            }
+        if p.copy_if_written(&spans).is_none() {
+            return bail;
         }
         dests = Some(written);
     }
-    let operands = (
-        v.operand(m),
-        normal.operand(m),
-        metric.operand(if dense { m * m } else { m }),
-        e.operand(),
-    );
-    let (Some(vo), Some(no), Some(mo), Some(eo)) = operands else {
+    let Some((scene, Some(vo))) = p.scene() else {
         return bail;
-    };
-    let bilateral = match &g {
-        Some(g) if k > 0 => match g.operand(k * m) {
-            Some(o) => Some(o),
-            None => return bail,
-        },
-        _ => None,
-    };
-    let scene = Scene {
-        m,
-        k,
-        mass: if dense {
-            Mass::Dense(mo)
-        } else {
-            Mass::Diagonal(mo)
-        },
-        bilateral,
-        normal: no,
-        restitution: eo,
     };
     let opts = Options {
         method: call.method,
@@ -451,17 +513,8 @@ pub(super) fn impact_direct<'py>(
     let (Ok(method), Ok(precision)) = (method(m), precision(p)) else {
         return Ok(None);
     };
-    let threads = if threads.is_none() {
-        0
-    } else {
-        match threads
-            .cast_exact::<PyInt>()
-            .ok()
-            .and_then(|t| t.extract::<usize>().ok())
-        {
-            Some(t) if t >= 1 => t,
-            _ => return Ok(None),
-        }
+    let Some(threads) = threads_of(threads) else {
+        return Ok(None);
     };
     let admissible_tol = if admissible_tol.is_none() {
         f64::NAN
@@ -497,4 +550,76 @@ pub(super) fn impact_direct<'py>(
     } else {
         Ok(None)
     }
+}
+
+/// `threads` as the general path takes it — None (0: all cores) or a positive `int` —
+/// else `None`.
+fn threads_of(threads: &Bound<'_, PyAny>) -> Option<usize> {
+    if threads.is_none() {
+        return Some(0);
+    }
+    let t = threads
+        .cast_exact::<PyInt>()
+        .ok()?
+        .extract::<usize>()
+        .ok()?;
+    (t >= 1).then_some(t)
+}
+
+/// The direct path of `carom.impact_map`: `(P, status)`, `P` of shape `batch + (m, m)`
+/// and the statuses (uint8) of shape `batch` (the batch `()` for one problem), or `None`
+/// if the call needs the general path.
+#[pyfunction]
+#[pyo3(signature = (normal, mass, mass_matrix, bilateral, restitution, threads))]
+pub(super) fn impact_map_direct<'py>(
+    py: Python<'py>,
+    normal: &Bound<'py, PyAny>,
+    mass: &Bound<'py, PyAny>,
+    mass_matrix: &Bound<'py, PyAny>,
+    bilateral: &Bound<'py, PyAny>,
+    restitution: &Bound<'py, PyAny>,
+    threads: &Bound<'py, PyAny>,
+) -> PyResult<Option<Bound<'py, PyTuple>>> {
+    let Some(threads) = threads_of(threads) else {
+        return Ok(None);
+    };
+    let args = (normal, mass, mass_matrix, bilateral, restitution);
+    if normal.cast::<PyArrayDyn<f64>>().is_ok() {
+        map::<f64>(py, args, threads)
+    } else if normal.cast::<PyArrayDyn<f32>>().is_ok() {
+        map::<f32>(py, args, threads)
+    } else {
+        Ok(None)
+    }
+}
+
+type MapArgs<'a, 'py> = (
+    &'a Bound<'py, PyAny>,
+    &'a Bound<'py, PyAny>,
+    &'a Bound<'py, PyAny>,
+    &'a Bound<'py, PyAny>,
+    &'a Bound<'py, PyAny>,
+);
+
+fn map<'py, T: Recyclable + Real + Extend>(
+    py: Python<'py>,
+    (normal, mass, mass_matrix, bilateral, restitution): MapArgs<'_, 'py>,
+    threads: usize,
+) -> PyResult<Option<Bound<'py, PyTuple>>> {
+    let Some(p) = Problem::<T>::new(None, normal, mass, mass_matrix, bilateral, restitution) else {
+        return Ok(None);
+    };
+    let Some((scene, _)) = p.scene() else {
+        return Ok(None);
+    };
+    let opts = Options {
+        threads,
+        ..Options::default()
+    };
+    let (pm, status) = enter(py, || crate::batch::impact_map(&scene, &opts))?;
+    let b = p.n.as_slice();
+    let maps = recycled(py, pm, IxDyn(&[b, &[p.m, p.m]].concat()))?;
+    Ok(Some(
+        (maps, recycled(py, status, IxDyn(b))?).into_pyobject(py)?,
+    ))
 }

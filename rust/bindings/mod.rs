@@ -480,7 +480,7 @@ fn default_threads() -> usize {
 #[pymodule]
 mod _core {
     #[pymodule_export]
-    use super::direct::impact_direct;
+    use super::direct::{impact_direct, impact_map_direct};
     #[pymodule_export]
     use super::{
         _after_fork, default_threads, impact_f32, impact_f64, impact_into_f32, impact_into_f64,
