@@ -1,23 +1,22 @@
-//! The direct path of `carom.impact`: a call whose arrays the core can read as they are —
-//! one dtype (float64 or float32), C-contiguous, each either one entry per impact of a
-//! 1-D batch or one shared by the whole batch — goes straight from NumPy to the core,
-//! without the Python layer's checking and broadcasting (~15 µs, which was most of the
-//! cost of a small batch), and so do its results into the caller's arrays (`out=`) when
-//! they are of the right kind and share no memory with each other or with the inputs.
-//! Anything else returns `None`, and the general path handles it, raising its errors:
-//! this path only ever accepts calls the general one would accept, and gives the core the
-//! same arrays, so the results are the same bits.
+//! The direct path of `carom.impact` and `carom.impact_map`: a call whose arrays the core
+//! can read as they are — one dtype (float64 or float32), C-contiguous, each either one
+//! entry per impact of a 1-D batch or one shared by the whole batch — goes straight from
+//! NumPy to the core, without the Python layer's checking and broadcasting (~15 µs, which
+//! was most of the cost of a small batch), and so do its results into the caller's arrays
+//! (`out=`) when they are of the right kind and share no memory with each other. Anything
+//! else returns `None`, and the general path handles it, raising its errors: this path
+//! only ever accepts calls the general one would accept, and gives the core the same
+//! arrays, so the results are the same bits.
 
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use numpy::ndarray::IxDyn;
 use numpy::{
     Element, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArray,
     PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 use pyo3::types::{PyFloat, PyInt, PyString, PyTuple};
-
-use std::panic::{catch_unwind, AssertUnwindSafe};
-
-use numpy::ndarray::IxDyn;
 
 use super::{caught, enter, extent, meet, method, precision, recycled, Recyclable};
 use crate::batch::Extend;
