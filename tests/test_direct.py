@@ -90,6 +90,23 @@ def test_every_mix_of_shared_and_per_impact_operands(rng, dtype, dense, k):
                 assert got.v.shape == (7, 6) and got.lam.shape == (7, k)
 
 
+@pytest.mark.parametrize("shape", [(2, 3), (1, 4, 2), (3, 1)])
+@pytest.mark.parametrize("dense", [False, True])
+def test_batches_of_several_dimensions(rng, shape, dense):
+    s = random_scene(rng, shape, m=4, k=2, dense=dense)
+    kw = _kw(s)
+    for names in [(), ("normal",), ("v", "bilateral"), ("mass", "mass_matrix", "restitution")]:
+        shared = dict(kw)
+        for name in names:
+            if name in kw:
+                core = 1 if name in ("v", "normal", "mass") else (0 if name == "restitution" else 2)
+                a = np.asarray(kw[name])
+                shared[name] = np.array(a.reshape((-1,) + a.shape[a.ndim - core :])[0])
+        got = assert_same_call(shared)
+        assert got.v.shape == shape + (4,) and got.mu.shape == shape
+    assert_same_map(kw)
+
+
 @pytest.mark.parametrize("name", sorted(stress.CASES))
 @pytest.mark.parametrize("method", ["auto", "reflect", "schur", "kkt"])
 def test_nasty_impacts_match_the_general_path(name, method):
@@ -177,7 +194,8 @@ def _general_only(rng):
     yield "a column view", {**kw, "v": np.hstack([kw["v"], kw["v"]])[:, :5]}
     yield "restitution broadcast from (1,)", {**kw, "restitution": kw["restitution"][:1]}
     yield "(1, m) against (N, m)", {**kw, "v": kw["v"][:1]}
-    yield "2-D batch", {key: a[None] for key, a in kw.items()}
+    yield "five batch dimensions", {key: a[None, None, None, None] for key, a in kw.items()}
+    yield "batches that broadcast", {**kw, "v": kw["v"][:, None], "normal": kw["normal"][None]}
     yield "lists", {key: np.asarray(a).tolist() for key, a in kw.items()}
     yield "integers", {**kw, "v": np.zeros((4, 5), np.int64)}
     yield "bool restitution", {**kw, "restitution": True}
@@ -411,9 +429,9 @@ def test_impact_map_flagged_and_bad_calls(rng):
     for call in (carom.impact_map, general_map):
         with pytest.raises(ValueError, match=r"index \(2,\) is DEGENERATE"):
             call(**kw)
-    # not direct: a Fortran mass, a 2-D batch, lists, a broadcast restitution, bad values
+    # not direct: a Fortran array, lists, a broadcast restitution, bad values
     assert_same_map({**kw, "normal": np.asfortranarray(kw["normal"])}, taken=False)
-    assert_same_map({key: a[None] for key, a in kw.items()}, taken=False)
+    assert_same_map({key: a[None] for key, a in kw.items()})  # a 2-D batch: direct too
     assert_same_map({key: np.asarray(a).tolist() for key, a in kw.items()}, taken=False)
     assert_same_map({**kw, "restitution": kw["restitution"][:1]}, taken=False)
     for bad in ({"restitution": 2.0}, {"mass": None}, {"threads": 0}):

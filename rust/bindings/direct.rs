@@ -1,6 +1,6 @@
 //! The direct path of `carom.impact` and `carom.impact_map`: a call whose arrays the core
 //! can read as they are — one dtype (float64 or float32), C-contiguous, each either one
-//! entry per impact of a 1-D batch or one shared by the whole batch — goes straight from
+//! entry per impact of the batch or one shared by the whole batch — goes straight from
 //! NumPy to the core, without the Python layer's checking and broadcasting (~15 µs, which
 //! was most of the cost of a small batch), and so do its results into the caller's arrays
 //! (`out=`) when they are of the right kind and share no memory with each other. Anything
@@ -23,17 +23,43 @@ use crate::batch::Extend;
 use crate::real::Real;
 use crate::scene::{Mass, Method, Operand, Options, OutcomeMut, Outputs, Precision, Scene};
 
+/// At most this many batch dimensions (more go the general way).
+const MAX_BATCH: usize = 4;
+
+/// The batch dimensions of an operand or a call: none for one shared by the batch (or for
+/// a single impact).
+#[derive(Clone, Copy, PartialEq, Eq, Debug, Default)]
+struct Dims {
+    d: [usize; MAX_BATCH],
+    len: usize,
+}
+
+impl Dims {
+    fn of(d: &[usize]) -> Option<Self> {
+        let mut dims = Self::default();
+        dims.d.get_mut(..d.len())?.copy_from_slice(d);
+        dims.len = d.len();
+        Some(dims)
+    }
+    fn as_slice(&self) -> &[usize] {
+        &self.d[..self.len]
+    }
+    fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+}
+
 /// An array argument the core can read in place: of `T`, C-contiguous, aligned, with
-/// `core` trailing dimensions and at most one batch dimension before them.
+/// `core` trailing dimensions and at most [`MAX_BATCH`] batch dimensions before them.
 struct Arg<'py, T: Element> {
     data: Data<'py, T>,
-    /// Its dimensions (at most three: a batch and two per impact), zero after.
-    shape: [usize; 3],
+    /// Its dimensions, zero after.
+    shape: [usize; MAX_BATCH + 2],
     ndim: usize,
     /// The address range of its entries.
     span: Option<(isize, isize)>,
-    /// The batch dimension's length, `None` for an operand shared by the batch.
-    batch: Option<usize>,
+    /// Its batch dimensions, none for an operand shared by the batch.
+    batch: Dims,
 }
 
 /// An argument's entries: borrowed in place, or copied (an input the call also writes).
@@ -47,23 +73,23 @@ impl<'py, T: Element + Copy> Arg<'py, T> {
         let a = x.cast::<PyArrayDyn<T>>().ok()?;
         let nd = a.ndim();
         let aligned = (a.data() as usize).is_multiple_of(std::mem::align_of::<T>());
-        if !(nd == core || nd == core + 1) || !a.is_c_contiguous() || !aligned {
+        if nd < core || !a.is_c_contiguous() || !aligned {
             return None;
         }
-        let mut shape = [0; 3];
+        let mut shape = [0; MAX_BATCH + 2];
         shape.get_mut(..nd)?.copy_from_slice(a.shape());
         Some(Self {
             shape,
             ndim: nd,
             span: extent(a.as_untyped()),
-            batch: (nd > core).then(|| a.shape()[0]),
+            batch: Dims::of(&a.shape()[..nd - core])?,
             data: Data::Borrowed(a.try_readonly().ok()?),
         })
     }
 
     /// The trailing (per-impact) dimensions.
     fn core(&self) -> &[usize] {
-        &self.shape[usize::from(self.batch.is_some())..self.ndim]
+        &self.shape[self.batch.len..self.ndim]
     }
 
     fn entries(&self) -> Option<&[T]> {
@@ -84,15 +110,16 @@ impl<'py, T: Element + Copy> Arg<'py, T> {
     /// The core's view: one row per impact, or the one shared row.
     fn operand(&self, len: usize) -> Option<Operand<'_, T>> {
         let data = self.entries()?;
-        match self.batch {
-            Some(_) => Operand::new(data, len).ok(),
-            None => Some(Operand::shared(data)),
+        if self.batch.is_empty() {
+            Some(Operand::shared(data))
+        } else {
+            Operand::new(data, len).ok()
         }
     }
 }
 
 /// `restitution`: a Python number in `[0, 1]` (shared), or an array of `T` of one entry
-/// per impact (1-D) or one in all (0-D), every entry in `[0, 1]`.
+/// per impact (of the batch's shape) or one in all (0-D), every entry in `[0, 1]`.
 enum Restitution<'py, T: Element> {
     Number([T; 1]),
     Array(Arg<'py, T>),
@@ -115,9 +142,9 @@ impl<'py, T: Element + Real> Restitution<'py, T> {
             .then_some(Self::Array(e))
     }
 
-    fn batch(&self) -> Option<usize> {
+    fn batch(&self) -> Dims {
         match self {
-            Self::Number(_) => None,
+            Self::Number(_) => Dims::default(),
             Self::Array(a) => a.batch,
         }
     }
@@ -137,15 +164,15 @@ impl<'py, T: Element + Real> Restitution<'py, T> {
     }
 }
 
-/// The batch length all the per-impact arguments agree on: `Some(None)` for one impact
-/// (every operand shared), `None` if they disagree or the batch is empty.
-fn batch_of(batches: impl IntoIterator<Item = Option<usize>>) -> Option<Option<usize>> {
-    let mut n = None;
-    for b in batches.into_iter().flatten() {
-        if b == 0 || n.is_some_and(|n| n != b) {
+/// The batch dimensions all the per-impact arguments agree on (none for one impact, every
+/// operand shared), or `None` if they differ or the batch is empty.
+fn batch_of(batches: impl IntoIterator<Item = Dims>) -> Option<Dims> {
+    let mut n = Dims::default();
+    for b in batches.into_iter().filter(|b| !b.is_empty()) {
+        if b.as_slice().contains(&0) || !(n.is_empty() || n == b) {
             return None;
         }
-        n = Some(b);
+        n = b;
     }
     Some(n)
 }
@@ -161,8 +188,8 @@ struct Problem<'py, T: Element> {
     e: Restitution<'py, T>,
     m: usize,
     k: usize,
-    /// The batch length; `None` for one impact (every operand shared).
-    n: Option<usize>,
+    /// The batch dimensions; none for one impact (every operand shared).
+    batch: Dims,
 }
 
 impl<'py, T: Element + Real> Problem<'py, T> {
@@ -200,15 +227,16 @@ impl<'py, T: Element + Real> Problem<'py, T> {
         };
         let e = Restitution::<T>::new(restitution)?;
         let k = g.as_ref().map_or(0, |g| g.core()[0]);
-        let g_batch = g.as_ref().and_then(|g| g.batch);
+        let g_batch = g.as_ref().map_or(Dims::default(), |g| g.batch);
         let rows = [
-            v.as_ref().and_then(|v| v.batch),
+            v.as_ref().map_or(Dims::default(), |v| v.batch),
             normal.batch,
             metric.batch,
             e.batch(),
         ];
-        let n = batch_of(rows.into_iter().chain([g_batch.filter(|_| k > 0)]))?;
-        if k == 0 && g_batch.is_some() && g_batch != n {
+        let with_rows = if k > 0 { g_batch } else { Dims::default() };
+        let batch = batch_of(rows.into_iter().chain([with_rows]))?;
+        if k == 0 && !g_batch.is_empty() && g_batch != batch {
             // A batch carried by rows the core never reads: the general path broadcasts.
             return None;
         }
@@ -221,7 +249,7 @@ impl<'py, T: Element + Real> Problem<'py, T> {
             e,
             m,
             k,
-            n,
+            batch,
         })
     }
 
@@ -336,7 +364,7 @@ fn solve<'py, T: Recyclable + Real + Extend>(
     ) else {
         return bail;
     };
-    let (m, k, n) = (p.m, p.k, p.n);
+    let (m, k, batch) = (p.m, p.k, p.batch);
     let mut want = call.want;
     let mut dests = None;
     if let Some(out) = call.out {
@@ -397,8 +425,7 @@ fn solve<'py, T: Recyclable + Real + Extend>(
         outputs: want,
     };
     if let Some(dests) = dests {
-        let b: &[usize] = n.as_slice();
-        let shape = |core: &[usize]| [b, core].concat();
+        let shape = |core: &[usize]| [batch.as_slice(), core].concat();
         let (Some(Some(mut tv)), Some(mut tdv), Some(Some(mut tmu)), Some(mut tlam)) = (
             target::<T>(&dests[0], &shape(&[m])),
             target::<T>(&dests[1], &shape(&[m])),
@@ -442,14 +469,16 @@ fn solve<'py, T: Recyclable + Real + Extend>(
     let run = || crate::batch::solve(&scene, &vo, &opts);
     // One impact (~1 µs) keeps the GIL: releasing and taking it back would cost a tenth of
     // the call.
-    let o = match n {
-        None => caught(catch_unwind(AssertUnwindSafe(run)))?,
-        Some(_) => enter(py, run)?,
+    let o = if batch.is_empty() {
+        caught(catch_unwind(AssertUnwindSafe(run)))?
+    } else {
+        enter(py, run)?
     };
     let w = want;
-    let out = match n {
+    let shape = |core: &[usize]| IxDyn(&[batch.as_slice(), core].concat());
+    let out = if batch.is_empty() {
         // One impact: Python numbers, a `Status` code.
-        None => (
+        (
             recycled(py, o.v, [m])?,
             w.dv.then(|| recycled(py, o.dv, [m])).transpose()?,
             o.mu[0].to_f64(),
@@ -458,19 +487,24 @@ fn solve<'py, T: Recyclable + Real + Extend>(
             w.energy_error.then(|| o.energy_error[0].to_f64()),
             w.cond.then(|| o.cond[0].to_f64()),
         )
-            .into_pyobject(py)?,
-        Some(n) => (
-            recycled(py, o.v, [n, m])?,
-            w.dv.then(|| recycled(py, o.dv, [n, m])).transpose()?,
-            recycled(py, o.mu, [n])?,
-            w.lam.then(|| recycled(py, o.lam, [n, k])).transpose()?,
-            recycled(py, o.status, [n])?,
-            w.energy_error
-                .then(|| recycled(py, o.energy_error, [n]))
+            .into_pyobject(py)?
+    } else {
+        (
+            recycled(py, o.v, shape(&[m]))?,
+            w.dv.then(|| recycled(py, o.dv, shape(&[m]))).transpose()?,
+            recycled(py, o.mu, shape(&[]))?,
+            w.lam
+                .then(|| recycled(py, o.lam, shape(&[k])))
                 .transpose()?,
-            w.cond.then(|| recycled(py, o.cond, [n])).transpose()?,
+            recycled(py, o.status, shape(&[]))?,
+            w.energy_error
+                .then(|| recycled(py, o.energy_error, shape(&[])))
+                .transpose()?,
+            w.cond
+                .then(|| recycled(py, o.cond, shape(&[])))
+                .transpose()?,
         )
-            .into_pyobject(py)?,
+            .into_pyobject(py)?
     };
     Ok(Some(out))
 }
@@ -616,7 +650,7 @@ fn map<'py, T: Recyclable + Real + Extend>(
         ..Options::default()
     };
     let (pm, status) = enter(py, || crate::batch::impact_map(&scene, &opts))?;
-    let b = p.n.as_slice();
+    let b = p.batch.as_slice();
     let maps = recycled(py, pm, IxDyn(&[b, &[p.m, p.m]].concat()))?;
     Ok(Some(
         (maps, recycled(py, status, IxDyn(b))?).into_pyobject(py)?,
