@@ -475,10 +475,26 @@ fn solve<'py, T: Recyclable + Real + Extend>(
         enter(py, run)?
     };
     let w = want;
-    let shape = |core: &[usize]| IxDyn(&[batch.as_slice(), core].concat());
-    let out = if batch.is_empty() {
+    // The arrays over the batch: `row(c)` the shape of `c` entries per impact, `one` of one.
+    macro_rules! arrays {
+        ($row:expr, $one:expr) => {
+            (
+                recycled(py, o.v, $row(m))?,
+                w.dv.then(|| recycled(py, o.dv, $row(m))).transpose()?,
+                recycled(py, o.mu, $one)?,
+                w.lam.then(|| recycled(py, o.lam, $row(k))).transpose()?,
+                recycled(py, o.status, $one)?,
+                w.energy_error
+                    .then(|| recycled(py, o.energy_error, $one))
+                    .transpose()?,
+                w.cond.then(|| recycled(py, o.cond, $one)).transpose()?,
+            )
+                .into_pyobject(py)?
+        };
+    }
+    let out = match *batch.as_slice() {
         // One impact: Python numbers, a `Status` code.
-        (
+        [] => (
             recycled(py, o.v, [m])?,
             w.dv.then(|| recycled(py, o.dv, [m])).transpose()?,
             o.mu[0].to_f64(),
@@ -487,24 +503,13 @@ fn solve<'py, T: Recyclable + Real + Extend>(
             w.energy_error.then(|| o.energy_error[0].to_f64()),
             w.cond.then(|| o.cond[0].to_f64()),
         )
-            .into_pyobject(py)?
-    } else {
-        (
-            recycled(py, o.v, shape(&[m]))?,
-            w.dv.then(|| recycled(py, o.dv, shape(&[m]))).transpose()?,
-            recycled(py, o.mu, shape(&[]))?,
-            w.lam
-                .then(|| recycled(py, o.lam, shape(&[k])))
-                .transpose()?,
-            recycled(py, o.status, shape(&[]))?,
-            w.energy_error
-                .then(|| recycled(py, o.energy_error, shape(&[])))
-                .transpose()?,
-            w.cond
-                .then(|| recycled(py, o.cond, shape(&[])))
-                .transpose()?,
-        )
-            .into_pyobject(py)?
+            .into_pyobject(py)?,
+        // The common batch, its shapes fixed (cheaper to make than dynamic ones).
+        [n] => arrays!(|c| [n, c], [n]),
+        _ => {
+            let b = batch.as_slice();
+            arrays!(|c| IxDyn(&[b, &[c]].concat()), IxDyn(b))
+        }
     };
     Ok(Some(out))
 }
