@@ -375,6 +375,8 @@ fn solve<'py, T: Recyclable + Real + Extend>(
         let Ok(items) = <[Bound<'py, PyAny>; 7]>::try_from(items) else {
             return bail;
         };
+        // In the order of `Impact`: v, dv, mu, lam, status, energy_error, cond.
+        let required = [true, false, true, false, true, false, false];
         let asked = [
             true,
             want.dv,
@@ -388,8 +390,8 @@ fn solve<'py, T: Recyclable + Real + Extend>(
         let mut spans = Vec::with_capacity(7);
         for (i, x) in items.into_iter().enumerate() {
             if x.is_none() || !asked[i] {
-                if i % 2 == 0 && i < 5 {
-                    return bail; // `v`, `mu`, `status` are required
+                if required[i] {
+                    return bail; // the general path raises
                 }
                 continue;
             }
