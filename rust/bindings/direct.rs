@@ -56,8 +56,6 @@ struct Arg<'py, T: Element> {
     /// Its dimensions, zero after.
     shape: [usize; MAX_BATCH + 2],
     ndim: usize,
-    /// The address range of its entries.
-    span: Option<(isize, isize)>,
     /// Its batch dimensions, none for an operand shared by the batch.
     batch: Dims,
 }
@@ -81,7 +79,6 @@ impl<'py, T: Element + Copy> Arg<'py, T> {
         Some(Self {
             shape,
             ndim: nd,
-            span: extent(a.as_untyped()),
             batch: Dims::of(&a.shape()[..nd - core])?,
             data: Data::Borrowed(a.try_readonly().ok()?),
         })
@@ -101,7 +98,11 @@ impl<'py, T: Element + Copy> Arg<'py, T> {
 
     /// Read from a copy if the entries share memory with any of `written`.
     fn copy_if_written(&mut self, written: &[Option<(isize, isize)>]) -> Option<()> {
-        if written.iter().any(|&w| meet(self.span, w)) {
+        let Data::Borrowed(a) = &self.data else {
+            return Some(()); // copied already
+        };
+        let span = extent(a.as_untyped());
+        if written.iter().any(|&w| meet(span, w)) {
             self.data = Data::Copied(self.entries()?.to_vec()); // the borrow ends here
         }
         Some(())
@@ -298,22 +299,23 @@ impl<'py, T: Element + Real> Problem<'py, T> {
     }
 }
 
-/// The arguments of `carom.impact` as the Python layer received them.
-pub(super) struct Call<'a, 'py> {
-    pub v: &'a Bound<'py, PyAny>,
-    pub normal: &'a Bound<'py, PyAny>,
-    pub mass: &'a Bound<'py, PyAny>,
-    pub mass_matrix: &'a Bound<'py, PyAny>,
-    pub bilateral: &'a Bound<'py, PyAny>,
-    pub restitution: &'a Bound<'py, PyAny>,
-    pub method: Method,
-    pub precision: Precision,
-    pub threads: usize,
+/// The arguments of `carom.impact`: the arrays as the Python layer received them, the
+/// options parsed.
+struct Call<'a, 'py> {
+    v: &'a Bound<'py, PyAny>,
+    normal: &'a Bound<'py, PyAny>,
+    mass: &'a Bound<'py, PyAny>,
+    mass_matrix: &'a Bound<'py, PyAny>,
+    bilateral: &'a Bound<'py, PyAny>,
+    restitution: &'a Bound<'py, PyAny>,
+    method: Method,
+    precision: Precision,
+    threads: usize,
     /// NaN: the dtype's default.
-    pub admissible_tol: f64,
-    pub want: Outputs,
+    admissible_tol: f64,
+    want: Outputs,
     /// The caller's result arrays (a `carom.Impact`), or `None`.
-    pub out: Option<&'a Bound<'py, PyTuple>>,
+    out: Option<&'a Bound<'py, PyTuple>>,
 }
 
 /// One of the caller's result arrays (`out=`) as the core writes it: `Some(None)` if not
