@@ -138,9 +138,9 @@ def impact(
     results are the same bits either way.
     """
     if out is None or type(out) is Impact:
-        # Arrays the core reads as they are (one dtype, C-contiguous, a 1-D batch or
-        # shared; `out` arrays of the result's kind) and plain options: straight to the
-        # core. None: needs the general path.
+        # Arrays the core reads as they are (one dtype, C-contiguous, per impact of the
+        # batch or shared; `out` arrays of the result's kind) and plain options: straight
+        # to the core (rust/bindings/direct.rs). None: needs the general path.
         want = _ALL_OUTPUTS if outputs is None else _check_outputs(outputs)
         direct = _core.impact_direct(
             v,
