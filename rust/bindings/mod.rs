@@ -1,6 +1,7 @@
 //! The Python bindings: the only code that names pyo3 or numpy. Each entry point borrows
-//! the (already validated, C-contiguous) NumPy operands, releases the GIL, runs the core
-//! with panics caught, and hands the result vectors to NumPy without copying.
+//! the NumPy operands — validated and flattened by the Python layer, or, on the direct
+//! path (`direct.rs`), taken as they are when the core can read them so — releases the GIL,
+//! runs the core with panics caught, and hands the result vectors to NumPy without copying.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
