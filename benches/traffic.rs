@@ -7,6 +7,10 @@
 //! streamed with non-temporal stores (no reads). If carom runs at the plain loop's speed
 //! while the streamed loop is faster, streaming would help only a kernel with arithmetic to
 //! spare; carom's in-cache time (printed too, one thread) says whether it has any.
+//! Then carom into outputs on lines (its block kernels stream their results, see
+//! `carom::batch::STREAM_BYTES`) and 16 bytes off lines (plain stores, as `malloc`'s memory
+//! gives), and the same bytes moved a block of 8 impacts at a time straight to outputs on
+//! lines, streamed or plain: how fast the kernel's own order of stores can go.
 //! Run: `cargo bench --no-default-features --bench traffic`.
 
 use std::hint::black_box;
@@ -271,6 +275,131 @@ fn moved(a: &mut Arrays, streamed: bool) {
     (a.v, a.normal, a.mass) = (inputs.v, inputs.normal, inputs.mass);
 }
 
+/// Output vectors with room to start their slices anywhere in a line.
+struct Padded {
+    vp: Vec<f64>,
+    dv: Vec<f64>,
+    mu: Vec<f64>,
+    energy: Vec<f64>,
+    cond: Vec<f64>,
+    status: Vec<u8>,
+}
+
+impl Padded {
+    fn new(n: usize) -> Self {
+        let z = |len: usize| vec![0.0; len + 8];
+        Self {
+            vp: z(n * M),
+            dv: z(n * M),
+            mu: z(n),
+            energy: z(n),
+            cond: z(n),
+            status: vec![0; n + 64],
+        }
+    }
+}
+
+/// `len` entries of `x` starting `lead` bytes after a line.
+fn at<T>(x: &mut [T], len: usize, lead: usize) -> &mut [T] {
+    let size = std::mem::size_of::<T>();
+    let p = x.as_ptr() as usize;
+    let skip = ((p.div_ceil(64) * 64 + lead) - p) / size;
+    &mut x[skip..skip + len]
+}
+
+/// The same bytes moved with next to no arithmetic, each block of 8 impacts' results
+/// streamed straight to outputs on lines (two threads), `nt` or plain stores.
+fn direct(a: &Arrays, o: &mut Padded, nt: bool) {
+    let n = a.n();
+    let (vp, dv, mu, en, co, st) = (
+        at(&mut o.vp, n * M, 0),
+        at(&mut o.dv, n * M, 0),
+        at(&mut o.mu, n, 0),
+        at(&mut o.energy, n, 0),
+        at(&mut o.cond, n, 0),
+        at(&mut o.status, n, 0),
+    );
+    let half = n / 2;
+    let (vp, dv) = (vp.split_at_mut(half * M), dv.split_at_mut(half * M));
+    let (mu, en, co, st) = (
+        mu.split_at_mut(half),
+        en.split_at_mut(half),
+        co.split_at_mut(half),
+        st.split_at_mut(half),
+    );
+    let run = |lo: usize,
+               vp: &mut [f64],
+               dv: &mut [f64],
+               mu: &mut [f64],
+               en: &mut [f64],
+               co: &mut [f64],
+               st: &mut [u8]| {
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+        unsafe {
+            use std::arch::x86_64::*;
+            let (pv, pn, pm) = (a.v.as_ptr(), a.normal.as_ptr(), a.mass.as_ptr());
+            for b in 0..mu.len() / 8 {
+                let mut r = [_mm512_setzero_pd(); 6];
+                for (j, r) in r.iter_mut().enumerate() {
+                    let o = (lo + 8 * b) * M + 8 * j;
+                    let x = _mm512_add_pd(_mm512_loadu_pd(pv.add(o)), _mm512_loadu_pd(pn.add(o)));
+                    *r = _mm512_add_pd(x, _mm512_loadu_pd(pm.add(o)));
+                }
+                let put = |p: *mut f64, x| {
+                    if nt {
+                        _mm512_stream_pd(p, x)
+                    } else {
+                        _mm512_store_pd(p, x)
+                    }
+                };
+                for (j, r) in r.iter().enumerate() {
+                    put(vp.as_mut_ptr().add(48 * b + 8 * j), *r);
+                    put(dv.as_mut_ptr().add(48 * b + 8 * j), *r);
+                }
+                put(mu.as_mut_ptr().add(8 * b), r[0]);
+                put(en.as_mut_ptr().add(8 * b), r[1]);
+                put(co.as_mut_ptr().add(8 * b), r[2]);
+                st[8 * b..8 * b + 8].fill(1);
+            }
+            _mm_sfence();
+        }
+    };
+    std::thread::scope(|s| {
+        s.spawn(|| run(0, vp.0, dv.0, mu.0, en.0, co.0, st.0));
+        s.spawn(|| run(half, vp.1, dv.1, mu.1, en.1, co.1, st.1));
+    });
+}
+
+/// carom into outputs starting `lead` bytes after a line (`threads` worker threads).
+fn carom_at(a: &Arrays, o: &mut Padded, lead: usize, threads: usize) {
+    let n = a.n();
+    let e = [1.0];
+    let scene = Scene {
+        m: M,
+        k: 0,
+        mass: Mass::Diagonal(Operand::new(&a.mass, M).expect("rows")),
+        bilateral: None,
+        normal: Operand::new(&a.normal, M).expect("rows"),
+        restitution: Operand::shared(&e),
+    };
+    let v = Operand::new(&a.v, M).expect("rows");
+    let opts = carom::Options {
+        threads,
+        outputs: Outputs::default(),
+        ..carom::Options::default()
+    };
+    let out = OutcomeMut {
+        v: at(&mut o.vp, n * M, lead),
+        dv: at(&mut o.dv, n * M, lead),
+        mu: at(&mut o.mu, n, lead),
+        lam: &mut [],
+        status: at(&mut o.status, n, lead),
+        energy_error: at(&mut o.energy, n, lead),
+        cond: at(&mut o.cond, n, lead),
+    };
+    solve_into(&scene, &v, &opts, out).expect("solved");
+}
+
 /// carom on the same arrays (`threads` worker threads), into the outputs in place.
 fn carom(a: &mut Arrays, threads: usize) {
     let e = [1.0];
@@ -308,14 +437,19 @@ fn best_ns(rounds: &[f64], n: usize) -> String {
 fn main() {
     let n = 1_000_000;
     let mut a = Arrays::new(n);
-    let mut times: [Vec<f64>; 3] = Default::default();
+    let mut pad = Padded::new(n);
+    let mut times: [Vec<f64>; 7] = Default::default();
     for _ in 0..9 {
         for (k, t) in times.iter_mut().enumerate() {
             let start = Instant::now();
             match k {
                 0 => carom(&mut a, 2),
                 1 => moved(&mut a, false),
-                _ => moved(&mut a, true),
+                2 => moved(&mut a, true),
+                3 => carom_at(&a, &mut pad, 0, 2),
+                4 => carom_at(&a, &mut pad, 16, 2),
+                5 => direct(&a, &mut pad, true),
+                _ => direct(&a, &mut pad, false),
             }
             t.push(start.elapsed().as_secs_f64());
             black_box(&a.mu);
@@ -333,6 +467,22 @@ fn main() {
     println!(
         "  the same bytes moved, streamed (NT)     {}",
         best_ns(&times[2], n)
+    );
+    println!(
+        "  carom, outputs on lines                 {}",
+        best_ns(&times[3], n)
+    );
+    println!(
+        "  carom, outputs 16 bytes off lines       {}",
+        best_ns(&times[4], n)
+    );
+    println!(
+        "  moved, per block, NT to lines           {}",
+        best_ns(&times[5], n)
+    );
+    println!(
+        "  moved, per block, plain to lines        {}",
+        best_ns(&times[6], n)
     );
     // carom in cache: 8000 impacts (2 MB of traffic), one thread, the marginal time of the
     // second 4000 (call overhead cancels).

@@ -126,7 +126,20 @@ pub(crate) struct Chunk<'a, S> {
     pub(crate) status: &'a mut [u8],
     pub(crate) energy_error: &'a mut [S],
     pub(crate) cond: &'a mut [S],
+    /// Whether the block kernels stream their results past the caches
+    /// ([`crate::transpose::lanes_to_lines`]; the batch's outputs are larger than
+    /// [`STREAM_BYTES`]) instead of asking for their lines ahead ([`Chunk::write_ahead`]).
+    pub(crate) stream: bool,
 }
+
+/// Results larger than this (bytes, all outputs) are streamed to memory with non-temporal
+/// stores, whole lines at a time where the outputs start on a line, as fresh results do
+/// ([`crate::pool::Lines`]): far beyond the caches, a line written with a plain store
+/// is read from memory first (and the copy bandwidth is measured without those reads).
+/// Measured (particles m = 6, k = 0, 10⁶ impacts, two threads, `benches/traffic.rs`, best
+/// of alternating rounds): outputs on lines, streamed, 9.8–10.3 ns/impact; the same 16 bytes
+/// off lines, plain stores asked for ahead, 10.8–11.0 ns.
+pub const STREAM_BYTES: usize = 16 << 20;
 
 /// As a block of impacts starts, the outputs of the block this many blocks ahead are asked
 /// for, owned for writing ([`Chunk::write_ahead`]): the stores into the result arrays then
@@ -146,7 +159,7 @@ impl<S> Chunk<'_, S> {
     #[inline(always)]
     pub(crate) fn write_ahead(&self, j: usize, count: usize, m: usize, k: usize) {
         let j = j + WRITE_AHEAD * count;
-        if j + count > self.len {
+        if self.stream || j + count > self.len {
             return;
         }
         let size = std::mem::size_of::<S>();
@@ -185,6 +198,13 @@ fn chunks<S>(
         energy_error: mut en,
         cond: mut co,
     } = out;
+    let entries = v.len() + dv.len() + mu.len() + lam.len() + en.len() + co.len();
+    // Every chunk of a whole number of lines (`chunk_size`): each starts on a line if the
+    // batch does.
+    let on_lines = [&v, &dv, &mu, &lam, &en, &co]
+        .iter()
+        .all(|x| (x.as_ptr() as usize).is_multiple_of(64) || x.is_empty());
+    let stream = on_lines && entries * std::mem::size_of::<S>() + st.len() >= STREAM_BYTES;
     let mut start = 0;
     while start < n {
         let len = size.min(n - start);
@@ -207,6 +227,7 @@ fn chunks<S>(
             status: take!(st, 1),
             energy_error: take!(en, 1),
             cond: take!(co, 1),
+            stream,
         });
         start += len;
     }
@@ -328,8 +349,11 @@ fn chunk_size(n: usize, m: usize, cost: usize) -> usize {
     let threads = rayon::current_num_threads().max(1);
     let cap = (1 << 20) / (m * m + 8 * m).max(1);
     let least = (CHUNK_NS / cost.max(1)).max(64);
+    // A whole number of lines of every output (16 impacts: a block of `f32` lanes), so that
+    // a chunk whose batch starts on a line starts on one too (see `lanes_to_lines`).
     (n / (8 * threads))
         .clamp(least, cap.max(least))
+        .next_multiple_of(16)
         .min(n.max(1))
 }
 
@@ -441,7 +465,13 @@ impl Extend for f32 {
 }
 
 fn allocate<S: Real + Pooled>(n: usize, m: usize, k: usize, want: &Outputs) -> Outcome<S> {
-    let opt = |on: bool, len: usize| if on { pool::take(len) } else { Vec::new() };
+    let opt = |on: bool, len: usize| {
+        if on {
+            pool::take(len)
+        } else {
+            Default::default()
+        }
+    };
     Outcome {
         v: pool::take(n * m),
         dv: opt(want.dv, n * m),
@@ -693,13 +723,19 @@ fn in_blocks<S, const L: usize>(
     let mut j = 0;
     while blocks && j + L <= ch.len {
         let status = block(ch, j);
-        for (l, &s) in status.iter().enumerate() {
-            if s == HANDBACK {
-                one(ch, j + l);
+        if status.contains(&HANDBACK) {
+            // The block may have streamed its lines: they go before the impact's own stores.
+            crate::transpose::fence();
+            for (l, &s) in status.iter().enumerate() {
+                if s == HANDBACK {
+                    one(ch, j + l);
+                }
             }
         }
         j += L;
     }
+    // Every streamed line written before the chunk counts as done.
+    crate::transpose::fence();
     for j in j..ch.len {
         one(ch, j);
     }

@@ -22,7 +22,7 @@ use crate::real::Real;
 use crate::reflect::rank_tol;
 use crate::scene::{Operand, Scene};
 use crate::status::Status;
-use crate::transpose::lanes_to_rows;
+use crate::transpose::{lane_to_line, lanes_to_lines, lanes_to_rows};
 
 /// `out = a / b` entry by entry.
 #[inline(always)]
@@ -340,21 +340,36 @@ impl<T: Real, const L: usize> Block<T, L> {
         }
         let pick = |x: &[T; L]| select(ok, *x, zero);
         let rows = j * m..(j + L) * m;
-        lanes_to_rows(m, &self.vp, &mut ch.v[rows.clone()]);
+        let stream = ch.stream;
+        let rows_out = |src: &[[T; L]], dst: &mut [T]| {
+            if stream {
+                lanes_to_lines(m, src, dst)
+            } else {
+                lanes_to_rows(m, src, dst)
+            }
+        };
+        let lane_out = |x: &[T; L], dst: &mut [T]| {
+            if stream {
+                lane_to_line(x, dst)
+            } else {
+                dst.copy_from_slice(x)
+            }
+        };
+        rows_out(&self.vp, &mut ch.v[rows.clone()]);
         if !ch.dv.is_empty() {
-            lanes_to_rows(m, &self.dv, &mut ch.dv[rows]);
+            rows_out(&self.dv, &mut ch.dv[rows]);
         }
         let at = j..j + L;
         if k == 1 && !ch.lam.is_empty() {
-            ch.lam[at.clone()].copy_from_slice(&pick(&res.lam));
+            lane_out(&pick(&res.lam), &mut ch.lam[at.clone()]);
         }
-        ch.mu[at.clone()].copy_from_slice(&pick(&res.mu));
+        lane_out(&pick(&res.mu), &mut ch.mu[at.clone()]);
         ch.status[at.clone()].copy_from_slice(&res.status);
         if !ch.energy_error.is_empty() {
-            ch.energy_error[at.clone()].copy_from_slice(&pick(&res.energy_error));
+            lane_out(&pick(&res.energy_error), &mut ch.energy_error[at.clone()]);
         }
         if !ch.cond.is_empty() {
-            ch.cond[at].copy_from_slice(&pick(&res.cond));
+            lane_out(&pick(&res.cond), &mut ch.cond[at]);
         }
     }
 }

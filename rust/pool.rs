@@ -42,29 +42,100 @@ fn bytes<T>(v: &Vec<T>) -> usize {
     v.capacity() * std::mem::size_of::<T>()
 }
 
-/// A vector of `len` entries to be overwritten: a kept one at least that long and at most
-/// twice (truncated; stale contents), else fresh zeroed memory. Never waits for a lock
-/// (a contended or poisoned pool just means fresh memory).
-pub fn take<T: Pooled>(len: usize) -> Vec<T> {
-    if len * std::mem::size_of::<T>() >= MIN_BYTES {
-        if let Ok(mut kept) = T::kept().try_lock() {
-            let fit = (0..kept.len())
-                .filter(|&i| (len..=2 * len).contains(&kept[i].len()))
-                .min_by_key(|&i| kept[i].len());
-            if let Some(i) = fit {
-                let mut v = kept.swap_remove(i);
-                KEPT_BYTES.fetch_sub(bytes(&v), Ordering::Relaxed);
-                v.truncate(len);
-                return v;
-            }
-        }
-    }
-    zeroed(len)
+/// `len` entries of a vector, from its first 64-byte line boundary on when the vector is
+/// large enough to be recycled (so that a batch's results can be written a whole line at a
+/// time, see [`crate::transpose::lanes_to_lines`]), else from its first entry.
+#[derive(Clone, Debug)]
+pub struct Lines<T> {
+    vec: Vec<T>,
+    start: usize,
+    len: usize,
 }
 
-/// Keep `v` for a later [`take`] if it is worth it and there is room (the oldest kept
-/// vectors make way); else drop it.
-pub fn give<T: Pooled>(v: Vec<T>) {
+impl<T> Lines<T> {
+    /// The vector behind, to keep or to drop.
+    pub fn into_vec(self) -> Vec<T>
+    where
+        T: Clone,
+    {
+        if self.start == 0 && self.len == self.vec.len() {
+            self.vec
+        } else {
+            self.to_vec()
+        }
+    }
+}
+
+impl<T> Default for Lines<T> {
+    fn default() -> Self {
+        Vec::new().into()
+    }
+}
+
+impl<T> From<Vec<T>> for Lines<T> {
+    fn from(vec: Vec<T>) -> Self {
+        let len = vec.len();
+        Self { vec, start: 0, len }
+    }
+}
+
+impl<T> std::ops::Deref for Lines<T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
+        &self.vec[self.start..self.start + self.len]
+    }
+}
+
+impl<T> std::ops::DerefMut for Lines<T> {
+    fn deref_mut(&mut self) -> &mut [T] {
+        &mut self.vec[self.start..self.start + self.len]
+    }
+}
+
+impl<'a, T> IntoIterator for &'a Lines<T> {
+    type Item = &'a T;
+    type IntoIter = std::slice::Iter<'a, T>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.iter()
+    }
+}
+
+impl<T: PartialEq> PartialEq for Lines<T> {
+    fn eq(&self, other: &Self) -> bool {
+        **self == **other
+    }
+}
+
+/// Entries of room for a start on a line.
+fn pad<T>() -> usize {
+    64 / std::mem::size_of::<T>().max(1)
+}
+
+/// `len` entries to be overwritten, on a line if large: of a kept vector long enough and
+/// at most about twice (stale contents), else of fresh zeroed memory. Never waits for a
+/// lock (a contended or poisoned pool just means fresh memory).
+pub fn take<T: Pooled>(len: usize) -> Lines<T> {
+    if len * std::mem::size_of::<T>() < MIN_BYTES {
+        return zeroed(len).into();
+    }
+    let need = len + pad::<T>();
+    let kept = T::kept().try_lock().ok().and_then(|mut kept| {
+        let fit = (0..kept.len())
+            .filter(|&i| (need..=2 * need).contains(&kept[i].len()))
+            .min_by_key(|&i| kept[i].len())?;
+        let v = kept.swap_remove(fit);
+        KEPT_BYTES.fetch_sub(bytes(&v), Ordering::Relaxed);
+        Some(v)
+    });
+    let vec = kept.unwrap_or_else(|| zeroed(need));
+    let start = vec.as_ptr().align_offset(64).min(vec.len() - len);
+    Lines { vec, start, len }
+}
+
+/// Keep the vector behind `v` for a later [`take`] if it is worth it and there is room
+/// (the oldest kept vectors make way); else drop it.
+pub fn give<T: Pooled>(v: Lines<T>) {
+    let v = v.vec;
     let b = bytes(&v);
     if !(MIN_BYTES..=MAX_BYTES).contains(&b) {
         return;
@@ -147,20 +218,24 @@ mod tests {
     #[test]
     fn kept_vectors_come_back_for_a_similar_size_only() {
         let n = MIN_BYTES / 8 * 3;
-        let mut v: Vec<f32> = take(n);
+        let mut v: Lines<f32> = take(n);
         assert_eq!(v.len(), n);
+        assert_eq!(v.as_ptr() as usize % 64, 0, "on a line");
         v.fill(7.0);
         let ptr = v.as_ptr();
         give(v);
         assert!(kept_bytes() >= n * 4);
-        let small: Vec<f32> = take(n / 3); // more than twice too long: not this one
+        let small: Lines<f32> = take(n / 3); // more than twice too long: not this one
         assert_ne!(small.as_ptr(), ptr);
-        let w: Vec<f32> = take(n - 5);
+        let w: Lines<f32> = take(n - 5);
         assert_eq!((w.as_ptr(), w.len(), w[0]), (ptr, n - 5, 7.0));
-        give(vec![0u8; 10]); // too small to keep
+        give(Lines::from(vec![0u8; 10])); // too small to keep
         give(w);
         assert!(release() >= n * 4);
-        let fresh: Vec<f32> = take(n);
+        let fresh: Lines<f32> = take(n);
         assert!(fresh.iter().all(|&x| x == 0.0));
+        assert_eq!(fresh.as_ptr() as usize % 64, 0, "on a line");
+        let tiny: Lines<u8> = take(5);
+        assert_eq!((tiny.len(), tiny.into_vec().len()), (5, 5));
     }
 }

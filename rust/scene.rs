@@ -3,6 +3,7 @@
 
 use std::marker::PhantomData;
 
+use crate::pool::Lines;
 use crate::real::Real;
 use crate::transpose::Rows;
 
@@ -286,13 +287,13 @@ impl Default for Options {
 /// Results of a batch, row-major, `n` impacts.
 #[derive(Clone, Debug, Default)]
 pub struct Outcome<T> {
-    pub v: Vec<T>,
-    pub dv: Vec<T>,
-    pub mu: Vec<T>,
-    pub lam: Vec<T>,
-    pub status: Vec<u8>,
-    pub energy_error: Vec<T>,
-    pub cond: Vec<T>,
+    pub v: Lines<T>,
+    pub dv: Lines<T>,
+    pub mu: Lines<T>,
+    pub lam: Lines<T>,
+    pub status: Lines<u8>,
+    pub energy_error: Lines<T>,
+    pub cond: Lines<T>,
 }
 
 /// Borrowed output buffers (for writing a batch into arrays the caller reuses), row-major

@@ -93,6 +93,61 @@ pub fn lanes_to_rows<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mu
     portable::lanes_to_rows(m, src, dst);
 }
 
+/// As [`lanes_to_rows`], but written with non-temporal stores of whole 64-byte lines (no
+/// line read before it is written, none kept in the caches) when the build has AVX-512,
+/// `L` fills a vector, `L/3 < m ≤ L` and `dst` starts on a line; else as [`lanes_to_rows`]. The
+/// caller ends a run of such stores with [`fence`] before anyone else reads `dst`.
+#[inline(always)]
+pub fn lanes_to_lines<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mut [T]) {
+    let (src, dst) = (&src[..m], &mut dst[..L * m]);
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    if let Some(w) = Wide::of::<T, L>() {
+        if wide::packs_rows(w, m) && (dst.as_ptr() as usize).is_multiple_of(64) {
+            // SAFETY: as in `rows_to_lanes`; `dst` on a line; rows of `m` packed.
+            unsafe { w.lanes_to_lines(m, src.as_ptr().cast(), dst.as_mut_ptr().cast()) };
+            return;
+        }
+    }
+    lanes_to_rows(m, src, dst);
+}
+
+/// Whether [`lanes_to_lines`] streams rows of `m` (given a destination on a line).
+#[cfg(test)]
+fn streams<T, const L: usize>(m: usize) -> bool {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    if let Some(w) = Wide::of::<T, L>() {
+        return wide::packs_rows(w, m);
+    }
+    let _ = m;
+    false
+}
+
+/// `dst ← x` (one vector of lanes), streamed under the conditions of [`lanes_to_lines`].
+#[inline(always)]
+pub fn lane_to_line<T: Copy, const L: usize>(x: &[T; L], dst: &mut [T]) {
+    let dst = &mut dst[..L];
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    if let Some(w) = Wide::of::<T, L>() {
+        if (dst.as_ptr() as usize).is_multiple_of(64) {
+            // SAFETY: `x` and `dst` hold one vector of entries of the width `w` handles;
+            // `dst` on a line.
+            unsafe { w.stream(x.as_ptr().cast(), dst.as_mut_ptr().cast()) };
+            return;
+        }
+    }
+    dst.copy_from_slice(x);
+}
+
+/// Order the non-temporal stores before it ahead of every later store (`sfence`).
+#[inline(always)]
+pub fn fence() {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE, in every x86-64.
+    unsafe {
+        std::arch::x86_64::_mm_sfence()
+    };
+}
+
 /// Ask for every cache line of the `bytes` bytes at `p` to be brought to the second-level
 /// cache. A hint: nothing is read, no effect on any result, and any address will do.
 #[inline(always)]
@@ -214,11 +269,43 @@ mod wide {
         }
     }
 
+    impl Wide {
+        /// `dst` (`L` rows of `m`, on a line) from `src` (`m` vectors), streamed.
+        ///
+        /// # Safety
+        /// As [`Wide::lanes_to_rows`]; `dst` 64-byte aligned; `packs_rows(self, m)`.
+        #[inline(always)]
+        pub(super) unsafe fn lanes_to_lines(self, m: usize, src: *const u8, dst: *mut u8) {
+            match self {
+                Wide::B64 => {
+                    lanes_to_lines::<__m512d, 8>(m, src.cast(), dst.cast(), &PACKS64.packs[m])
+                }
+                Wide::B32 => {
+                    lanes_to_lines::<__m512, 16>(m, src.cast(), dst.cast(), &PACKS32.packs[m])
+                }
+            }
+        }
+
+        /// One vector from `src` streamed to `dst`.
+        ///
+        /// # Safety
+        /// `src` readable and `dst` (64-byte aligned) writable for one vector's entries.
+        #[inline(always)]
+        pub(super) unsafe fn stream(self, src: *const u8, dst: *mut u8) {
+            match self {
+                Wide::B64 => _mm512_stream_pd(dst.cast(), _mm512_loadu_pd(src.cast())),
+                Wide::B32 => _mm512_stream_ps(dst.cast(), _mm512_loadu_ps(src.cast())),
+            }
+        }
+    }
+
     /// A vector of `N` entries and the moves the transposes need. All unsafe: AVX-512F
     /// (this module is compiled only then), and pointers readable or writable for the
     /// entries named.
     trait Vector<const N: usize>: Copy {
         type Entry;
+        /// An entry index of the permutes, as wide as an entry.
+        type Index: Copy;
         fn zero() -> Self;
         /// The first `n` entries at `p`, zeros after.
         unsafe fn load_first(n: usize, p: *const Self::Entry) -> Self;
@@ -228,10 +315,17 @@ mod wide {
         unsafe fn store_first(n: usize, p: *mut Self::Entry, v: Self);
         /// `out[t][l] = r[l][t]`.
         unsafe fn transpose(r: [Self; N]) -> [Self; N];
+        /// Entry `i` of the result: entry `idx[i] mod N` of `a` if `idx[i] < N`, else of `b`.
+        unsafe fn permute2(a: Self, idx: &[Self::Index; N], b: Self) -> Self;
+        /// `out` with entry `i` replaced by entry `idx[i]` of `a` where bit `i` of `mask` is set.
+        unsafe fn permute_into(out: Self, mask: u32, idx: &[Self::Index; N], a: Self) -> Self;
+        /// A non-temporal store to `p`, 64-byte aligned.
+        unsafe fn stream(p: *mut Self::Entry, v: Self);
     }
 
     impl Vector<8> for __m512d {
         type Entry = f64;
+        type Index = u64;
         #[inline(always)]
         fn zero() -> Self {
             // SAFETY: AVX-512F.
@@ -257,10 +351,24 @@ mod wide {
         unsafe fn transpose(r: [Self; 8]) -> [Self; 8] {
             transpose8(r)
         }
+        #[inline(always)]
+        unsafe fn permute2(a: Self, idx: &[u64; 8], b: Self) -> Self {
+            _mm512_permutex2var_pd(a, _mm512_loadu_si512(idx.as_ptr().cast()), b)
+        }
+        #[inline(always)]
+        unsafe fn permute_into(out: Self, mask: u32, idx: &[u64; 8], a: Self) -> Self {
+            let idx = _mm512_loadu_si512(idx.as_ptr().cast());
+            _mm512_mask_permutexvar_pd(out, mask as __mmask8, idx, a)
+        }
+        #[inline(always)]
+        unsafe fn stream(p: *mut f64, v: Self) {
+            _mm512_stream_pd(p, v)
+        }
     }
 
     impl Vector<16> for __m512 {
         type Entry = f32;
+        type Index = u32;
         #[inline(always)]
         fn zero() -> Self {
             // SAFETY: AVX-512F.
@@ -285,6 +393,19 @@ mod wide {
         #[inline(always)]
         unsafe fn transpose(r: [Self; 16]) -> [Self; 16] {
             transpose16(r)
+        }
+        #[inline(always)]
+        unsafe fn permute2(a: Self, idx: &[u32; 16], b: Self) -> Self {
+            _mm512_permutex2var_ps(a, _mm512_loadu_si512(idx.as_ptr().cast()), b)
+        }
+        #[inline(always)]
+        unsafe fn permute_into(out: Self, mask: u32, idx: &[u32; 16], a: Self) -> Self {
+            let idx = _mm512_loadu_si512(idx.as_ptr().cast());
+            _mm512_mask_permutexvar_ps(out, mask as __mmask16, idx, a)
+        }
+        #[inline(always)]
+        unsafe fn stream(p: *mut f32, v: Self) {
+            _mm512_stream_ps(p, v)
         }
     }
 
@@ -335,6 +456,116 @@ mod wide {
                 V::store_first(w, dst.add(l * m + c0), *r);
             }
             c0 += N;
+        }
+    }
+
+    /// How vector `q` of rows of `m` packed `N` entries to a vector is put together from the
+    /// rows it meets (see [`lanes_to_lines`]): its entry `i` is entry `(N·q + i) mod m` of
+    /// row `(N·q + i) div m`.
+    #[derive(Clone, Copy)]
+    struct Pack<I: Copy, const N: usize> {
+        /// The first row it meets.
+        first: usize,
+        /// Indices into that row and the next, as `permute2` takes them.
+        pair: [I; N],
+        /// The third and fourth rows it meets, if it does: the entries they fill (a mask)
+        /// and their indices.
+        more: [(u32, [I; N]); 2],
+    }
+
+    /// The packing of every vector of every row length `m ≤ N` (`packs[m][q]`) and whether
+    /// each vector meets at most four rows (`ok[m]`; `lanes_to_lines` takes only those).
+    struct Packs<I: Copy, const N: usize, const M1: usize> {
+        packs: [[Pack<I, N>; N]; M1],
+        ok: [bool; M1],
+    }
+
+    macro_rules! packs {
+        ($name:ident, $i:ty, $n:literal) => {
+            static $name: Packs<$i, $n, { $n + 1 }> = {
+                let none = Pack {
+                    first: 0,
+                    pair: [0; $n],
+                    more: [(0, [0; $n]); 2],
+                };
+                let mut t = Packs {
+                    packs: [[none; $n]; $n + 1],
+                    ok: [true; $n + 1],
+                };
+                let mut m = 1;
+                while m <= $n {
+                    let mut q = 0;
+                    while q < m {
+                        let f0 = $n * q;
+                        let first = f0 / m;
+                        if (f0 + $n - 1) / m > first + 3 {
+                            t.ok[m] = false;
+                        } else {
+                            let p = &mut t.packs[m][q];
+                            p.first = first;
+                            let mut i = 0;
+                            while i < $n {
+                                let (row, col) = ((f0 + i) / m, ((f0 + i) % m) as $i);
+                                if row == first {
+                                    p.pair[i] = col;
+                                } else if row == first + 1 {
+                                    p.pair[i] = $n + col;
+                                } else {
+                                    let e = row - first - 2;
+                                    p.more[e].0 |= 1 << i;
+                                    p.more[e].1[i] = col;
+                                }
+                                i += 1;
+                            }
+                        }
+                        q += 1;
+                    }
+                    m += 1;
+                }
+                t.ok[0] = false;
+                t
+            };
+        };
+    }
+    packs!(PACKS64, u64, 8);
+    packs!(PACKS32, u32, 16);
+
+    /// Whether [`Wide::lanes_to_lines`] takes rows of `m`.
+    #[inline(always)]
+    pub(super) fn packs_rows(w: Wide, m: usize) -> bool {
+        match w {
+            Wide::B64 => m <= 8 && PACKS64.ok[m],
+            Wide::B32 => m <= 16 && PACKS32.ok[m],
+        }
+    }
+
+    /// `m` vectors at `src` out to `N` rows of `m` at `dst` (on a line; `packs_rows`):
+    /// transposed as in [`lanes_to_rows`], then the rows packed into the `m` whole vectors
+    /// they fill (`packs`), each streamed.
+    #[inline(always)]
+    unsafe fn lanes_to_lines<V: Vector<N>, const N: usize>(
+        m: usize,
+        src: *const V::Entry,
+        dst: *mut V::Entry,
+        packs: &[Pack<V::Index, N>; N],
+    ) {
+        let c: [V; N] = std::array::from_fn(|t| {
+            if t < m {
+                V::load(src.add(t * N))
+            } else {
+                V::zero()
+            }
+        });
+        let r = V::transpose(c);
+        for (q, p) in packs.iter().enumerate().take(m) {
+            let (a, b) = (r[p.first], r[(p.first + 1).min(N - 1)]);
+            let mut out = V::permute2(a, &p.pair, b);
+            for (e, (mask, idx)) in p.more.iter().enumerate() {
+                if *mask != 0 {
+                    out = V::permute_into(out, *mask, idx, r[p.first + 2 + e]);
+                }
+            }
+            V::stream(dst.add(N * q), out);
         }
     }
 
@@ -483,6 +714,52 @@ mod tests {
                 "m {m}: wrote past the rows"
             );
         }
+    }
+
+    /// `lanes_to_lines` writes what `lanes_to_rows` does, at every offset from a line, and
+    /// nothing else; and it does stream the row lengths it should.
+    fn check_lines<T: Copy + PartialEq + std::fmt::Debug + From<u16>, const L: usize>(
+        streamed: std::ops::RangeInclusive<usize>,
+    ) {
+        for m in 1..=40 {
+            let lanes: Vec<[T; L]> = (0..m)
+                .map(|t| std::array::from_fn(|l| T::from((t * L + l) as u16)))
+                .collect();
+            let mut want = vec![T::from(9999); L * m];
+            lanes_to_rows(m, &lanes, &mut want);
+            let size = std::mem::size_of::<T>();
+            for lead in [0, size, 16] {
+                let mut back = vec![T::from(9999); L * m + 3 * 64 / size];
+                let skip = (back.as_ptr().align_offset(64) * size + lead) / size + 64 / size;
+                lanes_to_lines(m, &lanes, &mut back[skip..]);
+                fence();
+                assert_eq!(&back[skip..skip + L * m], &want[..], "m {m} lead {lead}");
+                assert!(
+                    back[..skip]
+                        .iter()
+                        .chain(&back[skip + L * m..])
+                        .all(|x| *x == T::from(9999)),
+                    "m {m} lead {lead}: wrote outside"
+                );
+            }
+            #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+            assert_eq!(streams::<T, L>(m), streamed.contains(&m), "m {m}");
+            let _ = &streamed;
+        }
+        let x: [T; L] = std::array::from_fn(|l| T::from(l as u16));
+        let mut back = vec![T::from(9999); 3 * L];
+        let skip = back.as_ptr().align_offset(64);
+        lane_to_line(&x, &mut back[skip..]);
+        fence();
+        assert_eq!(&back[skip..skip + L], &x[..]);
+    }
+
+    #[test]
+    fn lines_are_the_rows() {
+        check_lines::<f64, 8>(2..=8);
+        check_lines::<f32, 16>(4..=16);
+        check_lines::<f64, 4>(0..=0);
+        check_lines::<u64, 8>(2..=8);
     }
 
     #[test]

@@ -660,8 +660,8 @@ fn map<'py, T: Recyclable + Real + Extend>(
     };
     let (pm, status) = enter(py, || crate::batch::impact_map(&scene, &opts))?;
     let b = p.batch.as_slice();
-    let maps = recycled(py, pm, IxDyn(&[b, &[p.m, p.m]].concat()))?;
+    let maps = recycled(py, pm.into(), IxDyn(&[b, &[p.m, p.m]].concat()))?;
     Ok(Some(
-        (maps, recycled(py, status, IxDyn(b))?).into_pyobject(py)?,
+        (maps, recycled(py, status.into(), IxDyn(b))?).into_pyobject(py)?,
     ))
 }

@@ -16,6 +16,7 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::batch::Extend;
+use crate::pool::Lines;
 use crate::real::Real;
 use crate::scene::{
     Error, Mass, Method, Operand, Options, Outcome, OutcomeMut, Outputs, Precision, Scene,
@@ -142,9 +143,9 @@ fn to_numpy<T: Recyclable>(py: Python<'_>, o: Outcome<T>) -> PyResult<Arrays<'_,
 struct Recycled(Owned);
 
 enum Owned {
-    F64(Vec<f64>),
-    F32(Vec<f32>),
-    U8(Vec<u8>),
+    F64(Lines<f64>),
+    F32(Lines<f32>),
+    U8(Lines<u8>),
 }
 
 impl Drop for Recycled {
@@ -159,29 +160,29 @@ impl Drop for Recycled {
 
 /// The element types of the result vectors.
 trait Recyclable: numpy::Element + crate::pool::Pooled {
-    fn owned(v: Vec<Self>) -> Owned;
+    fn owned(v: Lines<Self>) -> Owned;
 }
 
 impl Recyclable for f64 {
-    fn owned(v: Vec<Self>) -> Owned {
+    fn owned(v: Lines<Self>) -> Owned {
         Owned::F64(v)
     }
 }
 
 impl Recyclable for f32 {
-    fn owned(v: Vec<Self>) -> Owned {
+    fn owned(v: Lines<Self>) -> Owned {
         Owned::F32(v)
     }
 }
 
 impl Recyclable for u8 {
-    fn owned(v: Vec<Self>) -> Owned {
+    fn owned(v: Lines<Self>) -> Owned {
         Owned::U8(v)
     }
 }
 
 /// A 1-D NumPy array over `v` (see [`recycled`]).
-fn flat<T: Recyclable>(py: Python<'_>, v: Vec<T>) -> PyResult<Bound<'_, PyArray1<T>>> {
+fn flat<T: Recyclable>(py: Python<'_>, v: Lines<T>) -> PyResult<Bound<'_, PyArray1<T>>> {
     let n = v.len();
     recycled(py, v, [n])
 }
@@ -190,7 +191,7 @@ fn flat<T: Recyclable>(py: Python<'_>, v: Vec<T>) -> PyResult<Bound<'_, PyArray1
 /// [`Recycled`].
 fn recycled<T: Recyclable, D: Dimension>(
     py: Python<'_>,
-    v: Vec<T>,
+    v: Lines<T>,
     dim: impl IntoDimension<Dim = D>,
 ) -> PyResult<Bound<'_, PyArray<T, D>>> {
     let dim = dim.into_dimension();
@@ -200,11 +201,11 @@ fn recycled<T: Recyclable, D: Dimension>(
         ));
     }
     if v.len() * std::mem::size_of::<T>() < crate::pool::MIN_BYTES {
-        let a = Array::from_shape_vec(dim, v).expect("the size was checked");
+        let a = Array::from_shape_vec(dim, v.into_vec()).expect("the size was checked");
         return Ok(a.into_pyarray(py));
     }
-    // SAFETY: the view is of `v`'s heap buffer (of `dim.size()` entries, checked), which
-    // moving `v` into its owner does not move; the owner never touches the vector until it
+    // SAFETY: the view is of `v`'s entries (`dim.size()` of them, checked) in its vector's
+    // heap buffer, which moving `v` into its owner does not move; the owner never touches the vector until it
     // is dropped with the array.
     let view = unsafe { ArrayView::from_shape_ptr(dim, v.as_ptr()) };
     let owner = Bound::new(py, Recycled(T::owned(v)))?;

@@ -5,8 +5,8 @@
 //! the extended precision and the comparison methods.
 
 use carom::{
-    impact_map, solve, Error, Mass, Method, Operand, Options, Outcome, Outputs, Precision, Scene,
-    Status,
+    impact_map, pool::Lines, solve, Error, Mass, Method, Operand, Options, Outcome, Outputs,
+    Precision, Scene, Status,
 };
 use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
@@ -334,11 +334,11 @@ fn assert_same_bits<T: Bits>(a: &Outcome<T>, b: &Outcome<T>, what: &str) {
 /// Impact `i` of a batch outcome as an outcome of one impact (outputs not asked for stay
 /// empty).
 fn row<T: Copy>(out: &Outcome<T>, i: usize, m: usize, k: usize) -> Outcome<T> {
-    let part = |x: &[T], w: usize| {
+    let part = |x: &[T], w: usize| -> Lines<T> {
         if x.is_empty() {
-            vec![]
+            Lines::default()
         } else {
-            x[i * w..(i + 1) * w].to_vec()
+            x[i * w..(i + 1) * w].to_vec().into()
         }
     };
     Outcome {
@@ -346,7 +346,7 @@ fn row<T: Copy>(out: &Outcome<T>, i: usize, m: usize, k: usize) -> Outcome<T> {
         dv: part(&out.dv, m),
         mu: part(&out.mu, 1),
         lam: part(&out.lam, k),
-        status: vec![out.status[i]],
+        status: vec![out.status[i]].into(),
         energy_error: part(&out.energy_error, 1),
         cond: part(&out.cond, 1),
     }
@@ -874,7 +874,7 @@ fn operand_and_scene_errors() {
     let s32 = scene_of(m, k, false, &m32, &g32, &n32, &e32);
     for method in [Method::Schur, Method::Kkt, Method::Reflect] {
         let r = solve(&s32, &operand(&v32, m), &opts(method, Precision::Extended)).unwrap();
-        assert_eq!(r.status, vec![0, 0]);
+        assert_eq!(*r.status, [0, 0]);
     }
 }
 
@@ -1154,6 +1154,97 @@ fn particle_blocks_give_the_bits_of_single_impacts() {
     }
 }
 
+/// Results too large for the caches are streamed past them, whole lines at a time, when the
+/// outputs start on lines (fresh ones do): the same bits as written with plain stores
+/// (outputs a little off a line), whatever the impacts (every kind of `particle`, handed
+/// back ones among them), in f64 and f32.
+#[test]
+fn streamed_results_are_the_plain_ones() {
+    let mut rng = Rng(67);
+    for (m, k) in [(6, 0), (6, 1), (3, 0), (8, 1)] {
+        let kinds: Vec<Problem> = (0..211)
+            .map(|i| particle(&mut rng, m, k, (i * 7 + m as u64) % 20))
+            .collect();
+        let per = (2 * m + 4) * 8 + 1;
+        let n = carom::batch::STREAM_BYTES / per + 1000;
+        let ps: Vec<Problem> = (0..n).map(|i| kinds[i % kinds.len()].clone()).collect();
+        let b = Batch::of(&ps);
+        let o = opts(Method::Auto, Precision::Working);
+        let fresh = b.solve(&o);
+        assert_eq!(fresh.v.as_ptr() as usize % 64, 0, "fresh results on a line");
+        assert_eq!(
+            fresh.mu.as_ptr() as usize % 64,
+            0,
+            "fresh results on a line"
+        );
+        let v = Operand::new(&b.v, m).unwrap();
+        let plain = off_lines(&b.scene(), &v, &o, n, m, k);
+        assert_same_bits(&fresh, &plain, &format!("m={m} k={k}"));
+        let f = |x: &[f64]| -> Vec<f32> { x.iter().map(|&y| y as f32).collect() };
+        let (v, nn, mass, g, e) = (f(&b.v), f(&b.n), f(&b.mass), f(&b.g), f(&b.e));
+        let scene = scene_of(m, k, false, &mass, &g, &nn, &e);
+        let fresh = solve(&scene, &operand(&v, m), &o).unwrap();
+        assert_eq!(fresh.v.as_ptr() as usize % 64, 0, "fresh results on a line");
+        let plain = off_lines(&scene, &operand(&v, m), &o, n, m, k);
+        assert_same_bits(&fresh, &plain, &format!("f32 m={m} k={k}"));
+    }
+}
+
+/// A batch solved into outputs one entry off a line (written with plain stores).
+fn off_lines<T: carom::batch::Extend>(
+    scene: &Scene<'_, T>,
+    v: &Operand<'_, T>,
+    o: &Options,
+    n: usize,
+    m: usize,
+    k: usize,
+) -> Outcome<T> {
+    // Each output `len` entries of a vector, from one entry after a line on.
+    let mut backing: Vec<Vec<T>> = [n * m, n * m, n, n * k, n, n]
+        .iter()
+        .map(|len| vec![T::default(); len + 64])
+        .collect();
+    let mut status = vec![0u8; n];
+    let mut parts = backing
+        .iter_mut()
+        .zip([n * m, n * m, n, n * k, n, n])
+        .map(|(x, len)| {
+            let skip = x.as_ptr().align_offset(64) + 1;
+            &mut x[skip..skip + len]
+        });
+    let mut next = || parts.next().unwrap();
+    let out = carom::OutcomeMut {
+        v: next(),
+        dv: next(),
+        mu: next(),
+        lam: next(),
+        status: &mut status,
+        energy_error: next(),
+        cond: next(),
+    };
+    assert_ne!(out.v.as_ptr() as usize % 64, 0usize);
+    let copy = |x: &[T]| -> Lines<T> { x.to_vec().into() };
+    carom::solve_into(scene, v, o, out).unwrap();
+    let got: Vec<Lines<T>> = backing
+        .iter()
+        .zip([n * m, n * m, n, n * k, n, n])
+        .map(|(x, len)| {
+            let skip = x.as_ptr().align_offset(64) + 1;
+            copy(&x[skip..skip + len])
+        })
+        .collect();
+    let [v, dv, mu, lam, energy_error, cond] = <[Lines<T>; 6]>::try_from(got).ok().unwrap();
+    Outcome {
+        v,
+        dv,
+        mu,
+        lam,
+        status: status.into(),
+        energy_error,
+        cond,
+    }
+}
+
 /// Velocities for one shared scene, of kinds picked by `kind`: benign, or the cases the
 /// broadcast block must flag or hand back exactly as the per-impact path does.
 fn shared_velocity(rng: &mut Rng, p: &Problem, kind: usize) -> Vec<f64> {
@@ -1312,13 +1403,13 @@ fn every_output_entry_is_written_over_garbage() {
                 let want = solve(&scene, &v, &o).unwrap();
                 let size = |on: bool, len: usize| if on { len } else { 0 };
                 let mut got = Outcome {
-                    v: garbage(n * m),
-                    dv: garbage(size(!lean, n * m)),
-                    mu: garbage(n),
-                    lam: garbage(size(!lean, n * k)),
-                    status: vec![0xee; n],
-                    energy_error: garbage(size(!lean, n)),
-                    cond: garbage(size(lean, n)),
+                    v: garbage(n * m).into(),
+                    dv: garbage(size(!lean, n * m)).into(),
+                    mu: garbage(n).into(),
+                    lam: garbage(size(!lean, n * k)).into(),
+                    status: vec![0xee; n].into(),
+                    energy_error: garbage(size(!lean, n)).into(),
+                    cond: garbage(size(lean, n)).into(),
                 };
                 carom::solve_into(&scene, &v, &o, got.as_mut()).unwrap();
                 assert_same_bits(
@@ -1641,8 +1732,8 @@ fn large_broadcasts_are_the_bits_of_small_batches() {
             for j in 0..count {
                 let mut want = row(&small[j / piece], j % piece, m, k);
                 if lean {
-                    want.dv.clear();
-                    want.cond.clear();
+                    want.dv = Lines::default();
+                    want.cond = Lines::default();
                 }
                 let got = row(&all, j, m, k);
                 assert_same_bits(&got, &want, &format!("threads={threads} lean={lean} #{j}"));
