@@ -435,6 +435,10 @@ fn best_ns(rounds: &[f64], n: usize) -> String {
 }
 
 fn main() {
+    // `TRAFFIC=cache`: only the in-cache run (for a profile of the kernel alone).
+    if std::env::var("TRAFFIC").as_deref() == Ok("cache") {
+        return in_cache();
+    }
     let n = 1_000_000;
     let mut a = Arrays::new(n);
     let mut pad = Padded::new(n);
@@ -484,8 +488,12 @@ fn main() {
         "  moved, per block, plain to lines        {}",
         best_ns(&times[6], n)
     );
-    // carom in cache: 8000 impacts (2 MB of traffic), one thread, the marginal time of the
-    // second 4000 (call overhead cancels).
+    in_cache();
+}
+
+/// carom in cache: 8000 impacts (2 MB of traffic), one thread, the marginal time of the
+/// second 4000 (call overhead cancels).
+fn in_cache() {
     let (mut small, mut big) = (Arrays::new(4000), Arrays::new(8000));
     let mut t = [f64::INFINITY; 2];
     for _ in 0..7 {

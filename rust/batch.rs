@@ -126,9 +126,10 @@ pub(crate) struct Chunk<'a, S> {
     pub(crate) status: &'a mut [u8],
     pub(crate) energy_error: &'a mut [S],
     pub(crate) cond: &'a mut [S],
-    /// Whether the block kernels stream their results past the caches
-    /// ([`crate::transpose::lanes_to_lines`]; the batch's outputs are larger than
-    /// [`STREAM_BYTES`]) instead of asking for their lines ahead ([`Chunk::write_ahead`]).
+    /// Whether a block kernel should stream its results past the caches
+    /// ([`crate::transpose::lanes_to_lines`]; the batch's outputs start on lines and are
+    /// larger than [`STREAM_BYTES`]) instead of asking for their lines ahead
+    /// ([`Chunk::write_ahead`]). The particle kernel does.
     pub(crate) stream: bool,
 }
 
@@ -159,7 +160,7 @@ impl<S> Chunk<'_, S> {
     #[inline(always)]
     pub(crate) fn write_ahead(&self, j: usize, count: usize, m: usize, k: usize) {
         let j = j + WRITE_AHEAD * count;
-        if self.stream || j + count > self.len {
+        if j + count > self.len {
             return;
         }
         let size = std::mem::size_of::<S>();

@@ -160,7 +160,9 @@ impl<T: Real, const L: usize> Block<T, L> {
         admissible_tol: T,
         auto: bool,
     ) -> [u8; L] {
-        ch.write_ahead(j, L, d.m(), self.k);
+        if !ch.stream {
+            ch.write_ahead(j, L, d.m(), self.k);
+        }
         let safe = self.load(d, scene, v, ch.start + j);
         let m = d.m();
         let pos = self.mass[..m]
