@@ -137,10 +137,15 @@ pub(crate) struct Chunk<'a, S> {
 /// stores, whole lines at a time where the outputs start on a line, as fresh results do
 /// ([`crate::pool::Lines`]): far beyond the caches, a line written with a plain store
 /// is read from memory first (and the copy bandwidth is measured without those reads).
-/// Measured (particles m = 6, k = 0, 10⁶ impacts, two threads, `benches/traffic.rs`, best
-/// of alternating rounds): outputs on lines, streamed, 9.8–10.3 ns/impact; the same 16 bytes
-/// off lines, plain stores asked for ahead, 10.8–11.0 ns.
-pub const STREAM_BYTES: usize = 16 << 20;
+/// Measured (particles m = 6, k = 0, two threads): 10⁶ impacts (115 MiB of results),
+/// `benches/traffic.rs`, best of alternating rounds, streamed 9.8–10.3 ns/impact against
+/// 10.8–11.0 with plain stores asked for ahead; from Python (`out=` arrays on lines or one
+/// entry off, the threshold lowered to 1 MiB for the test) 2·10⁶ impacts 8.9 against
+/// 10.2–10.5 ns, 10⁶ about 10 % faster in three runs of four, from 3·10⁵ to 7·10⁵ (35–81
+/// MiB, inputs and outputs kept in this machine's large last-level cache between calls)
+/// the same within the noise, and below 10⁵ impacts (12 MiB) streaming slower by up to
+/// 30 %: results that fit a cache are better left in it, for the caller to read.
+pub const STREAM_BYTES: usize = 64 << 20;
 
 /// As a block of impacts starts, the outputs of the block this many blocks ahead are asked
 /// for, owned for writing ([`Chunk::write_ahead`]): the stores into the result arrays then
@@ -724,19 +729,13 @@ fn in_blocks<S, const L: usize>(
     let mut j = 0;
     while blocks && j + L <= ch.len {
         let status = block(ch, j);
-        if status.contains(&HANDBACK) {
-            // The block may have streamed its lines: they go before the impact's own stores.
-            crate::transpose::fence();
-            for (l, &s) in status.iter().enumerate() {
-                if s == HANDBACK {
-                    one(ch, j + l);
-                }
+        for (l, &s) in status.iter().enumerate() {
+            if s == HANDBACK {
+                one(ch, j + l);
             }
         }
         j += L;
     }
-    // Every streamed line written before the chunk counts as done.
-    crate::transpose::fence();
     for j in j..ch.len {
         one(ch, j);
     }
@@ -760,18 +759,18 @@ fn run_points<S: Extend, const L: usize>(
     // The block's scratch is made when a chunk first holds a whole block (not for the
     // impact or few of a small call).
     let work = |mut ch: Chunk<'_, S>, (block, st): &mut (Option<Block<S, L>>, Point<S>)| {
-        in_blocks(
-            &mut ch,
-            true,
-            |ch, j| {
-                let block = block.get_or_insert_with(|| Block::new(m, k));
-                block.run(scene, v, ch, j, tol, auto)
-            },
-            |ch, j| {
-                st.solve(scene, v, ch.start + j, tol);
-                st.row.store(ch, j);
-            },
-        );
+        let mut one = |ch: &mut Chunk<'_, S>, j: usize| {
+            st.solve(scene, v, ch.start + j, tol);
+            st.row.store(ch, j);
+        };
+        let mut j = 0;
+        if ch.len >= L {
+            let block = block.get_or_insert_with(|| Block::new(m, k));
+            j = block.run_chunk(scene, v, &mut ch, tol, auto, &mut one);
+        }
+        for j in j..ch.len {
+            one(&mut ch, j);
+        }
     };
     let init = || {
         let point = Point {

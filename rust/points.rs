@@ -22,7 +22,7 @@ use crate::real::Real;
 use crate::reflect::rank_tol;
 use crate::scene::{Operand, Scene};
 use crate::status::Status;
-use crate::transpose::{lane_to_line, lanes_to_lines, lanes_to_rows};
+use crate::transpose::{fence, lane_to_line, lanes_to_lines, lanes_to_rows};
 
 /// `out = a / b` entry by entry.
 #[inline(always)]
@@ -132,23 +132,59 @@ impl<T: Real, const L: usize> Block<T, L> {
         }
     }
 
-    /// Solve impacts `ch.start + j ..` `+ L` of the scene and write them to the chunk, but
-    /// for those whose status (returned, `Status` as `u8`) is [`HANDBACK`]. `admissible_tol` as in
-    /// [`crate::reflect::Reflect::admissible`]; `auto`: hand back the impacts that
-    /// `Method::Auto` solves again in twice the precision.
-    pub fn run(
+    /// Solve the chunk's whole blocks of `L` impacts, from its first, and write them to the
+    /// chunk, but for the impacts the blocks hand back ([`HANDBACK`]), which `one(ch, j)`
+    /// solves (after the block's streamed lines, see [`fence`]); returns where the blocks
+    /// end: the chunk's tail, of fewer than `L` impacts, is the caller's. `admissible_tol` as
+    /// in [`crate::reflect::Reflect::admissible`]; `auto`: hand back the impacts that
+    /// `Method::Auto` solves again in twice the precision. One call per chunk: the
+    /// dispatch on `m` and the operands' set-up are not paid per block.
+    pub fn run_chunk(
         &mut self,
         scene: &Scene<'_, T>,
         v: &Operand<'_, T>,
         ch: &mut Chunk<'_, T>,
-        j: usize,
         admissible_tol: T,
         auto: bool,
-    ) -> [u8; L] {
-        with_dim!(self.m, d => self.run_in(d, scene, v, ch, j, admissible_tol, auto))
+        one: &mut impl FnMut(&mut Chunk<'_, T>, usize),
+    ) -> usize {
+        with_dim!(self.m, d => self.run_chunk_in(d, scene, v, ch, admissible_tol, auto, one))
     }
 
     #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    fn run_chunk_in<D: Dim>(
+        &mut self,
+        d: D,
+        scene: &Scene<'_, T>,
+        v: &Operand<'_, T>,
+        ch: &mut Chunk<'_, T>,
+        admissible_tol: T,
+        auto: bool,
+        one: &mut impl FnMut(&mut Chunk<'_, T>, usize),
+    ) -> usize {
+        let mut j = 0;
+        while j + L <= ch.len {
+            let status = self.run_in(d, scene, v, ch, j, admissible_tol, auto);
+            if status.contains(&HANDBACK) {
+                // The block's streamed lines go before the impact's own stores.
+                fence();
+                for (l, &s) in status.iter().enumerate() {
+                    if s == HANDBACK {
+                        one(ch, j + l);
+                    }
+                }
+            }
+            j += L;
+        }
+        // Every streamed line written before the chunk counts as done.
+        fence();
+        j
+    }
+
+    /// Solve impacts `ch.start + j ..` `+ L` and write them to the chunk, but for those whose
+    /// status (returned, `Status` as `u8`) is [`HANDBACK`].
+    #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn run_in<D: Dim>(
         &mut self,

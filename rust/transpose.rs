@@ -410,7 +410,8 @@ mod wide {
     }
 
     /// `N` rows of `m` at `src` (`stride` entries apart) into `m` vectors at `dst`, `N`
-    /// columns at a time.
+    /// columns at a time. (With `stride = m` the rows are one readable run of `N·m`
+    /// entries.)
     #[inline(always)]
     unsafe fn rows_to_lanes<V: Vector<N>, const N: usize>(
         m: usize,
@@ -421,7 +422,16 @@ mod wide {
         let mut c0 = 0;
         while c0 < m {
             let w = (m - c0).min(N);
-            let r: [V; N] = std::array::from_fn(|l| V::load_first(w, src.add(l * stride + c0)));
+            // Rows one after another (`stride = m`): a whole vector from the row on holds the
+            // next row's first entries, read (a plain load, where a masked one takes a shuffle
+            // port too) and left in the columns past `m`, unused; but past the last row's end.
+            let r: [V; N] = std::array::from_fn(|l| {
+                if stride == m && l * m + c0 + N <= N * m {
+                    V::load(src.add(l * stride + c0))
+                } else {
+                    V::load_first(w, src.add(l * stride + c0))
+                }
+            });
             let c = V::transpose(r);
             // Every index a constant once the loop is unrolled, so that `c` stays in
             // registers (an iterator over its first `w` spilled it and moved it with
