@@ -373,21 +373,6 @@ fn direct(a: &Arrays, o: &mut Padded, nt: bool) {
 /// carom into outputs starting `lead` bytes after a line (`threads` worker threads).
 fn carom_at(a: &Arrays, o: &mut Padded, lead: usize, threads: usize) {
     let n = a.n();
-    let e = [1.0];
-    let scene = Scene {
-        m: M,
-        k: 0,
-        mass: Mass::Diagonal(Operand::new(&a.mass, M).expect("rows")),
-        bilateral: None,
-        normal: Operand::new(&a.normal, M).expect("rows"),
-        restitution: Operand::shared(&e),
-    };
-    let v = Operand::new(&a.v, M).expect("rows");
-    let opts = carom::Options {
-        threads,
-        outputs: Outputs::default(),
-        ..carom::Options::default()
-    };
     let out = OutcomeMut {
         v: at(&mut o.vp, n * M, lead),
         dv: at(&mut o.dv, n * M, lead),
@@ -397,34 +382,50 @@ fn carom_at(a: &Arrays, o: &mut Padded, lead: usize, threads: usize) {
         energy_error: at(&mut o.energy, n, lead),
         cond: at(&mut o.cond, n, lead),
     };
-    solve_into(&scene, &v, &opts, out).expect("solved");
+    solve(&a.v, &a.normal, &a.mass, out, threads);
 }
 
 /// carom on the same arrays (`threads` worker threads), into the outputs in place.
 fn carom(a: &mut Arrays, threads: usize) {
+    let Arrays {
+        v,
+        normal,
+        mass,
+        vp,
+        dv,
+        mu,
+        energy,
+        cond,
+        status,
+    } = a;
+    let out = OutcomeMut {
+        v: vp,
+        dv,
+        mu,
+        lam: &mut [],
+        status,
+        energy_error: energy,
+        cond,
+    };
+    solve(v, normal, mass, out, threads);
+}
+
+/// The particle scene of velocities `v`, normals and masses (rows of `M`), into `out`.
+fn solve(v: &[f64], normal: &[f64], mass: &[f64], out: OutcomeMut<'_, f64>, threads: usize) {
     let e = [1.0];
     let scene = Scene {
         m: M,
         k: 0,
-        mass: Mass::Diagonal(Operand::new(&a.mass, M).expect("rows")),
+        mass: Mass::Diagonal(Operand::new(mass, M).expect("rows")),
         bilateral: None,
-        normal: Operand::new(&a.normal, M).expect("rows"),
+        normal: Operand::new(normal, M).expect("rows"),
         restitution: Operand::shared(&e),
     };
-    let v = Operand::new(&a.v, M).expect("rows");
+    let v = Operand::new(v, M).expect("rows");
     let opts = carom::Options {
         threads,
         outputs: Outputs::default(),
         ..carom::Options::default()
-    };
-    let out = OutcomeMut {
-        v: &mut a.vp,
-        dv: &mut a.dv,
-        mu: &mut a.mu,
-        lam: &mut [],
-        status: &mut a.status,
-        energy_error: &mut a.energy,
-        cond: &mut a.cond,
     };
     solve_into(&scene, &v, &opts, out).expect("solved");
 }
@@ -460,34 +461,18 @@ fn main() {
         }
     }
     println!("particles m = 6, k = 0, {n} impacts, two threads (best of 9 alternating rounds):");
-    println!(
-        "  carom::solve_into                       {}",
-        best_ns(&times[0], n)
-    );
-    println!(
-        "  the same bytes moved, plain stores      {}",
-        best_ns(&times[1], n)
-    );
-    println!(
-        "  the same bytes moved, streamed (NT)     {}",
-        best_ns(&times[2], n)
-    );
-    println!(
-        "  carom, outputs on lines                 {}",
-        best_ns(&times[3], n)
-    );
-    println!(
-        "  carom, outputs 16 bytes off lines       {}",
-        best_ns(&times[4], n)
-    );
-    println!(
-        "  moved, per block, NT to lines           {}",
-        best_ns(&times[5], n)
-    );
-    println!(
-        "  moved, per block, plain to lines        {}",
-        best_ns(&times[6], n)
-    );
+    let names = [
+        "carom::solve_into",
+        "the same bytes moved, plain stores",
+        "the same bytes moved, streamed (NT)",
+        "carom, outputs on lines",
+        "carom, outputs 16 bytes off lines",
+        "moved, per block, NT to lines",
+        "moved, per block, plain to lines",
+    ];
+    for (name, t) in names.iter().zip(&times) {
+        println!("  {name:<40}{}", best_ns(t, n));
+    }
     in_cache();
 }
 
