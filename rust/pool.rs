@@ -44,7 +44,8 @@ fn bytes<T>(v: &Vec<T>) -> usize {
 
 /// `len` entries of a vector, from its first 64-byte line boundary on when the vector is
 /// large enough to be recycled (so that a batch's results can be written a whole line at a
-/// time, see [`crate::transpose::lanes_to_lines`]), else from its first entry.
+/// time, with non-temporal stores: see `carom::batch::STREAM_BYTES`), else from its first
+/// entry.
 #[derive(Clone, Debug)]
 pub struct Lines<T> {
     vec: Vec<T>,
@@ -53,7 +54,8 @@ pub struct Lines<T> {
 }
 
 impl<T> Lines<T> {
-    /// The vector behind, to keep or to drop.
+    /// The entries as a vector of their own: the one behind if they are all of it, else a
+    /// copy.
     pub fn into_vec(self) -> Vec<T>
     where
         T: Clone,

@@ -5,7 +5,9 @@
 //! These are pure moves of bits. With AVX-512 and a full vector of lanes (8 × 64-bit or
 //! 16 × 32-bit entries) the rows are loaded as vectors and transposed in registers, 8 × 8
 //! (16 × 16) entries at a time: 3 (4) shuffles per register instead of one insert or
-//! extract per entry. Elsewhere, and for other lane counts, an entry-by-entry loop.
+//! extract per entry. Elsewhere, and for other lane counts, an entry-by-entry loop. Out to
+//! results far beyond the caches, the transposed rows can be packed into whole 64-byte lines
+//! and streamed with non-temporal stores ([`lanes_to_lines`]).
 
 use std::marker::PhantomData;
 
@@ -95,8 +97,10 @@ pub fn lanes_to_rows<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mu
 
 /// As [`lanes_to_rows`], but written with non-temporal stores of whole 64-byte lines (no
 /// line read before it is written, none kept in the caches) when the build has AVX-512,
-/// `L` fills a vector, `L/3 < m ≤ L` and `dst` starts on a line; else as [`lanes_to_rows`]. The
-/// caller ends a run of such stores with [`fence`] before anyone else reads `dst`.
+/// `L` fills a vector, `m ≤ L` with each vector of the result meeting at most four rows
+/// (`m ≥ 2` for 64-bit entries, `m ≥ 4` for 32-bit) and `dst` starts on a line; else as
+/// [`lanes_to_rows`]. The caller ends a run of such stores with [`fence`] before anyone
+/// else reads `dst`.
 #[inline(always)]
 pub fn lanes_to_lines<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mut [T]) {
     let (src, dst) = (&src[..m], &mut dst[..L * m]);

@@ -205,8 +205,8 @@ fn recycled<T: Recyclable, D: Dimension>(
         return Ok(a.into_pyarray(py));
     }
     // SAFETY: the view is of `v`'s entries (`dim.size()` of them, checked) in its vector's
-    // heap buffer, which moving `v` into its owner does not move; the owner never touches the vector until it
-    // is dropped with the array.
+    // heap buffer, which moving `v` into its owner does not move; the owner never touches
+    // the vector until it is dropped with the array.
     let view = unsafe { ArrayView::from_shape_ptr(dim, v.as_ptr()) };
     let owner = Bound::new(py, Recycled(T::owned(v)))?;
     Ok(unsafe { PyArray::borrow_from_array(&view, owner.into_any()) })
