@@ -308,7 +308,8 @@ fn at<T>(x: &mut [T], len: usize, lead: usize) -> &mut [T] {
 }
 
 /// The same bytes moved with next to no arithmetic, each block of 8 impacts' results
-/// streamed straight to outputs on lines (two threads), `nt` or plain stores.
+/// streamed straight to outputs on lines (two threads), `nt` or plain stores (without
+/// AVX-512: plain, entry by entry).
 fn direct(a: &Arrays, o: &mut Padded, nt: bool) {
     let n = a.n();
     let (vp, dv, mu, en, co, st) = (
@@ -362,6 +363,20 @@ fn direct(a: &Arrays, o: &mut Padded, nt: bool) {
                 st[8 * b..8 * b + 8].fill(1);
             }
             _mm_sfence();
+        }
+        // Elsewhere the same bytes entry by entry, plain stores.
+        #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
+        {
+            let _ = nt;
+            for i in 0..mu.len() {
+                let o = (lo + i) * M;
+                for t in 0..M {
+                    let x = a.v[o + t] + a.normal[o + t] + a.mass[o + t];
+                    vp[i * M + t] = x;
+                    dv[i * M + t] = x;
+                }
+                (mu[i], en[i], co[i], st[i]) = (vp[i * M], vp[i * M + 1], vp[i * M + 2], 1);
+            }
         }
     };
     std::thread::scope(|s| {

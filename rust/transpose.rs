@@ -116,14 +116,9 @@ pub fn lanes_to_lines<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &m
 }
 
 /// Whether [`lanes_to_lines`] streams rows of `m` (given a destination on a line).
-#[cfg(test)]
+#[cfg(all(test, target_arch = "x86_64", target_feature = "avx512f"))]
 fn streams<T, const L: usize>(m: usize) -> bool {
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
-    if let Some(w) = Wide::of::<T, L>() {
-        return wide::packs_rows(w, m);
-    }
-    let _ = m;
-    false
+    Wide::of::<T, L>().is_some_and(|w| wide::packs_rows(w, m))
 }
 
 /// `dst ← x` (one vector of lanes), streamed under the conditions of [`lanes_to_lines`].
