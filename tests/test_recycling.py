@@ -63,3 +63,31 @@ def test_release_reports_and_bounds():
     gc.collect()
     assert carom.release_buffers() >= nbytes
     assert carom.release_buffers() == 0
+
+
+def _off_line(a):
+    """An empty array like `a` whose data start one entry after a 64-byte line."""
+    b = np.empty(a.size + 64 // a.itemsize + 1, a.dtype)
+    skip = (-b.ctypes.data % 64) // a.itemsize + 1
+    return b[skip : skip + a.size].reshape(a.shape)
+
+
+@pytest.mark.parametrize("k", [0, 1])
+def test_large_results_start_on_a_line_and_stream_the_bits_of_plain_stores(k):
+    # Past 64 MiB of results the particle kernel streams them past the caches, whole
+    # 64-byte lines at a time, which needs outputs on a line: fresh (and recycled) ones
+    # are. The same batch into `out=` arrays one entry off a line is written with plain
+    # stores: the same bits.
+    s = scenes.particles(600_000, 6, k, seed=6)
+    v = s.v.copy()
+    v[::7] *= -1  # separating
+    v[5, 0] = np.nan
+    fresh = carom.impact(v, **s.kwargs)
+    arrays = [getattr(fresh, f) for f in ("v", "dv", "mu", "lam", "energy_error", "cond")]
+    assert all(a.ctypes.data % 64 == 0 for a in arrays if a.size)
+    assert sum(a.nbytes for a in arrays) > 64 << 20
+    off = carom.Impact(*[_off_line(x) if isinstance(x, np.ndarray) else x for x in fresh])
+    assert off.v.ctypes.data % 64 != 0
+    plain = carom.impact(v, **s.kwargs, out=off)
+    _same_bits(plain, fresh)
+    assert set(np.unique(fresh.status)) >= {0, carom.Status.SEPARATING, carom.Status.NONFINITE}
