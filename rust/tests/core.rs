@@ -1200,40 +1200,38 @@ fn off_lines<T: carom::batch::Extend>(
     k: usize,
 ) -> Outcome<T> {
     // Each output `len` entries of a vector, from one entry after a line on.
-    let mut backing: Vec<Vec<T>> = [n * m, n * m, n, n * k, n, n]
+    let lens = [n * m, n * m, n, n * k, n, n];
+    let mut backing: Vec<Vec<T>> = lens
         .iter()
         .map(|len| vec![T::default(); len + 64])
         .collect();
-    let mut status = vec![0u8; n];
-    let mut parts = backing
+    let mut parts: Vec<&mut [T]> = backing
         .iter_mut()
-        .zip([n * m, n * m, n, n * k, n, n])
+        .zip(lens)
         .map(|(x, len)| {
             let skip = x.as_ptr().align_offset(64) + 1;
             &mut x[skip..skip + len]
-        });
-    let mut next = || parts.next().unwrap();
-    let out = carom::OutcomeMut {
-        v: next(),
-        dv: next(),
-        mu: next(),
-        lam: next(),
-        status: &mut status,
-        energy_error: next(),
-        cond: next(),
-    };
-    assert_ne!(out.v.as_ptr() as usize % 64, 0usize);
-    let copy = |x: &[T]| -> Lines<T> { x.to_vec().into() };
-    carom::solve_into(scene, v, o, out).unwrap();
-    let got: Vec<Lines<T>> = backing
-        .iter()
-        .zip([n * m, n * m, n, n * k, n, n])
-        .map(|(x, len)| {
-            let skip = x.as_ptr().align_offset(64) + 1;
-            copy(&x[skip..skip + len])
         })
         .collect();
-    let [v, dv, mu, lam, energy_error, cond] = <[Lines<T>; 6]>::try_from(got).ok().unwrap();
+    let mut status = vec![0u8; n];
+    let [pv, pdv, pmu, plam, pen, pco] = &mut parts[..] else {
+        unreachable!("six outputs")
+    };
+    let out = carom::OutcomeMut {
+        v: pv,
+        dv: pdv,
+        mu: pmu,
+        lam: plam,
+        status: &mut status,
+        energy_error: pen,
+        cond: pco,
+    };
+    assert_ne!(out.v.as_ptr() as usize % 64, 0usize);
+    carom::solve_into(scene, v, o, out).unwrap();
+    let [v, dv, mu, lam, energy_error, cond] = <[&mut [T]; 6]>::try_from(parts)
+        .ok()
+        .unwrap()
+        .map(|x| Lines::from(x.to_vec()));
     Outcome {
         v,
         dv,
