@@ -11,7 +11,8 @@
 //! `carom::batch::STREAM_BYTES`) and 16 bytes off lines (plain stores, as `malloc`'s memory
 //! gives), and the same bytes moved a block of 8 impacts at a time straight to outputs on
 //! lines, streamed or plain: how fast the kernel's own order of stores can go.
-//! Run: `cargo bench --no-default-features --bench traffic`.
+//! Run: `cargo bench --no-default-features --bench traffic` (`TRAFFIC=cache`: only the
+//! in-cache run; `TRAFFIC=lines`: only carom into outputs on lines).
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -456,6 +457,23 @@ fn main() {
         return in_cache();
     }
     let n = 1_000_000;
+    // `TRAFFIC=lines`: only carom into outputs on lines, two threads, best of 15 (for A/B
+    // runs of kernels side by side).
+    if std::env::var("TRAFFIC").as_deref() == Ok("lines") {
+        let (a, mut pad) = (Arrays::new(n), Padded::new(n));
+        let t: Vec<f64> = (0..15)
+            .map(|_| {
+                let start = Instant::now();
+                carom_at(&a, &mut pad, 0, 2);
+                start.elapsed().as_secs_f64()
+            })
+            .collect();
+        println!(
+            "  carom, outputs on lines, two threads   {}",
+            best_ns(&t, n)
+        );
+        return;
+    }
     let mut a = Arrays::new(n);
     let mut pad = Padded::new(n);
     let mut times: [Vec<f64>; 7] = Default::default();

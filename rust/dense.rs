@@ -586,6 +586,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             &mu,
             &gamma,
             &beta_r,
+            !Mask(0),
             &mut self.dv[..m],
             &mut self.vp[..m],
         );

@@ -464,11 +464,19 @@ fn exponents<T: Real, const L: usize>(mx: [T; L]) -> ([i32; L], [T; L], Mask<L>)
 /// version's four compares queued on. Then `hi` and `lo` hold the largest magnitude's
 /// pattern and the smallest nonzero one's less one. Elsewhere they hold the values (NaN
 /// passed over, zeros taken as 1) and `nan` the lanes that had one.
+///
+/// Entries that must be positive (masses) are folded by [`Range::add_positive`]: a lane
+/// with one that is not positive and in range is out of range, so that a block hands it
+/// back and the per-impact path, which checks the masses itself, says what is wrong.
 #[derive(Clone, Copy)]
 pub(crate) struct Range<T, const L: usize> {
     hi: [T; L],
     lo: [T; L],
+    /// The smallest pattern of the positive entries (−1's: none folded yet).
+    lo_pos: [T; L],
     nan: Mask<L>,
+    /// Elsewhere: the lanes with a positive entry that was not positive or out of range.
+    bad: Mask<L>,
 }
 
 /// `Range`'s two folds of bit patterns, `(max(hi, |x|), min(lo, |x| − 1))` (all unsigned),
@@ -537,13 +545,60 @@ impl<T: Real, const L: usize> Range<T, L> {
         let mut r = Self {
             hi: [T::ZERO; L],
             lo: [T::ONE; L],
+            lo_pos: [T::ONE; L],
             nan: Mask(0),
+            bad: Mask(0),
         };
         if Self::bits() {
-            // `lo` is the pattern of 1 less one: the pattern of 1's predecessor.
+            // `lo` is the pattern of 1 less one: the pattern of 1's predecessor; `lo_pos`
+            // that of −1, with its sign bit above every positive entry's.
             r.lo = [T::ONE - T::EPSILON / (T::ONE + T::ONE); L];
+            r.lo_pos = [-T::ONE; L];
         }
         r
+    }
+
+    /// Fold in entries `x` that must be positive: a lane with one that is not positive (a
+    /// zero, negative, NaN) or not in the range is not [`Range::within`] it.
+    ///
+    /// With bit patterns, two instructions per entry: the patterns as they are (a negative
+    /// one's, with its sign bit, is above every magnitude's), into `hi` and into `lo_pos`.
+    #[inline(always)]
+    #[allow(unused_unsafe)]
+    pub fn add_positive(&mut self, x: &[[T; L]]) {
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+        {
+            use std::any::TypeId;
+            use std::arch::x86_64::*;
+            macro_rules! fold {
+                ($max:ident, $min:ident) => {{
+                    // SAFETY: `T` and `L` fill one vector of the fold's width (`bits`).
+                    unsafe {
+                        let (hi, lo) = (&mut self.hi, &mut self.lo_pos);
+                        let mut h = _mm512_loadu_si512(hi.as_ptr().cast());
+                        let mut w = _mm512_loadu_si512(lo.as_ptr().cast());
+                        for xi in x {
+                            let a = _mm512_loadu_si512(xi.as_ptr().cast());
+                            h = $max(h, a);
+                            w = $min(w, a);
+                        }
+                        _mm512_storeu_si512(hi.as_mut_ptr().cast(), h);
+                        _mm512_storeu_si512(lo.as_mut_ptr().cast(), w);
+                    }
+                    return;
+                }};
+            }
+            if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
+                fold!(_mm512_max_epu64, _mm512_min_epu64);
+            }
+            if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
+                fold!(_mm512_max_epu32, _mm512_min_epu32);
+            }
+        }
+        for xi in x {
+            self.add(std::slice::from_ref(xi));
+            self.bad = self.bad | !gt(*xi, [T::ZERO; L]);
+        }
     }
 
     /// Fold in the entries `x`.
@@ -581,7 +636,9 @@ impl<T: Real, const L: usize> Range<T, L> {
             use std::any::TypeId;
             use std::arch::x86_64::*;
             let (hi, lo) = (self.hi.as_ptr().cast(), self.lo.as_ptr().cast());
-            // `hi ≤ top`, `lo ≥ bottom − 1` on the patterns (all unsigned).
+            let lo_pos = self.lo_pos.as_ptr().cast();
+            // `hi ≤ top`, `lo ≥ bottom − 1`, `lo_pos ≥ bottom` on the patterns (all
+            // unsigned).
             macro_rules! test {
                 ($i:ty, $set1:ident, $le:ident, $ge:ident) => {{
                     let (b, t) = ([bottom; 1], [top; 1]);
@@ -592,6 +649,7 @@ impl<T: Real, const L: usize> Range<T, L> {
                         let t: $i = std::ptr::read(t.as_ptr().cast());
                         $le(_mm512_loadu_si512(hi), $set1(t))
                             & $ge(_mm512_loadu_si512(lo), $set1(b - 1))
+                            & $ge(_mm512_loadu_si512(lo_pos), $set1(b))
                     };
                     return Mask(k as u64);
                 }};
@@ -613,7 +671,7 @@ impl<T: Real, const L: usize> Range<T, L> {
                 );
             }
         }
-        !self.nan & !gt(self.hi, [top; L]) & ge(self.lo, [bottom; L])
+        !self.nan & !self.bad & !gt(self.hi, [top; L]) & ge(self.lo, [bottom; L])
     }
 }
 
@@ -907,8 +965,16 @@ pub fn dot2<T: Real, A: Col<T, L> + ?Sized, B: Col<T, L> + ?Sized, const L: usiz
             $c = add($c, add(ep, es));
         };
     }
-    let ([mut s0, mut c0], [mut s1, mut c1]) = ([[T::ZERO; L]; 2], [[T::ZERO; L]; 2]);
-    let mut i = 0;
+    // Each chain from its first product and its error, as `real::dot2`.
+    let first = |i: usize| {
+        if i < len {
+            two_prod(a.row(i), b.row(i))
+        } else {
+            ([T::ZERO; L], [T::ZERO; L])
+        }
+    };
+    let ((mut s0, mut c0), (mut s1, mut c1)) = (first(0), first(1));
+    let mut i = 2;
     while i < len {
         step!(s0, c0, i);
         if i + 1 < len {
@@ -942,7 +1008,9 @@ pub fn load<T: Real, const L: usize>(
 }
 
 /// The jump of `Reflect::apply`: `Δv = −μ (γ W n + β v)`, `v⁺ = v + Δv` into `dv`, `vp`, and
-/// `Σ (v⁺ + v)ᵢ (γ M W n)ᵢ` with four interleaved accumulators (for the energy).
+/// `Σ (v⁺ + v)ᵢ (γ M W n)ᵢ` with four interleaved accumulators (for the energy). In the
+/// lanes not `ok` (flagged impacts) `Δv = 0` and `v⁺ = v`, as they are written: the selects
+/// fold into the multiplies and adds as their masks.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub fn jump<T: Real, D: Col<T, L> + ?Sized, const L: usize>(
@@ -952,16 +1020,22 @@ pub fn jump<T: Real, D: Col<T, L> + ?Sized, const L: usize>(
     mu: &[T; L],
     gamma: &[T; L],
     beta_r: &[T; L],
+    ok: Mask<L>,
     dv: &mut [[T; L]],
     vp: &mut [[T; L]],
 ) -> [T; L] {
     let m = v.len();
     let (dv, vp) = (&mut dv[..m], &mut vp[..m]);
     let minus_mu = neg(*mu);
+    let zero = [T::ZERO; L];
     by_fours!(m, |s, i| {
-        let d = mul(minus_mu, madd(mul(*gamma, dir.row(i)), *beta_r, v[i]));
+        let d = select(
+            ok,
+            mul(minus_mu, madd(mul(*gamma, dir.row(i)), *beta_r, v[i])),
+            zero,
+        );
         dv[i] = d;
-        let p = add(v[i], d);
+        let p = select(ok, add(v[i], d), v[i]);
         vp[i] = p;
         *s = madd(*s, add(p, v[i]), mul(*gamma, mdir.row(i)));
     })
@@ -995,6 +1069,20 @@ pub fn reflection_size<T: Real, const L: usize>(
         select(head, one, gamma),
         select(head, zero, beta),
     )
+}
+
+/// [`energy_error`] with `γ = 1`, `β = 0` (no bilateral rows): the operations of its
+/// head-on branch alone.
+#[inline(always)]
+pub(crate) fn energy_error_head_on<T: Real, const L: usize>(
+    acc: [T; L],
+    mu: [T; L],
+    uu: [T; L],
+    e: [T; L],
+    nv: [T; L],
+) -> [T; L] {
+    let dt = mul(neg(mu), acc);
+    div(madd(dt, mul(sub([T::ONE; L], e), mu), nv), uu)
 }
 
 /// [`crate::reflect::energy_change`] lane by lane, the same operations in the same order,
@@ -1118,7 +1206,8 @@ mod tests {
     }
 
     /// `Range::within` against the scalar test (`batch::safe_range`'s) on entries at and
-    /// next to the ends of the range, zeros, subnormals, infinities and NaN, several folds.
+    /// next to the ends of the range, zeros, subnormals, infinities and NaN, several folds;
+    /// folded by `add_positive`, also that they are positive.
     macro_rules! check_range {
         ($t:ty, $l:literal) => {{
             let e = <$t as Real>::MAX_EXP / 5;
@@ -1147,16 +1236,27 @@ mod tests {
                         })
                     })
                     .collect();
+                // The first half folded as any entries, the rest (every other time) as
+                // entries that must be positive.
+                let half = rows.len() / 2;
+                let positive = i % 2 == 1;
                 let mut r = Range::<$t, $l>::new();
-                r.add(&rows[..rows.len() / 2]);
-                r.add(&rows[rows.len() / 2..]);
+                r.add(&rows[..half]);
+                if positive {
+                    r.add_positive(&rows[half..]);
+                } else {
+                    r.add(&rows[half..]);
+                }
                 let got = r.within(bottom, top);
                 for l in 0..$l {
-                    let want = rows.iter().all(|row| ok(row[l]));
+                    let want = rows.iter().enumerate().all(|(t, row)| {
+                        let x = row[l];
+                        ok(x) && !(positive && t >= half && !(x > 0.0))
+                    });
                     assert_eq!(
                         got.get(l),
                         want,
-                        "{:?}",
+                        "{:?}, positive from {half}: {positive}",
                         rows.iter().map(|r| r[l]).collect::<Vec<_>>()
                     );
                 }

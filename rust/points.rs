@@ -15,8 +15,9 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    abs, add, div, dot, dot2, dot3, energy_error, eq, gt, in_range, jump, lanes, load, madd, msub,
-    mul, reflection_size, select, sqrt, sub, with_dim, Dim, Flags, Mask, Range, HANDBACK,
+    abs, add, div, dot, dot2, dot3, energy_error, energy_error_head_on, eq, gt, in_range, jump,
+    lanes, load, madd, msub, mul, reflection_size, select, sqrt, sub, with_dim, Dim, Flags, Mask,
+    Range, HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::rank_tol;
@@ -24,11 +25,17 @@ use crate::scene::{Operand, Scene};
 use crate::status::Status;
 use crate::transpose::{fence, lane_to_line, lanes_to_lines, lanes_to_rows};
 
-/// `out = a / b` entry by entry.
+/// `rinv = 1/mass` entry by entry. The coordinates of one particle share its mass: where
+/// an entry is the one before it in every lane, its reciprocal is that one's, not divided
+/// again (the same bits: one division per particle, not per coordinate).
 #[inline(always)]
-fn quotient<T: Real, const L: usize>(a: &[[T; L]], b: &[[T; L]], out: &mut [[T; L]]) {
-    for ((o, a), b) in out.iter_mut().zip(a).zip(b) {
-        *o = div(*a, *b);
+fn reciprocals<T: Real, const L: usize>(mass: &[[T; L]], rinv: &mut [[T; L]]) {
+    for i in 0..mass.len() {
+        rinv[i] = if i > 0 && eq(mass[i], mass[i - 1]).all() {
+            rinv[i - 1]
+        } else {
+            div([T::ONE; L], mass[i])
+        };
     }
 }
 
@@ -49,15 +56,9 @@ fn one_row_geometry<T: Real, const L: usize>(
     let (g, mass, rinv) = (&g[..m], &mass[..m], &mut rinv[..m]);
     let z = [T::ZERO; L];
     let (mut gg, mut gn, mut nn) = (z, z, z);
+    reciprocals(mass, rinv);
     for i in 0..m {
-        // The coordinates of one particle share its mass: their reciprocal is the same
-        // division, done once.
-        let r = if i > 0 && eq(mass[i], mass[i - 1]).all() {
-            rinv[i - 1]
-        } else {
-            div([T::ONE; L], mass[i])
-        };
-        rinv[i] = r;
+        let r = rinv[i];
         let w = mul(g[i], r);
         gg = madd(gg, g[i], w);
         gn = madd(gn, n[i], w);
@@ -200,14 +201,10 @@ impl<T: Real, const L: usize> Block<T, L> {
             ch.write_ahead(j, L, d.m(), self.k);
         }
         let safe = self.load(d, scene, v, ch.start + j);
-        let m = d.m();
-        let pos = self.mass[..m]
-            .iter()
-            .fold(!Mask(0), |p, mi| p & gt(*mi, [T::ZERO; L]));
         let mut res = if self.k == 0 {
-            self.free(d, safe, pos)
+            self.free(d, safe)
         } else {
-            self.one_row(d, safe, pos, admissible_tol)
+            self.one_row(d, safe, admissible_tol)
         };
         if auto {
             // `batch::escalate`'s test, `cond · sqrt(eps) > 1`.
@@ -219,7 +216,8 @@ impl<T: Real, const L: usize> Block<T, L> {
         res.status
     }
 
-    /// Gather impacts `start..start + L` into the lanes; which are in the safe range.
+    /// Gather impacts `start..start + L` into the lanes; which are in the safe range with
+    /// positive masses.
     #[inline(always)]
     fn load<D: Dim>(
         &mut self,
@@ -241,7 +239,9 @@ impl<T: Real, const L: usize> Block<T, L> {
         let mut range = Range::new();
         range.add(&self.v[..m]);
         range.add(&self.n[..m]);
-        range.add(&self.mass[..m]);
+        // A mass that is not positive makes the lane unsafe: the per-impact path says
+        // `BadMass`.
+        range.add_positive(&self.mass[..m]);
         if scene.bilateral.is_some() {
             range.add(&self.g[..m]);
         }
@@ -254,14 +254,25 @@ impl<T: Real, const L: usize> Block<T, L> {
 
     /// No bilateral rows (`Reflect::point_masses_free`, then `apply` with `k = 0`).
     #[inline(always)]
-    fn free<D: Dim>(&mut self, d: D, safe: Mask<L>, pos: Mask<L>) -> Results<T, L> {
+    fn free<D: Dim>(&mut self, d: D, safe: Mask<L>) -> Results<T, L> {
         let m = d.m();
         let (v, n, mass) = (&self.v[..m], &self.n[..m], &self.mass[..m]);
-        quotient(n, mass, &mut self.dir[..m]);
+        let rinv = &mut self.rinv[..m];
+        reciprocals(mass, rinv);
+        for ((d, n), r) in self.dir[..m].iter_mut().zip(n).zip(&*rinv) {
+            *d = mul(*n, *r);
+        }
         let dir = &self.dir[..m];
         let r2: [T; L] = dot(m, n, dir);
         let uu = dot3(m, mass, v, v);
         let nv: [T; L] = dot2(m, n, v);
+        // The first that applies of: not safe or a bad mass (handed back), `r²` out of
+        // range (handed back), separating; else solved. Lowest precedence first, as
+        // whole-vector selects.
+        let status = Flags::new(Status::Ok)
+            .set(!gt([T::ZERO; L], nv), Status::Separating as u8)
+            .set(!in_range(r2), HANDBACK)
+            .set(!safe, HANDBACK);
         // a = n·v, γ = 1, β = 0; M W n = n.
         let mu = div(lanes!(l => (T::ONE + self.e[l]) * nv[l]), r2);
         let (gamma, beta_r) = ([T::ONE; L], [T::ZERO; L]);
@@ -272,36 +283,23 @@ impl<T: Real, const L: usize> Block<T, L> {
             &mu,
             &gamma,
             &beta_r,
+            status.is(Status::Ok as u8),
             &mut self.dv[..m],
             &mut self.vp[..m],
         );
         Results {
             mu,
             lam: [T::ZERO; L],
-            energy_error: energy_error(dt, mu, [T::ONE; L], [T::ZERO; L], nv, uu, self.e, nv),
+            energy_error: energy_error_head_on(dt, mu, uu, self.e, nv),
             cond: [T::ONE; L],
-            // The first that applies of: not safe (handed back), a bad mass, `r²` out of
-            // range (handed back), separating; else solved. Lowest precedence first, as
-            // whole-vector selects.
-            status: Flags::new(Status::Ok)
-                .set(!gt([T::ZERO; L], nv), Status::Separating as u8)
-                .set(!in_range(r2), HANDBACK)
-                .set(!pos, Status::BadMass as u8)
-                .set(!safe, HANDBACK)
-                .0,
+            status: status.0,
         }
     }
 
     /// One bilateral row `g` (`Reflect::point_masses_one_row`, `admissible`, then `apply`
     /// with `k = 1`).
     #[inline(always)]
-    fn one_row<D: Dim>(
-        &mut self,
-        d: D,
-        safe: Mask<L>,
-        pos: Mask<L>,
-        admissible_tol: T,
-    ) -> Results<T, L> {
+    fn one_row<D: Dim>(&mut self, d: D, safe: Mask<L>, admissible_tol: T) -> Results<T, L> {
         let m = d.m();
         let (v, n, mass, g) = (&self.v[..m], &self.n[..m], &self.mass[..m], &self.g[..m]);
         let (gg, nn, pp, c) = one_row_geometry(
@@ -330,6 +328,15 @@ impl<T: Real, const L: usize> Block<T, L> {
         let (a_r, gamma, b) = reflection_size(&a1_r, &nv, &uur);
         let beta_r: [T; L] = lanes!(l => b[l] * pp[l]);
         let mu = div(lanes!(l => (T::ONE + self.e[l]) * a_r[l]), pp);
+        // The first that applies of: not safe or a bad mass, `‖g‖²`/`‖n‖²` out of range,
+        // degenerate, `r²` out of range, inadmissible, separating; else solved.
+        let status = Flags::new(Status::Ok)
+            .set(!gt([T::ZERO; L], nv), Status::Separating as u8)
+            .set(inadmissible, Status::Inadmissible as u8)
+            .set(!in_range(pp), HANDBACK)
+            .set(!gt(pp, mul([tol * tol; L], nn)), Status::Degenerate as u8)
+            .set(!(in_range(gg) & in_range(nn)), HANDBACK)
+            .set(!safe, HANDBACK);
         let acc = jump(
             v,
             dir,
@@ -337,6 +344,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             &mu,
             &gamma,
             &beta_r,
+            status.is(Status::Ok as u8),
             &mut self.dv[..m],
             &mut self.vp[..m],
         );
@@ -346,36 +354,19 @@ impl<T: Real, const L: usize> Block<T, L> {
             lam: lanes!(l => -mu[l] * c[l]),
             energy_error,
             cond: kappa,
-            // The first that applies of: not safe, a bad mass, `‖g‖²`/`‖n‖²` out of range,
-            // degenerate, `r²` out of range, inadmissible, separating; else solved.
-            status: Flags::new(Status::Ok)
-                .set(!gt([T::ZERO; L], nv), Status::Separating as u8)
-                .set(inadmissible, Status::Inadmissible as u8)
-                .set(!in_range(pp), HANDBACK)
-                .set(!gt(pp, mul([tol * tol; L], nn)), Status::Degenerate as u8)
-                .set(!(in_range(gg) & in_range(nn)), HANDBACK)
-                .set(!pos, Status::BadMass as u8)
-                .set(!safe, HANDBACK)
-                .0,
+            status: status.0,
         }
     }
 
     /// Write impacts `j..j + L` of the chunk: a solved impact's results, or a flagged one
-    /// (`v` unchanged, everything else zero), as `Row::store`. Whole columns at a time; the
-    /// lanes handed back get values the per-impact path then writes over.
+    /// (`v` unchanged, everything else zero), as `Row::store` (`vp` and `dv` are so already,
+    /// see [`jump`]). Whole columns at a time; the lanes handed back get values the
+    /// per-impact path then writes over.
     #[inline(always)]
     fn store<D: Dim>(&mut self, d: D, res: &Results<T, L>, ch: &mut Chunk<'_, T>, j: usize) {
         let (m, k) = (d.m(), self.k);
         let zero = [T::ZERO; L];
         let ok = Flags(res.status).is(Status::Ok as u8);
-        for ((vp, dv), v) in self.vp[..m]
-            .iter_mut()
-            .zip(&mut self.dv[..m])
-            .zip(&self.v[..m])
-        {
-            *vp = select(ok, *vp, *v);
-            *dv = select(ok, *dv, zero);
-        }
         let pick = |x: &[T; L]| select(ok, *x, zero);
         let rows = j * m..(j + L) * m;
         let stream = ch.stream;

@@ -230,12 +230,21 @@ pub fn dot3<T: Real>(a: &[T], b: &[T], c: &[T]) -> T {
 /// Compensated dot product (Ogita, Rump & Oishi 2005, Dot2): as accurate as if computed in
 /// twice the working precision, then rounded. Keeps `n·v` — and with it `μ` and `Δv` —
 /// accurate for grazing impacts, where the terms cancel almost completely. Two interleaved
-/// error-free chains, joined error-free at the end.
+/// error-free chains, joined error-free at the end. Each chain starts from its first
+/// product and that product's error (adding them to zero would change nothing but, at most,
+/// the sign of a zero result: an `n·v` of zero is not approaching either way).
 #[inline(always)]
 pub fn dot2<T: Real>(a: &[T], b: &[T]) -> T {
     let n = a.len().min(b.len());
-    let (mut s0, mut c0, mut s1, mut c1) = (T::ZERO, T::ZERO, T::ZERO, T::ZERO);
-    let mut i = 0;
+    let first = |i: usize| {
+        if i < n {
+            T::two_prod(a[i], b[i])
+        } else {
+            (T::ZERO, T::ZERO)
+        }
+    };
+    let ((mut s0, mut c0), (mut s1, mut c1)) = (first(0), first(1));
+    let mut i = 2;
     while i + 1 < n {
         let (p, ep) = T::two_prod(a[i], b[i]);
         let (t, es) = T::two_sum(s0, p);

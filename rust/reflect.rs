@@ -445,10 +445,11 @@ impl<C: Real> Reflect<C> {
 
     /// Point masses, no bilateral rows: `W n = M⁻¹n`, `nᵀWn = Σ nᵢ²/mᵢ`, no square roots.
     /// `None` when the scaled quantities are out of the safe range (then the general
-    /// construction, with its column scaling, takes over).
+    /// construction, with its column scaling, takes over). `W n` as `nᵢ · (1/mᵢ)`, as in
+    /// [`Reflect::point_masses_one_row`]: the batch kernels divide once per particle.
     fn point_masses_free(&mut self, n: &[C], mass: &[C]) -> Option<Result<(), Status>> {
         for i in 0..self.m {
-            self.dir[i] = n[i] / mass[i];
+            self.dir[i] = n[i] * (C::ONE / mass[i]);
         }
         let r2 = dot(n, &self.dir);
         if !in_range(r2) {
