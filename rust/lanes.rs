@@ -868,7 +868,8 @@ pub(crate) fn join<T: Real, const L: usize>(s: [[T; L]; 4]) -> [T; L] {
 macro_rules! by_fours {
     ($len:expr, |$s:ident, $i:ident| $body:block) => {{
         let len = $len;
-        let [mut s0, mut s1, mut s2, mut s3] = [[T::ZERO; L]; 4];
+        // From −0, which adding leaves every sum as it is (see `real::dot`).
+        let [mut s0, mut s1, mut s2, mut s3] = [[-T::ZERO; L]; 4];
         let mut i0 = 0;
         while i0 < len {
             {
@@ -903,7 +904,7 @@ pub fn dot<T: Real, A: Col<T, L> + ?Sized, B: Col<T, L> + ?Sized, const L: usize
     a: &A,
     b: &B,
 ) -> [T; L] {
-    let [mut s0, mut s1, mut s2, mut s3] = [[T::ZERO; L]; 4];
+    let [mut s0, mut s1, mut s2, mut s3] = [[-T::ZERO; L]; 4];
     let mut i = 0;
     while i + 4 <= len {
         s0 = madd(s0, a.row(i), b.row(i));

@@ -201,7 +201,9 @@ impl_real!(f32, u32, 23, 127, 0xff, 120);
 pub fn dot<T: Real>(a: &[T], b: &[T]) -> T {
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
-    let mut s = [T::ZERO; 4];
+    // The sums start from −0: `−0 + x` is `x` for every `x` (`+0 + x` is not for `x = −0`),
+    // so the compiler drops the first additions. (A sum of no terms, or of −0 alone, is −0.)
+    let mut s = [-T::ZERO; 4];
     let mut ca = a.chunks_exact(4);
     let mut cb = b.chunks_exact(4);
     for (x, y) in (&mut ca).zip(&mut cb) {
@@ -220,7 +222,7 @@ pub fn dot<T: Real>(a: &[T], b: &[T]) -> T {
 #[inline(always)]
 pub fn dot3<T: Real>(a: &[T], b: &[T], c: &[T]) -> T {
     let n = a.len().min(b.len()).min(c.len());
-    let mut s = [T::ZERO; 4];
+    let mut s = [-T::ZERO; 4]; // as in `dot`
     for i in 0..n {
         s[i & 3] += a[i] * b[i] * c[i];
     }

@@ -654,7 +654,7 @@ impl<C: Real> Reflect<C> {
         let mu = one_e * a_r / self.r2;
         let round = |t: C| C::from_f64(S::from_f64(t.to_f64()).to_f64());
         // (v⁺ + v)ᵀ M Δv with M Δv = −μ (γ M W n + β M v), on the rounded results.
-        let mut acc = [C::ZERO; 4];
+        let mut acc = [-C::ZERO; 4]; // as in `dot`
         for i in 0..m {
             let d = -mu * (gamma * self.dir[i] + beta_r * v[i]);
             out.dv[i] = d;
