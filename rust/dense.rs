@@ -585,7 +585,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             mdir,
             &mu,
             &gamma,
-            &beta_r,
+            (k > 0).then_some(&beta_r),
             !Mask(0),
             &mut self.dv[..m],
             &mut self.vp[..m],

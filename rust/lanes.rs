@@ -1008,7 +1008,8 @@ pub fn load<T: Real, const L: usize>(
     }
 }
 
-/// The jump of `Reflect::apply`: `Δv = −μ (γ W n + β v)`, `v⁺ = v + Δv` into `dv`, `vp`, and
+/// The jump of `Reflect::apply`: `Δv = −μ (γ W n + β v)` (`−μ γ W n` if `beta_r` is `None`:
+/// no bilateral rows), `v⁺ = v + Δv` into `dv`, `vp`, and
 /// `Σ (v⁺ + v)ᵢ (γ M W n)ᵢ` with four interleaved accumulators (for the energy). In the
 /// lanes not `ok` (flagged impacts) `Δv = 0` and `v⁺ = v`, as they are written: the selects
 /// fold into the multiplies and adds as their masks.
@@ -1020,7 +1021,7 @@ pub fn jump<T: Real, D: Col<T, L> + ?Sized, const L: usize>(
     mdir: &D,
     mu: &[T; L],
     gamma: &[T; L],
-    beta_r: &[T; L],
+    beta_r: Option<&[T; L]>,
     ok: Mask<L>,
     dv: &mut [[T; L]],
     vp: &mut [[T; L]],
@@ -1030,9 +1031,10 @@ pub fn jump<T: Real, D: Col<T, L> + ?Sized, const L: usize>(
     let minus_mu = neg(*mu);
     let zero = [T::ZERO; L];
     by_fours!(m, |s, i| {
+        let gw = mul(*gamma, dir.row(i));
         let d = select(
             ok,
-            mul(minus_mu, madd(mul(*gamma, dir.row(i)), *beta_r, v[i])),
+            mul(minus_mu, beta_r.map_or(gw, |b| madd(gw, *b, v[i]))),
             zero,
         );
         dv[i] = d;

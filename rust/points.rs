@@ -81,7 +81,7 @@ fn one_row_geometry<T: Real, const L: usize>(
     (gg, nn, pp, add(c1, c2))
 }
 
-/// One block's per-impact results (lane `l`).
+/// One block's per-impact results (lane `l`); zero in the lanes of flagged impacts.
 struct Results<T, const L: usize> {
     mu: [T; L],
     lam: [T; L],
@@ -273,25 +273,26 @@ impl<T: Real, const L: usize> Block<T, L> {
             .set(!gt([T::ZERO; L], nv), Status::Separating as u8)
             .set(!in_range(r2), HANDBACK)
             .set(!safe, HANDBACK);
+        let (ok, zero) = (status.is(Status::Ok as u8), [T::ZERO; L]);
         // a = n·v, γ = 1, β = 0; M W n = n.
-        let mu = div(lanes!(l => (T::ONE + self.e[l]) * nv[l]), r2);
-        let (gamma, beta_r) = ([T::ONE; L], [T::ZERO; L]);
+        let mu = select(ok, div(lanes!(l => (T::ONE + self.e[l]) * nv[l]), r2), zero);
+        let gamma = [T::ONE; L];
         let dt = jump(
             v,
             dir,
             n,
             &mu,
             &gamma,
-            &beta_r,
-            status.is(Status::Ok as u8),
+            None,
+            ok,
             &mut self.dv[..m],
             &mut self.vp[..m],
         );
         Results {
             mu,
-            lam: [T::ZERO; L],
-            energy_error: energy_error_head_on(dt, mu, uu, self.e, nv),
-            cond: [T::ONE; L],
+            lam: zero,
+            energy_error: select(ok, energy_error_head_on(dt, mu, uu, self.e, nv), zero),
+            cond: select(ok, [T::ONE; L], zero),
             status: status.0,
         }
     }
@@ -327,7 +328,6 @@ impl<T: Real, const L: usize> Block<T, L> {
         let uur: [T; L] = lanes!(l => uu[l] * pp[l]);
         let (a_r, gamma, b) = reflection_size(&a1_r, &nv, &uur);
         let beta_r: [T; L] = lanes!(l => b[l] * pp[l]);
-        let mu = div(lanes!(l => (T::ONE + self.e[l]) * a_r[l]), pp);
         // The first that applies of: not safe or a bad mass, `‖g‖²`/`‖n‖²` out of range,
         // degenerate, `r²` out of range, inadmissible, separating; else solved.
         let status = Flags::new(Status::Ok)
@@ -337,37 +337,40 @@ impl<T: Real, const L: usize> Block<T, L> {
             .set(!gt(pp, mul([tol * tol; L], nn)), Status::Degenerate as u8)
             .set(!(in_range(gg) & in_range(nn)), HANDBACK)
             .set(!safe, HANDBACK);
+        let (ok, zero) = (status.is(Status::Ok as u8), [T::ZERO; L]);
+        let mu = select(
+            ok,
+            div(lanes!(l => (T::ONE + self.e[l]) * a_r[l]), pp),
+            zero,
+        );
         let acc = jump(
             v,
             dir,
             mdir,
             &mu,
             &gamma,
-            &beta_r,
-            status.is(Status::Ok as u8),
+            Some(&beta_r),
+            ok,
             &mut self.dv[..m],
             &mut self.vp[..m],
         );
         let energy_error = energy_error(acc, mu, gamma, beta_r, a1_r, uu, self.e, nv);
         Results {
             mu,
-            lam: lanes!(l => -mu[l] * c[l]),
-            energy_error,
-            cond: kappa,
+            lam: select(ok, lanes!(l => -mu[l] * c[l]), zero),
+            energy_error: select(ok, energy_error, zero),
+            cond: select(ok, kappa, zero),
             status: status.0,
         }
     }
 
     /// Write impacts `j..j + L` of the chunk: a solved impact's results, or a flagged one
-    /// (`v` unchanged, everything else zero), as `Row::store` (`vp` and `dv` are so already,
-    /// see [`jump`]). Whole columns at a time; the lanes handed back get values the
+    /// (`v` unchanged, everything else zero), as `Row::store` — as `free` and `one_row` left
+    /// them (see [`jump`]). Whole columns at a time; the lanes handed back get values the
     /// per-impact path then writes over.
     #[inline(always)]
     fn store<D: Dim>(&mut self, d: D, res: &Results<T, L>, ch: &mut Chunk<'_, T>, j: usize) {
         let (m, k) = (d.m(), self.k);
-        let zero = [T::ZERO; L];
-        let ok = Flags(res.status).is(Status::Ok as u8);
-        let pick = |x: &[T; L]| select(ok, *x, zero);
         let rows = j * m..(j + L) * m;
         let stream = ch.stream;
         let rows_out = |src: &[[T; L]], dst: &mut [T]| {
@@ -390,15 +393,15 @@ impl<T: Real, const L: usize> Block<T, L> {
         }
         let at = j..j + L;
         if k == 1 && !ch.lam.is_empty() {
-            lane_out(&pick(&res.lam), &mut ch.lam[at.clone()]);
+            lane_out(&res.lam, &mut ch.lam[at.clone()]);
         }
-        lane_out(&pick(&res.mu), &mut ch.mu[at.clone()]);
+        lane_out(&res.mu, &mut ch.mu[at.clone()]);
         ch.status[at.clone()].copy_from_slice(&res.status);
         if !ch.energy_error.is_empty() {
-            lane_out(&pick(&res.energy_error), &mut ch.energy_error[at.clone()]);
+            lane_out(&res.energy_error, &mut ch.energy_error[at.clone()]);
         }
         if !ch.cond.is_empty() {
-            lane_out(&pick(&res.cond), &mut ch.cond[at]);
+            lane_out(&res.cond, &mut ch.cond[at]);
         }
     }
 }

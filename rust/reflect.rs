@@ -656,7 +656,13 @@ impl<C: Real> Reflect<C> {
         // (v⁺ + v)ᵀ M Δv with M Δv = −μ (γ M W n + β M v), on the rounded results.
         let mut acc = [-C::ZERO; 4]; // as in `dot`
         for i in 0..m {
-            let d = -mu * (gamma * self.dir[i] + beta_r * v[i]);
+            // Without bilateral rows there is no `β v` term (not `+ 0 · v`: the same but for
+            // the sign of a zero entry, and two operations per entry in the batch kernels).
+            let d = if k == 0 {
+                -mu * (gamma * self.dir[i])
+            } else {
+                -mu * (gamma * self.dir[i] + beta_r * v[i])
+            };
             out.dv[i] = d;
             let vp = round(v[i] + d);
             acc[i & 3] += (vp + v[i]) * (gamma * self.mdir[i]);

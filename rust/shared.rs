@@ -200,7 +200,8 @@ impl<T: Real> Shared<T> {
         // lane: `Δv_s = −μ (γ W n + β v_s)`, out `Δv = 2^-sv Δv_s` and `v⁺ = v + Δv`, with
         // `Σ (v_s⁺ + v_s)ᵢ (γ M W n)ᵢ` (accumulator `i mod 4`) for the energy.
         let (vin, dv, vp) = (&b.vin[..m], &mut b.dv[..m], &mut b.vp[..m]);
-        let acc = jump(d, vin, vs, dir, mdir, &mu, &gamma, &beta_r, &down, dv, vp);
+        let beta = (k > 0).then_some(&beta_r);
+        let acc = jump(d, vin, vs, dir, mdir, &mu, &gamma, beta, &down, dv, vp);
         let mut en = energy_error(acc, mu, gamma, beta_r, a1_r, uu, e, nv);
         let (mut mu_out, mut cond) = (mu_out, [geo.cond; L]);
         // Flagged lanes (rare): `v` unchanged, everything else zero.
@@ -239,7 +240,8 @@ impl<T: Real> Shared<T> {
     }
 }
 
-/// The jump of [`Block`]: `Δv_s = −μ (γ W n + β v_s)`, out `Δv = 2^-sv Δv_s` into `dv` and
+/// The jump of [`Block`]: `Δv_s = −μ (γ W n + β v_s)` (no `β v_s` without bilateral rows:
+/// `beta_r` `None`), out `Δv = 2^-sv Δv_s` into `dv` and
 /// `v⁺ = v + Δv` into `vp`; returns `Σ (v_s⁺ + v_s)ᵢ (γ M W n)ᵢ` (accumulator `i mod 4`).
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
@@ -251,7 +253,7 @@ fn jump<T: Real, D: Dim, const L: usize>(
     mdir: &[T],
     mu: &[T; L],
     gamma: &[T; L],
-    beta_r: &[T; L],
+    beta_r: Option<&[T; L]>,
     down: &[T; L],
     dv: &mut [[T; L]],
     vp: &mut [[T; L]],
@@ -261,7 +263,8 @@ fn jump<T: Real, D: Dim, const L: usize>(
     let (dv, vp) = (&mut dv[..m], &mut vp[..m]);
     let minus_mu = neg(*mu);
     by_fours!(m, |s, i| {
-        let d = mul(minus_mu, madd(mul(*gamma, [dir[i]; L]), *beta_r, vs[i]));
+        let gw = mul(*gamma, [dir[i]; L]);
+        let d = mul(minus_mu, beta_r.map_or(gw, |b| madd(gw, *b, vs[i])));
         let p = add(vs[i], d);
         *s = madd(*s, add(p, vs[i]), mul(*gamma, [mdir[i]; L]));
         let dvo = mul(d, *down);
