@@ -579,17 +579,13 @@ impl<T: Real, const L: usize> Block<T, L> {
             (a, g, lanes!(l => b[l] * r2[l]), a1_r)
         };
         let mu = div(lanes!(l => (T::ONE + self.e[l]) * a_r[l]), r2);
-        let acc = jump(
-            vs,
-            dir,
-            mdir,
-            &mu,
-            &gamma,
-            (k > 0).then_some(&beta_r),
-            !Mask(0),
-            &mut self.dv[..m],
-            &mut self.vp[..m],
-        );
+        // The two forms of the jump inlined apart (one test per block, not per entry).
+        let (dv, vp) = (&mut self.dv[..m], &mut self.vp[..m]);
+        let acc = if k > 0 {
+            jump(vs, dir, mdir, &mu, &gamma, Some(&beta_r), !Mask(0), dv, vp)
+        } else {
+            jump(vs, dir, mdir, &mu, &gamma, None, !Mask(0), dv, vp)
+        };
         let energy_error = energy_error(acc, mu, gamma, beta_r, a1_r, uu, self.e, nv);
         for t in 0..k {
             let c = self.c[t];

@@ -81,6 +81,54 @@ fn one_row_geometry<T: Real, const L: usize>(
     (gg, nn, pp, add(c1, c2))
 }
 
+/// `m` vectors of lanes, each on a 64-byte line when it fills one: no load or store of a
+/// whole vector is split across two lines (in the block's scratch space, every entry is
+/// stored and loaded back a few times per block).
+struct Lanes<T, const L: usize> {
+    buf: Vec<[T; L]>,
+    /// Bytes from `buf`'s start to the first line.
+    skip: usize,
+    len: usize,
+}
+
+impl<T: Real, const L: usize> Lanes<T, L> {
+    fn new(len: usize) -> Self {
+        // Room for the start on a line: up to 63 bytes, whole entries of `T` (the vector's
+        // start is aligned for `T`, a line is).
+        let buf = vec![[T::ZERO; L]; len + 64usize.div_ceil(std::mem::size_of::<[T; L]>())];
+        let skip = buf.as_ptr().cast::<u8>().align_offset(64);
+        Self { buf, skip, len }
+    }
+}
+
+impl<T, const L: usize> std::ops::Deref for Lanes<T, L> {
+    type Target = [[T; L]];
+    #[inline(always)]
+    fn deref(&self) -> &[[T; L]] {
+        // SAFETY: `skip` (a multiple of `T`'s alignment, < 64) plus `len` vectors lies
+        // within `buf`, which `new` made large enough; `[T; L]` has `T`'s alignment.
+        unsafe {
+            std::slice::from_raw_parts(
+                self.buf.as_ptr().cast::<u8>().add(self.skip).cast(),
+                self.len,
+            )
+        }
+    }
+}
+
+impl<T, const L: usize> std::ops::DerefMut for Lanes<T, L> {
+    #[inline(always)]
+    fn deref_mut(&mut self) -> &mut [[T; L]] {
+        // SAFETY: as in `deref`, borrowed mutably through `buf`.
+        unsafe {
+            std::slice::from_raw_parts_mut(
+                self.buf.as_mut_ptr().cast::<u8>().add(self.skip).cast(),
+                self.len,
+            )
+        }
+    }
+}
+
 /// One block's per-impact results (lane `l`); zero in the lanes of flagged impacts.
 struct Results<T, const L: usize> {
     mu: [T; L],
@@ -96,16 +144,16 @@ struct Results<T, const L: usize> {
 pub struct Block<T, const L: usize> {
     m: usize,
     k: usize,
-    v: Vec<[T; L]>,
-    n: Vec<[T; L]>,
-    mass: Vec<[T; L]>,
-    g: Vec<[T; L]>,
-    dir: Vec<[T; L]>,
-    mdir: Vec<[T; L]>,
+    v: Lanes<T, L>,
+    n: Lanes<T, L>,
+    mass: Lanes<T, L>,
+    g: Lanes<T, L>,
+    dir: Lanes<T, L>,
+    mdir: Lanes<T, L>,
     /// `1/mass`.
-    rinv: Vec<[T; L]>,
-    dv: Vec<[T; L]>,
-    vp: Vec<[T; L]>,
+    rinv: Lanes<T, L>,
+    dv: Lanes<T, L>,
+    vp: Lanes<T, L>,
     e: [T; L],
 }
 
@@ -116,7 +164,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             k <= 1,
             "the particle kernel takes at most one bilateral row"
         );
-        let col = || vec![[T::ZERO; L]; m];
+        let col = || Lanes::new(m);
         Self {
             m,
             k,
@@ -274,8 +322,9 @@ impl<T: Real, const L: usize> Block<T, L> {
             .set(!in_range(r2), HANDBACK)
             .set(!safe, HANDBACK);
         let (ok, zero) = (status.is(Status::Ok as u8), [T::ZERO; L]);
-        // a = n·v, γ = 1, β = 0; M W n = n.
-        let mu = select(ok, div(lanes!(l => (T::ONE + self.e[l]) * nv[l]), r2), zero);
+        // a = n·v, γ = 1, β = 0; M W n = n. (`μ` zeroed in the flagged lanes at the end: a
+        // division masked by the status waits for the status, 2–3 % slower.)
+        let mu = div(lanes!(l => (T::ONE + self.e[l]) * nv[l]), r2);
         let gamma = [T::ONE; L];
         let dt = jump(
             v,
@@ -289,7 +338,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             &mut self.vp[..m],
         );
         Results {
-            mu,
+            mu: select(ok, mu, zero),
             lam: zero,
             energy_error: select(ok, energy_error_head_on(dt, mu, uu, self.e, nv), zero),
             cond: select(ok, [T::ONE; L], zero),
@@ -338,11 +387,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             .set(!(in_range(gg) & in_range(nn)), HANDBACK)
             .set(!safe, HANDBACK);
         let (ok, zero) = (status.is(Status::Ok as u8), [T::ZERO; L]);
-        let mu = select(
-            ok,
-            div(lanes!(l => (T::ONE + self.e[l]) * a_r[l]), pp),
-            zero,
-        );
+        let mu = div(lanes!(l => (T::ONE + self.e[l]) * a_r[l]), pp);
         let acc = jump(
             v,
             dir,
@@ -356,7 +401,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         );
         let energy_error = energy_error(acc, mu, gamma, beta_r, a1_r, uu, self.e, nv);
         Results {
-            mu,
+            mu: select(ok, mu, zero),
             lam: select(ok, lanes!(l => -mu[l] * c[l]), zero),
             energy_error: select(ok, energy_error, zero),
             cond: select(ok, kappa, zero),
@@ -403,5 +448,33 @@ impl<T: Real, const L: usize> Block<T, L> {
         if !ch.cond.is_empty() {
             lane_out(&res.cond, &mut ch.cond[at]);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Lanes;
+
+    /// Every scratch vector starts on a line and lies within the buffer, for any length and
+    /// lane width; entries read back as written.
+    #[test]
+    fn scratch_vectors_are_on_lines() {
+        fn check<const L: usize>() {
+            for len in 0..20 {
+                let mut x = Lanes::<f64, L>::new(len);
+                assert_eq!(x.len(), len);
+                let end = x.buf.as_ptr_range().end as usize;
+                for (i, v) in x.iter_mut().enumerate() {
+                    let p = v.as_ptr() as usize;
+                    assert_eq!(p % 64, (i * 8 * L) % 64, "len {len} vector {i}");
+                    assert!(p + 8 * L <= end, "len {len} vector {i} past the buffer");
+                    *v = [i as f64; L];
+                }
+                assert!(x.iter().enumerate().all(|(i, v)| *v == [i as f64; L]));
+            }
+        }
+        check::<8>();
+        check::<4>();
+        check::<16>();
     }
 }

@@ -200,8 +200,12 @@ impl<T: Real> Shared<T> {
         // lane: `Δv_s = −μ (γ W n + β v_s)`, out `Δv = 2^-sv Δv_s` and `v⁺ = v + Δv`, with
         // `Σ (v_s⁺ + v_s)ᵢ (γ M W n)ᵢ` (accumulator `i mod 4`) for the energy.
         let (vin, dv, vp) = (&b.vin[..m], &mut b.dv[..m], &mut b.vp[..m]);
-        let beta = (k > 0).then_some(&beta_r);
-        let acc = jump(d, vin, vs, dir, mdir, &mu, &gamma, beta, &down, dv, vp);
+        // The two forms of the jump compiled apart (one test per block, not per entry).
+        let acc = if k > 0 {
+            jump::<T, D, L, true>(d, vin, vs, dir, mdir, &mu, &gamma, &beta_r, &down, dv, vp)
+        } else {
+            jump::<T, D, L, false>(d, vin, vs, dir, mdir, &mu, &gamma, &beta_r, &down, dv, vp)
+        };
         let mut en = energy_error(acc, mu, gamma, beta_r, a1_r, uu, e, nv);
         let (mut mu_out, mut cond) = (mu_out, [geo.cond; L]);
         // Flagged lanes (rare): `v` unchanged, everything else zero.
@@ -241,11 +245,11 @@ impl<T: Real> Shared<T> {
 }
 
 /// The jump of [`Block`]: `Δv_s = −μ (γ W n + β v_s)` (no `β v_s` without bilateral rows:
-/// `beta_r` `None`), out `Δv = 2^-sv Δv_s` into `dv` and
+/// `ROWS` false), out `Δv = 2^-sv Δv_s` into `dv` and
 /// `v⁺ = v + Δv` into `vp`; returns `Σ (v_s⁺ + v_s)ᵢ (γ M W n)ᵢ` (accumulator `i mod 4`).
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
-fn jump<T: Real, D: Dim, const L: usize>(
+fn jump<T: Real, D: Dim, const L: usize, const ROWS: bool>(
     d: D,
     vin: &[[T; L]],
     vs: &[[T; L]],
@@ -253,7 +257,7 @@ fn jump<T: Real, D: Dim, const L: usize>(
     mdir: &[T],
     mu: &[T; L],
     gamma: &[T; L],
-    beta_r: Option<&[T; L]>,
+    beta_r: &[T; L],
     down: &[T; L],
     dv: &mut [[T; L]],
     vp: &mut [[T; L]],
@@ -264,7 +268,7 @@ fn jump<T: Real, D: Dim, const L: usize>(
     let minus_mu = neg(*mu);
     by_fours!(m, |s, i| {
         let gw = mul(*gamma, [dir[i]; L]);
-        let d = mul(minus_mu, beta_r.map_or(gw, |b| madd(gw, *b, vs[i])));
+        let d = mul(minus_mu, if ROWS { madd(gw, *beta_r, vs[i]) } else { gw });
         let p = add(vs[i], d);
         *s = madd(*s, add(p, vs[i]), mul(*gamma, [mdir[i]; L]));
         let dvo = mul(d, *down);
