@@ -23,7 +23,7 @@ use crate::batch::Chunk;
 use crate::lanes::{
     count_ge, count_gt, div, dot, dot2, dot3, energy_error, eq, in_range, jump, lanes, load, madd,
     max_abs, max_of, msub, mul, reflection_size, scale_in, scale_into, scan, select, sqrt, sub,
-    with_dim, Cond, Dim, Flags, Mask, Scaled, HANDBACK,
+    with_dim, Cond, Dim, Flags, Lanes, Mask, Scaled, HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::rank_tol;
@@ -275,34 +275,34 @@ pub(crate) struct Block<T, const L: usize> {
     /// `m + k + 1`: the factor's columns, `L` over the border `[G; nᵀ]`.
     ld: usize,
     /// `v` as given, and scaled.
-    vin: Vec<[T; L]>,
-    v: Vec<[T; L]>,
-    n: Vec<[T; L]>,
+    vin: Lanes<T, L>,
+    v: Lanes<T, L>,
+    n: Lanes<T, L>,
     /// `m·m` entries (dense) or `m` masses.
-    mass: Vec<[T; L]>,
-    g: Vec<[T; L]>,
+    mass: Lanes<T, L>,
+    g: Lanes<T, L>,
     /// The factor (dense: column `j` at `f[j·ld..]`; point masses: `sqrt(mass)`) and the
     /// reciprocals of its diagonal.
-    f: Vec<[T; L]>,
-    dinv: Vec<[T; L]>,
+    f: Lanes<T, L>,
+    dinv: Lanes<T, L>,
     /// The odd chains of a column factored a step ahead (see `reduce_pair`).
-    odd: Vec<[T; L]>,
+    odd: Lanes<T, L>,
     /// `A = L⁻¹[Gᵀ | n]` (k + 1 columns of m), and ordered (then the Householder vectors).
-    a: Vec<[T; L]>,
-    h: Vec<[T; L]>,
+    a: Lanes<T, L>,
+    h: Lanes<T, L>,
     /// Row sizes and each row's place in the order.
-    key: Vec<[T; L]>,
+    key: Lanes<T, L>,
     pos: Vec<[u32; L]>,
-    cn: Vec<[T; L]>,
-    beta: Vec<[T; L]>,
-    rdiag: Vec<[T; L]>,
-    w: Vec<[T; L]>,
-    dir: Vec<[T; L]>,
-    mdir: Vec<[T; L]>,
-    c: Vec<[T; L]>,
-    lam: Vec<[T; L]>,
-    dv: Vec<[T; L]>,
-    vp: Vec<[T; L]>,
+    cn: Lanes<T, L>,
+    beta: Lanes<T, L>,
+    rdiag: Lanes<T, L>,
+    w: Lanes<T, L>,
+    dir: Lanes<T, L>,
+    mdir: Lanes<T, L>,
+    c: Lanes<T, L>,
+    lam: Lanes<T, L>,
+    dv: Lanes<T, L>,
+    vp: Lanes<T, L>,
     sg: Vec<[i32; L]>,
     e: [T; L],
 }
@@ -314,7 +314,7 @@ impl<T: Real, const L: usize> Block<T, L> {
     pub fn new(m: usize, k: usize, dense: bool) -> Self {
         debug_assert!(dense || k >= 2);
         let ld = m + k + 1;
-        let z = |len: usize| vec![[T::ZERO; L]; len];
+        let z = |len: usize| Lanes::new(len);
         Self {
             m,
             k,

@@ -16,8 +16,8 @@
 use crate::batch::Chunk;
 use crate::lanes::{
     abs, add, div, dot, dot2, dot3, energy_error, energy_error_head_on, eq, gt, in_range, jump,
-    lanes, load, madd, msub, mul, reflection_size, select, sqrt, sub, with_dim, Dim, Flags, Mask,
-    Range, HANDBACK,
+    lanes, load, madd, msub, mul, reflection_size, select, sqrt, sub, with_dim, Dim, Flags, Lanes,
+    Mask, Range, HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::rank_tol;
@@ -79,54 +79,6 @@ fn one_row_geometry<T: Real, const L: usize>(
         pp = madd(pp, p, d);
     }
     (gg, nn, pp, add(c1, c2))
-}
-
-/// `m` vectors of lanes, each on a 64-byte line when it fills one: no load or store of a
-/// whole vector is split across two lines (in the block's scratch space, every entry is
-/// stored and loaded back a few times per block).
-struct Lanes<T, const L: usize> {
-    buf: Vec<[T; L]>,
-    /// Bytes from `buf`'s start to the first line.
-    skip: usize,
-    len: usize,
-}
-
-impl<T: Real, const L: usize> Lanes<T, L> {
-    fn new(len: usize) -> Self {
-        // Room for the start on a line: up to 63 bytes, whole entries of `T` (the vector's
-        // start is aligned for `T`, a line is).
-        let buf = vec![[T::ZERO; L]; len + 64usize.div_ceil(std::mem::size_of::<[T; L]>())];
-        let skip = buf.as_ptr().cast::<u8>().align_offset(64);
-        Self { buf, skip, len }
-    }
-}
-
-impl<T, const L: usize> std::ops::Deref for Lanes<T, L> {
-    type Target = [[T; L]];
-    #[inline(always)]
-    fn deref(&self) -> &[[T; L]] {
-        // SAFETY: `skip` (a multiple of `T`'s alignment, < 64) plus `len` vectors lies
-        // within `buf`, which `new` made large enough; `[T; L]` has `T`'s alignment.
-        unsafe {
-            std::slice::from_raw_parts(
-                self.buf.as_ptr().cast::<u8>().add(self.skip).cast(),
-                self.len,
-            )
-        }
-    }
-}
-
-impl<T, const L: usize> std::ops::DerefMut for Lanes<T, L> {
-    #[inline(always)]
-    fn deref_mut(&mut self) -> &mut [[T; L]] {
-        // SAFETY: as in `deref`, borrowed mutably through `buf`.
-        unsafe {
-            std::slice::from_raw_parts_mut(
-                self.buf.as_mut_ptr().cast::<u8>().add(self.skip).cast(),
-                self.len,
-            )
-        }
-    }
 }
 
 /// One block's per-impact results (lane `l`); zero in the lanes of flagged impacts.
@@ -448,33 +400,5 @@ impl<T: Real, const L: usize> Block<T, L> {
         if !ch.cond.is_empty() {
             lane_out(&res.cond, &mut ch.cond[at]);
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::Lanes;
-
-    /// Every scratch vector starts on a line and lies within the buffer, for any length and
-    /// lane width; entries read back as written.
-    #[test]
-    fn scratch_vectors_are_on_lines() {
-        fn check<const L: usize>() {
-            for len in 0..20 {
-                let mut x = Lanes::<f64, L>::new(len);
-                assert_eq!(x.len(), len);
-                let end = x.buf.as_ptr_range().end as usize;
-                for (i, v) in x.iter_mut().enumerate() {
-                    let p = v.as_ptr() as usize;
-                    assert_eq!(p % 64, (i * 8 * L) % 64, "len {len} vector {i}");
-                    assert!(p + 8 * L <= end, "len {len} vector {i} past the buffer");
-                    *v = [i as f64; L];
-                }
-                assert!(x.iter().enumerate().all(|(i, v)| *v == [i as f64; L]));
-            }
-        }
-        check::<8>();
-        check::<4>();
-        check::<16>();
     }
 }

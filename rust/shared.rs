@@ -6,7 +6,7 @@
 use crate::batch::Chunk;
 use crate::lanes::{
     abs, add, by_fours, div, dot, dot2, dot3, energy_error, gt, lanes, load, madd, mul, neg,
-    reflection_size, scale_into, sqrt, with_dim, Dim, Flags, Mask, HANDBACK,
+    reflection_size, scale_into, sqrt, with_dim, Dim, Flags, Lanes, Mask, HANDBACK,
 };
 use crate::local::Local;
 use crate::real::Real;
@@ -73,24 +73,24 @@ impl<C: Real> Shared<C> {
 /// near the ends of the range) is marked [`HANDBACK`] for the per-impact path.
 pub(crate) struct Block<T, const L: usize> {
     /// `v` as given, and scaled by `2^sv` per lane.
-    vin: Vec<[T; L]>,
-    v: Vec<[T; L]>,
+    vin: Lanes<T, L>,
+    v: Lanes<T, L>,
     /// `Lᵀv` (dense `M`).
-    u: Vec<[T; L]>,
-    lam: Vec<[T; L]>,
-    dv: Vec<[T; L]>,
-    vp: Vec<[T; L]>,
+    u: Lanes<T, L>,
+    lam: Lanes<T, L>,
+    dv: Lanes<T, L>,
+    vp: Lanes<T, L>,
 }
 
 impl<T: Real, const L: usize> Block<T, L> {
     pub fn new(m: usize, k: usize) -> Self {
         Self {
-            vin: vec![[T::ZERO; L]; m],
-            v: vec![[T::ZERO; L]; m],
-            u: vec![[T::ZERO; L]; m],
-            lam: vec![[T::ZERO; L]; k],
-            dv: vec![[T::ZERO; L]; m],
-            vp: vec![[T::ZERO; L]; m],
+            vin: Lanes::new(m),
+            v: Lanes::new(m),
+            u: Lanes::new(m),
+            lam: Lanes::new(k),
+            dv: Lanes::new(m),
+            vp: Lanes::new(m),
         }
     }
 }
@@ -215,7 +215,7 @@ impl<T: Real> Shared<T> {
                 for i in 0..m {
                     (vp[i][l], dv[i][l]) = (vin[i][l], zero);
                 }
-                for lam in &mut b.lam {
+                for lam in b.lam.iter_mut() {
                     lam[l] = zero;
                 }
                 (mu_out[l], en[l], cond[l]) = (zero, zero, zero);
