@@ -72,8 +72,8 @@ pub(crate) struct Lanes<T, const L: usize> {
 
 impl<T: Real, const L: usize> Lanes<T, L> {
     pub fn new(len: usize) -> Self {
-        // Room for the start on a line: up to 63 bytes, whole entries of `T` (the vector's
-        // start is aligned for `T`, a line is).
+        // Room for a start on a line, up to 63 bytes further: a whole number of `T`s, as both
+        // the allocation and a line are aligned for `T`.
         let buf = vec![[T::ZERO; L]; len + 64usize.div_ceil(std::mem::size_of::<[T; L]>())];
         let skip = buf.as_ptr().cast::<u8>().align_offset(64);
         Self { buf, skip, len }
@@ -523,7 +523,7 @@ pub(crate) struct Range<T, const L: usize> {
     /// The smallest pattern of the positive entries (−1's: none folded yet).
     lo_pos: [T; L],
     nan: Mask<L>,
-    /// Elsewhere: the lanes with a positive entry that was not positive or out of range.
+    /// Elsewhere: the lanes with an entry folded by `add_positive` that is not positive.
     bad: Mask<L>,
 }
 
@@ -1059,8 +1059,8 @@ pub fn load<T: Real, const L: usize>(
 /// The jump of `Reflect::apply`: `Δv = −μ (γ W n + β v)` (`−μ γ W n` if `beta_r` is `None`:
 /// no bilateral rows), `v⁺ = v + Δv` into `dv`, `vp`, and
 /// `Σ (v⁺ + v)ᵢ (γ M W n)ᵢ` with four interleaved accumulators (for the energy). In the
-/// lanes not `ok` (flagged impacts) `Δv = 0` and `v⁺ = v`, as they are written: the selects
-/// fold into the multiplies and adds as their masks.
+/// lanes not `ok` (flagged impacts) `Δv = 0` and `v⁺ = v`, as they are written (the
+/// selects compile to masked moves and adds, not blends after the jump).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub fn jump<T: Real, D: Col<T, L> + ?Sized, const L: usize>(
