@@ -1132,7 +1132,19 @@ pub(crate) fn energy_error_head_on<T: Real, const L: usize>(
     e: [T; L],
     nv: [T; L],
 ) -> [T; L] {
-    let dt = mul(neg(mu), acc);
+    relative_change(mul(neg(mu), acc), mu, uu, e, nv)
+}
+
+/// The end of [`energy_error`] from the kinetic energy's change `dt` (turned or not):
+/// `(dt + (1 − e) μ n·v) / vᵀMv`.
+#[inline(always)]
+fn relative_change<T: Real, const L: usize>(
+    dt: [T; L],
+    mu: [T; L],
+    uu: [T; L],
+    e: [T; L],
+    nv: [T; L],
+) -> [T; L] {
     div(madd(dt, mul(sub([T::ONE; L], e), mu), nv), uu)
 }
 
@@ -1150,12 +1162,12 @@ pub(crate) fn energy_error<T: Real, const L: usize>(
     e: [T; L],
     nv: [T; L],
 ) -> [T; L] {
-    let (zero, one) = ([T::ZERO; L], [T::ONE; L]);
+    let zero = [T::ZERO; L];
     let dt = mul(neg(mu), acc);
     let vmv = msub(add(uu, uu), mu, madd(mul(gamma, a1_r), beta_r, uu));
     let turned = msub(dt, mul(mu, beta_r), vmv);
     let dt = select(!eq(beta_r, zero), turned, dt);
-    div(madd(dt, mul(sub(one, e), mu), nv), uu)
+    relative_change(dt, mu, uu, e, nv)
 }
 
 #[cfg(test)]
