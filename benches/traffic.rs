@@ -12,7 +12,9 @@
 //! gives), and the same bytes moved a block of 8 impacts at a time straight to outputs on
 //! lines, streamed or plain: how fast the kernel's own order of stores can go.
 //! Run: `cargo bench --no-default-features --bench traffic` (`TRAFFIC=cache`: only the
-//! in-cache run; `TRAFFIC=lines`: only carom into outputs on lines).
+//! in-cache run; `TRAFFIC=lines`: only carom into outputs on lines; `TRAFFIC_HALF=n`: the
+//! in-cache run's smaller batch, 4000 by default, 200 for one whose traffic stays in the
+//! first-level cache).
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -509,22 +511,28 @@ fn main() {
     in_cache();
 }
 
-/// carom in cache: 8000 impacts (2 MB of traffic), one thread, the marginal time of the
-/// second 4000 (call overhead cancels).
+/// carom in cache: 8000 impacts (2 MB of traffic, about the second-level cache), one thread,
+/// the marginal time of the second 4000 (call overhead cancels); `TRAFFIC_HALF` impacts for
+/// 4000.
 fn in_cache() {
-    let (mut small, mut big) = (Arrays::new(4000), Arrays::new(8000));
+    let half: usize = std::env::var("TRAFFIC_HALF")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(4000);
+    let (mut small, mut big) = (Arrays::new(half), Arrays::new(2 * half));
     let mut t = [f64::INFINITY; 2];
+    let reps = 800_000 / half;
     for _ in 0..7 {
         for (slot, arr) in [(0, &mut small), (1, &mut big)] {
             let start = Instant::now();
-            for _ in 0..200 {
+            for _ in 0..reps {
                 carom(arr, 1);
             }
-            t[slot] = t[slot].min(start.elapsed().as_secs_f64() / 200.0);
+            t[slot] = t[slot].min(start.elapsed().as_secs_f64() / reps as f64);
         }
     }
     println!(
         "  carom in cache, one thread (marginal)   {:6.2} ns/impact",
-        (t[1] - t[0]) / 4000.0 * 1e9
+        (t[1] - t[0]) / half as f64 * 1e9
     );
 }

@@ -306,6 +306,12 @@ impl<const L: usize> Mask<L> {
         self.0 & Self::FULL == Self::FULL
     }
 
+    /// Whether the condition holds in some lane.
+    #[inline(always)]
+    pub fn any(self) -> bool {
+        self.0 & Self::FULL != 0
+    }
+
     /// Whether it holds in lane `l`.
     #[inline(always)]
     pub fn get(self, l: usize) -> bool {
@@ -767,9 +773,31 @@ impl<const L: usize> Flags<L> {
         Self(lanes!(l => if c.get(l) { code } else { self.0[l] }))
     }
 
-    /// The lanes whose code is `code`.
+    /// The lanes whose code is `code`. With AVX-512BW one byte compare into a mask (the
+    /// per-lane compares had compiled to a scalar chain of `sete`, shifts and `or`s).
     #[inline(always)]
     pub fn is(&self, code: u8) -> Mask<L> {
+        #[cfg(all(
+            target_arch = "x86_64",
+            target_feature = "avx512bw",
+            target_feature = "avx512vl"
+        ))]
+        if L == 8 || L == 16 {
+            use std::arch::x86_64::*;
+            // SAFETY: `self.0` is `L` = 8 or 16 bytes, loaded as such; AVX-512BW and VL are
+            // the build's target.
+            let k = unsafe {
+                let p = self.0.as_ptr().cast::<__m128i>();
+                let x = if L == 8 {
+                    _mm_loadl_epi64(p)
+                } else {
+                    _mm_loadu_si128(p)
+                };
+                _mm_cmpeq_epi8_mask(x, _mm_set1_epi8(code as i8))
+            };
+            // The upper 8 bytes are zero when `L` is 8: a zero `code` would match them.
+            return Mask(k as u64 & Mask::<L>::FULL);
+        }
         lanes!(l => self.0[l] == code).mask()
     }
 }
@@ -1341,6 +1369,34 @@ mod tests {
         check!(f64, 16);
         check!(f32, 16);
         check!(f64, 4);
+    }
+
+    /// `Flags::is` and `Mask::any` against their definitions lane by lane, for every code
+    /// that occurs in a block (zero among them: with 8 lanes the byte compare also sees the 8
+    /// bytes past the codes) and lane counts with and without the byte compare.
+    #[test]
+    fn flags_name_the_lanes_of_a_code() {
+        fn check<const L: usize>() {
+            let codes = [0u8, 1, 2, 3, 4, 5, HANDBACK];
+            let mut s = 1u64;
+            for _ in 0..200 {
+                let f = Flags::<L>(std::array::from_fn(|_| {
+                    s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
+                    codes[(s >> 33) as usize % codes.len()]
+                }));
+                for c in codes {
+                    let k = f.is(c);
+                    for l in 0..L {
+                        assert_eq!(k.get(l), f.0[l] == c, "lane {l} code {c} of {:?}", f.0);
+                    }
+                    assert_eq!(k.0 >> L, 0, "bits past lane {L}");
+                    assert_eq!(k.any(), f.0.contains(&c));
+                }
+            }
+        }
+        check::<8>();
+        check::<16>();
+        check::<4>();
     }
 
     /// Every scratch vector starts on a line and lies within the buffer, for any length and

@@ -167,11 +167,12 @@ impl<T: Real, const L: usize> Block<T, L> {
         let mut j = 0;
         while j + L <= ch.len {
             let status = self.run_in(d, scene, v, ch, j, admissible_tol, auto);
-            if status.contains(&HANDBACK) {
+            let back = Flags(status).is(HANDBACK);
+            if back.any() {
                 // The block's streamed lines go before the impact's own stores.
                 fence();
-                for (l, &s) in status.iter().enumerate() {
-                    if s == HANDBACK {
+                for (l, b) in back.bools().into_iter().enumerate() {
+                    if b {
                         one(ch, j + l);
                     }
                 }
