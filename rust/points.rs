@@ -91,22 +91,62 @@ struct Results<T, const L: usize> {
     status: [u8; L],
 }
 
-/// Scratch space for one block of `L` impacts (entry `t` of lane `l` at `[t][l]`).
+/// The columns a block works in, `m` vectors of lanes each (entry `t` of lane `l` at
+/// `[t][l]`), and the restitutions.
+struct Work<'a, T, const L: usize> {
+    v: &'a mut [[T; L]],
+    n: &'a mut [[T; L]],
+    mass: &'a mut [[T; L]],
+    g: &'a mut [[T; L]],
+    dir: &'a mut [[T; L]],
+    mdir: &'a mut [[T; L]],
+    /// `1/mass`.
+    rinv: &'a mut [[T; L]],
+    dv: &'a mut [[T; L]],
+    vp: &'a mut [[T; L]],
+    e: [T; L],
+}
+
+/// Columns of up to `LOCAL` entries live on the stack, in the block's own frame: the
+/// compiler then sees every store and load of them (the dimension a constant) and keeps
+/// what it can in registers, where columns on the heap are written out and read back.
+const LOCAL: usize = 12;
+
+/// The nine columns of [`Work`] for `m ≤ LOCAL`, each on a line.
+#[repr(C, align(64))]
+struct Local<T, const L: usize>([[[T; L]; LOCAL]; 9]);
+
+impl<T: Real, const L: usize> Local<T, L> {
+    #[inline(always)]
+    fn new() -> Self {
+        Self([[[T::ZERO; L]; LOCAL]; 9])
+    }
+
+    #[inline(always)]
+    fn work(&mut self, m: usize) -> Work<'_, T, L> {
+        let [v, n, mass, g, dir, mdir, rinv, dv, vp] = &mut self.0;
+        Work {
+            v: &mut v[..m],
+            n: &mut n[..m],
+            mass: &mut mass[..m],
+            g: &mut g[..m],
+            dir: &mut dir[..m],
+            mdir: &mut mdir[..m],
+            rinv: &mut rinv[..m],
+            dv: &mut dv[..m],
+            vp: &mut vp[..m],
+            e: [T::ZERO; L],
+        }
+    }
+}
+
+/// Scratch space for one block of `L` impacts of more than [`LOCAL`] coordinates.
 /// Allocated once per worker.
 pub struct Block<T, const L: usize> {
     m: usize,
     k: usize,
-    v: Lanes<T, L>,
-    n: Lanes<T, L>,
-    mass: Lanes<T, L>,
-    g: Lanes<T, L>,
-    dir: Lanes<T, L>,
-    mdir: Lanes<T, L>,
-    /// `1/mass`.
-    rinv: Lanes<T, L>,
-    dv: Lanes<T, L>,
-    vp: Lanes<T, L>,
-    e: [T; L],
+    /// The columns of [`Work`] (empty for `m ≤ LOCAL`).
+    cols: [Lanes<T, L>; 9],
 }
 
 impl<T: Real, const L: usize> Block<T, L> {
@@ -116,19 +156,28 @@ impl<T: Real, const L: usize> Block<T, L> {
             k <= 1,
             "the particle kernel takes at most one bilateral row"
         );
-        let col = || Lanes::new(m);
+        let len = if m > LOCAL { m } else { 0 };
         Self {
             m,
             k,
-            v: col(),
-            n: col(),
-            mass: col(),
-            g: col(),
-            dir: col(),
-            mdir: col(),
-            rinv: col(),
-            dv: col(),
-            vp: col(),
+            cols: std::array::from_fn(|_| Lanes::new(len)),
+        }
+    }
+
+    /// The heap columns as [`Work`].
+    #[inline(always)]
+    fn work(&mut self) -> Work<'_, T, L> {
+        let [v, n, mass, g, dir, mdir, rinv, dv, vp] = &mut self.cols;
+        Work {
+            v,
+            n,
+            mass,
+            g,
+            dir,
+            mdir,
+            rinv,
+            dv,
+            vp,
             e: [T::ZERO; L],
         }
     }
@@ -185,7 +234,8 @@ impl<T: Real, const L: usize> Block<T, L> {
     }
 
     /// Solve impacts `ch.start + j ..` `+ L` and write them to the chunk, but for those whose
-    /// status (returned, `Status` as `u8`) is [`HANDBACK`].
+    /// status (returned, `Status` as `u8`) is [`HANDBACK`]: in columns on the stack if
+    /// there are at most [`LOCAL`] coordinates, else in the block's own.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn run_in<D: Dim>(
@@ -198,11 +248,38 @@ impl<T: Real, const L: usize> Block<T, L> {
         admissible_tol: T,
         auto: bool,
     ) -> [u8; L] {
+        let k = self.k;
+        if d.m() <= LOCAL {
+            let mut local = Local::new();
+            local
+                .work(d.m())
+                .run(d, k, scene, v, ch, j, admissible_tol, auto)
+        } else {
+            self.work().run(d, k, scene, v, ch, j, admissible_tol, auto)
+        }
+    }
+}
+
+impl<T: Real, const L: usize> Work<'_, T, L> {
+    /// [`Block::run_in`] in these columns, for `k` bilateral rows.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn run<D: Dim>(
+        &mut self,
+        d: D,
+        k: usize,
+        scene: &Scene<'_, T>,
+        v: &Operand<'_, T>,
+        ch: &mut Chunk<'_, T>,
+        j: usize,
+        admissible_tol: T,
+        auto: bool,
+    ) -> [u8; L] {
         if !ch.stream {
-            ch.write_ahead(j, L, d.m(), self.k);
+            ch.write_ahead(j, L, d.m(), k);
         }
         let safe = self.load(d, scene, v, ch.start + j);
-        let mut res = if self.k == 0 {
+        let mut res = if k == 0 {
             self.free(d, safe)
         } else {
             self.one_row(d, safe, admissible_tol)
@@ -213,7 +290,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             let ok = Flags(res.status).is(Status::Ok as u8);
             res.status = Flags(res.status).set(ok & ill, HANDBACK).0;
         }
-        self.store(d, &res, ch, j);
+        self.store(d, k, &res, ch, j);
         res.status
     }
 
@@ -231,11 +308,11 @@ impl<T: Real, const L: usize> Block<T, L> {
         let mut e = [[T::ZERO; L]; 1];
         load(1, &scene.restitution, start, &mut e);
         self.e = e[0];
-        load(m, v, start, &mut self.v);
-        load(m, &scene.normal, start, &mut self.n);
-        load(m, scene.mass.operand(), start, &mut self.mass);
+        load(m, v, start, self.v);
+        load(m, &scene.normal, start, self.n);
+        load(m, scene.mass.operand(), start, self.mass);
         if let Some(g) = &scene.bilateral {
-            load(m, g, start, &mut self.g);
+            load(m, g, start, self.g);
         }
         let mut range = Range::new();
         range.add(&self.v[..m]);
@@ -367,8 +444,15 @@ impl<T: Real, const L: usize> Block<T, L> {
     /// them (see [`jump`]). Whole columns at a time; the lanes handed back get values the
     /// per-impact path then writes over.
     #[inline(always)]
-    fn store<D: Dim>(&mut self, d: D, res: &Results<T, L>, ch: &mut Chunk<'_, T>, j: usize) {
-        let (m, k) = (d.m(), self.k);
+    fn store<D: Dim>(
+        &mut self,
+        d: D,
+        k: usize,
+        res: &Results<T, L>,
+        ch: &mut Chunk<'_, T>,
+        j: usize,
+    ) {
+        let m = d.m();
         let rows = j * m..(j + L) * m;
         let stream = ch.stream;
         let rows_out = |src: &[[T; L]], dst: &mut [T]| {
@@ -385,9 +469,9 @@ impl<T: Real, const L: usize> Block<T, L> {
                 dst.copy_from_slice(x)
             }
         };
-        rows_out(&self.vp, &mut ch.v[rows.clone()]);
+        rows_out(self.vp, &mut ch.v[rows.clone()]);
         if !ch.dv.is_empty() {
-            rows_out(&self.dv, &mut ch.dv[rows]);
+            rows_out(self.dv, &mut ch.dv[rows]);
         }
         let at = j..j + L;
         if k == 1 && !ch.lam.is_empty() {

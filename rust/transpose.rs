@@ -46,18 +46,15 @@ impl<'a, T, const L: usize> Rows<'a, T, L> {
 #[inline(always)]
 pub fn rows_to_lanes<T: Copy, const L: usize>(m: usize, rows: Rows<'_, T, L>, dst: &mut [[T; L]]) {
     assert!(m <= rows.len);
+    // Both cases inline, the common one with the stride a constant. (Rows apart by more
+    // than their length had been moved out of line, but a call that takes `dst` keeps a
+    // kernel's columns in memory: on the stack (`points::Local`) the compiler keeps them in
+    // registers only if it sees every access.)
     if rows.stride == m {
         // SAFETY: `rows` vouches for its `L` rows of `len ≥ m` entries.
         unsafe { moves(m, rows.first, m, &mut dst[..m]) };
     } else {
-        strided(m, rows, dst);
-    }
-
-    /// Rows apart by more than their length: out of line, so that the common case's code
-    /// (inlined into every kernel, the stride a constant) stays as small as before.
-    #[inline(never)]
-    fn strided<T: Copy, const L: usize>(m: usize, rows: Rows<'_, T, L>, dst: &mut [[T; L]]) {
-        // SAFETY: `rows` vouches for its `L` rows of `len ≥ m` entries.
+        // SAFETY: as above.
         unsafe { moves(m, rows.first, rows.stride, &mut dst[..m]) };
     }
 
