@@ -135,3 +135,20 @@ def test_peers_quick_runs_without_peers(tmp_path):
     for r in doc["records"]:
         if r["table"] == "peers" and r["agreement"] is not None:
             assert r["agreement"] < 1e-9, r
+    # The scenes with a bandwidth target time the copy in their own rounds: carom's share is
+    # against that copy (the row of carom's bytes at the copy's speed: 100 %).
+    scene_bw = {
+        r["scene"]: r["copy_bytes_per_s"]
+        for r in doc["records"]
+        if r["table"] == "bandwidth" and "scene" in r
+    }
+    assert {"particles m=6 diag k=0", "particles m=6 diag k=1"} <= set(scene_bw)
+    for scene, bw in scene_bw.items():
+        assert 1e8 < bw < 1e12, scene
+        rows = {
+            r["impl"]: r for r in doc["records"] if r["table"] == "peers" and r["scene"] == scene
+        }
+        copy = next(r for name, r in rows.items() if name.startswith("memory copy"))
+        assert copy["bandwidth_share"] == 1.0
+        c = rows["carom"]
+        assert c["bandwidth_share"] == pytest.approx(copy["seconds"] / c["seconds"]), scene

@@ -372,29 +372,49 @@ def methods_table(args) -> list[dict]:
 # 2. peers: hand-vectorised NumPy, numba, JAX, Pinocchio
 
 
+class _Copier:
+    """``np.copyto`` of ``mbytes`` MB, split over ``threads`` threads (NumPy releases the GIL
+    for the copy), as a callable: the yardstick of the bandwidth shares, timed alongside
+    carom. ``bytes`` counts what one call reads and writes."""
+
+    def __init__(self, mbytes: int, threads: int = 1):
+        from concurrent.futures import ThreadPoolExecutor
+
+        n = mbytes * (1 << 20) // 8
+        self.src = np.ones(n)
+        self.dst = np.zeros(n)
+        self.bytes = 2 * 8 * n
+        self.threads = max(1, int(threads))
+        cuts = np.linspace(0, n, self.threads + 1).astype(int)
+        self.parts = [
+            (self.dst[a:b], self.src[a:b]) for a, b in zip(cuts[:-1], cuts[1:], strict=True)
+        ]
+        self.pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+
+    def __call__(self) -> None:
+        if self.pool is None:
+            np.copyto(self.dst, self.src)
+            return
+        for f in [self.pool.submit(np.copyto, d, s) for d, s in self.parts]:
+            f.result()
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown()
+
+
 def copy_bandwidth(mbytes: int = 512, repeat: int = 5, threads: int = 1) -> float:
     """Memory-copy bandwidth in bytes/s (read + write) of ``np.copyto`` on ``mbytes`` MB,
-    split over ``threads`` threads (NumPy releases the GIL for the copy): one core alone
-    does not reach the machine's bandwidth (here two cores copy ~1.8x as fast as one)."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    n = mbytes * (1 << 20) // 8
-    src = np.ones(n)
-    dst = np.zeros(n)
-    threads = max(1, int(threads))
-    if threads == 1:
-        sec, _ = _best(lambda: np.copyto(dst, src), repeat)
-        return 2 * 8 * n / sec
-    cuts = np.linspace(0, n, threads + 1).astype(int)
-    parts = [(dst[a:b], src[a:b]) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
-    with ThreadPoolExecutor(threads) as pool:
-
-        def copy():
-            for f in [pool.submit(np.copyto, d, s) for d, s in parts]:
-                f.result()
-
-        sec, _ = _best(copy, repeat)
-    return 2 * 8 * n / sec
+    split over ``threads`` threads: one core alone does not reach the machine's bandwidth
+    (here two cores copy ~1.8x as fast as one). Copies of a few hundred MB or more: glibc's
+    ``memcpy`` streams those past the caches, smaller ones it writes through them (half the
+    bandwidth here at 128 MB)."""
+    copier = _Copier(mbytes, threads)
+    try:
+        sec, _ = _best(copier, repeat)
+    finally:
+        copier.close()
+    return copier.bytes / sec
 
 
 def _bytes_per_impact(scene: _scenes.Scene, outputs: tuple[str, ...] | None = None) -> int:
@@ -962,12 +982,19 @@ def peers_table(args) -> list[dict]:
     # The yardstick uses the cores carom uses: one thread's copy is well below the
     # machine's bandwidth (printed too, for comparison with earlier figures).
     used = _threads_used(threads)
-    bw1 = copy_bandwidth(64 if q else 512, 3 if q else 5)
-    bw = max(bw1, copy_bandwidth(64 if q else 512, 3 if q else 5, used)) if used > 1 else bw1
+    copy_mb = 64 if q else 512
+    bw1 = copy_bandwidth(copy_mb, 3 if q else 5)
+    bw = max(bw1, copy_bandwidth(copy_mb, 3 if q else 5, used)) if used > 1 else bw1
     print(
         f"memory-copy bandwidth (np.copyto, read + write): {bw / 1e9:.1f} GB/s on {used} "
-        f"thread(s), {bw1 / 1e9:.1f} GB/s on one"
+        f"thread(s), {bw1 / 1e9:.1f} GB/s on one (before the scenes; the scenes with a "
+        f"bandwidth target time the copy again in their own rounds)"
     )
+    # The yardstick of the scenes with a bandwidth target, timed in the same round-robin as
+    # carom: the machine's bandwidth drifts by 10 % and more between minutes here, and a
+    # share against a figure taken minutes earlier moved with it.
+    copier = _Copier(copy_mb, used)
+    copy_name = f"memory copy ({copy_mb} MB np.copyto, {used} thread(s))"
 
     nb = jx = None
     if have["numba"]:
@@ -1087,6 +1114,8 @@ def peers_table(args) -> list[dict]:
                 return carom.impact(scene.v, **scene.kwargs, threads=threads, out=reused)
 
             impls["carom out= (reused buffers)"] = call_out
+        if case.bw_share is not None:
+            impls[copy_name] = copier
         impls["numpy (vectorised formula)"] = lambda scene=scene: numpy_formula(scene)
         if nb is not None:
             fn = _numba_runner(nb, scene)
@@ -1121,7 +1150,9 @@ def peers_table(args) -> list[dict]:
         del ours
 
         t_c = best["carom"]
-        share = _bytes_per_impact(scene) * n / t_c / bw
+        # This scene's yardstick: the copy timed in its rounds, else the one taken first.
+        case_bw = copier.bytes / best[copy_name] if copy_name in best else bw
+        share = _bytes_per_impact(scene) * n / t_c / case_bw
         add(label, n, "carom", t_c, None, share, 1.0)
         t_core = best.get("carom core call alone", math.nan)
         split_rows.append(
@@ -1137,8 +1168,14 @@ def peers_table(args) -> list[dict]:
             if name in ("carom", "carom core call alone"):
                 continue
             shr = None
+            if name == copy_name:
+                # As the time the copy takes for carom's bytes: share 100 %.
+                sec = _bytes_per_impact(scene) * n / case_bw
+                name = f"memory copy of carom's bytes ({case_bw / 1e9:.1f} GB/s)"
+                shr = 1.0
+                records.append({"table": "bandwidth", "scene": label, "copy_bytes_per_s": case_bw})
             if name.startswith("carom outputs"):
-                shr = _bytes_per_impact(scene, sub) * n / sec / bw
+                shr = _bytes_per_impact(scene, sub) * n / sec / case_bw
             add(label, n, name, sec, agree.get(name), shr, sec / t_c)
         if case.key != "m32":
             add(
@@ -1209,6 +1246,7 @@ def peers_table(args) -> list[dict]:
     add(label, 1, "numpy formula, batch of 1", t1n, None, None, t1n / t1)
     verdicts.append((label, "<= 3 µs per call", f"{t1 * 1e6:.2f} µs", t1 <= 3e-6))
 
+    copier.close()
     header = ["scene", "implementation", "N", "ns/impact", "M/s", "carom x", "copy bw", "agree"]
     print(_table(rows, header, right={2, 3, 4, 5, 6, 7}))
     print(
