@@ -284,7 +284,8 @@ impl<T: Real, const L: usize> Work<'_, T, L> {
         } else {
             self.one_row(d, safe, admissible_tol)
         };
-        if auto {
+        // Without bilateral rows `cond` is 1 (or 0 where flagged): never ill-conditioned.
+        if auto && k > 0 {
             // `batch::escalate`'s test, `cond · sqrt(eps) > 1`.
             let ill = gt(mul(res.cond, [T::EPSILON.sqrt(); L]), [T::ONE; L]);
             let ok = Flags(res.status).is(Status::Ok as u8);
