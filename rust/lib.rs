@@ -4,7 +4,8 @@
 //!
 //! The numerical core is plain Rust (nalgebra for the comparison methods, rayon across the
 //! batch) and knows nothing of Python: `cargo test --no-default-features` builds it alone.
-//! The bindings in [`bindings`] (feature `python`) are the only code that names pyo3.
+//! The bindings in `bindings` (feature `python`, `rust/bindings/`) are the only code that
+//! names pyo3.
 //!
 //! Per impact: mass matrix `M` (diagonal or dense SPD), bilateral Jacobian `G` (k × m), the
 //! struck constraint's gradient `n`, pre-impact velocity `v` with `G v = 0`, restitution `e`:
