@@ -5,8 +5,8 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    abs, add, by_fours, div, dot, dot2, dot3, energy_error, gt, lanes, load, madd, mul, neg,
-    reflection_size, scale_into, sqrt, with_dim, Dim, Flags, Lanes, Mask, HANDBACK,
+    abs, add, by_fours, div, dot, dot2, dot3, energy_error, eq, gt, lanes, load, madd, mul, neg,
+    reflection_size, scale_into, sqrt, sub, with_dim, Cond, Dim, Flags, Lanes, Mask, HANDBACK,
 };
 use crate::local::Local;
 use crate::real::Real;
@@ -144,7 +144,7 @@ impl<T: Real> Shared<T> {
         load(m, v, start, &mut b.vin);
         let scaled = scale_into(&b.vin[..m], &mut b.v[..m]);
         let sv = scaled.e;
-        let finite: [bool; L] = lanes!(l => scaled.finite[l] & e[l].is_finite());
+        let finite = scaled.finite.mask() & eq(sub(e, e), [T::ZERO; L]);
         let vs = &b.v[..m];
         // `Reflect::admissible`: 2T = |Lᵀv|² (or vᵀMv), |G_j v| against ‖L⁻¹G_jᵀ‖ ‖Lᵀv‖.
         let uu: [T; L] = if x.dense {
@@ -191,10 +191,10 @@ impl<T: Real> Shared<T> {
         // The first that applies of: not finite, not one exact multiply (handed back),
         // inadmissible, separating; else solved (lowest precedence first).
         let status = Flags::new(Status::Ok)
-            .set(lanes!(l => !(nv[l] < T::ZERO)), Status::Separating as u8)
+            .set(!gt([T::ZERO; L], nv), Status::Separating as u8)
             .set(inadmissible, Status::Inadmissible as u8)
-            .set(lanes!(l => !exact[l]), HANDBACK)
-            .set(lanes!(l => !finite[l]), Status::NonFinite as u8)
+            .set(!exact.mask(), HANDBACK)
+            .set(!finite, Status::NonFinite as u8)
             .0;
         // The jump (`Reflect::apply` in the loaded units, then `Row::finish`) for every
         // lane: `Δv_s = −μ (γ W n + β v_s)`, out `Δv = 2^-sv Δv_s` and `v⁺ = v + Δv`, with
@@ -210,8 +210,9 @@ impl<T: Real> Shared<T> {
         let (mut mu_out, mut cond) = (mu_out, [geo.cond; L]);
         // Flagged lanes (rare): `v` unchanged, everything else zero.
         let zero = T::ZERO;
+        let ok = Flags(status).is(Status::Ok as u8);
         for l in 0..L {
-            if status[l] != Status::Ok as u8 {
+            if !ok.all() && !ok.get(l) {
                 for i in 0..m {
                     (vp[i][l], dv[i][l]) = (vin[i][l], zero);
                 }
