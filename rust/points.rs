@@ -107,19 +107,19 @@ struct Work<'a, T, const L: usize> {
     e: [T; L],
 }
 
-/// Columns of up to `LOCAL` entries live on the stack, in the block's own frame: the
+/// Columns of up to `ON_STACK` entries live on the stack, in the block's own frame: the
 /// compiler then sees every store and load of them (the dimension a constant) and keeps
 /// what it can in registers, where columns on the heap are written out and read back.
-const LOCAL: usize = 12;
+const ON_STACK: usize = 12;
 
-/// The nine columns of [`Work`] for `m ≤ LOCAL`, each on a line.
+/// The nine columns of [`Work`] for `m ≤ ON_STACK`, each on a line.
 #[repr(C, align(64))]
-struct Local<T, const L: usize>([[[T; L]; LOCAL]; 9]);
+struct OnStack<T, const L: usize>([[[T; L]; ON_STACK]; 9]);
 
-impl<T: Real, const L: usize> Local<T, L> {
+impl<T: Real, const L: usize> OnStack<T, L> {
     #[inline(always)]
     fn new() -> Self {
-        Self([[[T::ZERO; L]; LOCAL]; 9])
+        Self([[[T::ZERO; L]; ON_STACK]; 9])
     }
 
     #[inline(always)]
@@ -140,12 +140,12 @@ impl<T: Real, const L: usize> Local<T, L> {
     }
 }
 
-/// Scratch space for one block of `L` impacts of more than [`LOCAL`] coordinates.
+/// Scratch space for one block of `L` impacts of more than [`ON_STACK`] coordinates.
 /// Allocated once per worker.
 pub struct Block<T, const L: usize> {
     m: usize,
     k: usize,
-    /// The columns of [`Work`] (empty for `m ≤ LOCAL`).
+    /// The columns of [`Work`] (empty for `m ≤ ON_STACK`).
     cols: [Lanes<T, L>; 9],
 }
 
@@ -156,7 +156,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             k <= 1,
             "the particle kernel takes at most one bilateral row"
         );
-        let len = if m > LOCAL { m } else { 0 };
+        let len = if m > ON_STACK { m } else { 0 };
         Self {
             m,
             k,
@@ -235,7 +235,7 @@ impl<T: Real, const L: usize> Block<T, L> {
 
     /// Solve impacts `ch.start + j ..` `+ L` and write them to the chunk, but for those whose
     /// status (returned, `Status` as `u8`) is [`HANDBACK`]: in columns on the stack if
-    /// there are at most [`LOCAL`] coordinates, else in the block's own.
+    /// there are at most [`ON_STACK`] coordinates, else in the block's own.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn run_in<D: Dim>(
@@ -249,10 +249,9 @@ impl<T: Real, const L: usize> Block<T, L> {
         auto: bool,
     ) -> [u8; L] {
         let k = self.k;
-        if d.m() <= LOCAL {
-            let mut local = Local::new();
-            local
-                .work(d.m())
+        if d.m() <= ON_STACK {
+            let mut cols = OnStack::new();
+            cols.work(d.m())
                 .run(d, k, scene, v, ch, j, admissible_tol, auto)
         } else {
             self.work().run(d, k, scene, v, ch, j, admissible_tol, auto)

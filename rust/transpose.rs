@@ -48,7 +48,7 @@ pub fn rows_to_lanes<T: Copy, const L: usize>(m: usize, rows: Rows<'_, T, L>, ds
     assert!(m <= rows.len);
     // Both cases inline, the common one with the stride a constant. (Rows apart by more
     // than their length had been moved out of line, but a call that takes `dst` keeps a
-    // kernel's columns in memory: on the stack (`points::Local`) the compiler keeps them in
+    // kernel's columns in memory: on the stack (`points::OnStack`) the compiler keeps them in
     // registers only if it sees every access.)
     if rows.stride == m {
         // SAFETY: `rows` vouches for its `L` rows of `len ≥ m` entries.
