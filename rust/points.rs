@@ -213,9 +213,17 @@ impl<T: Real, const L: usize> Block<T, L> {
         auto: bool,
         one: &mut impl FnMut(&mut Chunk<'_, T>, usize),
     ) -> usize {
-        let mut j = 0;
+        let (mut j, k) = (0, self.k);
         while j + L <= ch.len {
-            let status = self.run_in(d, scene, v, ch, j, admissible_tol, auto);
+            // In columns on the stack if there are at most `ON_STACK` coordinates, else in
+            // the block's own.
+            let status = if d.m() <= ON_STACK {
+                OnStack::new()
+                    .work(d.m())
+                    .run(d, k, scene, v, ch, j, admissible_tol, auto)
+            } else {
+                self.work().run(d, k, scene, v, ch, j, admissible_tol, auto)
+            };
             let back = Flags(status).is(HANDBACK);
             if back.any() {
                 // The block's streamed lines go before the impact's own stores.
@@ -232,35 +240,12 @@ impl<T: Real, const L: usize> Block<T, L> {
         fence();
         j
     }
-
-    /// Solve impacts `ch.start + j ..` `+ L` and write them to the chunk, but for those whose
-    /// status (returned, `Status` as `u8`) is [`HANDBACK`]: in columns on the stack if
-    /// there are at most [`ON_STACK`] coordinates, else in the block's own.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn run_in<D: Dim>(
-        &mut self,
-        d: D,
-        scene: &Scene<'_, T>,
-        v: &Operand<'_, T>,
-        ch: &mut Chunk<'_, T>,
-        j: usize,
-        admissible_tol: T,
-        auto: bool,
-    ) -> [u8; L] {
-        let k = self.k;
-        if d.m() <= ON_STACK {
-            let mut cols = OnStack::new();
-            cols.work(d.m())
-                .run(d, k, scene, v, ch, j, admissible_tol, auto)
-        } else {
-            self.work().run(d, k, scene, v, ch, j, admissible_tol, auto)
-        }
-    }
 }
 
 impl<T: Real, const L: usize> Work<'_, T, L> {
-    /// [`Block::run_in`] in these columns, for `k` bilateral rows.
+    /// Solve impacts `ch.start + j ..` `+ L` in these columns, for `k` bilateral rows, and
+    /// write them to the chunk, but for those whose status (returned, `Status` as `u8`) is
+    /// [`HANDBACK`].
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn run<D: Dim>(
