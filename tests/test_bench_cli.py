@@ -10,7 +10,9 @@ import sys
 
 import numpy as np
 import pytest
-from carom import _bench, scenes
+from carom import scenes
+from carom._bench import bandwidth, peers
+from carom._bench.peers import numpy_formula
 
 
 def _run(*argv, timeout=120, disable=None):
@@ -76,46 +78,48 @@ def test_numpy_formula_agrees_with_carom():
         scenes.broadcast(300),
     ):
         r = carom.impact(s.v, **s.kwargs)
-        assert _bench._agreement(r, _bench.numpy_formula(s)) < 1e-10, s.name
+        assert peers._agreement(r, numpy_formula.numpy_formula(s)) < 1e-10, s.name
 
 
 def test_bytes_per_impact():
     s = scenes.particles(10)
     # v, normal, mass in; v, dv, mu, energy_error, cond out (8 bytes each) + status byte
-    assert _bench._bytes_per_impact(s) == 8 * 18 + 8 * 15 + 1
+    assert bandwidth._bytes_per_impact(s) == 8 * 18 + 8 * 15 + 1
     b = scenes.broadcast(10)  # shared M, G, n: only v is read per impact
-    assert _bench._bytes_per_impact(b) == 8 * 12 + 8 * (2 * 12 + 4 + 3) + 1
+    assert bandwidth._bytes_per_impact(b) == 8 * 12 + 8 * (2 * 12 + 4 + 3) + 1
 
 
 def test_copy_bandwidth_is_plausible():
-    bw = _bench.copy_bandwidth(8, 2)
+    bw = bandwidth.copy_bandwidth(8, 2)
     assert 1e8 < bw < 1e12
-    two = _bench.copy_bandwidth(8, 2, threads=2)
+    two = bandwidth.copy_bandwidth(8, 2, threads=2)
     assert 1e8 < two < 1e12
 
 
 @pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba not installed")
 def test_numba_kernels_agree():
     import carom
+    from carom._bench.peers import numba_prange
 
-    nb = _bench._numba_kernels()
+    nb = numba_prange._numba_kernels()
     # (the dense kernel, np.linalg inside prange, takes ~15 s to compile: left to --peers)
     for s in (scenes.particles(200), scenes.particles(200, k=1), scenes.broadcast(100)):
         r = carom.impact(s.v, **s.kwargs)
-        out = _bench._numba_runner(nb, s)()
-        assert _bench._agreement(r, out) < 1e-10, s.name
+        out = numba_prange._numba_runner(nb, s)()
+        assert peers._agreement(r, out) < 1e-10, s.name
 
 
 @pytest.mark.skipif(importlib.util.find_spec("jax") is None, reason="jax not installed")
 def test_jax_funcs_agree():
     import carom
+    from carom._bench.peers import jax_vmap
 
-    jx = _bench._jax_funcs()
+    jx = jax_vmap._jax_funcs()
     for s in (scenes.particles(200), scenes.particles(200, k=1), scenes.broadcast(100)):
         r = carom.impact(s.v, **s.kwargs)
-        out = _bench._jax_runner(jx, s)()
+        out = jax_vmap._jax_runner(jx, s)()
         out = {k: np.asarray(v) for k, v in out.items()}
-        assert _bench._agreement(r, out) < 1e-10, s.name
+        assert peers._agreement(r, out) < 1e-10, s.name
 
 
 def test_peers_quick_runs_without_peers(tmp_path):

@@ -1,0 +1,90 @@
+"""Formatting of the reports: numbers, fixed-width tables, the header line, JSON metadata."""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+from .. import scenes as _scenes
+from .timing import _threads_used
+
+
+def _fmt_err(x) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    if x == 0:
+        return "0"
+    return f"{x:.1e}"
+
+
+def _fmt_ratio(x) -> str:
+    if x is None or not math.isfinite(x):
+        return "-"
+    return f"{x:.2f}x" if x < 10 else f"{x:.1f}x" if x < 100 else f"{x:.0f}x"
+
+
+def _fmt_ns(sec_per_impact: float) -> str:
+    ns = sec_per_impact * 1e9
+    return f"{ns:.1f}" if ns < 100 else f"{ns:.0f}"
+
+
+def _table(rows: list[list[str]], header: list[str], right: set[int] | None = None) -> str:
+    right = set(range(2, len(header))) if right is None else right
+    cols = list(zip(*([header] + rows), strict=True)) if rows else [[h] for h in header]
+    width = [max(len(str(c)) for c in col) for col in cols]
+
+    def line(cells):
+        out = []
+        for i, c in enumerate(cells):
+            out.append(str(c).rjust(width[i]) if i in right else str(c).ljust(width[i]))
+        return "  ".join(out).rstrip()
+
+    sep = "  ".join("-" * w for w in width)
+    return "\n".join([line(header), sep] + [line(r) for r in rows])
+
+
+def _jsonable(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
+
+
+def _header(args) -> str:
+    import carom
+
+    threads = _threads_used(args.threads)
+    return (
+        f"carom {carom.__version__} bench — numpy {np.__version__}, python "
+        f"{platform.python_version()}, {os.cpu_count()} cpus, carom threads {threads}"
+        + (", quick" if args.quick else "")
+    )
+
+
+def _meta(args) -> dict:
+    import carom
+
+    return {
+        "carom": carom.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "cpus": os.cpu_count(),
+        "threads": _threads_used(args.threads),
+        "quick": bool(args.quick),
+        "seed": args.seed,
+        "argv": sys.argv[1:],
+        "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+
+
+def _call_kwargs(scene: _scenes.Scene, **opts) -> dict:
+    kw = dict(scene.kwargs)
+    kw.update({k: v for k, v in opts.items() if v is not None})
+    return kw
