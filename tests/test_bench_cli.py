@@ -78,21 +78,21 @@ def test_numpy_formula_agrees_with_carom():
         scenes.broadcast(300),
     ):
         r = carom.impact(s.v, **s.kwargs)
-        assert peers._agreement(r, numpy_formula.numpy_formula(s)) < 1e-10, s.name
+        assert peers.agreement(r, numpy_formula.solve(s)) < 1e-10, s.name
 
 
 def test_bytes_per_impact():
     s = scenes.particles(10)
     # v, normal, mass in; v, dv, mu, energy_error, cond out (8 bytes each) + status byte
-    assert bandwidth._bytes_per_impact(s) == 8 * 18 + 8 * 15 + 1
+    assert bandwidth.bytes_per_impact(s) == 8 * 18 + 8 * 15 + 1
     b = scenes.broadcast(10)  # shared M, G, n: only v is read per impact
-    assert bandwidth._bytes_per_impact(b) == 8 * 12 + 8 * (2 * 12 + 4 + 3) + 1
+    assert bandwidth.bytes_per_impact(b) == 8 * 12 + 8 * (2 * 12 + 4 + 3) + 1
 
 
 def test_copy_bandwidth_is_plausible():
-    bw = bandwidth.copy_bandwidth(8, 2)
+    bw = bandwidth.copy_bandwidth(8, 2).bytes_per_s
     assert 1e8 < bw < 1e12
-    two = bandwidth.copy_bandwidth(8, 2, threads=2)
+    two = bandwidth.copy_bandwidth(8, 2, threads=2).bytes_per_s
     assert 1e8 < two < 1e12
 
 
@@ -101,12 +101,11 @@ def test_numba_kernels_agree():
     import carom
     from carom._bench.peers import numba_prange
 
-    nb = numba_prange._numba_kernels()
     # (the dense kernel, np.linalg inside prange, takes ~15 s to compile: left to --peers)
     for s in (scenes.particles(200), scenes.particles(200, k=1), scenes.broadcast(100)):
         r = carom.impact(s.v, **s.kwargs)
-        out = numba_prange._numba_runner(nb, s)()
-        assert peers._agreement(r, out) < 1e-10, s.name
+        out = numba_prange.runner(s)()
+        assert peers.agreement(r, out) < 1e-10, s.name
 
 
 @pytest.mark.skipif(importlib.util.find_spec("jax") is None, reason="jax not installed")
@@ -114,12 +113,12 @@ def test_jax_funcs_agree():
     import carom
     from carom._bench.peers import jax_vmap
 
-    jx = jax_vmap._jax_funcs()
+    jx = jax_vmap.compiled()
     for s in (scenes.particles(200), scenes.particles(200, k=1), scenes.broadcast(100)):
         r = carom.impact(s.v, **s.kwargs)
-        out = jax_vmap._jax_runner(jx, s)()
+        out = jax_vmap.runner(jx, s)()
         out = {k: np.asarray(v) for k, v in out.items()}
-        assert peers._agreement(r, out) < 1e-10, s.name
+        assert peers.agreement(r, out) < 1e-10, s.name
 
 
 def test_peers_quick_runs_without_peers(tmp_path):
@@ -156,3 +155,45 @@ def test_peers_quick_runs_without_peers(tmp_path):
         assert copy["bandwidth_share"] == 1.0
         c = rows["carom"]
         assert c["bandwidth_share"] == pytest.approx(copy["seconds"] / c["seconds"]), scene
+    # carom's time split: the Python layer is a positive difference, or below the noise.
+    splits = [r for r in doc["records"] if r["table"] == "split"]
+    assert {r["scene"] for r in splits} >= {"particles m=6 diag k=0", "one impact from Python m=6"}
+    for r in splits:
+        assert r["noise_ns"] >= 0, r
+        if r["python_ns"] is not None:
+            assert r["python_ns"] > r["noise_ns"], r
+            assert r["python_ns"] == pytest.approx(r["carom_ns"] - r["core_ns"]), r
+        else:
+            assert r["carom_ns"] - r["core_ns"] <= r["noise_ns"] * (1 + 1e-12), r
+    assert "python layer" in res.stdout
+
+
+def test_split_never_reports_a_negative_python_layer():
+    """The core alone timed slower than the whole call is noise, not a negative layer."""
+    from carom._bench.split import Split
+
+    noisy = Split.of(total_runs=[1.00, 1.30], core_runs=[1.05, 1.06])
+    assert noisy.python is None and noisy.noise == pytest.approx(0.30)
+    slower_core = Split.of(total_runs=[1.00], core_runs=[1.20])
+    assert slower_core.python is None and slower_core.noise == pytest.approx(0.20)
+    clear = Split.of(total_runs=[3.0, 3.01], core_runs=[2.0, 2.02])
+    assert clear.python == pytest.approx(1.0) and clear.noise == pytest.approx(0.02)
+
+
+def test_core_call_is_the_call_carom_impact_makes():
+    """The bench's core-alone call returns what carom.impact returns, bit for bit, on the
+    direct path (C-contiguous arrays) and on the general path (strided rows, lists)."""
+    import carom
+    from carom._bench.split import core_call
+
+    robot = scenes.robot(20)  # its normals are rows of a wider array: the general path
+    assert not robot.kwargs["normal"].flags.c_contiguous
+    for s in (scenes.particles(50), scenes.particles(1), robot, scenes.broadcast(30)):
+        want = carom.impact(s.v, **s.kwargs)
+        got = core_call(s.v, **s.kwargs)()
+        for name, a, b in zip(want._fields, want, got, strict=True):
+            assert np.array_equal(np.ravel(a), np.ravel(b)), (s.name, name)
+    v, kw = scenes.particles(1).problem(0)
+    want = carom.impact(v.tolist(), kw["normal"].tolist(), mass=kw["mass"].tolist())
+    got = core_call(v.tolist(), kw["normal"].tolist(), mass=kw["mass"].tolist())()
+    assert np.array_equal(want.v, got[0]) and float(want.mu) == float(np.ravel(got[2])[0])

@@ -24,7 +24,7 @@ import time
 from .methods import methods_table
 from .peers.report import peers_table
 from .scaling import scaling_table
-from .tables import _header, _jsonable, _meta
+from .tables import header, jsonable, meta
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         raise SystemExit("--threads must be >= 1")
     records: list[dict] = []
     t0 = time.perf_counter()
-    print(_header(args))
+    print(header(args))
     if not (args.peers or args.scaling):
         records += methods_table(args)
     if args.peers:
@@ -78,8 +78,8 @@ def run(args: argparse.Namespace) -> int:
         records += scaling_table(args)
     print(f"\ntotal {time.perf_counter() - t0:.1f} s")
     if args.json:
-        doc = {"meta": _meta(args), "records": records}
+        doc = {"meta": meta(args), "records": records}
         with open(args.json, "w", encoding="utf-8") as f:
-            json.dump(doc, f, indent=1, default=_jsonable)
+            json.dump(doc, f, indent=1, default=jsonable)
         print(f"wrote {len(records)} records to {args.json}")
     return 0

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .. import scenes as _scenes
-from .timing import _best
+from .timing import best
 
 
-class _Copier:
+class Copier:
     """``np.copyto`` of ``mbytes`` MB, split over ``threads`` threads (NumPy releases the GIL
     for the copy), as a callable: the yardstick of the bandwidth shares, timed alongside
     carom. ``bytes`` counts what one call reads and writes."""
@@ -39,21 +41,44 @@ class _Copier:
             self.pool.shutdown()
 
 
-def copy_bandwidth(mbytes: int = 512, repeat: int = 5, threads: int = 1) -> float:
-    """Memory-copy bandwidth in bytes/s (read + write) of ``np.copyto`` on ``mbytes`` MB,
-    split over ``threads`` threads: one core alone does not reach the machine's bandwidth
-    (here two cores copy ~1.8x as fast as one). Copies of a few hundred MB or more: glibc's
-    ``memcpy`` streams those past the caches, smaller ones it writes through them (half the
-    bandwidth here at 128 MB)."""
-    copier = _Copier(mbytes, threads)
+@dataclass(frozen=True)
+class Bandwidth:
+    """One copy's bytes (read + written), its best time and the threads that shared it."""
+
+    bytes: int
+    seconds: float
+    threads: int
+
+    @property
+    def bytes_per_s(self) -> float:
+        return self.bytes / self.seconds
+
+    def record(self, **where) -> dict:
+        """The JSON record of this yardstick; ``where`` says which scene it served."""
+        return {
+            "table": "bandwidth",
+            **where,
+            "copy_bytes": self.bytes,
+            "copy_seconds": self.seconds,
+            "copy_threads": self.threads,
+            "copy_bytes_per_s": self.bytes_per_s,
+        }
+
+
+def copy_bandwidth(mbytes: int = 512, repeat: int = 5, threads: int = 1) -> Bandwidth:
+    """The best of ``repeat`` copies of ``mbytes`` MB by ``np.copyto``, split over ``threads``
+    threads: one core alone does not reach the machine's bandwidth. Copies of a few hundred
+    MB or more, which glibc's ``memcpy`` streams past the caches (smaller ones it writes
+    through them, at a lower speed)."""
+    copier = Copier(mbytes, threads)
     try:
-        sec, _ = _best(copier, repeat)
+        sec, _ = best(copier, repeat)
     finally:
         copier.close()
-    return copier.bytes / sec
+    return Bandwidth(copier.bytes, sec, copier.threads)
 
 
-def _bytes_per_impact(scene: _scenes.Scene, outputs: tuple[str, ...] | None = None) -> int:
+def bytes_per_impact(scene: _scenes.Scene, outputs: tuple[str, ...] | None = None) -> int:
     """Bytes carom reads and writes per impact: the per-impact inputs (shared operands are
     read once per batch) plus the outputs it writes (v, dv, mu, lam, energy_error, cond in
     float64 and a status byte; ``outputs`` restricts the optional ones)."""

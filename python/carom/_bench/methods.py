@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from .. import scenes as _scenes
-from .tables import _fmt_err, _fmt_ns, _fmt_ratio, _table
-from .timing import _best, _threads_used
+from .tables import fmt_err, fmt_ns, fmt_ratio, table
+from .timing import best, threads_used
 
 #: (label, method, precision); None marks the NumPy oracle.
 METHODS: list[tuple[str, str | None, str | None]] = [
@@ -52,11 +52,57 @@ def _errors(scene: _scenes.Scene, idx, truths, dv) -> list[float]:
     return errs
 
 
-def methods_table(args) -> list[dict]:
-    """Every method on every built-in scene: ns/impact, error against mpmath truth."""
+def _run_methods(scene: _scenes.Scene, args, repeat: int, budget: float, idx, truths):
+    """Each method of :data:`METHODS` on ``scene``: (label, method, precision, seconds,
+    errors against truth on the impacts ``idx``, fraction of impacts OK)."""
     import carom
     from carom import reference
 
+    results = []
+    for label, method, precision in METHODS:
+        if method is None:
+
+            def fn(scene=scene):
+                return reference.impact(scene.v, **scene.kwargs)
+        else:
+
+            def fn(scene=scene, method=method, precision=precision):
+                return carom.impact(
+                    scene.v,
+                    **scene.kwargs,
+                    method=method,
+                    precision=precision,
+                    threads=args.threads,
+                )
+
+        sec, res = best(fn, repeat, budget)
+        errs = _errors(scene, idx, truths, res.dv) if len(idx) else []
+        ok = float(np.mean(np.asarray(res.status) == 0))
+        results.append((label, method, precision, sec, errs, ok))
+        del res
+    return results
+
+
+HEADER = [
+    "scene",
+    "method",
+    "N",
+    "ns/impact",
+    "M impacts/s",
+    "err median",
+    "err max",
+    "ok<1",
+    "vs numpy ref",
+]
+
+LEGEND = (
+    "(ok<1: fraction of impacts with status OK, shown only when not all; "
+    "vs numpy ref: speed ratio against carom.reference)"
+)
+
+
+def methods_table(args) -> list[dict]:
+    """Every method on every built-in scene: ns/impact, error against mpmath truth."""
     size = args.size or (2_000 if args.quick else 100_000)
     repeat = args.repeat or (2 if args.quick else 3)
     n_truth = args.truth if args.truth is not None else (8 if args.quick else 24)
@@ -70,28 +116,7 @@ def methods_table(args) -> list[dict]:
     for scene in bench_scenes(size, args.seed):
         idx = np.unique(np.linspace(0, scene.n - 1, min(n_truth, scene.n)).astype(np.int64))
         truths = _truths(scene, idx) if len(idx) else []
-        results = []
-        for label, method, precision in METHODS:
-            if method is None:
-
-                def fn(scene=scene):
-                    return reference.impact(scene.v, **scene.kwargs)
-            else:
-
-                def fn(scene=scene, method=method, precision=precision):
-                    return carom.impact(
-                        scene.v,
-                        **scene.kwargs,
-                        method=method,
-                        precision=precision,
-                        threads=args.threads,
-                    )
-
-            sec, res = _best(fn, repeat, budget)
-            errs = _errors(scene, idx, truths, res.dv) if len(idx) else []
-            ok = float(np.mean(np.asarray(res.status) == 0))
-            results.append((label, method, precision, sec, errs, ok))
-            del res
+        results = _run_methods(scene, args, repeat, budget, idx, truths)
         t_ref = next(r[3] for r in results if r[1] is None)
         for label, method, precision, sec, errs, ok in results:
             rec = {
@@ -102,7 +127,7 @@ def methods_table(args) -> list[dict]:
                 "method": label,
                 "precision": precision or "working",
                 "n": scene.n,
-                "threads": _threads_used(args.threads) if method else 1,
+                "threads": threads_used(args.threads) if method else 1,
                 "seconds": sec,
                 "ns_per_impact": sec / scene.n * 1e9,
                 "mimpacts_per_s": scene.n / sec / 1e6,
@@ -118,29 +143,15 @@ def methods_table(args) -> list[dict]:
                     scene.name,
                     label,
                     f"{scene.n}",
-                    _fmt_ns(sec / scene.n),
+                    fmt_ns(sec / scene.n),
                     f"{scene.n / sec / 1e6:.2f}",
-                    _fmt_err(rec["err_median"]),
-                    _fmt_err(rec["err_max"]),
+                    fmt_err(rec["err_median"]),
+                    fmt_err(rec["err_max"]),
                     "" if ok == 1.0 else f"{ok:.3f}",
-                    _fmt_ratio(t_ref / sec),
+                    fmt_ratio(t_ref / sec),
                 ]
             )
-        rows.append([""] * 9)
-    header = [
-        "scene",
-        "method",
-        "N",
-        "ns/impact",
-        "M impacts/s",
-        "err median",
-        "err max",
-        "ok<1",
-        "vs numpy ref",
-    ]
-    print(_table(rows[:-1], header))
-    print(
-        "(ok<1: fraction of impacts with status OK, shown only when not all; "
-        "vs numpy ref: speed ratio against carom.reference)"
-    )
+        rows.append([""] * len(HEADER))
+    print(table(rows[:-1], HEADER))
+    print(LEGEND)
     return records

@@ -1,4 +1,5 @@
-"""Scaling: time per impact against m and batch size, and the peak memory of a big batch."""
+"""``bench --scaling``: time per impact against m, batch size and threads, and the peak memory
+of a big batch."""
 
 from __future__ import annotations
 
@@ -11,8 +12,8 @@ import textwrap
 import numpy as np
 
 from .. import scenes as _scenes
-from .tables import _fmt_ns, _table
-from .timing import _best, _per_call
+from .tables import fmt_ns, table
+from .timing import best, per_call
 
 _RSS_SCRIPT = textwrap.dedent(
     """
@@ -63,16 +64,14 @@ _RSS_SCRIPT = textwrap.dedent(
 )
 
 
-def scaling_table(args) -> list[dict]:
-    """ns/impact against m (diagonal and dense, k = 0 and m/4) and against batch size."""
+def _with_m(args, repeat: int) -> list[dict]:
+    """ns/impact against m: diagonal and dense M, k = 0 and m/4."""
     import carom
 
     q = args.quick
-    repeat = args.repeat or (2 if q else 3)
-    threads = args.threads
-    records: list[dict] = []
     ms = [2, 4, 8, 16] if q else [2, 4, 8, 16, 32, 64]
     print(f"\n== scaling with m (carom default method, float64, best of {repeat})")
+    records: list[dict] = []
     rows = []
     for m in ms:
         row = [str(m)]
@@ -82,10 +81,10 @@ def scaling_table(args) -> list[dict]:
                 n = int(np.clip((2e5 if q else 4e6) / work, 200, 2 * 10**5 if q else 10**6))
                 gen = _scenes.particles if kind == "particles" else _scenes.robot
                 scene = gen(n, m, k, args.seed)
-                sec, _ = _best(
-                    lambda s=scene: carom.impact(s.v, **s.kwargs, threads=threads), repeat, 2.0
+                sec, _ = best(
+                    lambda s=scene: carom.impact(s.v, **s.kwargs, threads=args.threads), repeat, 2.0
                 )
-                row.append(_fmt_ns(sec / n))
+                row.append(fmt_ns(sec / n))
                 records.append(
                     {
                         "table": "scaling-m",
@@ -98,60 +97,72 @@ def scaling_table(args) -> list[dict]:
                 )
         rows.append(row)
     print(
-        _table(
+        table(
             rows,
             ["m", "diag k=0", "diag k=m/4", "dense k=0", "dense k=m/4"],
             right={0, 1, 2, 3, 4},
         )
     )
     print("(ns/impact; diagonal = scenes.particles, dense = scenes.robot, M per impact)")
+    return records
 
-    # ---- batch size
-    top = 10**5 if q else 10**7
+
+def _tiled(base: _scenes.Scene, n: int) -> _scenes.Scene:
+    """The first ``n`` impacts of ``base``, or ``base`` repeated up to ``n`` impacts."""
+    if n <= base.n:
+        return base.take(slice(0, n))
+    reps = n // base.n
+    kw = dict(base.kwargs)
+    kw["normal"] = np.tile(base.kwargs["normal"], (reps, 1))
+    kw["mass"] = np.tile(base.kwargs["mass"], (reps, 1))
+    return _scenes.Scene(base.name, base.description, np.tile(base.v, (reps, 1)), kw, 6, 0)
+
+
+def _with_batch_size(args, repeat: int, base: _scenes.Scene, top: int) -> list[dict]:
+    """ns/impact against the batch size, 1 to ``top`` (particles m = 6, k = 0), and one
+    impact as 1-D arrays."""
+    import carom
+
     print(f"\n== scaling with batch size (particles m=6 k=0, best of {repeat})")
-    base = _scenes.particles(min(top, 10**6), 6, 0, args.seed)
+    records: list[dict] = []
     rows = []
-    sizes = [10**e for e in range(0, int(math.log10(top)) + 1)]
-    for n in sizes:
-        if n <= base.n:
-            scene = base.take(slice(0, n))
-        else:
-            reps = n // base.n
-            kw = dict(base.kwargs)
-            kw["normal"] = np.tile(base.kwargs["normal"], (reps, 1))
-            kw["mass"] = np.tile(base.kwargs["mass"], (reps, 1))
-            scene = _scenes.Scene(base.name, base.description, np.tile(base.v, (reps, 1)), kw, 6, 0)
+    for n in [10**e for e in range(0, int(math.log10(top)) + 1)]:
+        scene = _tiled(base, n)
 
         def call(s=scene):
-            return carom.impact(s.v, **s.kwargs, threads=threads)
+            return carom.impact(s.v, **s.kwargs, threads=args.threads)
 
         if n <= 10**4:
-            sec = _per_call(call, repeat=repeat, min_time=0.05)
+            sec = per_call(call, repeat=repeat, min_time=0.05)
         else:
-            sec, _ = _best(call, repeat, 4.0)
-        rows.append([str(n), _fmt_ns(sec / n), f"{n / sec / 1e6:.2f}", f"{sec * 1e6:.1f}"])
+            sec, _ = best(call, repeat, 4.0)
+        rows.append([str(n), fmt_ns(sec / n), f"{n / sec / 1e6:.2f}", f"{sec * 1e6:.1f}"])
         records.append(
             {"table": "scaling-n", "n": n, "seconds": sec, "ns_per_impact": sec / n * 1e9}
         )
         del scene
-    one = base.take(slice(0, 1))
-    v1, kw1 = one.problem(0)
+    v1, kw1 = base.problem(0)
     kw1 = {key: np.ascontiguousarray(val) for key, val in kw1.items() if key != "restitution"}
-    sec = _per_call(lambda: carom.impact(np.ascontiguousarray(v1), **kw1), repeat=repeat)
-    rows.insert(1, ["1 (1-D)", _fmt_ns(sec), f"{1 / sec / 1e6:.2f}", f"{sec * 1e6:.1f}"])
+    sec = per_call(lambda: carom.impact(np.ascontiguousarray(v1), **kw1), repeat=repeat)
+    rows.insert(1, ["1 (1-D)", fmt_ns(sec), f"{1 / sec / 1e6:.2f}", f"{sec * 1e6:.1f}"])
     records.append({"table": "scaling-n", "n": 1, "one_d": True, "seconds": sec})
-    print(_table(rows, ["N", "ns/impact", "M impacts/s", "µs/call"], right={0, 1, 2, 3}))
+    print(table(rows, ["N", "ns/impact", "M impacts/s", "µs/call"], right={0, 1, 2, 3}))
     print(
         "(N = 1 is a batch of shape (1, 6); 1 (1-D) passes 1-D arrays: one impact, Python "
         "numbers back)"
     )
+    return records
 
-    # ---- threads
-    scene = base
+
+def _with_threads(repeat: int, scene: _scenes.Scene) -> list[dict]:
+    """ns/impact on one and on two threads."""
+    import carom
+
+    records: list[dict] = []
     rows = []
     for th in (1, 2):
-        sec, _ = _best(lambda th=th, s=scene: carom.impact(s.v, **s.kwargs, threads=th), repeat)
-        rows.append([str(th), _fmt_ns(sec / scene.n)])
+        sec, _ = best(lambda th=th, s=scene: carom.impact(s.v, **s.kwargs, threads=th), repeat)
+        rows.append([str(th), fmt_ns(sec / scene.n)])
         records.append(
             {
                 "table": "scaling-threads",
@@ -161,12 +172,14 @@ def scaling_table(args) -> list[dict]:
             }
         )
     print(f"\nthreads (particles m=6 k=0, N={scene.n})")
-    print(_table(rows, ["threads", "ns/impact"], right={0, 1}))
-    del base, scene
+    print(table(rows, ["threads", "ns/impact"], right={0, 1}))
+    return records
 
-    # ---- peak memory of a big batch, in a fresh process
-    n = 10**5 if q else 10**7
-    reps = 1 if q else 100  # a base batch of 1e5, tiled: the generator's temporaries stay small
+
+def _peak_memory(quick: bool) -> list[dict]:
+    """The peak RSS of one call on a big batch (1e7 impacts, 1e5 quick), in a fresh process."""
+    n = 10**5 if quick else 10**7
+    reps = 1 if quick else 100  # a base batch of 1e5, tiled: the generator's temporaries stay small
     try:
         res = subprocess.run(
             [sys.executable, "-c", _RSS_SCRIPT, str(n), str(reps)],
@@ -176,20 +189,34 @@ def scaling_table(args) -> list[dict]:
             timeout=300,
         )
         info = json.loads(res.stdout.strip().splitlines()[-1])
-        gb = 1e9
-        extra = info["rss_peak"] - info["rss_before"]
-        if info["rss_peak_before"] >= info["rss_peak"]:  # the high-water mark predates the call
-            extra = math.nan
-        print(
-            f"\npeak RSS, {n} impacts m=6 (fresh process): {info['rss_peak'] / gb:.2f} GB; "
-            f"RSS before the call {info['rss_before'] / gb:.2f} GB (inputs "
-            f"{info['inputs'] / gb:.2f} GB), so the call added "
-            + (f"{extra / gb:.2f} GB" if math.isfinite(extra) else "(hidden by an earlier peak)")
-            + f" for {info['outputs'] / gb:.2f} GB of outputs; it took {info['seconds']:.2f} s = "
-            f"{info['seconds'] / n * 1e9:.0f} ns/impact"
-        )
-        info["table"] = "rss"
-        records.append(info)
     except (subprocess.SubprocessError, ValueError, IndexError) as exc:
         print(f"\npeak RSS measurement failed: {exc!r}")
+        return []
+    gb = 1e9
+    extra = info["rss_peak"] - info["rss_before"]
+    if info["rss_peak_before"] >= info["rss_peak"]:  # the high-water mark predates the call
+        extra = math.nan
+    print(
+        f"\npeak RSS, {n} impacts m=6 (fresh process): {info['rss_peak'] / gb:.2f} GB; "
+        f"RSS before the call {info['rss_before'] / gb:.2f} GB (inputs "
+        f"{info['inputs'] / gb:.2f} GB), so the call added "
+        + (f"{extra / gb:.2f} GB" if math.isfinite(extra) else "(hidden by an earlier peak)")
+        + f" for {info['outputs'] / gb:.2f} GB of outputs; it took {info['seconds']:.2f} s = "
+        f"{info['seconds'] / n * 1e9:.0f} ns/impact"
+    )
+    info["table"] = "rss"
+    return [info]
+
+
+def scaling_table(args) -> list[dict]:
+    """ns/impact against m (diagonal and dense, k = 0 and m/4), against batch size and
+    threads, and the peak memory of a big batch."""
+    repeat = args.repeat or (2 if args.quick else 3)
+    top = 10**5 if args.quick else 10**7
+    records = _with_m(args, repeat)
+    base = _scenes.particles(min(top, 10**6), 6, 0, args.seed)
+    records += _with_batch_size(args, repeat, base, top)
+    records += _with_threads(repeat, base)
+    del base
+    records += _peak_memory(args.quick)
     return records

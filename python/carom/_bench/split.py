@@ -1,47 +1,87 @@
-"""carom's own split: Python layer against core."""
+"""carom's time split: its Python layer against the core call it makes.
+
+The core is timed alone by calling the entry point that ``carom.impact`` calls, with the
+arguments it passes: the caller's arrays for ``carom._core.impact_direct`` when that takes
+them as they are, else the arrays as :func:`carom._inputs.prepare` converts them for the
+general path (``carom._core.impact_f64`` / ``impact_f32``).
+"""
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import _core
+from .._inputs import prepare
+
+#: Every optional output (dv, lam, energy_error, cond), as ``carom.impact`` asks by default.
+_ALL_OUTPUTS = (True, True, True, True)
 
 
-@contextlib.contextmanager
-def _record_core_calls(log: list):
-    """Record every call carom.impact makes into carom._core (name, args), so that the core
-    can be timed alone on exactly the arguments the Python layer prepared."""
-    from .. import _core
+def core_call(
+    v,
+    normal,
+    *,
+    mass=None,
+    mass_matrix=None,
+    bilateral=None,
+    restitution=1.0,
+    threads: int | None = None,
+) -> Callable[[], object]:
+    """The core call that ``carom.impact(v, normal, ..., threads=threads)`` makes (default
+    method, precision and outputs), as a function of no arguments."""
+    direct = (v, normal, mass, mass_matrix, bilateral, restitution, "auto", "working")
+    direct += (threads, None, _ALL_OUTPUTS, None)
+    if _core.impact_direct(*direct) is not None:
+        return lambda: _core.impact_direct(*direct)
+    p = prepare(
+        v, normal, mass=mass, mass_matrix=mass_matrix, bilateral=bilateral, restitution=restitution
+    )
+    dense = p.mass is None
+    args = (
+        p.v,
+        p.normal,
+        p.mass_matrix if dense else p.mass,
+        dense,
+        p.bilateral,
+        p.restitution.reshape(-1, 1),
+        "auto",
+        "working",
+        p.admissible_tol,
+        threads or 0,
+        _ALL_OUTPUTS,
+    )
+    run = _core.impact_f32 if p.dtype == np.float32 else _core.impact_f64
+    return lambda: run(*args)
 
-    saved = {}
-    for name in dir(_core):
-        f = getattr(_core, name)
-        if name.startswith("impact") and callable(f):
-            saved[name] = f
 
-            def wrap(*a, _f=f, _name=name, **k):
-                log.append((_name, _f, a, k))
-                return _f(*a, **k)
+@dataclass(frozen=True)
+class Split:
+    """carom's time against its core's alone, from the runs of each timed side by side.
 
-            setattr(_core, name, wrap)
-    try:
-        yield
-    finally:
-        for name, f in saved.items():
-            setattr(_core, name, f)
+    ``python`` is the Python layer, ``total − core`` of the best runs, when it is larger than
+    ``noise`` (else ``None``: the layer is too small to measure here). ``noise`` bounds what
+    the measurement can resolve: the larger gap between either's best and next-best run, or
+    the amount by which the core alone came out slower than the whole, if it did.
+    """
 
+    total: float
+    core: float
+    noise: float
 
-def _core_only(call: Callable[[], object]) -> Callable[[], object] | None:
-    """A function replaying the core call(s) that ``call`` makes, without the Python layer."""
-    log: list = []
-    with _record_core_calls(log):
-        call()
-    if not log:
-        return None
+    @classmethod
+    def of(cls, total_runs: list[float], core_runs: list[float]) -> Split:
+        total, core = min(total_runs), min(core_runs)
 
-    def replay():
-        out = None
-        for _name, f, a, k in log:
-            out = f(*a, **k)
-        return out
+        def gap(runs: list[float]) -> float:
+            s = sorted(runs)
+            return s[1] - s[0] if len(s) > 1 else 0.0
 
-    return replay
+        return cls(total, core, max(gap(total_runs), gap(core_runs), core - total))
+
+    @property
+    def python(self) -> float | None:
+        d = self.total - self.core
+        return d if d > self.noise else None

@@ -10,11 +10,10 @@ import time
 
 import numpy as np
 
-from .. import scenes as _scenes
-from .timing import _threads_used
+from .timing import threads_used
 
 
-def _fmt_err(x) -> str:
+def fmt_err(x) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "-"
     if x == 0:
@@ -22,18 +21,20 @@ def _fmt_err(x) -> str:
     return f"{x:.1e}"
 
 
-def _fmt_ratio(x) -> str:
+def fmt_ratio(x) -> str:
     if x is None or not math.isfinite(x):
         return "-"
     return f"{x:.2f}x" if x < 10 else f"{x:.1f}x" if x < 100 else f"{x:.0f}x"
 
 
-def _fmt_ns(sec_per_impact: float) -> str:
+def fmt_ns(sec_per_impact: float) -> str:
     ns = sec_per_impact * 1e9
     return f"{ns:.1f}" if ns < 100 else f"{ns:.0f}"
 
 
-def _table(rows: list[list[str]], header: list[str], right: set[int] | None = None) -> str:
+def table(rows: list[list[str]], header: list[str], right: set[int] | None = None) -> str:
+    """Fixed-width columns; those in ``right`` (default: all but the first two) aligned
+    right."""
     right = set(range(2, len(header))) if right is None else right
     cols = list(zip(*([header] + rows), strict=True)) if rows else [[h] for h in header]
     width = [max(len(str(c)) for c in col) for col in cols]
@@ -48,7 +49,8 @@ def _table(rows: list[list[str]], header: list[str], right: set[int] | None = No
     return "\n".join([line(header), sep] + [line(r) for r in rows])
 
 
-def _jsonable(x):
+def jsonable(x):
+    """``json.dump``'s ``default=``: NumPy scalars and arrays as Python ones."""
     if isinstance(x, np.generic):
         return x.item()
     if isinstance(x, np.ndarray):
@@ -56,10 +58,10 @@ def _jsonable(x):
     return str(x)
 
 
-def _header(args) -> str:
+def header(args) -> str:
     import carom
 
-    threads = _threads_used(args.threads)
+    threads = threads_used(args.threads)
     return (
         f"carom {carom.__version__} bench — numpy {np.__version__}, python "
         f"{platform.python_version()}, {os.cpu_count()} cpus, carom threads {threads}"
@@ -67,7 +69,7 @@ def _header(args) -> str:
     )
 
 
-def _meta(args) -> dict:
+def meta(args) -> dict:
     import carom
 
     return {
@@ -76,15 +78,9 @@ def _meta(args) -> dict:
         "python": platform.python_version(),
         "machine": platform.machine(),
         "cpus": os.cpu_count(),
-        "threads": _threads_used(args.threads),
+        "threads": threads_used(args.threads),
         "quick": bool(args.quick),
         "seed": args.seed,
         "argv": sys.argv[1:],
         "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
     }
-
-
-def _call_kwargs(scene: _scenes.Scene, **opts) -> dict:
-    kw = dict(scene.kwargs)
-    kw.update({k: v for k, v in opts.items() if v is not None})
-    return kw

@@ -1,11 +1,12 @@
-"""JAX: jit(vmap(one impact))."""
+"""JAX: ``jit(vmap(one impact))``, in float64. Imported only when JAX is installed."""
 
 from __future__ import annotations
 
 from ... import scenes as _scenes
 
 
-def _jax_funcs() -> dict:
+def compiled() -> dict:
+    """The jitted, vmapped kernels (x64 switched on first), and ``jnp``."""
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -45,7 +46,8 @@ def _jax_funcs() -> dict:
     }
 
 
-def _jax_runner(jx: dict, scene: _scenes.Scene):
+def runner(jx: dict, scene: _scenes.Scene):
+    """A function of no arguments running the kernel of ``jx`` that fits ``scene``."""
     jnp = jx["jnp"]
     kw = scene.kwargs
     e = float(kw.get("restitution", 1.0))

@@ -7,7 +7,7 @@ import numpy as np
 from ... import scenes as _scenes
 
 
-def numpy_formula(scene: _scenes.Scene) -> dict:
+def solve(scene: _scenes.Scene) -> dict:
     """``v⁺, Δv, μ, λ`` by eqs. (2.2)–(2.4) in plain vectorised NumPy, specialised to the
     scene: diagonal masses without a factorisation, shared operands solved once."""
     v = scene.v

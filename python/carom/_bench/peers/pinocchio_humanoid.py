@@ -1,4 +1,5 @@
-"""Pinocchio: impulseDynamics on a 32-dof humanoid."""
+"""Pinocchio: ``impulseDynamics`` on a 32-dof humanoid. Imported only when Pinocchio is
+installed."""
 
 from __future__ import annotations
 
@@ -10,7 +11,9 @@ from ... import scenes as _scenes
 
 
 @dataclass
-class _PinProblem:
+class Problem:
+    """Pinocchio's model and data, the configurations, the Jacobians and carom's scene."""
+
     model: object
     data: object
     q: np.ndarray  # (N, nq)
@@ -18,7 +21,7 @@ class _PinProblem:
     scene: _scenes.Scene
 
 
-def _pinocchio_problem(n: int, seed: int) -> _PinProblem:
+def problem(n: int, seed: int) -> Problem:
     """Pinocchio's random humanoid (nv = 32): the left foot in 6-D contact (k = 6 bilateral
     rows), the right foot striking the ground (n = the vertical row of its Jacobian), at
     ``n`` random configurations; carom gets the same M (crba), G, n and v."""
@@ -54,10 +57,10 @@ def _pinocchio_problem(n: int, seed: int) -> _PinProblem:
         6,
     )
     jac = np.concatenate([g, normal[:, None, :]], axis=1)
-    return _PinProblem(model, data, qs, jac, scene)
+    return Problem(model, data, qs, jac, scene)
 
 
-def _pinocchio_impls(pp: _PinProblem) -> dict:
+def impls(pp: Problem) -> dict:
     """Timed loops over Pinocchio's impulseDynamics, one call per impact."""
     import pinocchio as pin
 
