@@ -5,6 +5,8 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import pathlib
+import re
 import subprocess
 import sys
 
@@ -13,6 +15,7 @@ import pytest
 from carom import scenes
 from carom._bench import bandwidth, peers
 from carom._bench.peers import numpy_formula
+from carom._bench.tables import fmt_ns
 
 
 def _run(*argv, timeout=120, disable=None):
@@ -29,34 +32,64 @@ def _run(*argv, timeout=120, disable=None):
     )
 
 
+def _table_rows(out: str, first_header: str) -> list[list[str]]:
+    """The rows of the fixed-width table whose header line starts with ``first_header``,
+    cells split on runs of two or more spaces (blank separator rows dropped)."""
+    lines = out.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(first_header))
+    rows = []
+    for line in lines[start + 2 :]:
+        if line.startswith("("):
+            break
+        if line.strip():
+            rows.append(re.split(r"\s{2,}", line.strip()))
+    return rows
+
+
 def test_bench_quick_prints_table_and_writes_json(tmp_path):
     path = tmp_path / "bench.json"
     res = _run("--quick", "--json", str(path))
     assert res.returncode == 0, res.stderr
     out = res.stdout
-    assert "ns/impact" in out and "err median" in out
-    for scene in ("particles m=6 k=0", "particles m=6 k=1", "rigid bodies", "robot m=12 k=4"):
-        assert scene in out
-    for method in ("reflect", "schur", "kkt", "reflect+extended", "numpy reference"):
-        assert method in out
+    assert "m: degrees of freedom" in out and "k: bilateral constraint rows" in out
     doc = json.loads(path.read_text())
     assert set(doc) == {"meta", "records"}
     recs = [r for r in doc["records"] if r["table"] == "methods"]
+    names = {"particles m=6 k=0", "particles m=6 k=1", "rigid bodies m=6 k=2", "robot m=12 k=4"}
+    assert names <= {r["scene"] for r in recs}
+    methods = {"auto (default)", "reflect", "schur", "kkt", "reflect+extended", "numpy reference"}
+    assert {r["method"] for r in recs} == methods
     assert len(recs) == 5 * 6
+    printed = {(row[0], row[3]): row for row in _table_rows(out, "scene ")}
+    assert len(printed) == len(recs)
     for r in recs:
-        assert r["ns_per_impact"] > 0 and r["mimpacts_per_s"] > 0
+        assert r["ns_per_impact"] == pytest.approx(r["seconds"] / r["n"] * 1e9)
+        assert r["mimpacts_per_s"] == pytest.approx(r["n"] / r["seconds"] / 1e6)
+        ref = next(x for x in recs if x["scene"] == r["scene"] and x["method"] == "numpy reference")
+        assert r["speedup_vs_numpy_reference"] == pytest.approx(ref["seconds"] / r["seconds"])
         assert r["err_max"] is not None and r["err_max"] < 1e-12  # benign scenes
         assert r["ok_fraction"] == 1.0
-        assert r["n_truth"] >= 1
-    ref = [r for r in recs if r["method"] == "numpy reference"]
-    assert all(abs(r["speedup_vs_numpy_reference"] - 1) < 1e-12 for r in ref)
+        assert r["n_truth"] == 8
+        # the printed row says the record's m, k, N and time per impact
+        row = printed[(r["scene"], r["method"])]
+        assert row[1:3] == [str(r["m"]), str(r["k"])], row
+        assert row[4] == str(r["n"]) and row[5] == fmt_ns(r["seconds"] / r["n"]), row
+    scene = {r["scene"]: r for r in recs}
+    assert (scene["rigid bodies m=6 k=2"]["m"], scene["rigid bodies m=6 k=2"]["k"]) == (6, 2)
+    assert (scene["robot m=12 k=4"]["m"], scene["robot m=12 k=4"]["k"]) == (12, 4)
 
 
-def test_bench_options_threads_size():
-    res = _run("--quick", "--threads", "1", "--size", "300", "--truth", "2", "--repeat", "1")
+def test_bench_options_threads_size(tmp_path):
+    path = tmp_path / "bench.json"
+    argv = ("--quick", "--threads", "1", "--size", "300", "--truth", "2", "--repeat", "1")
+    res = _run(*argv, "--json", str(path))
     assert res.returncode == 0, res.stderr
     assert "carom threads 1" in res.stdout
-    assert " 300 " in res.stdout
+    doc = json.loads(path.read_text())
+    assert doc["meta"]["threads"] == 1 and doc["meta"]["quick"] is True
+    for r in doc["records"]:
+        assert r["n"] == (60 if r["scene"].startswith("robot") else 300), r  # dense M: a fifth
+        assert r["threads"] == 1 and r["n_truth"] == 2, r
 
 
 def test_main_entry_point_in_process(capsys):
@@ -126,7 +159,8 @@ def test_peers_quick_runs_without_peers(tmp_path):
     path = tmp_path / "peers.json"
     res = _run("--peers", "--quick", "--json", str(path), disable="numba,jax,pinocchio")
     assert res.returncode == 0, res.stderr
-    assert "copy bandwidth" in res.stdout and "targets" in res.stdout
+    assert "copy bandwidth" in res.stdout and "\nspeed targets\n" in res.stdout
+    assert not re.search(r"issue|main job", res.stdout, re.IGNORECASE)
     for name in ("numba", "jax", "pinocchio"):
         assert f"{name}: not installed" in res.stdout
     doc = json.loads(path.read_text())
@@ -197,3 +231,28 @@ def test_core_call_is_the_call_carom_impact_makes():
     want = carom.impact(v.tolist(), kw["normal"].tolist(), mass=kw["mass"].tolist())
     got = core_call(v.tolist(), kw["normal"].tolist(), mass=kw["mass"].tolist())()
     assert np.array_equal(want.v, got[0]) and float(want.mu) == float(np.ravel(got[2])[0])
+
+
+def test_help_and_reports_speak_of_the_product():
+    """No project-internal words (issue numbers, "main job") in what a user reads."""
+    from carom import __main__, stress
+    from carom._bench.peers import report
+
+    texts = [
+        subprocess.run(
+            [sys.executable, "-m", "carom", *argv, "--help"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+        for argv in ((), ("bench",), ("precision",))
+    ]
+    texts += [__main__.__doc__, report.__doc__, stress.__doc__, json.dumps(stress.SUITE)]
+    for text in texts:
+        assert not re.search(r"issue|main job", text, re.IGNORECASE), text
+    assert "speed targets" in texts[1]
+    # nor in the package's comments
+    root = pathlib.Path(stress.__file__).parent
+    for path in root.rglob("*.py"):
+        for i, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            assert not re.search(r"issue[- ]\d|the issue's|main job", line, re.I), (path, i)

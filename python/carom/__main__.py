@@ -1,4 +1,5 @@
-"""Command line: ``python -m carom bench`` (the main job) and ``python -m carom precision``."""
+"""Command line: ``python -m carom bench`` (error against run time of carom's methods, and
+against its peers) and ``python -m carom precision`` (the work-precision diagram)."""
 
 from __future__ import annotations
 

@@ -27,7 +27,8 @@ Errors (see :class:`StressResult`), all relative and evaluated in high precision
     ``(T(v⁺) − T⁺*) / T`` from the returned ``v⁺`` (``T⁺* = T`` for ``e = 1``, else
     ``T − ½(1−e)μ*(n·v)``): signed, summarised by its largest magnitude.
 
-:data:`SUITE` names the cases with the parameters the accuracy targets are stated for;
+:data:`SUITE` names the cases with the parameters the accuracy targets (the errors the default
+method must stay within, :attr:`StressCase.targets`) are stated for;
 ``python -m carom precision`` runs every method over it.
 """
 
@@ -730,7 +731,8 @@ CASES: dict[str, Callable[..., StressCase]] = {
 }
 
 #: The named suite: label → (generator name, parameters). What ``python -m carom precision``
-#: runs and what the issue's accuracy targets are stated for.
+#: runs, and the parameters the accuracy targets (:attr:`StressCase.targets`: the errors
+#: carom's default method must stay within) are stated for.
 SUITE: dict[str, tuple[str, dict]] = {
     "free": ("free", {}),
     "benign": ("benign", {}),

@@ -10,9 +10,14 @@ Three reports, each measured in one process so that the ratios are fair on a noi
   a numba ``prange`` loop, ``jax.jit(jax.vmap(...))`` and Pinocchio's ``impulseDynamics``
   where installed, with the share of memory-copy bandwidth each carom run reaches, the
   split of carom's time between its Python layer and the core, and pass/fail against the
-  targets of issue 4;
+  speed targets (a multiple of NumPy's speed, a share of the copy bandwidth, no slower
+  than numba, twice Pinocchio's speed, 3 µs for one impact from Python);
 * ``--scaling``: time per impact against the number of coordinates ``m`` and the batch
-  size, and the peak memory of a ten-million-impact batch.
+  size, one impact given as arrays against the same given as Python lists, and the peak
+  memory of a ten-million-impact batch.
+
+``m`` is the number of degrees of freedom (coordinates), ``k`` the number of bilateral
+constraint rows kept through the impact.
 """
 
 from __future__ import annotations
@@ -54,7 +59,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--peers",
         action="store_true",
-        help="carom against NumPy, numba, JAX, Pinocchio (issue 4 targets)",
+        help="carom against NumPy, numba, JAX, Pinocchio, with the speed targets",
     )
     p.add_argument(
         "--scaling", action="store_true", help="time per impact against m and batch size"

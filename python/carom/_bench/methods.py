@@ -85,6 +85,8 @@ def _run_methods(scene: _scenes.Scene, args, repeat: int, budget: float, idx, tr
 
 HEADER = [
     "scene",
+    "m",
+    "k",
     "method",
     "N",
     "ns/impact",
@@ -96,7 +98,8 @@ HEADER = [
 ]
 
 LEGEND = (
-    "(ok<1: fraction of impacts with status OK, shown only when not all; "
+    "(m: degrees of freedom (coordinates); k: bilateral constraint rows kept through the "
+    "impact; ok<1: fraction of impacts with status OK, shown only when not all; "
     "vs numpy ref: speed ratio against carom.reference)"
 )
 
@@ -141,6 +144,8 @@ def methods_table(args) -> list[dict]:
             rows.append(
                 [
                     scene.name,
+                    str(scene.m),
+                    str(scene.k),
                     label,
                     f"{scene.n}",
                     fmt_ns(sec / scene.n),
@@ -152,6 +157,6 @@ def methods_table(args) -> list[dict]:
                 ]
             )
         rows.append([""] * len(HEADER))
-    print(table(rows[:-1], HEADER))
+    print(table(rows[:-1], HEADER, right={1, 2} | set(range(4, len(HEADER)))))
     print(LEGEND)
     return records
