@@ -122,11 +122,22 @@ def test_bytes_per_impact():
     assert bandwidth.bytes_per_impact(b) == 8 * 12 + 8 * (2 * 12 + 4 + 3) + 1
 
 
-def test_copy_bandwidth_is_plausible():
-    bw = bandwidth.copy_bandwidth(8, 2).bytes_per_s
-    assert 1e8 < bw < 1e12
-    two = bandwidth.copy_bandwidth(8, 2, threads=2).bytes_per_s
-    assert 1e8 < two < 1e12
+def test_copier_copies_every_byte_it_counts():
+    """The yardstick copies all of its buffer, whatever the threads, and counts each byte
+    read and written."""
+    for threads in (1, 3):
+        copier = bandwidth.Copier(1, threads)
+        try:
+            copier.src[:] = np.arange(copier.src.size)
+            copier()
+            assert np.array_equal(copier.dst, copier.src)
+            assert copier.bytes == 2 * copier.src.nbytes == 2 * (1 << 20)
+        finally:
+            copier.close()
+    bw = bandwidth.copy_bandwidth(2, 2, threads=2)
+    assert bw.bytes == 2 * 2 * (1 << 20) and bw.threads == 2
+    assert bw.bytes_per_s == bw.bytes / bw.seconds
+    assert bw.record(scene="x")["copy_bytes_per_s"] == bw.bytes_per_s
 
 
 @pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba not installed")
@@ -172,23 +183,52 @@ def test_peers_quick_runs_without_peers(tmp_path):
     for r in doc["records"]:
         if r["table"] == "peers" and r["agreement"] is not None:
             assert r["agreement"] < 1e-9, r
-    # The scenes with a bandwidth target time the copy in their own rounds: carom's share is
-    # against that copy (the row of carom's bytes at the copy's speed: 100 %).
-    scene_bw = {
-        r["scene"]: r["copy_bytes_per_s"]
-        for r in doc["records"]
-        if r["table"] == "bandwidth" and "scene" in r
+    # The bandwidth printed and recorded is the bytes one copy moves (64 MB read and written
+    # with --quick) over its best time.
+    bws = [r for r in doc["records"] if r["table"] == "bandwidth"]
+    for r in bws:
+        assert r["copy_bytes"] == 2 * 64 * (1 << 20), r
+        assert r["copy_bytes_per_s"] == pytest.approx(r["copy_bytes"] / r["copy_seconds"]), r
+    before = [r for r in bws if "scene" not in r]
+    many, one = before[0], before[1]
+    assert one["copy_threads"] == 1
+    assert (
+        f"memory-copy bandwidth (np.copyto, read + write): {many['copy_bytes_per_s'] / 1e9:.1f} "
+        f"GB/s on {many['copy_threads']} thread(s), {one['copy_bytes_per_s'] / 1e9:.1f} GB/s on one"
+    ) in res.stdout
+    # Every scene's yardstick: the copy timed in its own rounds where it has a bandwidth
+    # target, else the one taken before the scenes.
+    scene_bw = {r["scene"]: r for r in bws if "scene" in r}
+    own = {s for s, r in scene_bw.items() if r["when"] == "in the scene's rounds"}
+    assert own == {
+        "particles m=6 diag k=0",
+        "particles m=6 diag k=1",
+        "shared M,G,n broadcast m=12",
     }
-    assert {"particles m=6 diag k=0", "particles m=6 diag k=1"} <= set(scene_bw)
-    for scene, bw in scene_bw.items():
-        assert 1e8 < bw < 1e12, scene
-        rows = {
-            r["impl"]: r for r in doc["records"] if r["table"] == "peers" and r["scene"] == scene
-        }
-        copy = next(r for name, r in rows.items() if name.startswith("memory copy"))
-        assert copy["bandwidth_share"] == 1.0
+    peer_rows = [r for r in doc["records"] if r["table"] == "peers"]
+    assert {r["scene"] for r in peer_rows} == set(scene_bw) | {"one impact from Python m=6"}
+    for scene, yard in scene_bw.items():
+        if scene not in own:
+            assert yard["copy_bytes_per_s"] == many["copy_bytes_per_s"], scene
+        rows = {r["impl"]: r for r in peer_rows if r["scene"] == scene}
         c = rows["carom"]
-        assert c["bandwidth_share"] == pytest.approx(copy["seconds"] / c["seconds"]), scene
+        # a share is the row's bytes per impact × impacts/s over the scene's copy bandwidth
+        for r in rows.values():
+            if r["bandwidth_share"] is not None:
+                moved = r["bytes_per_impact"] * r["n"] / r["seconds"]
+                assert r["bandwidth_share"] == pytest.approx(moved / yard["copy_bytes_per_s"]), r
+        if scene in own:
+            # the copy's row: carom's bytes at the copy's speed, a share of 100 %
+            copy = next(r for name, r in rows.items() if name.startswith("memory copy"))
+            assert copy["bandwidth_share"] == 1.0
+            assert copy["bytes_per_impact"] == c["bytes_per_impact"]
+            assert c["bandwidth_share"] == pytest.approx(copy["seconds"] / c["seconds"]), scene
+    # a row's "carom x" is its time per impact over carom's
+    for r in peer_rows:
+        if r["carom_speedup"] is not None:
+            c = next(x for x in peer_rows if x["scene"] == r["scene"] and x["carom_speedup"] == 1.0)
+            assert r["carom_speedup"] == pytest.approx(r["ns_per_impact"] / c["ns_per_impact"]), r
+            assert r["ns_per_impact"] == pytest.approx(r["seconds"] / r["n"] * 1e9), r
     # carom's time split: the Python layer is a positive difference, or below the noise.
     splits = [r for r in doc["records"] if r["table"] == "split"]
     assert {r["scene"] for r in splits} >= {"particles m=6 diag k=0", "one impact from Python m=6"}

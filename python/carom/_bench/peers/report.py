@@ -388,6 +388,8 @@ def _run_case(case: Case, s: Settings, peers: Peers, copier: Copier, bw: Bandwid
     if copy_name is not None:
         bw = Bandwidth(copier.bytes, t[copy_name], copier.threads)
         report.records.append(bw.record(scene=label, when="in the scene's rounds"))
+    else:
+        report.records.append(bw.record(scene=label, when="before the scenes"))
     nbytes = bytes_per_impact(scene)
     share = nbytes * n / t_c / bw.bytes_per_s
     report.add(label, n, CAROM, t_c, None, share, 1.0, nbytes)
