@@ -296,3 +296,30 @@ def test_help_and_reports_speak_of_the_product():
     for path in root.rglob("*.py"):
         for i, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
             assert not re.search(r"issue[- ]\d|the issue's|main job", line, re.I), (path, i)
+
+
+def test_scaling_quick_times_one_impact_as_arrays_and_as_lists(tmp_path):
+    path = tmp_path / "scaling.json"
+    res = _run("--scaling", "--quick", "--json", str(path))
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(path.read_text())
+    ones = [r for r in doc["records"] if r["table"] == "scaling-one"]
+    assert [(r["m"], r["k"], r["dense"]) for r in ones] == [
+        (2, 0, False),
+        (6, 0, False),
+        (6, 1, True),
+    ]
+    printed = {row[0]: row for row in _table_rows(res.stdout, "impact ")}
+    for r in ones:
+        assert r["lists_over_arrays"] == pytest.approx(r["lists_seconds"] / r["arrays_seconds"])
+        assert printed[r["impact"]] == [
+            r["impact"],
+            f"{r['arrays_seconds'] * 1e6:.2f}",
+            f"{r['lists_seconds'] * 1e6:.2f}",
+            f"{r['lists_over_arrays']:.2f}x",
+        ]
+    sizes = [r for r in doc["records"] if r["table"] == "scaling-n" and "ns_per_impact" in r]
+    assert [r["n"] for r in sizes] == [1, 10, 100, 1000, 10**4, 10**5]
+    for r in sizes:
+        assert r["ns_per_impact"] == pytest.approx(r["seconds"] / r["n"] * 1e9)
+    assert {r["m"] for r in doc["records"] if r["table"] == "scaling-m"} == {2, 4, 8, 16}

@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import scenes as _scenes
 from .tables import fmt_ns, table
-from .timing import best, per_call
+from .timing import best, interleaved_per_call, per_call
 
 _RSS_SCRIPT = textwrap.dedent(
     """
@@ -154,6 +154,54 @@ def _with_batch_size(args, repeat: int, base: _scenes.Scene, top: int) -> list[d
     return records
 
 
+def _one_impact_scenes(seed: int) -> list[tuple[str, _scenes.Scene]]:
+    return [
+        ("m=2 diagonal", _scenes.particles(1, 2, 0, seed)),
+        ("m=6 diagonal", _scenes.particles(1, 6, 0, seed)),
+        ("m=6 mass_matrix, k=1", _scenes.robot(1, 6, 1, seed)),
+    ]
+
+
+def _arrays_and_lists(args, repeat: int) -> list[dict]:
+    """One impact given as 1-D arrays against the same impact given as Python lists, timed
+    side by side in the same rounds."""
+    import carom
+
+    rounds = max(repeat, 5)
+    print(f"\n== one impact: arrays against Python lists (µs per call, best of {rounds} rounds)")
+    records: list[dict] = []
+    rows = []
+    for label, scene in _one_impact_scenes(args.seed):
+        v, kw = scene.problem(0)
+        arrays = {key: np.ascontiguousarray(a) for key, a in kw.items() if key != "restitution"}
+        arrays["v"] = np.ascontiguousarray(v)
+        lists = {key: a.tolist() for key, a in arrays.items()}
+        runs = interleaved_per_call(
+            {
+                "arrays": lambda a=arrays: carom.impact(**a),
+                "lists": lambda a=lists: carom.impact(**a),
+            },
+            repeat=rounds,
+        )
+        t_a, t_l = min(runs["arrays"]), min(runs["lists"])
+        rows.append([label, f"{t_a * 1e6:.2f}", f"{t_l * 1e6:.2f}", f"{t_l / t_a:.2f}x"])
+        records.append(
+            {
+                "table": "scaling-one",
+                "impact": label,
+                "m": scene.m,
+                "k": scene.k,
+                "dense": "mass_matrix" in kw,
+                "arrays_seconds": t_a,
+                "lists_seconds": t_l,
+                "lists_over_arrays": t_l / t_a,
+            }
+        )
+    print(table(rows, ["impact", "arrays", "lists", "lists/arrays"], right={1, 2, 3}))
+    print("(carom.impact(v, normal, mass= or mass_matrix=, bilateral=) of one impact)")
+    return records
+
+
 def _with_threads(repeat: int, scene: _scenes.Scene) -> list[dict]:
     """ns/impact on one and on two threads."""
     import carom
@@ -216,6 +264,7 @@ def scaling_table(args) -> list[dict]:
     records = _with_m(args, repeat)
     base = _scenes.particles(min(top, 10**6), 6, 0, args.seed)
     records += _with_batch_size(args, repeat, base, top)
+    records += _arrays_and_lists(args, repeat)
     records += _with_threads(repeat, base)
     del base
     records += _peak_memory(args.quick)
