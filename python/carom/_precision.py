@@ -5,7 +5,8 @@ reflect, schur, kkt, reflect with ``precision="extended"`` and the NumPy referen
 (:mod:`carom.reference`) over every case of :data:`carom.stress.SUITE`, times each on a large
 batch (best of a few repeats) and measures its errors against 60-digit truth on a subsample,
 then writes ``DIR/work_precision.json`` (one record per case and method),
-``DIR/work_precision.png`` (the work-precision diagram) and prints a table.
+``DIR/work_precision.png`` (the work-precision diagram; needs matplotlib:
+``pip install 'carom[plot]'``, else it is skipped) and prints a table.
 """
 
 from __future__ import annotations
@@ -38,6 +39,18 @@ _STYLE = {
     "reflect+extended": ("tab:purple", "D"),
     "reference": ("tab:gray", "v"),
 }
+
+#: The default method: drawn last, above the others, as a large hollow marker, so that the
+#: method it agrees with (reflect, or reflect+extended where it escalates) shows through.
+_DEFAULT = "auto (default)"
+
+
+def _marker_style(method: str) -> dict:
+    color, marker = _STYLE[method]
+    if method == _DEFAULT:
+        return dict(marker=marker, ms=15, mfc="none", mec=color, mew=1.5, zorder=4)
+    return dict(marker=marker, color=color, ms=7, zorder=2)
+
 
 #: Errors are drawn on [_FLOOR, 1]: exact answers at the floor, failures clipped at 1.
 _FLOOR = 1e-17
@@ -189,7 +202,7 @@ def table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def plot(records: list[dict], path: Path) -> None:
+def figure(records: list[dict]):
     """Work-precision diagram: one panel per case, one marker series per method."""
     import matplotlib
 
@@ -207,7 +220,10 @@ def plot(records: list[dict], path: Path) -> None:
     ns = [r["ns_per_impact"] for r in records if r["ns_per_impact"]]
     xlo, xhi = (min(ns) / 2, max(ns) * 2) if ns else (1, 1e4)
     for ax, name in zip(flat, cases, strict=False):
-        rows = [r for r in records if r["case"] == name]
+        # the default method last: on top of the others
+        rows = sorted(
+            (r for r in records if r["case"] == name), key=lambda r: r["method"] == _DEFAULT
+        )
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlim(xlo, xhi)
@@ -222,7 +238,10 @@ def plot(records: list[dict], path: Path) -> None:
         title = f"{name}  (m={r0['m']}, k={r0['k']}, {r0['dtype']})"
         skipped, flagged = [], []
         for r in rows:
-            color, marker = _STYLE[r["method"]]
+            color, _ = _STYLE[r["method"]]
+            style = _marker_style(r["method"])
+            z = style["zorder"]
+            default = r["method"] == _DEFAULT
             x = r["ns_per_impact"]
             if x is None:
                 skipped.append(r["method"])
@@ -231,11 +250,15 @@ def plot(records: list[dict], path: Path) -> None:
             if med is not None:
                 y0 = max(min(med, 1.0), _FLOOR)
                 y1 = max(min(top, 1.0), _FLOOR)
-                ax.plot([x, x], [y0, y1], color=color, lw=2, alpha=0.6)
-                ax.plot(x, y0, marker=marker, color=color, ms=7, ls="none")
-                ax.plot(x, y1, marker="_", color=color, ms=12, mew=2, ls="none")
+                bar = dict(lw=1.2, alpha=0.9) if default else dict(lw=2, alpha=0.6)
+                ax.plot([x, x], [y0, y1], color=color, zorder=z, **bar)
+                ax.plot(x, y0, ls="none", gid=r["method"], **style)
+                tick = dict(ms=16, mew=1.2) if default else dict(ms=12, mew=2)
+                ax.plot(x, y1, marker="_", color=color, ls="none", zorder=z, **tick)
             if r["failed_fraction"] > 0 or med is None or top >= 1:
-                ax.plot(x, 1.0, marker="X", color=color, ms=10, mec="k", mew=0.8, ls="none")
+                ax.plot(
+                    x, 1.0, marker="X", color=color, ms=10, mec="k", mew=0.8, ls="none", zorder=z
+                )
             if r["failed_fraction"] > 0:
                 flagged.append(f"{r['method']} {r['failed_fraction']:.0%}")
         notes = []
@@ -251,9 +274,10 @@ def plot(records: list[dict], path: Path) -> None:
     for ax in flat[: len(cases)]:
         ax.set_xlabel("ns per impact", fontsize=7, labelpad=1)
         ax.tick_params(labelsize=7)
-    handles = [
-        Line2D([], [], color=c, marker=m, lw=2, label=name) for name, (c, m) in _STYLE.items()
-    ]
+    handles = []
+    for name, (color, _) in _STYLE.items():
+        style = {k: v for k, v in _marker_style(name).items() if k not in ("color", "zorder")}
+        handles.append(Line2D([], [], color=color, lw=2, label=name, **style))
     handles += [
         Line2D([], [], color="k", marker="_", ms=12, mew=2, ls="none", label="max error"),
         Line2D(
@@ -270,7 +294,11 @@ def plot(records: list[dict], path: Path) -> None:
     ]
     legend_ax = flat[len(cases)]
     legend_ax.legend(
-        handles=handles, loc="center", fontsize=9, frameon=False, title="marker: median error"
+        handles=handles,
+        loc="center",
+        fontsize=9,
+        frameon=False,
+        title="marker: median error (the default on top, hollow)",
     )
     batch = records[0]["batch_size"]
     fig.suptitle(
@@ -278,8 +306,28 @@ def plot(records: list[dict], path: Path) -> None:
         f"time per impact (batch {batch}, best of repeats); errors of 0 at {_FLOOR:g}",
         fontsize=11,
     )
+    return fig
+
+
+def plot(records: list[dict], path: Path) -> None:
+    """Draw :func:`figure` into the PNG file ``path`` (needs matplotlib)."""
+    import matplotlib.pyplot as plt
+
+    fig = figure(records)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+#: What to install for the picture.
+PLOT_EXTRA = "pip install 'carom[plot]'"
+
+
+def _have_matplotlib() -> bool:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def run(args: argparse.Namespace) -> int:
@@ -290,6 +338,14 @@ def run(args: argparse.Namespace) -> int:
             cfg[key] = getattr(args, key)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    json_path, png_path = out / "work_precision.json", out / "work_precision.png"
+    drawing = _have_matplotlib()
+    if not drawing:
+        print(
+            f"matplotlib is not installed: writing {json_path} and the table, not the "
+            f"picture {png_path} ({PLOT_EXTRA} to draw it)",
+            flush=True,
+        )
     labels = args.cases or list(stress.SUITE)
     methods = args.methods or list(METHODS)
     records: list[dict] = []
@@ -298,14 +354,17 @@ def run(args: argparse.Namespace) -> int:
         case = stress.make(label, seed=args.seed, size=cfg["size"], n_truth=cfg["truth"])
         records += measure(case, methods=methods, repeats=cfg["repeats"], threads=args.threads)
         print(f"  {label}: done ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
-    (out / "work_precision.json").write_text(json.dumps(records, indent=1) + "\n")
-    plot(records, out / "work_precision.png")
+    json_path.write_text(json.dumps(records, indent=1) + "\n")
+    if drawing:
+        plot(records, png_path)
     print(table(records))
+    wrote = f"{json_path} and {png_path}" if drawing else f"{json_path}"
     print(
         f"\n{len(records)} records, batch {cfg['size']}, truth {cfg['truth']} per case, "
-        f"{time.perf_counter() - t0:.1f} s; wrote {out / 'work_precision.json'} and "
-        f"{out / 'work_precision.png'}"
+        f"{time.perf_counter() - t0:.1f} s; wrote {wrote}"
     )
+    if not drawing:
+        print(f"skipped the picture {png_path}: matplotlib is not installed ({PLOT_EXTRA})")
     return 0
 
 
