@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import re
 import struct
 import subprocess
@@ -25,6 +26,10 @@ REQUIRED = {
 }
 
 
+def _fmt(x, spec=".1e") -> str:
+    return "—" if x is None else format(x, spec)
+
+
 def test_quick_run_writes_json_png_and_table(tmp_path, capsys):
     out = tmp_path / "wp"
     assert precision.main(["--out", str(out), "--quick", "--seed", "3"]) == 0
@@ -43,7 +48,7 @@ def test_quick_run_writes_json_png_and_table(tmp_path, capsys):
         for key, kind in REQUIRED.items():
             assert isinstance(r[key], kind), (key, r)
         assert r["batch_size"] == precision.QUICK["size"]
-        assert r["threads"] == (1 if r["method"] == "reference" else precision._cores())
+        assert r["threads"] == (1 if r["method"] == "reference" else len(os.sched_getaffinity(0)))
         assert r["n_truth"] == precision.QUICK["truth"]
         assert r["target_error"] == stress.make(r["case"], size=8).targets.get("error")
         if r["ns_per_impact"] is None:
@@ -62,9 +67,9 @@ def test_quick_run_writes_json_png_and_table(tmp_path, capsys):
         # the printed row says the record's errors, time and verdict
         row = printed[(r["case"], r["method"])]
         assert row[2:5] == [
-            precision._fmt(r["median_error"]),
-            precision._fmt(r["max_error"]),
-            precision._fmt(r["ns_per_impact"], ".0f"),
+            _fmt(r["median_error"]),
+            _fmt(r["max_error"]),
+            _fmt(r["ns_per_impact"], ".0f"),
         ], row
         if r["target_error"] is not None:
             assert row[-1] == ("yes" if meets else "no"), row

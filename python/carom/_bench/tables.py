@@ -14,6 +14,7 @@ from .timing import threads_used
 
 
 def fmt_err(x) -> str:
+    """An error to two digits, ``-`` for none, ``0`` for zero."""
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "-"
     if x == 0:
@@ -22,12 +23,14 @@ def fmt_err(x) -> str:
 
 
 def fmt_ratio(x) -> str:
+    """A speed ratio to three significant digits (at most), with an ``x``."""
     if x is None or not math.isfinite(x):
         return "-"
     return f"{x:.2f}x" if x < 10 else f"{x:.1f}x" if x < 100 else f"{x:.0f}x"
 
 
 def fmt_ns(sec_per_impact: float) -> str:
+    """Seconds per impact as nanoseconds, one decimal below 100."""
     ns = sec_per_impact * 1e9
     return f"{ns:.1f}" if ns < 100 else f"{ns:.0f}"
 
@@ -59,6 +62,7 @@ def jsonable(x):
 
 
 def header(args) -> str:
+    """The first line of every report: versions, cpus and carom's threads."""
     import carom
 
     threads = threads_used(args.threads)
@@ -70,6 +74,7 @@ def header(args) -> str:
 
 
 def meta(args) -> dict:
+    """The ``meta`` record of the JSON output: versions, machine, options, time."""
     import carom
 
     return {
