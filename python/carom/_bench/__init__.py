@@ -20,6 +20,11 @@ Three reports, each measured in one process so that the ratios are fair on a noi
 constraint rows kept through the impact.
 """
 
+# One job a module: methods (the default report), peers/ (one module per peer, and
+# peers/report.py: the --peers report with its speed targets), scaling (--scaling),
+# bandwidth (the memory-copy yardstick), split (carom's time split into Python layer and
+# core), timing and tables (how everything is timed and printed).
+
 from __future__ import annotations
 
 import argparse
@@ -62,7 +67,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="carom against NumPy, numba, JAX, Pinocchio, with the speed targets",
     )
     p.add_argument(
-        "--scaling", action="store_true", help="time per impact against m and batch size"
+        "--scaling",
+        action="store_true",
+        help="time per impact against m and batch size; one impact as arrays and as lists",
     )
     p.set_defaults(run=run)
     return p
