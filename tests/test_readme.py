@@ -6,7 +6,6 @@ import re
 import subprocess
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -57,9 +56,7 @@ def _project_files() -> set[str]:
         ).stdout.split()
     except (OSError, subprocess.CalledProcessError):
         pytest.skip("not a git checkout")
-    return {
-        f for f in out if f.split("/", 1)[0] in LISTED_DIRS and not IGNORED.search("/" + f)
-    }
+    return {f for f in out if f.split("/", 1)[0] in LISTED_DIRS and not IGNORED.search("/" + f)}
 
 
 def test_layout_tree_parser_reads_nesting_and_shared_lines():
