@@ -39,7 +39,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from fractions import Fraction
 
-import mpmath
+try:
+    import mpmath
+except ImportError as exc:  # an optional dependency
+    raise ImportError(
+        "carom.stress needs mpmath (60-digit arithmetic): pip install 'carom[truth]'",
+        name=exc.name,
+    ) from exc
 import numpy as np
 
 from . import reference, truth

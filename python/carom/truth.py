@@ -9,7 +9,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import mpmath
+try:
+    import mpmath
+except ImportError as exc:  # an optional dependency
+    raise ImportError(
+        "carom.truth needs mpmath (60-digit arithmetic): pip install 'carom[truth]'",
+        name=exc.name,
+    ) from exc
 import numpy as np
 
 

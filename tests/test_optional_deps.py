@@ -1,0 +1,48 @@
+"""carom without its optional dependencies: mpmath (``carom[truth]``) is needed only by
+:mod:`carom.truth` and :mod:`carom.stress`, which say what to install."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+_WITHOUT_MPMATH = """
+import importlib, sys
+sys.modules["mpmath"] = None  # import mpmath raises ImportError
+import carom
+r = carom.impact([1.0, 0.0], [-1.0, 1.0], mass=[1.0, 1.0])
+assert r.v.tolist() == [0.0, 1.0], r
+assert carom.reference.impact([1.0, 0.0], [-1.0, 1.0], mass=[1.0, 1.0]).v.tolist() == [0.0, 1.0]
+carom.scenes.particles(4, 3, 0, seed=1)
+for name in ("carom.stress", "carom.truth"):
+    try:
+        importlib.import_module(name)
+    except ImportError as e:
+        print(name, e)
+    else:
+        raise AssertionError(name + " imported without mpmath")
+"""
+
+
+def test_carom_works_without_mpmath_and_says_what_to_install():
+    run = subprocess.run(
+        [sys.executable, "-c", _WITHOUT_MPMATH], capture_output=True, text=True, timeout=120
+    )
+    assert run.returncode == 0, run.stderr
+    lines = run.stdout.splitlines()
+    assert len(lines) == 2
+    for line, name in zip(lines, ("carom.stress", "carom.truth"), strict=True):
+        assert line.startswith(name) and "pip install 'carom[truth]'" in line, line
+
+
+def test_mpmath_is_an_optional_extra():
+    tomllib = pytest.importorskip("tomllib")
+    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    project = project["project"]
+    assert not any(d.startswith("mpmath") for d in project["dependencies"])
+    extras = project["optional-dependencies"]
+    assert any(d.startswith("mpmath") for d in extras["truth"])
+    assert any(d.startswith("mpmath") for d in extras["test"])
