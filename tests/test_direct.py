@@ -12,7 +12,7 @@ import carom
 import numpy as np
 import pytest
 from carom import _core, stress
-from carom._impact import OPTIONAL_OUTPUTS, _check_outputs
+from carom._inputs import OPTIONAL_OUTPUTS, check_outputs
 from conftest import RESULT_FIELDS, assert_bits_equal, random_scene
 
 
@@ -36,7 +36,7 @@ def direct(v, normal, mass=None, mass_matrix=None, bilateral=None, restitution=1
         opt.get("precision", "working"),
         opt.get("threads"),
         opt.get("admissible_tol"),
-        _check_outputs(opt.get("outputs")),
+        check_outputs(opt.get("outputs")),
         opt.get("out"),
     )
 
@@ -85,7 +85,9 @@ def test_every_mix_of_shared_and_per_impact_operands(rng, dtype, dense, k):
         for names in itertools.combinations(present, r):
             got = assert_same_call(_share(kw, names))
             if set(names) == set(present):  # everything shared: one impact
-                assert isinstance(got.status, carom.Status) and isinstance(got.mu, float)
+                assert isinstance(got.status, carom.Status)
+                for f in ("mu", "energy_error", "cond"):  # NumPy scalars of the dtype
+                    assert type(getattr(got, f)) is np.dtype(dtype).type, f
             else:
                 assert got.v.shape == (7, 6) and got.lam.shape == (7, k)
 
@@ -177,6 +179,65 @@ def test_threads_and_a_large_batch(rng, threads):
         assert_bits_equal(getattr(got, f), getattr(one, f), f)
 
 
+def _nest(a, seq):
+    """``a`` as nested ``seq`` (list or tuple) of Python numbers."""
+    if np.ndim(a) == 0:
+        return float(a)
+    return seq(_nest(x, seq) for x in a)
+
+
+def assert_same_as_arrays(kw, arrays, **opt):
+    """``carom.impact(**kw)`` goes direct, as the general path, with the bits of
+    ``carom.impact(**arrays)``: same types (NumPy scalars of the dtype for one impact)."""
+    got = assert_same_call(kw, **opt)
+    want = carom.impact(**arrays, **opt)
+    for f in RESULT_FIELDS:
+        a, b = getattr(got, f), getattr(want, f)
+        assert type(a) is type(b), f"{f}: {type(a).__name__} != {type(b).__name__}"
+        assert_bits_equal(a, b, f)
+    return got
+
+
+@pytest.mark.parametrize("seq", [list, tuple])
+@pytest.mark.parametrize("dense", [False, True], ids=["mass", "mass_matrix"])
+@pytest.mark.parametrize("k", [0, 2])
+@pytest.mark.parametrize("batch", [(), (3,), (2, 3)], ids=["one", "batch", "2-D batch"])
+def test_lists_and_tuples_go_direct_with_the_bits_of_arrays(rng, seq, dense, k, batch):
+    s = random_scene(rng, batch, m=4, k=k, dense=dense)
+    kw = _kw(s)
+    listed = {key: _nest(a, seq) for key, a in kw.items()}
+    got = assert_same_as_arrays(listed, kw)
+    assert got.v.dtype == np.float64 and got.v.shape == batch + (4,)
+    # some operands as lists, the others as arrays; integers in a list
+    for name in kw:
+        assert_same_as_arrays({**kw, name: listed[name]}, kw)
+    ints = {**kw, "normal": np.round(4 * kw["normal"]) + 0.0}  # no -0: ints have none
+    assert_same_as_arrays({**ints, "normal": _nest(ints["normal"], seq)}, ints)
+    assert_same_as_arrays({**ints, "normal": ints["normal"].astype(int).tolist()}, ints)
+    assert_same_map({key: a for key, a in listed.items() if key != "v"})
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize(
+    "e",
+    [0.5, 1, np.float64(0.25), np.float32(0.3), np.int64(1), np.uint8(0), "list", "tuple"],
+    ids=["float", "int", "np.float64", "np.float32", "np.int64", "np.uint8", "list", "tuple"],
+)
+def test_scalar_and_listed_restitution_go_direct(rng, dtype, e):
+    s = random_scene(rng, (5,), m=4, k=1, dense=False)
+    kw = {key: np.asarray(a, dtype) for key, a in _kw(s).items() if key != "restitution"}
+    if isinstance(e, str):
+        values = rng.uniform(0, 1, 5)
+        e, arr = (list if e == "list" else tuple)(values.tolist()), values.astype(dtype)
+    else:
+        arr = np.full(5, np.float64(e), dtype)
+    assert_same_as_arrays({**kw, "restitution": e}, {**kw, "restitution": arr})
+    one = {key: a[0] for key, a in kw.items()}
+    if isinstance(e, (list, tuple)):
+        e = e[0]
+    assert_same_as_arrays({**one, "restitution": e}, {**one, "restitution": arr[0]})
+
+
 def _general_only(rng):
     """Calls the direct path must leave to the general one (name, kwargs)."""
     s = random_scene(rng, (4,), m=5, k=2, dense=False)
@@ -196,9 +257,14 @@ def _general_only(rng):
     yield "(1, m) against (N, m)", {**kw, "v": kw["v"][:1]}
     yield "five batch dimensions", {key: a[None, None, None, None] for key, a in kw.items()}
     yield "batches that broadcast", {**kw, "v": kw["v"][:, None], "normal": kw["normal"][None]}
-    yield "lists", {key: np.asarray(a).tolist() for key, a in kw.items()}
+    yield "lists with float32 arrays", {**f32, "v": kw["v"].tolist()}
+    yield "lists of float32 scalars", {**kw, "v": list(f32["v"][0]), "normal": f32["normal"][0]}
+    yield "lists of bools", {**kw, "mass": (kw["mass"] > 0).tolist()}
+    yield "a list of arrays", {**kw, "v": list(kw["v"])}
+    yield "an int beyond int64", {**kw, "v": [[2**63, 0, 0, 0, 0]] * 4}
     yield "integers", {**kw, "v": np.zeros((4, 5), np.int64)}
     yield "bool restitution", {**kw, "restitution": True}
+    yield "float16 restitution", {**kw, "restitution": np.float16(0.5)}
     yield "empty batch", {key: a[:0] for key, a in kw.items()}
     one = {key: a[0] for key, a in kw.items() if key != "bilateral"}
     yield "batch only in an empty bilateral", {**one, "bilateral": np.zeros((3, 0, 5))}
@@ -334,13 +400,13 @@ def test_out_that_overlaps(rng):
     with pytest.raises(ValueError, match="overlap"):
         carom.impact(**kw, out=out)
     # a wrong shape or dtype or layout: the general path's error
-    for bad in (
-        out._replace(cond=None, mu=np.zeros(7)),
-        _out_like(ref)._replace(status=np.zeros(8, np.int64)),
-        _out_like(ref)._replace(v=np.zeros((5, 8)).T),
+    for bad, error in (
+        (out._replace(cond=None, mu=np.zeros(7)), ValueError),
+        (_out_like(ref)._replace(status=np.zeros(8, np.int64)), TypeError),
+        (_out_like(ref)._replace(v=np.zeros((5, 8)).T), ValueError),
     ):
         assert direct(**kw, out=bad) is None
-        with pytest.raises(ValueError, match="out"):
+        with pytest.raises(error, match="out"):
             carom.impact(**kw, out=bad)
 
 
@@ -348,28 +414,47 @@ def test_out_that_overlaps(rng):
     "opt, taken",
     [
         ({"threads": 2}, True),
-        ({"threads": np.int64(2)}, False),
+        ({"threads": np.int64(2)}, True),
+        ({"threads": np.uint8(1)}, True),
         ({"admissible_tol": 1e-3}, True),
-        ({"admissible_tol": np.float64(1e-3)}, False),
-        ({"admissible_tol": 0}, False),
+        ({"admissible_tol": np.float64(1e-3)}, True),
+        ({"admissible_tol": np.float32(1e-3)}, True),
+        ({"admissible_tol": 0}, True),
+        ({"admissible_tol": np.int64(0)}, True),
+        ({"admissible_tol": np.float16(1e-3)}, False),
         ({"method": np.str_("reflect")}, True),
         ({"precision": "extended"}, True),
     ],
 )
 def test_option_forms(rng, opt, taken):
-    """Plain Python options go direct; other forms the general path accepts go that way."""
+    """Python and NumPy numbers go direct; other forms the general path accepts go that way."""
     s = random_scene(rng, (5,), m=4, k=1, dense=True)
     assert_same_call(_kw(s), taken=taken, **opt)
 
 
-@pytest.mark.parametrize("opt", [{"threads": True}, {"threads": -1}, {"admissible_tol": -1.0}])
+@pytest.mark.parametrize(
+    "opt",
+    [
+        {"threads": True},
+        {"threads": np.bool_(True)},
+        {"threads": -1},
+        {"threads": np.int64(0)},
+        {"threads": 2.0},
+        {"admissible_tol": -1.0},
+        {"admissible_tol": np.float32(np.nan)},
+        {"admissible_tol": True},
+        {"admissible_tol": [1e-3]},
+        {"admissible_tol": 10**400},
+    ],
+)
 def test_bad_options_raise_the_general_errors(rng, opt):
     s = random_scene(rng, (5,), m=4, k=1, dense=True)
     assert direct(**_kw(s), **opt) is None
-    with pytest.raises(ValueError) as want:
+    with pytest.raises((TypeError, ValueError)) as want:
         general(**_kw(s), **opt)
-    with pytest.raises(ValueError) as got:
+    with pytest.raises((TypeError, ValueError)) as got:
         carom.impact(**_kw(s), **opt)
+    assert type(got.value) is type(want.value)
     assert str(got.value) == str(want.value)
 
 
@@ -432,7 +517,7 @@ def test_impact_map_flagged_and_bad_calls(rng):
     # not direct: a Fortran array, lists, a broadcast restitution, bad values
     assert_same_map({**kw, "normal": np.asfortranarray(kw["normal"])}, taken=False)
     assert_same_map({key: a[None] for key, a in kw.items()})  # a 2-D batch: direct too
-    assert_same_map({key: np.asarray(a).tolist() for key, a in kw.items()}, taken=False)
+    assert_same_map({key: np.asarray(a).tolist() for key, a in kw.items()})  # lists: direct
     assert_same_map({**kw, "restitution": kw["restitution"][:1]}, taken=False)
     for bad in ({"restitution": 2.0}, {"mass": None}, {"threads": 0}):
         args = {key: a for key, a in {**kw, **bad}.items() if a is not None}

@@ -1,13 +1,14 @@
-"""Every ValueError of a call that is wrong as a whole; the message names the argument.
-Each is tried on one impact given as 1-D arrays (the single-impact fast path) and on a
-batch (the general path)."""
+"""Every error of a call that is wrong as a whole — TypeError for an argument of the wrong
+type, ValueError for a wrong value — and the message names the argument. Each is tried on
+one impact and on a batch, on the direct path (arrays the core reads as they are), the
+general path and the NumPy reference: the same exception, with the same message."""
 
 from __future__ import annotations
 
 import carom
 import numpy as np
 import pytest
-from carom import reference
+from carom import _core, reference
 
 M = 4
 
@@ -134,8 +135,42 @@ def test_restitution_outside_unit_interval(solve, batch, e):
 @SOLVERS
 def test_restitution_bounds_are_allowed(solve):
     v, n, kw = _good("diag", True)
-    for e in (0.0, 1.0, np.array([0.0, 1.0, 0.5]), np.float32(1.0), 1):
+    for e in (0.0, 1.0, np.array([0.0, 1.0, 0.5]), np.float32(1.0), 1, 0, [1.0, 0.0, 0.0]):
+        r = solve(v, n, restitution=e, **kw)
+        assert np.all(r.status == carom.Status.OK), e
+        # the restitution law n·v⁺ = −e n·v, with the e given (v and n are exact here)
+        nv, nv_after = np.sum(n * v, -1), np.sum(n * r.v, -1)
+        np.testing.assert_allclose(nv_after, -np.broadcast_to(e, nv.shape) * nv, atol=1e-15)
+        if np.all(np.asarray(e) == 1):
+            np.testing.assert_allclose(r.energy_error, 0.0, atol=1e-15)
+
+
+@BATCH
+@SOLVERS
+def test_bad_restitution_is_named_with_its_index_and_value(solve, batch):
+    v, n, kw = _good("diag", batch)
+    e = np.array([0.5, 1.5, -1.0]) if batch else np.array(1.5)
+    where = r" at index \(1,\)" if batch else ""
+    with pytest.raises(ValueError, match=rf"restitution must lie in \[0, 1\], got 1\.5{where}$"):
         solve(v, n, restitution=e, **kw)
+    if batch:
+        with pytest.raises(ValueError, match=r"got nan at index \(1, 0\)$"):
+            solve(v[None], n, restitution=np.array([[0.5, 0.5, 0.5], [np.nan, 2, 0]]), **kw)
+
+
+@BATCH
+@SOLVERS
+def test_a_matrix_passed_as_mass_hints_at_mass_matrix(solve, batch):
+    v, n, kw = _good("dense", batch)
+    kw["mass"] = kw.pop("mass_matrix")
+    hint = r"mass is the diagonal \(\.\.\., m\); for a full matrix pass mass_matrix=$"
+    if batch:  # (3, 4, 4) against (3, 4): the batch dimensions do not broadcast
+        with pytest.raises(ValueError, match="broadcast.*" + hint):
+            solve(v, n, **kw)
+    # a matrix of another size: the last dimensions do not agree
+    kw["mass"] = np.eye(M + 1)
+    with pytest.raises(ValueError, match="last dimensions.*" + hint):
+        solve(v, n, **kw)
 
 
 @SOLVERS
@@ -156,50 +191,68 @@ def test_batch_dims_that_do_not_broadcast(solve):
 @BATCH
 @SOLVERS
 @pytest.mark.parametrize("name", ["v", "normal", "mass", "mass_matrix", "bilateral", "restitution"])
-@pytest.mark.parametrize("bad", ["complex", "string", "ragged"])
+@pytest.mark.parametrize("bad", ["complex", "string", "objects", "str", "ragged"])
 def test_non_real_inputs(solve, batch, name, bad):
     v, n, kw = _good("dense" if name == "mass_matrix" else "diag", batch)
     args = {"v": v, "normal": n, **kw, "restitution": 0.5}
     x = np.asarray(args[name])
+    error = TypeError  # not numbers: a wrong type
     if bad == "complex":
         args[name] = x.astype(np.complex128)
     elif bad == "string":
         args[name] = x.astype(str)
+    elif bad == "objects":
+        args[name] = x.astype(object)
+    elif bad == "str":
+        args[name] = "1.0"
     else:
+        error = ValueError  # numbers, in no shape: a wrong value
         if x.ndim == 0:
             args[name] = [[0.5], [0.5, 0.5]]
         else:
             rows = x.reshape(-1, x.shape[-1]).tolist()
             args[name] = [rows[0], rows[0][:-1]]
-    with pytest.raises(ValueError, match=name):
+    with pytest.raises(error, match=f"^{name} "):
         solve(args.pop("v"), args.pop("normal"), **args)
 
 
 @BATCH
+@SOLVERS
 @pytest.mark.parametrize(
-    ("option", "value"),
+    ("option", "value", "error"),
     [
-        ("method", "fast"),
-        ("method", "REFLECT"),
-        ("method", None),
-        ("method", 3),
-        ("precision", "double"),
-        ("precision", "Extended"),
-        ("precision", None),
-        ("threads", 0),
-        ("threads", -2),
-        ("threads", 1.5),
-        ("threads", True),
-        ("threads", "2"),
-        ("admissible_tol", -1e-3),
-        ("admissible_tol", np.nan),
-        ("admissible_tol", np.inf),
+        ("method", "fast", ValueError),
+        ("method", "REFLECT", ValueError),
+        ("method", None, TypeError),
+        ("method", 3, TypeError),
+        ("method", b"auto", TypeError),
+        ("precision", "double", ValueError),
+        ("precision", "Extended", ValueError),
+        ("precision", None, TypeError),
+        ("threads", 0, ValueError),
+        ("threads", -2, ValueError),
+        ("threads", 1.5, TypeError),
+        ("threads", 2.0, TypeError),
+        ("threads", True, TypeError),
+        ("threads", "2", TypeError),
+        ("admissible_tol", -1e-3, ValueError),
+        ("admissible_tol", np.nan, ValueError),
+        ("admissible_tol", np.inf, ValueError),
+        ("admissible_tol", 10**400, ValueError),
+        ("admissible_tol", [1e-3], TypeError),
+        ("admissible_tol", "1e-3", TypeError),
+        ("admissible_tol", True, TypeError),
+        ("admissible_tol", 1e-3j, TypeError),
+        ("outputs", ["dv", "velocity"], ValueError),
+        ("outputs", 3, TypeError),
+        ("outputs", ["dv", None], TypeError),
+        ("out", {"v": None}, TypeError),
     ],
 )
-def test_bad_options(batch, option, value):
+def test_bad_options(solve, batch, option, value, error):
     v, n, kw = _good("diag", batch)
-    with pytest.raises(ValueError, match=option):
-        carom.impact(v, n, **kw, **{option: value})
+    with pytest.raises(error, match=f"^{option} "):
+        solve(v, n, **kw, **{option: value})
 
 
 @BATCH
@@ -218,12 +271,6 @@ def test_extended_float64_only_with_reflect(batch, method):
     carom.impact(v, n, method="auto", precision="extended", **kw)
 
 
-def test_unknown_outputs():
-    v, n, kw = _good("diag", True)
-    with pytest.raises(ValueError, match="outputs"):
-        carom.impact(v, n, outputs=["dv", "velocity"], **kw)
-
-
 def test_impact_map_errors():
     _, n, kw = _good("diag", True)
     with pytest.raises(ValueError, match="mass"):
@@ -236,5 +283,138 @@ def test_impact_map_errors():
         carom.impact_map(n, threads=0, **kw)
     with pytest.raises(ValueError, match="broadcast"):
         carom.impact_map(np.ones((2, M)), **kw)
-    with pytest.raises(ValueError, match="normal"):
+    with pytest.raises(TypeError, match="normal"):
         carom.impact_map(n.astype(complex), **kw)
+    with pytest.raises(TypeError, match="threads"):
+        carom.impact_map(n, threads=2.0, **kw)
+
+
+# ---------------------------------------------------------------------------------------
+# The same exception, with the same message, on every path
+
+
+def _general(call):
+    """``call()`` with the direct paths switched off: everything through ``prepare``."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(_core, "impact_direct", lambda *args: None)
+        mp.setattr(_core, "impact_map_direct", lambda *args: None)
+        return call()
+
+
+def _out(a, dtype=None, shape=None):
+    """Arrays to write the results of the call ``a`` into (see ``out=``)."""
+    r = carom.impact(**a)
+    fields = {}
+    for f in r._fields:
+        x = np.asarray(getattr(r, f), np.uint8 if f == "status" else None)
+        if f == "v" and dtype is not None:
+            x = x.astype(dtype)
+        if f == "mu" and shape is not None:
+            x = np.zeros(shape)
+        fields[f] = x.copy()
+    return carom.Impact(**fields)
+
+
+# (label, the call's arguments changed, the error); the changes see the good arguments
+WRONG = [
+    ("v a str", lambda a: {"v": "1 0 1 0"}, TypeError),
+    ("v bytes", lambda a: {"v": b"\0" * 32}, TypeError),
+    ("v None", lambda a: {"v": None}, TypeError),
+    ("v a dict", lambda a: {"v": {"v": 1.0}}, TypeError),
+    ("v objects", lambda a: {"v": np.asarray(a["v"], object)}, TypeError),
+    ("v complex", lambda a: {"v": np.asarray(a["v"], complex)}, TypeError),
+    ("v strs", lambda a: {"v": np.asarray(a["v"]).astype(str).tolist()}, TypeError),
+    ("v a list with None", lambda a: {"v": [1.0, None, 0.0, 0.0]}, TypeError),
+    ("v datetimes", lambda a: {"v": np.zeros(M, "datetime64[s]")}, TypeError),
+    ("v ragged", lambda a: {"v": [[1.0, 0.0, 1.0, 0.0], [1.0]]}, ValueError),
+    ("v a number", lambda a: {"v": 1.0}, ValueError),
+    ("v too short", lambda a: {"v": np.asarray(a["v"])[..., :-1]}, ValueError),
+    ("normal a str", lambda a: {"normal": "n"}, TypeError),
+    ("normal objects", lambda a: {"normal": np.asarray(a["normal"], object)}, TypeError),
+    ("normal empty", lambda a: {"normal": np.zeros(0), "v": np.zeros(0)}, ValueError),
+    ("mass a str", lambda a: {"mass": "heavy"}, TypeError),
+    ("mass objects", lambda a: {"mass": np.asarray(a["mass"], object)}, TypeError),
+    ("mass a matrix", lambda a: {"mass": np.eye(M + 1)}, ValueError),
+    ("mass and mass_matrix", lambda a: {"mass_matrix": np.eye(M)}, ValueError),
+    ("neither mass", lambda a: {"mass": None}, ValueError),
+    ("mass_matrix a str", lambda a: {"mass": None, "mass_matrix": "M"}, TypeError),
+    (
+        "mass_matrix not square",
+        lambda a: {"mass": None, "mass_matrix": np.eye(M, M + 1)},
+        ValueError,
+    ),
+    ("bilateral a str", lambda a: {"bilateral": "G"}, TypeError),
+    ("bilateral complex", lambda a: {"bilateral": np.asarray(a["bilateral"], complex)}, TypeError),
+    ("bilateral k = m", lambda a: {"bilateral": np.eye(M)}, ValueError),
+    ("restitution a str", lambda a: {"restitution": "0.5"}, TypeError),
+    ("restitution None", lambda a: {"restitution": None}, TypeError),
+    ("restitution objects", lambda a: {"restitution": np.array(0.5, object)}, TypeError),
+    ("restitution 1.5", lambda a: {"restitution": 1.5}, ValueError),
+    ("restitution nan", lambda a: {"restitution": float("nan")}, ValueError),
+    ("restitution np.float32 2", lambda a: {"restitution": np.float32(2)}, ValueError),
+    ("restitution a list", lambda a: {"restitution": [0.5, 1.5, 0.5]}, ValueError),
+    ("method None", lambda a: {"method": None}, TypeError),
+    ("method 'fast'", lambda a: {"method": "fast"}, ValueError),
+    ("precision 2", lambda a: {"precision": 2}, TypeError),
+    ("precision 'quad'", lambda a: {"precision": "quad"}, ValueError),
+    ("schur extended", lambda a: {"method": "schur", "precision": "extended"}, ValueError),
+    ("threads 1.5", lambda a: {"threads": 1.5}, TypeError),
+    ("threads '2'", lambda a: {"threads": "2"}, TypeError),
+    ("threads True", lambda a: {"threads": True}, TypeError),
+    ("threads 0", lambda a: {"threads": 0}, ValueError),
+    ("threads np.int64(-1)", lambda a: {"threads": np.int64(-1)}, ValueError),
+    ("admissible_tol a list", lambda a: {"admissible_tol": [1e-3]}, TypeError),
+    ("admissible_tol a str", lambda a: {"admissible_tol": "1e-3"}, TypeError),
+    ("admissible_tol -1", lambda a: {"admissible_tol": -1}, ValueError),
+    ("admissible_tol inf", lambda a: {"admissible_tol": np.inf}, ValueError),
+    ("outputs 3", lambda a: {"outputs": 3}, TypeError),
+    ("outputs [1]", lambda a: {"outputs": [1]}, TypeError),
+    ("outputs ['speed']", lambda a: {"outputs": ["speed"]}, ValueError),
+    ("out a dict", lambda a: {"out": {"v": a["v"]}}, TypeError),
+    ("out a tuple", lambda a: {"out": tuple(_out(a))}, TypeError),
+    ("out of float32", lambda a: {"out": _out(a, dtype=np.float32)}, TypeError),
+    ("out of a wrong shape", lambda a: {"out": _out(a, shape=(7,))}, ValueError),
+    ("out without mu", lambda a: {"out": _out(a)._replace(mu=None)}, ValueError),
+]
+# the arguments impact_map takes
+MAP_ARGS = ("normal", "mass", "mass_matrix", "bilateral", "restitution", "threads")
+
+
+def _good_forms():
+    v, n, kw = _good("diag", False)
+    one = {"v": v, "normal": n, **kw}
+    yield "one impact, arrays", one
+    yield "one impact, lists", {key: np.asarray(a).tolist() for key, a in one.items()}
+    v, n, kw = _good("diag", True)
+    yield "a batch, arrays", {"v": v, "normal": n, **kw}
+
+
+def _raised(call):
+    with pytest.raises((TypeError, ValueError)) as e:
+        call()
+    return type(e.value), str(e.value)
+
+
+def _errors(v, n, a, with_map):
+    """What each path raises for ``impact(v, n, **a)`` (and ``impact_map``)."""
+    got = {
+        "carom": _raised(lambda: carom.impact(v, n, **a)),
+        "general": _raised(lambda: _general(lambda: carom.impact(v, n, **a))),
+        "reference": _raised(lambda: reference.impact(v, n, **a)),
+    }
+    if with_map:
+        m = {key: x for key, x in a.items() if key in MAP_ARGS}
+        got["impact_map"] = _raised(lambda: carom.impact_map(n, **m))
+        got["impact_map, general"] = _raised(lambda: _general(lambda: carom.impact_map(n, **m)))
+    return got
+
+
+@pytest.mark.parametrize(("label", "change", "error"), WRONG, ids=[w[0] for w in WRONG])
+def test_every_path_raises_the_same_error(label, change, error):
+    for form, good in _good_forms():
+        a = {**good, **change(good)}  # None: not given, as the defaults are
+        v, n = a.pop("v"), a.pop("normal")
+        raised = _errors(v, n, a, set(change(good)) <= set(MAP_ARGS))
+        assert raised["carom"][0] is error, f"{form}: {raised['carom']}"
+        for name, got in raised.items():
+            assert got == raised["carom"], f"{form}, {name}: {got} != {raised['carom']}"

@@ -34,20 +34,38 @@ def _scene(rng, batch=(12,), dense=True, k=2, m=5):
 # dtypes
 
 
+def _general(call):
+    """``call()`` with the direct paths switched off."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(carom._core, "impact_direct", lambda *args: None)
+        mp.setattr(carom._core, "impact_map_direct", lambda *args: None)
+        return call()
+
+
+@pytest.mark.parametrize("path", ["direct", "general", "reference"])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("dense", [True, False], ids=["dense", "diag"])
 @pytest.mark.parametrize("batch", [(6,), ()], ids=["batch", "single"])
-def test_float32_in_float32_out(rng, dense, batch):
-    s = _scene(rng, batch, dense).astype(np.float32)
-    r = carom.impact(s.v, s.normal, **s.kwargs())
+def test_float32_in_float32_out(rng, dense, batch, dtype, path):
+    s = _scene(rng, batch, dense).astype(dtype)
+    solve = carom.reference.impact if path == "reference" else carom.impact
+    run = _general if path == "general" else (lambda call: call())
+    r = run(lambda: solve(s.v, s.normal, **s.kwargs()))
     for f in FLOAT_FIELDS:
         x = getattr(r, f)
-        if np.ndim(x):
-            assert x.dtype == np.float32, f
-        else:  # a single impact's scalars: float32 values
-            assert np.asarray(x).dtype == np.float32 or np.float32(x) == x, f
-    assert np.asarray(r.status).dtype == np.uint8 or isinstance(r.status, Status)
-    p = carom.impact_map(s.normal, **s.kwargs())
-    assert p.dtype == np.float32
+        if batch or f in ("v", "dv", "lam"):
+            assert type(x) is np.ndarray and x.dtype == dtype, f
+        else:  # a single impact's scalars: NumPy scalars of the dtype
+            assert type(x) is dtype, f"{f}: {type(x).__name__}"
+    if batch:
+        assert r.status.dtype == np.uint8
+    else:
+        assert type(r.status) is Status
+    if path != "reference":
+        p, status = run(lambda: carom.impact_map(s.normal, **s.kwargs(), return_status=True))
+        assert p.dtype == dtype
+        # one problem: a Status, as impact gives it
+        assert type(status) is (np.ndarray if batch else Status)
 
 
 def test_restitution_dtype_does_not_promote(rng):

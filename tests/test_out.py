@@ -45,27 +45,28 @@ def test_out_follows_broadcast_batch_shapes(rng):
 
 
 @pytest.mark.parametrize(
-    ("field", "bad"),
+    ("field", "bad", "error"),
     [
-        ("v", lambda a: a[:, :-1].copy()),  # wrong shape
-        ("dv", lambda a: a.astype(np.float32)),  # wrong dtype
-        ("mu", lambda a: np.stack([a, a], 1)[:, 0]),  # strided: not contiguous
-        ("status", lambda a: a.astype(np.int64)),
-        ("lam", lambda a: np.broadcast_to(a[:1], a.shape)),  # read-only view
+        ("v", lambda a: a[:, :-1].copy(), ValueError),  # wrong shape
+        ("dv", lambda a: a.astype(np.float32), TypeError),  # wrong dtype
+        ("mu", lambda a: np.stack([a, a], 1)[:, 0], ValueError),  # strided: not contiguous
+        ("status", lambda a: a.astype(np.int64), TypeError),
+        ("lam", lambda a: np.broadcast_to(a[:1], a.shape), ValueError),  # read-only view
+        ("cond", lambda a: a.tolist(), TypeError),  # not an array
     ],
 )
-def test_bad_out_arrays_are_named(rng, field, bad):
+def test_bad_out_arrays_are_named(rng, field, bad, error):
     s = random_scene(rng, (10,), m=4, k=1, dense=False)
     buf = carom.impact(s.v, s.normal, **s.kwargs())
     buf = buf._replace(**{field: bad(getattr(buf, field))})
-    with pytest.raises(ValueError, match=f"out.{field}"):
+    with pytest.raises(error, match=f"out.{field}"):
         carom.impact(s.v, s.normal, out=buf, **s.kwargs())
 
 
 def test_out_must_be_an_impact_with_the_required_arrays(rng):
     s = random_scene(rng, (4,), m=3, k=0, dense=False)
     buf = carom.impact(s.v, s.normal, **s.kwargs())
-    with pytest.raises(ValueError, match="out must be a carom.Impact"):
+    with pytest.raises(TypeError, match="out must be a carom.Impact"):
         carom.impact(s.v, s.normal, out=dict(buf._asdict()), **s.kwargs())
     with pytest.raises(ValueError, match="out.mu is required"):
         carom.impact(s.v, s.normal, out=buf._replace(mu=None), **s.kwargs())

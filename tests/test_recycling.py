@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from carom import scenes
 
-N = 60_000  # v of m = 6 doubles: 2.9 MB, above the 1 MiB recycling threshold
+N = 60_000  # v of m = 6 doubles: 2.9 MB, well above the 16 KiB recycling threshold
 
 
 def _same_bits(a, b):

@@ -36,20 +36,27 @@ __version__ = "0.1.0"
 def release_buffers() -> int:
     """Free the result memory carom keeps for reuse; returns the bytes released.
 
-    The large result arrays of a call (1 MiB and up), once nothing refers to them any more,
+    The larger result arrays of a call (16 KiB and up), once nothing refers to them any more,
     are kept (at most 512 MiB in all) so that the next call of about the same size writes into
     them instead of into fresh memory, whose first touch the operating system makes slow.
     """
     return _core.release_buffers()
 
 
+_LAZY = ("scenes", "stress", "truth")
+
+
 def __getattr__(name: str):
-    # The heavier submodules (mpmath behind them) load on first use: carom.stress etc.
-    if name in ("scenes", "stress", "truth"):
+    # The heavier submodules (mpmath behind stress and truth) load on first use.
+    if name in _LAZY:
         import importlib
 
         return importlib.import_module(f".{name}", __name__)
     raise AttributeError(f"module 'carom' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
 
 
 if hasattr(_os, "register_at_fork"):

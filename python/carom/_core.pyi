@@ -1,7 +1,7 @@
 """Type stubs for the compiled core (``carom._core``). Private: use :func:`carom.impact`."""
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "_after_fork",
@@ -69,12 +69,12 @@ def default_threads() -> int: ...
 def release_buffers() -> int: ...
 def overlapping(arrays: list[np.ndarray]) -> list[tuple[int, int]]: ...
 def impact_direct(
-    v: object,
-    normal: object,
-    mass: object,
-    mass_matrix: object,
-    bilateral: object,
-    restitution: object,
+    v: ArrayLike,
+    normal: ArrayLike,
+    mass: ArrayLike | None,
+    mass_matrix: ArrayLike | None,
+    bilateral: ArrayLike | None,
+    restitution: ArrayLike,
     method_name: object,
     precision_name: object,
     threads: object,
@@ -83,11 +83,11 @@ def impact_direct(
     out: tuple[object, ...] | None,
 ) -> tuple[object, ...] | None: ...
 def impact_map_direct(
-    normal: object,
-    mass: object,
-    mass_matrix: object,
-    bilateral: object,
-    restitution: object,
+    normal: ArrayLike,
+    mass: ArrayLike | None,
+    mass_matrix: ArrayLike | None,
+    bilateral: ArrayLike | None,
+    restitution: ArrayLike,
     threads: object,
 ) -> tuple[np.ndarray, _U8] | None: ...
 def impact_into_f64(

@@ -2,47 +2,26 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import _core
-from ._inputs import Problem, prepare
+from ._inputs import (
+    ALL_OUTPUTS,
+    Problem,
+    check_extended,
+    check_options,
+    check_out,
+    check_outputs,
+    prepare,
+    written,
+)
 from ._result import Impact
 from ._status import Status
 
-METHODS = ("auto", "reflect", "schur", "kkt")
-PRECISIONS = ("working", "extended")
-OPTIONAL_OUTPUTS = ("dv", "lam", "energy_error", "cond")
 _STATUS = list(Status)
-
-
-_ALL_OUTPUTS = (True, True, True, True)
-
-
-def _check_outputs(outputs) -> tuple[bool, bool, bool, bool]:
-    if outputs is None:
-        return _ALL_OUTPUTS
-    if isinstance(outputs, str):
-        outputs = (outputs,)
-    names = set(outputs)
-    unknown = names - set(OPTIONAL_OUTPUTS) - {"v", "mu", "status"}
-    if unknown:
-        raise ValueError(
-            f"outputs must name some of {OPTIONAL_OUTPUTS} (v, mu and status are always "
-            f"returned), got {sorted(unknown)}"
-        )
-    return tuple(name in names for name in OPTIONAL_OUTPUTS)  # type: ignore[return-value]
-
-
-def _check_options(method: str, precision: str, threads) -> int:
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
-    if threads is None:
-        return 0
-    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-        raise ValueError(f"threads must be a positive integer or None, got {threads!r}")
-    return int(threads)
 
 
 def _mass_of(p: Problem) -> tuple[np.ndarray, bool]:
@@ -50,18 +29,18 @@ def _mass_of(p: Problem) -> tuple[np.ndarray, bool]:
 
 
 def impact(
-    v,
-    normal,
+    v: ArrayLike,
+    normal: ArrayLike,
     *,
-    mass=None,
-    mass_matrix=None,
-    bilateral=None,
-    restitution=1.0,
+    mass: ArrayLike | None = None,
+    mass_matrix: ArrayLike | None = None,
+    bilateral: ArrayLike | None = None,
+    restitution: ArrayLike = 1.0,
     method: str = "auto",
     precision: str = "working",
     admissible_tol: float | None = None,
     threads: int | None = None,
-    outputs=None,
+    outputs: Sequence[str] | None = None,
     out: Impact | None = None,
 ) -> Impact:
     """Velocity jump of a system striking a one-sided constraint (Kirgetov 1960).
@@ -127,9 +106,13 @@ def impact(
     -----
     Problems with a single impact never raise: they get a :class:`Status` code, and a
     flagged impact returns ``v`` unchanged with ``dv = 0``, ``mu = 0``, ``lam = 0``,
-    ``energy_error = 0`` and ``cond = 0``. ``ValueError`` is raised only for what is wrong
-    with the call as a whole (shapes, dtypes, options, restitution outside [0, 1]).
-    float32 inputs give float32 results; integers are converted to float64.
+    ``energy_error = 0`` and ``cond = 0``. Only what is wrong with the call as a whole
+    raises: ``TypeError`` for an argument of the wrong type (a string, an object or complex
+    array where real numbers belong, a non-integer ``threads``, a non-string ``method``),
+    ``ValueError`` for a wrong value (shapes, unknown names, restitution outside [0, 1]).
+    float32 inputs give float32 results (for one impact, ``mu``, ``energy_error`` and
+    ``cond`` are NumPy scalars of that dtype); integers and lists of Python numbers are
+    converted to float64.
 
     Every array argument is read in place when each impact's entries are contiguous and
     aligned, at any positive stride between impacts: ``state[:, m:]`` of a state array
@@ -141,7 +124,7 @@ def impact(
         # Arrays the core reads as they are (one dtype, C-contiguous, per impact of the
         # batch or shared; `out` arrays of the result's kind) and plain options: straight
         # to the core (rust/bindings/direct.rs). None: needs the general path.
-        want = _ALL_OUTPUTS if outputs is None else _check_outputs(outputs)
+        want = ALL_OUTPUTS if outputs is None else check_outputs(outputs)
         direct = _core.impact_direct(
             v,
             normal,
@@ -158,13 +141,13 @@ def impact(
         )
         if direct is not None:
             if out is not None:
-                return _written(out, want)
+                return written(out, want)
             vp, dv, mu, lam, status, energy, cond = direct
             if type(status) is int:
                 status = _STATUS[status]
             return Impact(vp, dv, mu, lam, status, energy, cond)
-    nthreads = _check_options(method, precision, threads)
-    want = _check_outputs(outputs)
+    nthreads = check_options(method, precision, threads)
+    want = check_outputs(outputs)
     p = prepare(
         v,
         normal,
@@ -174,11 +157,7 @@ def impact(
         restitution=restitution,
         admissible_tol=admissible_tol,
     )
-    if method in ("schur", "kkt") and precision == "extended" and p.dtype == np.float64:
-        raise ValueError(
-            f"precision='extended' for float64 (double-double) is available for "
-            f"method='reflect' only, got method={method!r}"
-        )
+    check_extended(method, precision, p.dtype)
     mass_arr, dense = _mass_of(p)
     args = (
         p.v,
@@ -200,41 +179,7 @@ def impact(
 
 def _into(p: Problem, args, out, want) -> Impact:
     """Solve into the caller's arrays (see ``out`` of :func:`impact`)."""
-    if not isinstance(out, Impact):
-        raise ValueError(f"out must be a carom.Impact, got {type(out).__name__}")
-    b = p.batch_shape
-    shapes = {
-        "v": b + (p.m,),
-        "dv": b + (p.m,),
-        "mu": b,
-        "lam": b + (p.k,),
-        "status": b,
-        "energy_error": b,
-        "cond": b,
-    }
-    flat = {}
-    for name, shape in shapes.items():
-        a = getattr(out, name)
-        asked = name in ("v", "mu", "status") or want[OPTIONAL_OUTPUTS.index(name)]
-        if a is None or not asked:
-            if name in ("v", "mu", "status"):
-                raise ValueError(f"out.{name} is required")
-            flat[name] = None
-            continue
-        dtype = np.dtype(np.uint8) if name == "status" else p.dtype
-        if (
-            not isinstance(a, np.ndarray)
-            or a.shape != shape
-            or a.dtype != dtype
-            or not a.flags.c_contiguous
-            or not a.flags.writeable
-        ):
-            got = f"{a.dtype} {a.shape}" if isinstance(a, np.ndarray) else type(a).__name__
-            raise ValueError(
-                f"out.{name} must be a writeable C-contiguous {dtype} array of shape "
-                f"{shape}, got {got}"
-            )
-        flat[name] = a.reshape(-1)
+    flat = check_out(out, p, want)
     given = [(name, a) for name, a in flat.items() if a is not None]
     inputs = [i for i, x in enumerate(args) if isinstance(x, np.ndarray)]
     # Every pair of arrays whose memory bounds meet (np.may_share_memory's test), in one call.
@@ -249,22 +194,10 @@ def _into(p: Problem, args, out, want) -> Impact:
     args = tuple(x.copy() if t in copy else x for t, x in enumerate(args))
     run = _core.impact_into_f32 if p.dtype == np.float32 else _core.impact_into_f64
     run(*args, tuple(flat.values()))
-    return _written(out, want)
+    return written(out, want)
 
 
-def _written(out: Impact, want) -> Impact:
-    """``out``'s arrays as the result: ``None`` for an optional output not written (not
-    given, or not asked for)."""
-    return out._replace(
-        **{
-            name: None
-            for name, asked in zip(OPTIONAL_OUTPUTS, want, strict=True)
-            if not asked or getattr(out, name) is None
-        }
-    )
-
-
-def _package(p: Problem, out, want=(True, True, True, True)) -> Impact:
+def _package(p: Problem, out, want=ALL_OUTPUTS) -> Impact:
     v, dv, mu, lam, status, energy_error, cond = out
     b = p.batch_shape
 
@@ -272,7 +205,7 @@ def _package(p: Problem, out, want=(True, True, True, True)) -> Impact:
         if not on:
             return None
         a = a.reshape(b + core)
-        return a.item() if a.ndim == 0 else a  # one impact: Python scalars
+        return a[()] if a.ndim == 0 else a  # one impact: NumPy scalars of the dtype
 
     return Impact(
         v=v.reshape(b + (p.m,)),
@@ -286,15 +219,15 @@ def _package(p: Problem, out, want=(True, True, True, True)) -> Impact:
 
 
 def impact_map(
-    normal,
+    normal: ArrayLike,
     *,
-    mass=None,
-    mass_matrix=None,
-    bilateral=None,
-    restitution=1.0,
+    mass: ArrayLike | None = None,
+    mass_matrix: ArrayLike | None = None,
+    bilateral: ArrayLike | None = None,
+    restitution: ArrayLike = 1.0,
     return_status: bool = False,
     threads: int | None = None,
-):
+) -> np.ndarray | tuple[np.ndarray, np.ndarray | Status]:
     """The impact map ``P`` with ``v⁺ = P v`` for every admissible approaching ``v``.
 
     ``P = I − (1+e) W n nᵀ / (nᵀWn)``; for ``e = 1`` it is a reflection, orthogonal in the
@@ -305,8 +238,9 @@ def impact_map(
     -------
     P : ndarray, shape (..., m, m)
         The maps, in the dtype of the inputs.
-    status : ndarray of uint8, shape (...)
-        Only with ``return_status=True``: :class:`Status` codes; a flagged problem
+    status : ndarray of uint8, shape (...), or Status
+        Only with ``return_status=True``: :class:`Status` codes (a :class:`Status` for one
+        problem, as :func:`impact` gives); a flagged problem
         (``DEGENERATE``, ``BAD_MASS``, ``DEPENDENT``, ``NONFINITE``) gets ``P = I``. Without
         it, a flagged problem raises ``ValueError`` naming its index and status.
     """
@@ -315,7 +249,7 @@ def impact_map(
     if direct is not None:
         pm, status = direct
     else:
-        nthreads = _check_options("auto", "working", threads)
+        nthreads = check_options("auto", "working", threads)
         p = prepare(
             None,
             normal,
@@ -332,7 +266,7 @@ def impact_map(
         pm = pm.reshape(p.batch_shape + (p.m, p.m))
         status = status.reshape(p.batch_shape)
     if return_status:
-        return pm, status
+        return pm, (Status(int(status)) if status.ndim == 0 else status)
     if status.any():  # anything but Status.OK (0)
         bad = np.flatnonzero(status.reshape(-1) != Status.OK)
         idx = np.unravel_index(bad[0], status.shape) if status.shape else ()

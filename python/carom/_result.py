@@ -14,9 +14,10 @@ class Impact(NamedTuple):
 
     An immutable named tuple (so ``v, dv, mu, lam, status, energy_error, cond = result``
     works). All arrays share the batch shape ``B`` of the broadcast inputs. For a single
-    impact (``B = ()``) the per-impact scalars are Python scalars (``mu``,
-    ``energy_error``, ``cond`` floats; ``status`` a :class:`Status`). Optional outputs
-    not asked for (``outputs=`` of :func:`carom.impact`) are ``None``.
+    impact (``B = ()``) the per-impact scalars are NumPy scalars of the result's dtype
+    (``mu``, ``energy_error``, ``cond``: ``numpy.float64`` or ``numpy.float32``) and
+    ``status`` is a :class:`Status`. Optional outputs not asked for (``outputs=`` of
+    :func:`carom.impact`) are ``None``.
 
     Attributes
     ----------
@@ -46,11 +47,11 @@ class Impact(NamedTuple):
 
     v: np.ndarray
     dv: np.ndarray | None
-    mu: np.ndarray | float
+    mu: np.ndarray | np.floating
     lam: np.ndarray | None
     status: np.ndarray | Status
-    energy_error: np.ndarray | float | None
-    cond: np.ndarray | float | None
+    energy_error: np.ndarray | np.floating | None
+    cond: np.ndarray | np.floating | None
 
     @property
     def ok(self) -> np.ndarray:

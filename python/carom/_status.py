@@ -13,7 +13,18 @@ class Status(IntEnum):
     When several problems apply, the first of NONFINITE, BAD_MASS, DEPENDENT, DEGENERATE,
     INADMISSIBLE, SEPARATING wins (SEPARATING is reported only for an otherwise valid
     impact).
+
+    ``str()`` and ``format()`` give the name (``"OK"``); a numeric format spec (``"d"``)
+    gives the code.
     """
+
+    def __str__(self) -> str:
+        return self.name
+
+    def __format__(self, spec: str) -> str:
+        if spec and spec[-1] in "bcdoxXneEfFgGn%":
+            return format(int(self), spec)
+        return format(self.name, spec)
 
     #: An impact happened: ``n·v < 0`` and every check passed.
     OK = 0

@@ -1,6 +1,6 @@
 """The NumPy oracle: the textbook formulas of the paper, vectorised over the batch.
 
-Same signature and result as :func:`carom.impact` (and the same argument checks and status
+The same signature and result as :func:`carom.impact` (and the same argument checks and status
 rules), written for clarity rather than accuracy or speed: it forms ``M⁻¹`` and the Schur
 complement ``A = G M⁻¹ Gᵀ`` explicitly (eqs. 2.3–2.4), so it shares the Schur method's
 weakness on nearly redundant constraints. Use it to check carom on benign problems; use
@@ -9,9 +9,20 @@ weakness on nearly redundant constraints. Use it to check carom on benign proble
 
 from __future__ import annotations
 
-import numpy as np
+from collections.abc import Sequence
 
-from ._inputs import prepare
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ._inputs import (
+    FIELDS,
+    check_extended,
+    check_options,
+    check_out,
+    check_outputs,
+    prepare,
+    written,
+)
 from ._result import Impact
 from ._status import Status
 
@@ -23,19 +34,31 @@ def _rank_tol(dtype) -> float:
 
 
 def impact(
-    v,
-    normal,
+    v: ArrayLike,
+    normal: ArrayLike,
     *,
-    mass=None,
-    mass_matrix=None,
-    bilateral=None,
-    restitution=1.0,
+    mass: ArrayLike | None = None,
+    mass_matrix: ArrayLike | None = None,
+    bilateral: ArrayLike | None = None,
+    restitution: ArrayLike = 1.0,
     method: str = "auto",
     precision: str = "working",
     admissible_tol: float | None = None,
     threads: int | None = None,
+    outputs: Sequence[str] | None = None,
+    out: Impact | None = None,
 ) -> Impact:
-    """Pure-NumPy :func:`carom.impact` (``method``, ``precision``, ``threads`` are ignored)."""
+    """Pure-NumPy :func:`carom.impact`: the same arguments, checks and result.
+
+    ``method``, ``precision`` and ``threads`` are checked as :func:`carom.impact` checks
+    them (the same errors for the same call) and otherwise ignored: the oracle always forms
+    the Schur complement in the working precision, in one thread. ``outputs`` and ``out``
+    are honoured: an output not asked for is ``None``, and with ``out`` the results are
+    written into its arrays (which must be as :func:`carom.impact` requires) and returned
+    in them.
+    """
+    check_options(method, precision, threads)
+    want = check_outputs(outputs)
     p = prepare(
         v,
         normal,
@@ -45,6 +68,8 @@ def impact(
         restitution=restitution,
         admissible_tol=admissible_tol,
     )
+    check_extended(method, precision, p.dtype)
+    targets = None if out is None else _targets(out, p, want)
     n, m, k, dt = p.n, p.m, p.k, p.dtype
     b = p.batch_shape
 
@@ -143,16 +168,39 @@ def impact(
         energy = np.where(ok, (dt_ + (1 - ee) * mu * nv) / np.where(ok, t0, 1), 0).astype(dt)
         cond = np.where(ok, np.sqrt(nmn / np.where(ok, nwn, 1)), 0).astype(dt)
 
-    def shaped(a, core=()):
-        a = a.reshape(b + core)
-        return a.item() if a.ndim == 0 else a
+    results = dict(zip(FIELDS, (vp, dv, mu, lam, status, energy, cond), strict=True))
+    if targets is not None:
+        # Every result is computed before the first is written, so out.v may be v.
+        for name, a in targets.items():
+            if a is not None:
+                a[...] = results[name].reshape(-1)
+        return written(out, want)
+    asked = dict(zip(("dv", "lam", "energy_error", "cond"), want, strict=True))
+
+    def shaped(name, core=()):
+        if not asked.get(name, True):
+            return None
+        a = results[name].reshape(b + core)
+        return a[()] if a.ndim == 0 else a  # one impact: NumPy scalars of the dtype
 
     return Impact(
-        v=vp.reshape(b + (m,)),
-        dv=dv.reshape(b + (m,)),
-        mu=shaped(mu),
-        lam=lam.reshape(b + (k,)),
+        v=shaped("v", (m,)),
+        dv=shaped("dv", (m,)),
+        mu=shaped("mu"),
+        lam=shaped("lam", (k,)),
         status=Status(status.item()) if not b else status.reshape(b),
-        energy_error=shaped(energy),
-        cond=shaped(cond),
+        energy_error=shaped("energy_error"),
+        cond=shaped("cond"),
     )
+
+
+def _targets(out, p, want):
+    """The arrays of ``out`` to write (see :func:`carom._inputs.check_out`), of which no two
+    may share memory, as :func:`carom.impact` requires."""
+    flat = check_out(out, p, want)
+    given = [(name, a) for name, a in flat.items() if a is not None]
+    for j, (name_j, a) in enumerate(given):
+        for name_i, b in given[:j]:
+            if np.may_share_memory(a, b):
+                raise ValueError(f"out.{name_j} and out.{name_i} overlap in memory")
+    return flat

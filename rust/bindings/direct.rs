@@ -1,8 +1,9 @@
 //! The direct path of `carom.impact` and `carom.impact_map`: a call whose arrays the core
 //! can read as they are — one dtype (float64 or float32), C-contiguous, each either one
-//! entry per impact of the batch or one shared by the whole batch — goes straight from
-//! NumPy to the core, without the Python layer's checking and broadcasting (~15 µs, which
-//! was most of the cost of a small batch), and so do its results into the caller's arrays
+//! entry per impact of the batch or one shared by the whole batch; or, for float64, nested
+//! lists of Python numbers, copied here — goes straight to the core, without the Python
+//! layer's checking and broadcasting (~15 µs, which was most of the cost of a small batch,
+//! and more for lists), and so do its results into the caller's arrays
 //! (`out=`) when they are of the right kind and share no memory with each other. Anything
 //! else returns `None`, and the general path handles it, raising its errors: this path
 //! only ever accepts calls the general one would accept, and gives the core the same
@@ -16,9 +17,9 @@ use numpy::{
     PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
-use pyo3::types::{PyFloat, PyInt, PyString, PyTuple};
+use pyo3::types::{PyString, PyTuple};
 
-use super::{caught, enter, extent, meet, method, precision, recycled, Recyclable};
+use super::{caught, enter, extent, meet, method, numbers, precision, recycled, Recyclable};
 use crate::batch::Extend;
 use crate::real::Real;
 use crate::scene::{Mass, Method, Operand, Options, OutcomeMut, Outputs, Precision, Scene};
@@ -66,9 +67,38 @@ enum Data<'py, T: Element> {
     Copied(Vec<T>),
 }
 
-impl<'py, T: Element + Copy> Arg<'py, T> {
+impl<'py, T: Element + Real> Arg<'py, T> {
+    /// An array of `T` read in place or, for float64 (the dtype NumPy gives them), nested
+    /// lists or tuples of Python numbers, copied.
     fn new(x: &Bound<'py, PyAny>, core: usize) -> Option<Self> {
-        let a = x.cast::<PyArrayDyn<T>>().ok()?;
+        match x.cast::<PyArrayDyn<T>>() {
+            Ok(a) => Self::array(a, core),
+            Err(_) if is_f64::<T>() => Self::listed(x, core, Some),
+            Err(_) => None,
+        }
+    }
+
+    /// Nested lists of numbers, each entry passed through `entry` (`None`: not this way).
+    fn listed(
+        x: &Bound<'py, PyAny>,
+        core: usize,
+        entry: impl Fn(f64) -> Option<f64>,
+    ) -> Option<Self> {
+        let l = numbers::nested::<{ MAX_BATCH + 2 }>(x)?;
+        let entries = l
+            .entries
+            .into_iter()
+            .map(|x| entry(x).map(T::from_f64))
+            .collect::<Option<Vec<_>>>()?;
+        Some(Self {
+            shape: l.shape,
+            ndim: l.ndim,
+            batch: Dims::of(l.shape.get(..l.ndim.checked_sub(core)?)?)?,
+            data: Data::Copied(entries),
+        })
+    }
+
+    fn array(a: &Bound<'py, PyArrayDyn<T>>, core: usize) -> Option<Self> {
         let nd = a.ndim();
         let aligned = (a.data() as usize).is_multiple_of(std::mem::align_of::<T>());
         if nd < core || !a.is_c_contiguous() || !aligned {
@@ -128,19 +158,22 @@ enum Restitution<'py, T: Element> {
 
 impl<'py, T: Element + Real> Restitution<'py, T> {
     fn new(x: &Bound<'py, PyAny>) -> Option<Self> {
-        // Exact ints only: a bool goes the general way.
-        if x.is_instance_of::<PyFloat>() || x.is_exact_instance_of::<PyInt>() {
-            let e: f64 = x.extract().ok()?;
-            return (0.0..=1.0)
-                .contains(&e)
-                .then(|| Self::Number([T::from_f64(e)]));
+        // The range is checked before the rounding to `T`, as the general path checks it.
+        let unit = |e: f64| (0.0..=1.0).contains(&e).then_some(e);
+        if let Ok(a) = x.cast::<PyArrayDyn<T>>() {
+            let e = Arg::array(a, 0)?;
+            let zero_one = T::ZERO..=T::ONE;
+            return e
+                .entries()?
+                .iter()
+                .all(|x| zero_one.contains(x))
+                .then_some(Self::Array(e));
         }
-        let e = Arg::new(x, 0)?;
-        let zero_one = T::ZERO..=T::ONE;
-        e.entries()?
-            .iter()
-            .all(|x| zero_one.contains(x))
-            .then_some(Self::Array(e))
+        // A number (a bool goes the general way), or one per impact in a list.
+        match numbers::real(x) {
+            Some(e) => Some(Self::Number([T::from_f64(unit(e)?)])),
+            None => Some(Self::Array(Arg::listed(x, 0, unit)?)),
+        }
     }
 
     fn batch(&self) -> Dims {
@@ -350,7 +383,7 @@ fn solve<'py, T: Recyclable + Real + Extend>(
     call: &Call<'_, 'py>,
 ) -> PyResult<Option<Bound<'py, PyTuple>>> {
     let bail = Ok(None);
-    if T::EPSILON.to_f64() == f64::EPSILON
+    if is_f64::<T>()
         && matches!(call.method, Method::Schur | Method::Kkt)
         && call.precision == Precision::Extended
     {
@@ -497,15 +530,17 @@ fn solve<'py, T: Recyclable + Real + Extend>(
         };
     }
     let out = match *batch.as_slice() {
-        // One impact: Python numbers, a `Status` code.
+        // One impact: NumPy scalars of the dtype, a `Status` code.
         [] => (
             recycled(py, o.v, [m])?,
             w.dv.then(|| recycled(py, o.dv, [m])).transpose()?,
-            o.mu[0].to_f64(),
+            numbers::scalar(py, o.mu[0])?,
             w.lam.then(|| recycled(py, o.lam, [k])).transpose()?,
             o.status[0],
-            w.energy_error.then(|| o.energy_error[0].to_f64()),
-            w.cond.then(|| o.cond[0].to_f64()),
+            w.energy_error
+                .then(|| numbers::scalar(py, o.energy_error[0]))
+                .transpose()?,
+            w.cond.then(|| numbers::scalar(py, o.cond[0])).transpose()?,
         )
             .into_pyobject(py)?,
         // The common batch, its shapes fixed (cheaper to make than dynamic ones).
@@ -520,7 +555,8 @@ fn solve<'py, T: Recyclable + Real + Extend>(
 
 /// The direct path of `carom.impact` (see the module docs): the results as
 /// `(v, dv, mu, lam, status, energy_error, cond)` — arrays over the batch, or for one
-/// impact `v`, `dv`, `lam` arrays and the rest Python numbers; `None` for an optional
+/// impact `v`, `dv`, `lam` arrays, the status an `int` and the rest NumPy scalars of the
+/// dtype; `None` for an optional
 /// output not in `outputs` (`dv`, `lam`, `energy_error`, `cond`) — or, written into `out`,
 /// an empty tuple; or `None` if the call needs the general path.
 #[pyfunction]
@@ -561,8 +597,8 @@ pub(super) fn impact_direct<'py>(
     let admissible_tol = if admissible_tol.is_none() {
         f64::NAN
     } else {
-        match admissible_tol.cast_exact::<PyFloat>().map(|t| t.value()) {
-            Ok(t) if t >= 0.0 && t.is_finite() => t,
+        match numbers::real(admissible_tol) {
+            Some(t) if t >= 0.0 && t.is_finite() => t,
             _ => return Ok(None),
         }
     };
@@ -585,27 +621,47 @@ pub(super) fn impact_direct<'py>(
         },
         out: out.as_ref(),
     };
-    if v.cast::<PyArrayDyn<f64>>().is_ok() {
-        solve::<f64>(py, &call)
-    } else if v.cast::<PyArrayDyn<f32>>().is_ok() {
-        solve::<f32>(py, &call)
-    } else {
-        Ok(None)
+    match dtype_of(&[v, normal, mass, mass_matrix, bilateral]) {
+        Some(Dtype::F64) => solve::<f64>(py, &call),
+        Some(Dtype::F32) => solve::<f32>(py, &call),
+        None => Ok(None),
     }
 }
 
-/// `threads` as the general path takes it — None (0: all cores) or a positive `int` —
+enum Dtype {
+    F64,
+    F32,
+}
+
+/// The dtype of the call as the general path finds it, if the direct path can take it:
+/// the first array's (float64 or float32); float64 if none is an array (lists of Python
+/// numbers, or `None`). Another operand of another dtype then sends the call the general
+/// way.
+fn dtype_of(operands: &[&Bound<'_, PyAny>]) -> Option<Dtype> {
+    for x in operands {
+        if x.cast::<PyArrayDyn<f64>>().is_ok() {
+            return Some(Dtype::F64);
+        } else if x.cast::<PyArrayDyn<f32>>().is_ok() {
+            return Some(Dtype::F32);
+        } else if x.cast::<PyUntypedArray>().is_ok() {
+            return None;
+        }
+    }
+    Some(Dtype::F64)
+}
+
+/// Whether `T` is float64.
+fn is_f64<T: Real>() -> bool {
+    T::EPSILON.to_f64() == f64::EPSILON
+}
+
+/// `threads` as the general path takes it — None (0: all cores) or a positive integer —
 /// else `None`.
 fn threads_of(threads: &Bound<'_, PyAny>) -> Option<usize> {
     if threads.is_none() {
         return Some(0);
     }
-    let t = threads
-        .cast_exact::<PyInt>()
-        .ok()?
-        .extract::<usize>()
-        .ok()?;
-    (t >= 1).then_some(t)
+    numbers::count(threads).filter(|&t| t >= 1)
 }
 
 /// The direct path of `carom.impact_map`: `(P, status)`, `P` of shape `batch + (m, m)`
@@ -626,12 +682,10 @@ pub(super) fn impact_map_direct<'py>(
         return Ok(None);
     };
     let args = (normal, mass, mass_matrix, bilateral, restitution);
-    if normal.cast::<PyArrayDyn<f64>>().is_ok() {
-        map::<f64>(py, args, threads)
-    } else if normal.cast::<PyArrayDyn<f32>>().is_ok() {
-        map::<f32>(py, args, threads)
-    } else {
-        Ok(None)
+    match dtype_of(&[normal, mass, mass_matrix, bilateral]) {
+        Some(Dtype::F64) => map::<f64>(py, args, threads),
+        Some(Dtype::F32) => map::<f32>(py, args, threads),
+        None => Ok(None),
     }
 }
 

@@ -6,6 +6,7 @@
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 mod direct;
+mod numbers;
 
 use numpy::ndarray::{Array, ArrayView, Dimension, IntoDimension};
 use numpy::{
