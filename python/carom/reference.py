@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike
 
 from ._inputs import (
     FIELDS,
+    OPTIONAL_OUTPUTS,
     check_extended,
     check_options,
     check_out,
@@ -175,7 +176,7 @@ def impact(
             if a is not None:
                 a[...] = results[name].reshape(-1)
         return written(out, want)
-    asked = dict(zip(("dv", "lam", "energy_error", "cond"), want, strict=True))
+    asked = dict(zip(OPTIONAL_OUTPUTS, want, strict=True))
 
     def shaped(name, core=()):
         if not asked.get(name, True):

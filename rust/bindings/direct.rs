@@ -556,9 +556,9 @@ fn solve<'py, T: Recyclable + Real + Extend>(
 /// The direct path of `carom.impact` (see the module docs): the results as
 /// `(v, dv, mu, lam, status, energy_error, cond)` — arrays over the batch, or for one
 /// impact `v`, `dv`, `lam` arrays, the status an `int` and the rest NumPy scalars of the
-/// dtype; `None` for an optional
-/// output not in `outputs` (`dv`, `lam`, `energy_error`, `cond`) — or, written into `out`,
-/// an empty tuple; or `None` if the call needs the general path.
+/// dtype; `None` for an optional output not in `outputs` (`dv`, `lam`, `energy_error`,
+/// `cond`) — or, written into `out`, an empty tuple; or `None` if the call needs the
+/// general path.
 #[pyfunction]
 #[pyo3(signature = (v, normal, mass, mass_matrix, bilateral, restitution, method_name, precision_name, threads, admissible_tol, outputs, out))]
 #[allow(clippy::too_many_arguments)]
@@ -628,6 +628,7 @@ pub(super) fn impact_direct<'py>(
     }
 }
 
+/// The dtypes the direct path takes.
 enum Dtype {
     F64,
     F32,
