@@ -46,3 +46,20 @@ def test_mpmath_is_an_optional_extra():
     extras = project["optional-dependencies"]
     assert any(d.startswith("mpmath") for d in extras["truth"])
     assert any(d.startswith("mpmath") for d in extras["test"])
+
+
+_CLI_WITHOUT_MPMATH = """
+import sys
+sys.modules["mpmath"] = None
+from carom.__main__ import main
+sys.exit(main(["bench", "--quick"]))
+"""
+
+
+def test_the_command_line_says_at_once_what_to_install():
+    run = subprocess.run(
+        [sys.executable, "-c", _CLI_WITHOUT_MPMATH], capture_output=True, text=True, timeout=120
+    )
+    assert run.returncode == 2
+    assert "Traceback" not in run.stderr, run.stderr
+    assert "pip install 'carom[truth]'" in run.stderr, run.stderr

@@ -10,7 +10,12 @@ import sys
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m carom", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    from . import _bench, _precision
+    try:
+        from . import _bench, _precision
+    except ImportError as exc:
+        if exc.name != "mpmath":
+            raise
+        parser.exit(2, f"{parser.prog}: {exc}\n")  # both commands measure against mpmath
 
     _bench.add_parser(sub)
     _precision.add_parser(sub)

@@ -148,8 +148,8 @@ def _with_batch_size(args, repeat: int, base: _scenes.Scene, top: int) -> list[d
     records.append({"table": "scaling-n", "n": 1, "one_d": True, "seconds": sec})
     print(table(rows, ["N", "ns/impact", "M impacts/s", "µs/call"], right={0, 1, 2, 3}))
     print(
-        "(N = 1 is a batch of shape (1, 6); 1 (1-D) passes 1-D arrays: one impact, Python "
-        "numbers back)"
+        "(N = 1 is a batch of shape (1, 6); 1 (1-D) passes 1-D arrays: one impact, NumPy "
+        "scalars back)"
     )
     return records
 
