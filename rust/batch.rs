@@ -24,7 +24,7 @@ use crate::lanes::HANDBACK;
 use crate::local::{Local, View};
 use crate::points::Block;
 use crate::pool::{self, Pooled};
-use crate::real::Real;
+use crate::real::{all_finite, Real};
 use crate::reflect::{Applied, Reflect};
 use crate::scene::{
     default_admissible_tol, Error, Mass, Method, Operand, Options, Outcome, OutcomeMut, Outputs,
@@ -552,6 +552,7 @@ impl<S: Real> Row<S> {
         }
         self.cond = conv(x.out.cond);
         self.energy_error = conv(x.out.energy_error);
+        self.or_overflow(v);
     }
 
     /// As [`Row::finish`] for results computed in the input's own units (the fast path):
@@ -571,6 +572,22 @@ impl<S: Real> Row<S> {
         self.lam.copy_from_slice(&out.lam);
         self.cond = out.cond;
         self.energy_error = out.energy_error;
+        self.or_overflow(v);
+    }
+
+    /// A solved impact with a result beyond the largest finite number of `S` (its scaling
+    /// back, or the arithmetic, overflowed) is flagged `Overflow` instead: an `Ok` impact
+    /// has every output finite. The block kernels' stores test the same, lane by lane.
+    #[inline(always)]
+    fn or_overflow(&mut self, v: &[S]) {
+        let scalars = [self.mu, self.energy_error, self.cond];
+        let fits = all_finite(&self.v)
+            & all_finite(&self.dv)
+            & all_finite(&self.lam)
+            & all_finite(&scalars);
+        if !fits {
+            self.flagged(v, Status::Overflow);
+        }
     }
 
     #[inline(always)]
@@ -1060,7 +1077,11 @@ pub fn impact_map<S: Extend>(
         let normal = scene.normal.row(i);
         let status = match x.load(&zero_v, normal, scene.mass.operand().row(i), g, e) {
             Err(s) => s,
-            Ok(()) => refl.map(x, buf),
+            Ok(()) => match refl.map(x, buf) {
+                // A map with entries beyond the largest finite number.
+                Status::Ok if !all_finite(buf) => Status::Overflow,
+                s => s,
+            },
         };
         *si = status as u8;
         if status == Status::Ok {

@@ -21,9 +21,9 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    count_ge, count_gt, div, dot, dot2, dot3, energy_error, eq, in_range, jump, lanes, load, madd,
-    max_abs, max_of, msub, mul, reflection_size, scale_in, scale_into, scan, select, sqrt, sub,
-    with_dim, Cond, Dim, Flags, Lanes, Mask, Scaled, HANDBACK,
+    all_finite, count_ge, count_gt, div, dot, dot2, dot3, energy_error, eq, in_range, jump, lanes,
+    load, madd, max_abs, max_of, msub, mul, reflection_size, scale_in, scale_into, scan, select,
+    sqrt, sub, with_dim, Cond, Dim, Flags, Lanes, Mask, Scaled, HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::rank_tol;
@@ -272,8 +272,6 @@ pub(crate) struct Block<T, const L: usize> {
     k: usize,
     /// A dense `M` (else point masses, `M = diag(mass)`).
     dense: bool,
-    /// `m + k + 1`: the factor's columns, `L` over the border `[G; nᵀ]`.
-    ld: usize,
     /// `v` as given, and scaled.
     vin: Lanes<T, L>,
     v: Lanes<T, L>,
@@ -305,6 +303,8 @@ pub(crate) struct Block<T, const L: usize> {
     vp: Lanes<T, L>,
     sg: Vec<[i32; L]>,
     e: [T; L],
+    /// `max_j A_jj / d_j` over the pivots so far (`linalg::cholesky`'s condition estimate).
+    mass_cond: [T; L],
 }
 
 impl<T: Real, const L: usize> Block<T, L> {
@@ -319,7 +319,6 @@ impl<T: Real, const L: usize> Block<T, L> {
             m,
             k,
             dense,
-            ld,
             vin: z(m),
             v: z(m),
             n: z(m),
@@ -344,6 +343,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             vp: z(m),
             sg: vec![[0; L]; k],
             e: [T::ZERO; L],
+            mass_cond: [T::ONE; L],
         }
     }
 
@@ -472,7 +472,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         let r2: [T; L];
         let cond: [T; L];
         let mc = if self.dense {
-            self.metric_condition(m)
+            self.metric_condition()
         } else {
             [T::ONE; L]
         };
@@ -629,8 +629,7 @@ impl<T: Real, const L: usize> Block<T, L> {
             cond,
             status,
         };
-        self.store(m, &res, &down, ch, j);
-        status
+        self.store(m, &res, &down, ch, j)
     }
 
     /// `Reflect::metric` for a dense `M`: `lower_columns` (the symmetry check), the border
@@ -670,6 +669,7 @@ impl<T: Real, const L: usize> Block<T, L> {
         }
         let asym: [bool; L] = lanes!(l => worst[l] > lim[l]);
         let mut bad = asym;
+        self.mass_cond = [T::ONE; L];
         // Columns two at a time (see `reduce_pair`) when the factor does not fit the first
         // level of cache (it halves the traffic from the second), an odd last one alone.
         let paired = m * ld * std::mem::size_of::<[T; L]>() > 24 << 10;
@@ -742,8 +742,8 @@ impl<T: Real, const L: usize> Block<T, L> {
     }
 
     /// Column `j` of the factor, reduced: its pivot checked against `ajj` (its diagonal
-    /// entry as given), its square root taken, the rest scaled by the reciprocal
-    /// (`linalg::cholesky`).
+    /// entry as given) and their ratio kept, its square root taken, the rest scaled by the
+    /// reciprocal (`linalg::cholesky`).
     #[inline(always)]
     fn pivot(&mut self, ld: usize, j: usize, ajj: [T; L], tol: T, bad: &mut [bool; L]) {
         let col = &mut self.f[j * ld + j..(j + 1) * ld];
@@ -751,6 +751,8 @@ impl<T: Real, const L: usize> Block<T, L> {
         for l in 0..L {
             bad[l] |= !(d[l] > tol * ajj[l]) | !(ajj[l] > T::ZERO);
         }
+        let ratio = div(ajj, d);
+        self.mass_cond = lanes!(l => self.mass_cond[l].max(ratio[l]));
         let d = sqrt(d);
         col[0] = d;
         let dinv = div([T::ONE; L], d);
@@ -774,18 +776,10 @@ impl<T: Real, const L: usize> Block<T, L> {
         }
     }
 
-    /// `(max L_ii / min L_ii)²` per lane (`Reflect::metric_condition`).
+    /// `max_i A_ii / d_i` per lane (`Reflect::metric_condition`), kept by [`Block::pivot`].
     #[inline(always)]
-    fn metric_condition(&self, m: usize) -> [T; L] {
-        let ld = self.ld;
-        let (mut lo, mut hi) = (self.f[0], self.f[0]);
-        for i in 1..m {
-            let d = self.f[i * ld + i];
-            lo = lanes!(l => lo[l].min(d[l]));
-            hi = lanes!(l => hi[l].max(d[l]));
-        }
-        let r = div(hi, lo);
-        lanes!(l => r[l] * r[l])
+    fn metric_condition(&self) -> [T; L] {
+        self.mass_cond
     }
 
     /// Powell–Reid (`Reflect::order_rows`): each lane's rows of `A` by decreasing size,
@@ -888,7 +882,8 @@ impl<T: Real, const L: usize> Block<T, L> {
 
     /// Write impacts `j..j + L` of the chunk: a solved impact's results scaled back, or a
     /// flagged one (`v` unchanged, everything else zero), as `Row::finish` and
-    /// `Row::store`. The lanes handed back get values the per-impact path then writes over.
+    /// `Row::store`; returns the statuses written. The lanes handed back get values the
+    /// per-impact path then writes over.
     #[inline(always)]
     fn store(
         &mut self,
@@ -897,10 +892,10 @@ impl<T: Real, const L: usize> Block<T, L> {
         down: &[T; L],
         ch: &mut Chunk<'_, T>,
         j: usize,
-    ) {
+    ) -> [u8; L] {
         let k = self.k;
         let zero = T::ZERO;
-        let ok: [bool; L] = lanes!(l => res.status[l] == Status::Ok as u8);
+        let mut ok: [bool; L] = lanes!(l => res.status[l] == Status::Ok as u8);
         for ((vp, dv), v) in self.vp[..m]
             .iter_mut()
             .zip(&mut self.dv[..m])
@@ -910,6 +905,23 @@ impl<T: Real, const L: usize> Block<T, L> {
                 let d = dv[l] * down[l];
                 vp[l] = if ok[l] { v[l] + d } else { v[l] };
                 dv[l] = if ok[l] { d } else { zero };
+            }
+        }
+        // A solved lane with a result beyond the largest finite number is flagged
+        // `Overflow` instead (`Row::finish`'s test; `v⁺` finite implies `Δv` finite).
+        let scalars = [res.mu, res.energy_error, res.cond];
+        let fits = all_finite(&self.vp[..m]) & all_finite(&self.lam[..k]) & all_finite(&scalars);
+        let over = ok.mask() & !fits;
+        let mut status = res.status;
+        if over.any() {
+            status = Flags(status).set(over, Status::Overflow as u8).0;
+            for l in 0..L {
+                if over.get(l) {
+                    ok[l] = false;
+                    for i in 0..m {
+                        (self.vp[i][l], self.dv[i][l]) = (self.vin[i][l], zero);
+                    }
+                }
             }
         }
         let pick = |x: &[T; L]| lanes!(l => if ok[l] { x[l] } else { zero });
@@ -926,13 +938,14 @@ impl<T: Real, const L: usize> Block<T, L> {
         }
         let at = j..j + L;
         ch.mu[at.clone()].copy_from_slice(&pick(&res.mu));
-        ch.status[at.clone()].copy_from_slice(&res.status);
+        ch.status[at.clone()].copy_from_slice(&status);
         if !ch.energy_error.is_empty() {
             ch.energy_error[at.clone()].copy_from_slice(&pick(&res.energy_error));
         }
         if !ch.cond.is_empty() {
             ch.cond[at].copy_from_slice(&pick(&res.cond));
         }
+        status
     }
 }
 

@@ -22,9 +22,10 @@ impl<C: Real + RealField> Kkt<C> {
     }
 
     pub fn solve(&mut self, x: &mut Local<C>, admissible_tol: C) -> Status {
-        if let Err(s) = self.checks.run(x, admissible_tol) {
-            return s;
-        }
+        let cond = match self.checks.run(x, admissible_tol) {
+            Ok(cond) => cond,
+            Err(s) => return s,
+        };
         let (m, k) = (x.m, x.k);
         let size = m + k + 1;
         let mut kk = DMatrix::<C>::zeros(size, size);
@@ -72,7 +73,7 @@ impl<C: Real + RealField> Kkt<C> {
             x.out.lam[j] = sol[m + j];
         }
         x.out.mu = sol[m + k];
-        x.out.cond = C::ONE;
+        x.out.cond = cond;
         Status::Ok
     }
 }

@@ -411,6 +411,17 @@ pub(crate) fn in_range<T: Real, const L: usize>(x: [T; L]) -> Mask<L> {
     gt(a, [lo; L]) & gt([hi; L], a)
 }
 
+/// The lanes where every column's entry is finite ([`crate::real::all_finite`] lane by
+/// lane: `Σ (x − x)` is 0 there, NaN where an entry is infinite or NaN).
+#[inline(always)]
+pub(crate) fn all_finite<T: Real, const L: usize>(cols: &[[T; L]]) -> Mask<L> {
+    let mut s = [T::ZERO; L];
+    for &x in cols {
+        s = add(s, sub(x, x));
+    }
+    eq(s, [T::ZERO; L])
+}
+
 /// `a` in the lanes of `c`, else `b`.
 #[inline(always)]
 pub(crate) fn select<T: Real, const L: usize>(c: Mask<L>, a: [T; L], b: [T; L]) -> [T; L] {

@@ -84,9 +84,14 @@ pub fn lower_columns<T: Real>(a: &[T], m: usize, tol: T, l: &mut [T], ld: usize)
 /// Left-looking: column `j` is reduced by the `j` finished columns, eight rows at a time
 /// held in registers across them, the even and the odd columns summed apart (two chains of
 /// additions, half as long: `(a_ij − L_j0 L_i0 − L_j2 L_i2 − …) − (L_j1 L_i1 + …)`), then
-/// scaled. `false` when a pivot is not positive relative to its diagonal entry
-/// (`d_j ≤ tol · A_jj`): the matrix is not positive definite to working precision.
-pub fn cholesky<T: Real>(l: &mut [T], m: usize, ld: usize, tol: T) -> bool {
+/// scaled. `None` when a pivot is not positive relative to its diagonal entry
+/// (`d_j ≤ tol · A_jj`): the matrix is not positive definite to working precision. Else
+/// `max_j A_jj / d_j` (at least 1): `(max L̃_jj / min L̃_jj)²` for the factor `L̃` of
+/// `D^-½ A D^-½` (`D` the diagonal of `A`), an estimate of the condition of `A` scaled to
+/// unit diagonal, the one that bounds the factorisation's errors (van der Sluis): a
+/// diagonal `A`, however its entries differ, gives exactly 1.
+pub fn cholesky<T: Real>(l: &mut [T], m: usize, ld: usize, tol: T) -> Option<T> {
+    let mut scaled_cond = T::ONE;
     for j in 0..m {
         let (done, rest) = l.split_at_mut(j * ld);
         let col = &mut rest[j..ld];
@@ -109,8 +114,9 @@ pub fn cholesky<T: Real>(l: &mut [T], m: usize, ld: usize, tol: T) -> bool {
         }
         let d = col[0];
         if !(d > tol * ajj) || !(ajj > T::ZERO) {
-            return false;
+            return None;
         }
+        scaled_cond = scaled_cond.max(ajj / d);
         let d = d.sqrt();
         col[0] = d;
         let dinv = T::ONE / d;
@@ -118,7 +124,7 @@ pub fn cholesky<T: Real>(l: &mut [T], m: usize, ld: usize, tol: T) -> bool {
             *c *= dinv;
         }
     }
-    true
+    Some(scaled_cond)
 }
 
 /// Rows `r..r+R` of column `j` (`c`, held in registers) less the finished columns' share
@@ -204,7 +210,8 @@ mod tests {
         assert!(lower_columns(&a, 2, 1e-14, &mut l, 3));
         l[2] = 2.0;
         l[5] = 5.0;
-        assert!(cholesky(&mut l, 2, 3, 1e-14));
+        // A_11 / d_1 = 1, A_22 / d_2 = 3 / (3 − 1).
+        assert_eq!(cholesky(&mut l, 2, 3, 1e-14), Some(1.5));
         let mut dinv = [0.0; 2];
         inv_diag(&l, 3, 2, &mut dinv);
         let mut x = [l[2], l[5]];
@@ -216,7 +223,31 @@ mod tests {
         // L (L⁻¹b) = b
         assert!((y[0] - 2.0).abs() < 1e-15 && (y[1] - 5.0).abs() < 1e-15);
         let mut bad = [1.0f64, 2.0, 2.0, 1.0];
-        assert!(!cholesky(&mut bad, 2, 2, 1e-14));
+        assert_eq!(cholesky(&mut bad, 2, 2, 1e-14), None);
         assert!(!lower_columns(&[1.0f64, 2.0, 2.1, 1.0], 2, 1e-8, &mut l, 3));
+    }
+
+    /// The condition estimate is that of `A` scaled to unit diagonal: 1 for any diagonal
+    /// `A`, and unchanged by a diagonal scaling `D A D`.
+    #[test]
+    fn cholesky_condition_ignores_diagonal_scaling() {
+        let factor = |a: &[f64], m: usize| {
+            let mut l = vec![0.0; m * m];
+            assert!(lower_columns(a, m, 1e-14, &mut l, m));
+            cholesky(&mut l, m, m, 1e-14)
+        };
+        assert_eq!(
+            factor(&[1.0, 0.0, 0.0, 0.0, 1e9, 0.0, 0.0, 0.0, 3e-9], 3),
+            Some(1.0)
+        );
+        let c = 0.9;
+        let plain = factor(&[1.0, c, c, 1.0], 2).unwrap();
+        assert!((plain - 1.0 / (1.0 - c * c)).abs() < 1e-14 * plain);
+        // D = diag(2^20, 2^-20): the same pivots relative to the diagonal, bit for bit.
+        let (s, t) = (2f64.powi(20), 2f64.powi(-20));
+        assert_eq!(
+            factor(&[s * s, c * s * t, c * s * t, t * t], 2),
+            Some(plain)
+        );
     }
 }

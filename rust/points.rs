@@ -15,9 +15,9 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    abs, add, div, dot, dot2, dot3, energy_error, energy_error_head_on, eq, gt, in_range, jump,
-    lanes, load, madd, msub, mul, reflection_size, select, sqrt, sub, with_dim, Dim, Flags, Lanes,
-    Mask, Range, HANDBACK,
+    abs, add, all_finite, div, dot, dot2, dot3, energy_error, energy_error_head_on, eq, gt,
+    in_range, jump, lanes, load, madd, msub, mul, reflection_size, select, sqrt, sub, with_dim,
+    Dim, Flags, Lanes, Mask, Range, HANDBACK,
 };
 use crate::real::Real;
 use crate::reflect::rank_tol;
@@ -275,8 +275,36 @@ impl<T: Real, const L: usize> Work<'_, T, L> {
             let ok = Flags(res.status).is(Status::Ok as u8);
             res.status = Flags(res.status).set(ok & ill, HANDBACK).0;
         }
+        // A solved lane with a result beyond the largest finite number is flagged `Overflow`
+        // (`Row::finish`'s test; `v⁺` finite implies `Δv` finite).
+        let scalars = [res.mu, res.lam, res.energy_error, res.cond];
+        let fits = all_finite(&self.vp[..d.m()]) & all_finite(&scalars);
+        let over = Flags(res.status).is(Status::Ok as u8) & !fits;
+        if over.any() {
+            self.overflowed(d, over, &mut res);
+        }
         self.store(d, k, &res, ch, j);
         res.status
+    }
+
+    /// Flag the lanes `over` `Overflow`: `v` unchanged, everything else zero.
+    #[cold]
+    #[inline(never)]
+    fn overflowed<D: Dim>(&mut self, d: D, over: Mask<L>, res: &mut Results<T, L>) {
+        let zero = [T::ZERO; L];
+        for i in 0..d.m() {
+            self.vp[i] = select(over, self.v[i], self.vp[i]);
+            self.dv[i] = select(over, zero, self.dv[i]);
+        }
+        for x in [
+            &mut res.mu,
+            &mut res.lam,
+            &mut res.energy_error,
+            &mut res.cond,
+        ] {
+            *x = select(over, zero, *x);
+        }
+        res.status = Flags(res.status).set(over, Status::Overflow as u8).0;
     }
 
     /// Gather impacts `start..start + L` into the lanes; which are in the safe range with

@@ -195,6 +195,15 @@ impl Pow2 for f32 {
 impl_real!(f64, u64, 52, 1023, 0x7ff, 1000);
 impl_real!(f32, u32, 23, 127, 0xff, 120);
 
+/// Whether every entry is finite: `Σ (xᵢ − xᵢ)` is 0 then, NaN if an entry is infinite or
+/// NaN. The test of every result before it is returned as solved (`Status::Overflow`
+/// otherwise); [`crate::lanes::all_finite`] is its twin across lanes.
+#[inline(always)]
+#[allow(clippy::eq_op)]
+pub fn all_finite<T: Real>(x: &[T]) -> bool {
+    x.iter().fold(T::ZERO, |s, &xi| s + (xi - xi)) == T::ZERO
+}
+
 /// Dot product, with four interleaved accumulators (shorter dependency chains; a fixed
 /// order, so the result is deterministic).
 #[inline(always)]

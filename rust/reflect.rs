@@ -52,6 +52,8 @@ pub struct Reflect<C> {
     r2: C,
     kappa: C,
     cond: C,
+    /// The condition estimate of a dense `M` scaled to unit diagonal ([`cholesky`]'s).
+    mass_cond: C,
 }
 
 /// What [`Reflect::apply`] reads of the geometry, for the batch-major twin of `apply`
@@ -179,6 +181,7 @@ impl<C: Real> Reflect<C> {
             r2: C::ZERO,
             kappa: C::ONE,
             cond: C::ONE,
+            mass_cond: C::ONE,
         }
     }
 
@@ -199,8 +202,9 @@ impl<C: Real> Reflect<C> {
                 }
                 border[k] = x.n[j];
             }
-            if !cholesky(&mut self.l, m, ld, rank_tol::<C>()) {
-                return Err(Status::BadMass);
+            match cholesky(&mut self.l, m, ld, rank_tol::<C>()) {
+                Some(c) => self.mass_cond = c,
+                None => return Err(Status::BadMass),
             }
             inv_diag(&self.l, ld, m, &mut self.dinv);
         } else {
@@ -522,20 +526,17 @@ impl<C: Real> Reflect<C> {
         }
     }
 
-    /// Conditioning of a dense mass matrix, `(max L_ii / min L_ii)²` (a lower estimate of
-    /// `cond(M)`); 1 for diagonal masses, whose ratios never hurt (Stewart 1989).
+    /// Conditioning of a dense mass matrix: that of `M` scaled to unit diagonal, `max_i
+    /// M_ii / d_i` over the Cholesky pivots `d_i` (a lower estimate, see [`cholesky`]). A
+    /// diagonal scaling of `M` changes neither the factorisation's accuracy (van der Sluis)
+    /// nor the impact's, so mass ratios alone never count (Stewart 1989): 1 for diagonal
+    /// masses, given as `mass` or as a diagonal `mass_matrix`.
     fn metric_condition(&self, dense: bool) -> C {
-        if !dense {
-            return C::ONE;
+        if dense {
+            self.mass_cond
+        } else {
+            C::ONE
         }
-        let m = self.m;
-        let (mut lo, mut hi) = (self.l[0], self.l[0]);
-        for i in 1..m {
-            lo = lo.min(self.l[i * self.ld + i]);
-            hi = hi.max(self.l[i * self.ld + i]);
-        }
-        let r = hi / lo;
-        r * r
     }
 
     /// Condition estimate: `‖ñ‖/|r|` times `max_j ‖B_j‖/|R_jj|` times that of `M`.

@@ -293,6 +293,17 @@ pub struct Outcome<T> {
     pub lam: Lines<T>,
     pub status: Lines<u8>,
     pub energy_error: Lines<T>,
+    /// Each impact's condition estimate, a property of the problem (whatever the method,
+    /// and whether `M` is given as point masses or as a matrix): the results' relative
+    /// errors (`Δv` in the kinetic norm, `μ`, `λ`) are expected within a small multiple of
+    /// `cond · eps` for `Method::Reflect` (the comparison methods, unstable, can exceed it).
+    /// The product of `‖ñ‖/|r|` (how nearly the normal lies in the span of the bilateral
+    /// rows, in the kinetic metric), `max_j ‖L⁻¹G_jᵀ‖/|R_jj|` (how nearly the rows are
+    /// dependent) and, for a dense `M`, the condition of `M` scaled to unit diagonal
+    /// (`max_i M_ii / d_i` over its Cholesky pivots `d_i`): a diagonal scaling of `M`, and so
+    /// a ratio of masses alone, changes no accuracy (van der Sluis; Stewart 1989). A lower
+    /// estimate of each factor. `Method::Auto` solves again in twice the precision the
+    /// impacts with `cond > 1/√eps`. 1 for a perfectly conditioned impact, 0 where flagged.
     pub cond: Lines<T>,
 }
 

@@ -23,9 +23,10 @@ impl<C: Real + RealField> Schur<C> {
     }
 
     pub fn solve(&mut self, x: &mut Local<C>, admissible_tol: C) -> Status {
-        if let Err(s) = self.checks.run(x, admissible_tol) {
-            return s;
-        }
+        let cond = match self.checks.run(x, admissible_tol) {
+            Ok(cond) => cond,
+            Err(s) => return s,
+        };
         let (m, k) = (x.m, x.k);
         let n = DVector::from_column_slice(&x.n);
         let g = DMatrix::from_row_slice(k, m, &x.g);
@@ -81,7 +82,7 @@ impl<C: Real + RealField> Schur<C> {
             x.out.lam[j] = -mu * y[j];
         }
         x.out.mu = mu;
-        x.out.cond = Real::sqrt(nmn / nwn);
+        x.out.cond = cond;
         Status::Ok
     }
 }

@@ -5,8 +5,9 @@
 
 use crate::batch::Chunk;
 use crate::lanes::{
-    abs, add, by_fours, div, dot, dot2, dot3, energy_error, eq, gt, lanes, load, madd, mul, neg,
-    reflection_size, scale_into, sqrt, sub, with_dim, Cond, Dim, Flags, Lanes, Mask, HANDBACK,
+    abs, add, all_finite, by_fours, div, dot, dot2, dot3, energy_error, eq, gt, lanes, load, madd,
+    mul, neg, reflection_size, scale_into, sqrt, sub, with_dim, Cond, Dim, Flags, Lanes, Mask,
+    HANDBACK,
 };
 use crate::local::Local;
 use crate::real::Real;
@@ -208,6 +209,11 @@ impl<T: Real> Shared<T> {
         };
         let mut en = energy_error(acc, mu, gamma, beta_r, a1_r, uu, e, nv);
         let (mut mu_out, mut cond) = (mu_out, [geo.cond; L]);
+        // A solved lane with a result beyond the largest finite number is flagged `Overflow`
+        // (`Row::finish`'s test; `v⁺` finite implies `Δv` finite).
+        let fits = all_finite(vp) & all_finite(&b.lam[..k]) & all_finite(&[mu_out, en]);
+        let solved = Flags(status).is(Status::Ok as u8);
+        let status = Flags(status).set(solved & !fits, Status::Overflow as u8).0;
         // Flagged lanes (rare): `v` unchanged, everything else zero.
         let zero = T::ZERO;
         let ok = Flags(status).is(Status::Ok as u8);

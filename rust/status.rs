@@ -18,10 +18,13 @@ pub enum Status {
     NonFinite = 5,
     /// `|G v|` beyond the admissibility tolerance.
     Inadmissible = 6,
+    /// A result (`v⁺`, `Δv`, `μ`, `λ`) of an otherwise solved impact is beyond the largest
+    /// finite number of the storage type.
+    Overflow = 7,
 }
 
 impl Status {
-    pub const ALL: [Status; 7] = [
+    pub const ALL: [Status; 8] = [
         Status::Ok,
         Status::Separating,
         Status::Degenerate,
@@ -29,5 +32,6 @@ impl Status {
         Status::Dependent,
         Status::NonFinite,
         Status::Inadmissible,
+        Status::Overflow,
     ];
 }

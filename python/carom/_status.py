@@ -12,7 +12,8 @@ class Status(IntEnum):
     batch: it returns ``v`` unchanged, ``dv = 0``, ``mu = 0`` and ``lam = 0``.
     When several problems apply, the first of NONFINITE, BAD_MASS, DEPENDENT, DEGENERATE,
     INADMISSIBLE, SEPARATING wins (SEPARATING is reported only for an otherwise valid
-    impact).
+    impact). OVERFLOW is reported only for an impact that would otherwise be OK: an OK
+    impact has every output finite.
     """
 
     #: An impact happened: ``n·v < 0`` and every check passed.
@@ -32,3 +33,6 @@ class Status(IntEnum):
     #: The pre-impact velocity violates the bilateral constraints: ``|G v|`` beyond the
     #: tolerance (by default ``sqrt(eps)`` of the dtype, as a cosine in the kinetic metric).
     INADMISSIBLE = 6
+    #: The impact was solved, but a result (``v⁺``, ``Δv``, ``μ`` or ``λ``) is beyond the
+    #: largest finite number of the dtype (e.g. ``v = 1e308`` reversed gives ``Δv = −2e308``).
+    OVERFLOW = 7

@@ -142,6 +142,15 @@ def impact(
         dt_ = np.einsum("ni,nij,nj->n", vp + vv, ms, dv)
         energy = np.where(ok, (dt_ + (1 - ee) * mu * nv) / np.where(ok, t0, 1), 0).astype(dt)
         cond = np.where(ok, np.sqrt(nmn / np.where(ok, nwn, 1)), 0).astype(dt)
+        # A solved impact whose results do not fit the dtype is OVERFLOW: v unchanged.
+        fits = np.isfinite(vp).all(1) & np.isfinite(dv).all(1) & np.isfinite(lam).all(1)
+        fits &= np.isfinite(mu) & np.isfinite(energy) & np.isfinite(cond)
+        over = ok & ~fits
+        if over.any():
+            status[over] = Status.OVERFLOW
+            vp[over] = vv[over]
+            for a in (dv, lam, mu, energy, cond):
+                a[over] = 0
 
     def shaped(a, core=()):
         a = a.reshape(b + core)

@@ -1757,9 +1757,11 @@ fn escalated_broadcasts_are_the_bits_of_single_impacts() {
             for i in 0..m {
                 mass[i * m + i] = 1.0 + rng.uniform() as $t;
             }
-            mass[(m - 1) * m + m - 1] = $ratio; // cond ~ ratio > 1/√ε
-            mass[1] = 0.25;
-            mass[m] = 0.25;
+            // Two nearly dependent coordinates: cond ~ ratio / 2 > 1/√ε (a mass ratio alone
+            // would not count).
+            (mass[0], mass[m + 1]) = (1.0, 1.0);
+            mass[1] = 1.0 - 1.0 / $ratio;
+            mass[m] = 1.0 - 1.0 / $ratio;
             let n: Vec<$t> = (0..m).map(|_| rng.uniform() as $t - 0.5).collect();
             let count = 300;
             let mut vs: Vec<$t> = (0..count * m).map(|_| rng.uniform() as $t - 0.5).collect();
@@ -1802,8 +1804,8 @@ fn escalated_broadcasts_are_the_bits_of_single_impacts() {
             assert!(all.status.iter().any(|&s| s != Status::Ok as u8));
         }};
     }
-    check!(f32, 1e6);
-    check!(f64, 1e13);
+    check!(f32, 4e4);
+    check!(f64, 1e11);
 }
 
 /// `data`'s rows of `len` entries, each followed by `gap` NaNs (the rest of a wider array).
