@@ -39,10 +39,15 @@ class Impact(NamedTuple):
         ``ΔT_e = −½(1−e)μ(n·v)`` that restitution ``e`` predicts; rounding-level for a good
         result.
     cond : ndarray, shape B
-        Estimate of the condition number of the impact: ``‖ñ‖/|r|`` (how close the normal is
-        to the span of the bilateral rows, in the kinetic metric) times the conditioning of
-        the bilateral rows themselves. ``cond · eps`` bounds the relative error to expect.
-        1 for a perfectly conditioned impact; 0 where flagged.
+        Condition estimate of the impact, a property of the problem (whatever the method, and
+        whether ``M`` is given as ``mass`` or as ``mass_matrix``): the relative errors of
+        ``dv`` (in the kinetic norm), ``mu`` and ``lam`` from ``method="reflect"`` are
+        expected within a small multiple of ``cond · eps``. It is the product of ``‖ñ‖/|r|``
+        (how nearly the normal lies in the span of the bilateral rows, in the kinetic
+        metric), the conditioning of the bilateral rows, and for a dense ``M`` the condition
+        of ``M`` scaled to unit diagonal: a ratio of masses alone changes no accuracy.
+        ``method="auto"`` solves again in twice the precision the impacts with
+        ``cond > 1/sqrt(eps)``. 1 for a perfectly conditioned impact; 0 where flagged.
     """
 
     v: np.ndarray
