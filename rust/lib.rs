@@ -17,29 +17,26 @@
 // Index loops over several arrays at once read like the formulas they implement.
 #![allow(clippy::needless_range_loop)]
 
-pub mod batch;
-pub mod checks;
-pub mod dd;
-mod dense;
-pub mod kkt;
-mod lanes;
-pub mod linalg;
-pub mod local;
-mod points;
-pub mod pool;
-pub mod real;
-pub mod reflect;
-pub mod scene;
-pub mod schur;
-pub mod shared;
-pub mod status;
-mod transpose;
+pub mod api;
+pub mod driver;
+pub mod kernels;
+pub mod memory;
+pub mod scalar;
+pub mod simd;
 
 #[cfg(feature = "python")]
 pub mod bindings;
 
-pub use batch::{after_fork_in_child, impact_map, solve, solve_into};
-pub use scene::{
-    Error, Mass, Method, Operand, Options, Outcome, OutcomeMut, Outputs, Precision, Scene,
+// The modules' former paths, until every `use` names the new ones.
+pub use api::{scene, status};
+pub use driver as batch;
+pub use kernels::broadcast as shared;
+pub(crate) use kernels::{dense, points};
+pub use memory as pool;
+pub use scalar::{checks, dd, kkt, linalg, local, real, reflect, schur};
+pub(crate) use simd::{lanes, transpose};
+
+pub use api::{
+    Error, Mass, Method, Operand, Options, Outcome, OutcomeMut, Outputs, Precision, Scene, Status,
 };
-pub use status::Status;
+pub use driver::{after_fork_in_child, impact_map, solve, solve_into};
