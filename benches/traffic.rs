@@ -8,7 +8,7 @@
 //! while the streamed loop is faster, streaming would help only a kernel with arithmetic to
 //! spare; carom's in-cache time (printed too, one thread) says whether it has any.
 //! Then carom into outputs on lines (its block kernels stream their results, see
-//! `carom::batch::STREAM_BYTES`) and 16 bytes off lines (plain stores, as `malloc`'s memory
+//! `carom::STREAM_BYTES`) and 16 bytes off lines (plain stores, as `malloc`'s memory
 //! gives), and the same bytes moved a block of 8 impacts at a time straight to outputs on
 //! lines, streamed or plain: how fast the kernel's own order of stores can go.
 //! Run: `cargo bench --no-default-features --bench traffic` (`TRAFFIC=cache`: only the

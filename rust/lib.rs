@@ -17,26 +17,20 @@
 // Index loops over several arrays at once read like the formulas they implement.
 #![allow(clippy::needless_range_loop)]
 
-pub mod api;
-pub mod driver;
-pub mod kernels;
-pub mod memory;
-pub mod scalar;
-pub mod simd;
-
+// The rooms, from the bottom up, each using only those before it: memory, api, scalar,
+// simd, kernels, driver, bindings. The public surface is the API alone (below).
+mod api;
 #[cfg(feature = "python")]
-pub mod bindings;
-
-// The modules' former paths, until every `use` names the new ones.
-pub use api::{scene, status};
-pub use driver as batch;
-pub use kernels::broadcast as shared;
-pub(crate) use kernels::{dense, points};
-pub use memory as pool;
-pub use scalar::{checks, dd, kkt, linalg, local, real, reflect, schur};
-pub(crate) use simd::{lanes, transpose};
+mod bindings;
+mod driver;
+mod kernels;
+mod memory;
+mod scalar;
+mod simd;
 
 pub use api::{
     Error, Mass, Method, Operand, Options, Outcome, OutcomeMut, Outputs, Precision, Scene, Status,
 };
-pub use driver::{after_fork_in_child, impact_map, solve, solve_into};
+pub use driver::{after_fork_in_child, impact_map, solve, solve_into, Extend};
+pub use kernels::STREAM_BYTES;
+pub use memory::Lines;

@@ -136,6 +136,7 @@ pub fn take<T: Pooled>(len: usize) -> Lines<T> {
 
 /// Keep the vector behind `v` for a later [`take`] if it is worth it and there is room
 /// (the oldest kept vectors make way); else drop it.
+#[cfg_attr(not(feature = "python"), allow(dead_code))] // called by the bindings only
 pub fn give<T: Pooled>(v: Lines<T>) {
     let v = v.vec;
     let b = bytes(&v);
@@ -158,6 +159,7 @@ pub fn give<T: Pooled>(v: Lines<T>) {
 }
 
 /// Drop every kept vector; returns the bytes released.
+#[cfg_attr(not(feature = "python"), allow(dead_code))] // called by the bindings only
 pub fn release() -> usize {
     fn one<T: Pooled>() -> usize {
         let mut kept = T::kept().lock().unwrap_or_else(|p| p.into_inner());
@@ -170,7 +172,8 @@ pub fn release() -> usize {
 }
 
 /// Bytes kept now.
-pub fn kept_bytes() -> usize {
+#[cfg(test)]
+fn kept_bytes() -> usize {
     KEPT_BYTES.load(Ordering::Relaxed)
 }
 

@@ -1,8 +1,8 @@
 //! The core's public types: how a batch of impact problems is described (operands, masses,
 //! options, outputs) and what comes back (outcomes, per-impact statuses, whole-call errors).
 
-pub mod scene;
-pub mod status;
+mod scene;
+mod status;
 
 pub use scene::{
     Error, Mass, Method, Operand, Options, Outcome, OutcomeMut, Outputs, Precision, Scene,

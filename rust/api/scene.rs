@@ -3,9 +3,7 @@
 
 use std::marker::PhantomData;
 
-use crate::pool::Lines;
-use crate::real::Real;
-use crate::transpose::Rows;
+use crate::memory::Lines;
 
 /// One input array: `rows × len`, each row `len` contiguous entries, the rows `stride ≥ len`
 /// entries apart (a NumPy view of every other field, a column block of a state array: no
@@ -73,37 +71,15 @@ impl<'a, T> Operand<'a, T> {
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
-    /// The rows of impacts `start..start + L`, in place; `None` if shared.
+    /// The first entry of the first row (the SIMD layer's views start from it).
     #[inline(always)]
-    pub fn span<const L: usize>(&self, start: usize) -> Option<Rows<'a, T, L>> {
-        if self.is_shared() {
-            return None;
-        }
-        assert!(
-            start + L <= self.rows,
-            "rows {start}.. of an operand of {}",
-            self.rows
-        );
-        // SAFETY: rows `start..start + L` exist (checked), each `len` entries borrowed for
-        // `'a` (`Operand::from_raw_parts`).
-        Some(unsafe {
-            Rows::from_raw_parts(self.first.add(start * self.stride), self.len, self.stride)
-        })
+    pub(crate) fn as_ptr(&self) -> *const T {
+        self.first
     }
-    /// Ask the caches for the entries `[a, b)` of every `parts` of the rows of impacts
-    /// `start..start + count` (those that exist; nothing if shared), the gaps between rows
-    /// included. A hint: no effect on any result, and nothing is read.
+    /// Entries from the start of one row to the start of the next.
     #[inline(always)]
-    pub fn prefetch(&self, start: usize, count: usize, a: usize, b: usize, parts: usize) {
-        let end = (start + count).min(self.rows);
-        if self.is_shared() || end <= start {
-            return;
-        }
-        let total = (end - 1 - start) * self.stride + self.len;
-        let at = |x: usize| total * x / parts;
-        let bytes = (at(b) - at(a)) * std::mem::size_of::<T>();
-        let p = self.first.wrapping_add(start * self.stride + at(a));
-        crate::transpose::prefetch(p.cast(), bytes);
+    pub(crate) fn stride(&self) -> usize {
+        self.stride
     }
     /// The row of impact `i`.
     #[inline(always)]
@@ -150,26 +126,6 @@ pub struct Scene<'a, T> {
 }
 
 impl<T> Scene<'_, T> {
-    /// Ask the caches for entries `[a, b)` of every `parts` of the per-impact operands'
-    /// rows of impacts `start..start + count`, velocities `v` included (see
-    /// [`Operand::prefetch`]).
-    #[inline(always)]
-    pub fn prefetch(
-        &self,
-        v: &Operand<'_, T>,
-        start: usize,
-        count: usize,
-        a: usize,
-        b: usize,
-        parts: usize,
-    ) {
-        self.mass.operand().prefetch(start, count, a, b, parts);
-        if let Some(g) = &self.bilateral {
-            g.prefetch(start, count, a, b, parts);
-        }
-        self.normal.prefetch(start, count, a, b, parts);
-        v.prefetch(start, count, a, b, parts);
-    }
     /// The batch size implied by the operands (with the velocities `v`), or a shape error.
     pub fn batch_size(&self, v: &Operand<'_, T>) -> Result<usize, Error> {
         let mut n: Option<usize> = None;
@@ -378,8 +334,3 @@ impl std::fmt::Display for Error {
 }
 
 impl std::error::Error for Error {}
-
-/// The default admissibility tolerance of a scalar type: `sqrt(eps)`.
-pub fn default_admissible_tol<T: Real>() -> f64 {
-    T::EPSILON.to_f64().sqrt()
-}

@@ -19,9 +19,9 @@ use pyo3::prelude::*;
 use pyo3::types::{PyFloat, PyInt, PyString, PyTuple};
 
 use super::{caught, enter, extent, meet, method, precision, recycled, Recyclable};
-use crate::batch::Extend;
-use crate::real::Real;
-use crate::scene::{Mass, Method, Operand, Options, OutcomeMut, Outputs, Precision, Scene};
+use crate::api::{Mass, Method, Operand, Options, OutcomeMut, Outputs, Precision, Scene};
+use crate::driver::Extend;
+use crate::scalar::real::Real;
 
 /// At most this many batch dimensions (more go the general way).
 const MAX_BATCH: usize = 4;
@@ -467,10 +467,10 @@ fn solve<'py, T: Recyclable + Real + Extend>(
             energy_error,
             cond,
         };
-        enter(py, || crate::batch::solve_into(&scene, &vo, &opts, bufs))?;
+        enter(py, || crate::driver::solve_into(&scene, &vo, &opts, bufs))?;
         return Ok(Some(PyTuple::empty(py)));
     }
-    let run = || crate::batch::solve(&scene, &vo, &opts);
+    let run = || crate::driver::solve(&scene, &vo, &opts);
     // One impact (~1 µs) keeps the GIL: releasing and taking it back would cost a tenth of
     // the call.
     let o = if batch.is_empty() {
@@ -658,7 +658,7 @@ fn map<'py, T: Recyclable + Real + Extend>(
         threads,
         ..Options::default()
     };
-    let (pm, status) = enter(py, || crate::batch::impact_map(&scene, &opts))?;
+    let (pm, status) = enter(py, || crate::driver::impact_map(&scene, &opts))?;
     let b = p.batch.as_slice();
     let maps = recycled(py, pm.into(), IxDyn(&[b, &[p.m, p.m]].concat()))?;
     Ok(Some(

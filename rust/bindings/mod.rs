@@ -15,12 +15,12 @@ use numpy::{
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
-use crate::batch::Extend;
-use crate::pool::Lines;
-use crate::real::Real;
-use crate::scene::{
+use crate::api::{
     Error, Mass, Method, Operand, Options, Outcome, OutcomeMut, Outputs, Precision, Scene,
 };
+use crate::driver::Extend;
+use crate::memory::Lines;
+use crate::scalar::real::Real;
 
 impl From<Error> for PyErr {
     fn from(e: Error) -> PyErr {
@@ -138,7 +138,7 @@ fn to_numpy<T: Recyclable>(py: Python<'_>, o: Outcome<T>) -> PyResult<Arrays<'_,
 }
 
 /// The owner of a large result vector behind a NumPy array: when NumPy lets go of it, the
-/// vector goes back to [`crate::pool`] for the next batch instead of to the system.
+/// vector goes back to [`crate::memory`] for the next batch instead of to the system.
 #[pyclass(frozen)]
 struct Recycled(Owned);
 
@@ -151,15 +151,15 @@ enum Owned {
 impl Drop for Recycled {
     fn drop(&mut self) {
         match &mut self.0 {
-            Owned::F64(v) => crate::pool::give(std::mem::take(v)),
-            Owned::F32(v) => crate::pool::give(std::mem::take(v)),
-            Owned::U8(v) => crate::pool::give(std::mem::take(v)),
+            Owned::F64(v) => crate::memory::give(std::mem::take(v)),
+            Owned::F32(v) => crate::memory::give(std::mem::take(v)),
+            Owned::U8(v) => crate::memory::give(std::mem::take(v)),
         }
     }
 }
 
 /// The element types of the result vectors.
-trait Recyclable: numpy::Element + crate::pool::Pooled {
+trait Recyclable: numpy::Element + crate::memory::Pooled {
     fn owned(v: Lines<Self>) -> Owned;
 }
 
@@ -200,7 +200,7 @@ fn recycled<T: Recyclable, D: Dimension>(
             "carom internal error (please report): result of the wrong size",
         ));
     }
-    if v.len() * std::mem::size_of::<T>() < crate::pool::MIN_BYTES {
+    if v.len() * std::mem::size_of::<T>() < crate::memory::MIN_BYTES {
         let a = Array::from_shape_vec(dim, v.into_vec()).expect("the size was checked");
         return Ok(a.into_pyarray(py));
     }
@@ -261,10 +261,10 @@ fn overlapping(arrays: Vec<Bound<'_, PyUntypedArray>>) -> Vec<(usize, usize)> {
     pairs
 }
 
-/// Drop the result memory kept for reuse ([`crate::pool`]); returns the bytes released.
+/// Drop the result memory kept for reuse ([`crate::memory`]); returns the bytes released.
 #[pyfunction]
 fn release_buffers() -> usize {
-    crate::pool::release()
+    crate::memory::release()
 }
 
 /// The core's view of the borrowed operands.
@@ -315,7 +315,7 @@ fn impact_generic<'py, T: Recyclable + Real + Extend>(
     let opts = options(method_name, precision_name, admissible_tol, threads, want)?;
     let scene = scene(&normal, &mass, dense, bilateral.as_ref(), &restitution)?;
     let v = operand(&v, "v")?;
-    let out = enter(py, || crate::batch::solve(&scene, &v, &opts))?;
+    let out = enter(py, || crate::driver::solve(&scene, &v, &opts))?;
     to_numpy(py, out)
 }
 
@@ -376,7 +376,7 @@ fn impact_into_generic<'py, T: numpy::Element + Real + Extend>(
         energy_error: buffer(&mut oen, "energy_error")?,
         cond: buffer(&mut oco, "cond")?,
     };
-    enter(py, || crate::batch::solve_into(&scene, &v, &opts, bufs))
+    enter(py, || crate::driver::solve_into(&scene, &v, &opts, bufs))
 }
 
 fn map_generic<'py, T: numpy::Element + Real + Extend>(
@@ -393,7 +393,7 @@ fn map_generic<'py, T: numpy::Element + Real + Extend>(
         ..Options::default()
     };
     let scene = scene(&normal, &mass, dense, bilateral.as_ref(), &restitution)?;
-    let (p, st) = enter(py, || crate::batch::impact_map(&scene, &opts))?;
+    let (p, st) = enter(py, || crate::driver::impact_map(&scene, &opts))?;
     Ok((p.into_pyarray(py), st.into_pyarray(py)))
 }
 
@@ -470,7 +470,7 @@ entry_points!(impact_f32, impact_into_f32, impact_map_f32, f32);
 /// Call in a forked child: rayon's threads do not survive fork, so run serially there.
 #[pyfunction]
 fn _after_fork() {
-    crate::batch::after_fork_in_child();
+    crate::driver::after_fork_in_child();
 }
 
 /// Number of threads rayon's default pool uses.

@@ -17,22 +17,21 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use rayon::prelude::*;
 
-use crate::dd::DoubleDouble;
-use crate::dense::Block as DenseBlock;
-use crate::kkt::Kkt;
-use crate::lanes::HANDBACK;
-use crate::local::{Local, View};
-use crate::points::Block;
-use crate::pool::{self, Pooled};
-use crate::real::Real;
-use crate::reflect::{Applied, Reflect};
-use crate::scene::{
-    default_admissible_tol, Error, Mass, Method, Operand, Options, Outcome, OutcomeMut, Outputs,
-    Precision, Scene,
+use crate::api::{
+    Error, Mass, Method, Operand, Options, Outcome, OutcomeMut, Outputs, Precision, Scene, Status,
 };
-use crate::schur::Schur;
-use crate::shared::{Block as SharedBlock, Shared};
-use crate::status::Status;
+use crate::kernels::broadcast::{Block as SharedBlock, Shared};
+use crate::kernels::dense::Block as DenseBlock;
+use crate::kernels::points::Block;
+use crate::kernels::{Chunk, STREAM_BYTES};
+use crate::memory::{self, Pooled};
+use crate::scalar::dd::DoubleDouble;
+use crate::scalar::kkt::Kkt;
+use crate::scalar::local::{Applied, Local, View};
+use crate::scalar::real::Real;
+use crate::scalar::reflect::Reflect;
+use crate::scalar::schur::Schur;
+use crate::simd::lanes::HANDBACK;
 
 /// A per-impact solver with its own scratch space.
 pub trait Kernel<C: Real>: Send + 'static {
@@ -112,78 +111,6 @@ fn with_threads<R: Send>(threads: usize, f: impl FnOnce(bool) -> R + Send) -> Re
         Ok(f(true))
     } else {
         Ok(pool(threads)?.install(|| f(true)))
-    }
-}
-
-/// The outputs of one chunk of consecutive impacts.
-pub(crate) struct Chunk<'a, S> {
-    pub(crate) start: usize,
-    pub(crate) len: usize,
-    pub(crate) v: &'a mut [S],
-    pub(crate) dv: &'a mut [S],
-    pub(crate) mu: &'a mut [S],
-    pub(crate) lam: &'a mut [S],
-    pub(crate) status: &'a mut [u8],
-    pub(crate) energy_error: &'a mut [S],
-    pub(crate) cond: &'a mut [S],
-    /// Whether a block kernel should stream its results past the caches
-    /// ([`crate::transpose::lanes_to_lines`]; the batch's outputs start on lines and are
-    /// larger than [`STREAM_BYTES`]) instead of asking for their lines ahead
-    /// ([`Chunk::write_ahead`]). The particle kernel does.
-    pub(crate) stream: bool,
-}
-
-/// Results larger than this (bytes, all outputs) are streamed to memory with non-temporal
-/// stores, whole lines at a time where the outputs start on a line, as fresh results do
-/// ([`crate::pool::Lines`]): far beyond the caches, a line written with a plain store
-/// is read from memory first (and the copy bandwidth is measured without those reads).
-/// Measured (particles m = 6, k = 0, two threads): 10⁶ impacts (115 MiB of results),
-/// `benches/traffic.rs`, best of alternating rounds, streamed 9.8–10.3 ns/impact against
-/// 10.8–11.0 with plain stores asked for ahead; from Python (`out=` arrays on lines or one
-/// entry off, the threshold lowered to 1 MiB for the test) 2·10⁶ impacts 8.9 against
-/// 10.2–10.5 ns, 10⁶ about 10 % faster in three runs of four, from 3·10⁵ to 7·10⁵ (35–81
-/// MiB, inputs and outputs kept in this machine's large last-level cache between calls)
-/// the same within the noise, and below 10⁵ impacts (12 MiB) streaming slower by up to
-/// 30 %: results that fit a cache are better left in it, for the caller to read.
-pub const STREAM_BYTES: usize = 64 << 20;
-
-/// As a block of impacts starts, the outputs of the block this many blocks ahead are asked
-/// for, owned for writing ([`Chunk::write_ahead`]): the stores into the result arrays then
-/// find their lines in the cache instead of each waiting for its line to be read (with the
-/// store buffer full, the block's own stores into its scratch waited behind them).
-/// Measured on the bench scenes in alternating processes: particles (10⁶, two threads)
-/// k = 1 17.0 → 14.6 ns, k = 0 12.7 → 10.4 ns; broadcast (2·10⁶, m = 12) 27.2 → 24.3 ns
-/// on two threads and 52.4 → 42.9 ns on one, where streaming its outputs with
-/// non-temporal stores (kept until then) had given 6 %. From 4 to 8 blocks ahead alike; 12
-/// and 24 less good.
-const WRITE_AHEAD: usize = 6;
-
-impl<S> Chunk<'_, S> {
-    /// Ask for the output lines of the `count` impacts [`WRITE_AHEAD`] blocks of `count`
-    /// after impact `j` of the chunk (if the chunk holds them) to be owned for writing
-    /// ([`crate::transpose::prefetch_write`]). A hint only: nothing is read or written.
-    #[inline(always)]
-    pub(crate) fn write_ahead(&self, j: usize, count: usize, m: usize, k: usize) {
-        let j = j + WRITE_AHEAD * count;
-        if j + count > self.len {
-            return;
-        }
-        let size = std::mem::size_of::<S>();
-        let ask = |x: &[S], w: usize| {
-            if !x.is_empty() {
-                let p = x.as_ptr().wrapping_add(j * w).cast::<u8>();
-                crate::transpose::prefetch_write(p, count * w * size);
-            }
-        };
-        ask(self.v, m);
-        ask(self.dv, m);
-        ask(self.mu, 1);
-        ask(self.lam, k);
-        ask(self.energy_error, 1);
-        ask(self.cond, 1);
-        if !self.status.is_empty() {
-            crate::transpose::prefetch_write(self.status.as_ptr().wrapping_add(j), count);
-        }
     }
 }
 
@@ -473,17 +400,17 @@ impl Extend for f32 {
 fn allocate<S: Real + Pooled>(n: usize, m: usize, k: usize, want: &Outputs) -> Outcome<S> {
     let opt = |on: bool, len: usize| {
         if on {
-            pool::take(len)
+            memory::take(len)
         } else {
             Default::default()
         }
     };
     Outcome {
-        v: pool::take(n * m),
+        v: memory::take(n * m),
         dv: opt(want.dv, n * m),
-        mu: pool::take(n),
+        mu: memory::take(n),
         lam: opt(want.lam, n * k),
-        status: pool::take(n),
+        status: memory::take(n),
         energy_error: opt(want.energy_error, n),
         cond: opt(want.cond, n),
     }
@@ -696,7 +623,7 @@ fn points<S>(scene: &Scene<'_, S>) -> bool {
     matches!(scene.mass, Mass::Diagonal(_)) && scene.k <= 1
 }
 
-/// Per-impact operands the batch-major general kernel ([`crate::dense`]) takes: a dense
+/// Per-impact operands the batch-major general kernel ([`crate::kernels::dense`]) takes: a dense
 /// `M`, or point masses with more bilateral rows than [`points`] takes.
 fn blocked<S>(scene: &Scene<'_, S>) -> bool {
     matches!(scene.mass, Mass::Dense(_)) || scene.k >= 2
@@ -742,7 +669,7 @@ fn in_blocks<S, const L: usize>(
 }
 
 /// The particle path: point masses, no or one bilateral row, per-impact operands. Blocks
-/// of `L` impacts go through the batch-major kernel ([`crate::points`]); the impacts it
+/// of `L` impacts go through the batch-major kernel ([`crate::kernels::points`]); the impacts it
 /// hands back, and a chunk's tail, are solved one by one: straight from the batch (no
 /// copy, no scaling) when in a safe range, else through the general path. The same bits
 /// either way. Bandwidth-bound for cheap scenes.
@@ -797,8 +724,8 @@ fn run_points<S: Extend, const L: usize>(
 
 /// The dense path: per-impact dense `M` or point masses with two bilateral rows or more
 /// (and `G`, `n`). Blocks of `L` impacts go through the batch-major kernel
-/// ([`crate::dense`]); the impacts it hands back, and a chunk's tail, are solved one by one
-/// through the general path. The same bits either way.
+/// ([`crate::kernels::dense`]); the impacts it hands back, and a chunk's tail, are solved
+/// one by one through the general path. The same bits either way.
 fn run_dense<S: Extend, const L: usize>(
     scene: &Scene<'_, S>,
     v: &Operand<'_, S>,
@@ -906,6 +833,11 @@ fn broadcast<S>(scene: &Scene<'_, S>, n: usize) -> bool {
         && scene.bilateral.as_ref().is_none_or(|g| g.is_shared())
 }
 
+/// The default admissibility tolerance of a scalar type: `sqrt(eps)`.
+fn default_admissible_tol<T: Real>() -> f64 {
+    T::EPSILON.to_f64().sqrt()
+}
+
 fn admissible_tol<S: Real>(opts: &Options) -> S {
     S::from_f64(if opts.admissible_tol.is_nan() {
         default_admissible_tol::<S>()
@@ -914,8 +846,9 @@ fn admissible_tol<S: Real>(opts: &Options) -> S {
     })
 }
 
-/// The broadcast path (see [`crate::shared`]): blocks of `L` velocities batch-major, the
-/// impacts handed back and a chunk's tail one by one; the same bits either way.
+/// The broadcast path (see [`crate::kernels::broadcast`]): blocks of `L` velocities
+/// batch-major, the impacts handed back and a chunk's tail one by one; the same bits either
+/// way.
 fn run_shared<S: Extend, const L: usize>(
     scene: &Scene<'_, S>,
     v: &Operand<'_, S>,

@@ -3,17 +3,16 @@
 //! rank-one update of [`Reflect::apply`] — the same arithmetic as for an impact with its own
 //! `M`, `G`, `n`, so sharing changes the time, not the bits.
 
-use crate::batch::Chunk;
-use crate::lanes::{
+use crate::api::{Operand, Status};
+use crate::kernels::Chunk;
+use crate::scalar::local::{Applied, Local};
+use crate::scalar::real::Real;
+use crate::scalar::reflect::Reflect;
+use crate::simd::lanes::{
     abs, add, by_fours, div, dot, dot2, dot3, energy_error, eq, gt, lanes, load, madd, mul, neg,
     reflection_size, scale_into, sqrt, sub, with_dim, Cond, Dim, Flags, Lanes, Mask, HANDBACK,
 };
-use crate::local::Local;
-use crate::real::Real;
-use crate::reflect::{Applied, Reflect};
-use crate::scene::Operand;
-use crate::status::Status;
-use crate::transpose::lanes_to_rows;
+use crate::simd::transpose::lanes_to_rows;
 
 /// The shared geometry, in the loaded (scaled) units of `M`, `G`, `n`.
 pub struct Shared<C> {
@@ -65,7 +64,7 @@ impl<C: Real> Shared<C> {
     }
 }
 
-/// The broadcast path batch-major ([`crate::lanes`]): `L` velocities against the shared
+/// The broadcast path batch-major ([`crate::simd::lanes`]): `L` velocities against the shared
 /// geometry at a time. Each lane runs exactly the scalar operations of [`Shared::solve`]
 /// (the power-of-two load of `v`, [`Reflect::apply`]) and of the scaling back
 /// (`batch::Row::finish`), so an impact gets the same bits in a block as alone. A lane

@@ -1,4 +1,4 @@
-//! The per-impact reflection, batch-major ([`crate::lanes`]): per-impact `M` (dense SPD, or
+//! The per-impact reflection, batch-major ([`crate::simd::lanes`]): per-impact `M` (dense SPD, or
 //! point masses with two bilateral rows or more), `G`, `n`, `v`, solved `L` impacts at a
 //! time.
 //!
@@ -15,21 +15,21 @@
 //! ill-conditioned impact `Method::Auto` solves again in twice the precision — is marked
 //! [`HANDBACK`] for the per-impact path.
 //!
-//! [`Local::load`]: crate::local::Local::load
-//! [`Reflect::geometry`]: crate::reflect::Reflect::geometry
-//! [`Reflect::apply`]: crate::reflect::Reflect::apply
+//! [`Local::load`]: crate::scalar::local::Local::load
+//! [`Reflect::geometry`]: crate::scalar::reflect::Reflect::geometry
+//! [`Reflect::apply`]: crate::scalar::reflect::Reflect::apply
 
-use crate::batch::Chunk;
-use crate::lanes::{
+use crate::api::Status;
+use crate::api::{Operand, Scene};
+use crate::kernels::Chunk;
+use crate::scalar::real::Real;
+use crate::scalar::reflect::rank_tol;
+use crate::simd::lanes::{
     count_ge, count_gt, div, dot, dot2, dot3, energy_error, eq, in_range, jump, lanes, load, madd,
     max_abs, max_of, msub, mul, reflection_size, scale_in, scale_into, scan, select, sqrt, sub,
     with_dim, Cond, Dim, Flags, Lanes, Mask, Scaled, HANDBACK,
 };
-use crate::real::Real;
-use crate::reflect::rank_tol;
-use crate::scene::{Operand, Scene};
-use crate::status::Status;
-use crate::transpose::lanes_to_rows;
+use crate::simd::transpose::lanes_to_rows;
 
 /// Entry indices among a column's `m·L` from the lanes' places `p` (counts, exact in `T`,
 /// `0 ≤ p < m`): `p·L + l`. With AVX-512, as whole vectors.

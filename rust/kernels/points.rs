@@ -1,4 +1,4 @@
-//! The particle kernel, batch-major ([`crate::lanes`]): point masses with no or one
+//! The particle kernel, batch-major ([`crate::simd::lanes`]): point masses with no or one
 //! bilateral row — the cheapest scenes, where the memory traffic should be the only cost —
 //! solved `L` impacts at a time.
 //!
@@ -9,21 +9,22 @@
 //! ill-conditioned impact to be solved again in twice the precision — is marked
 //! [`HANDBACK`] for the per-impact path.
 //!
-//! [`Reflect::point_geometry`]: crate::reflect::Reflect::point_geometry
-//! [`Reflect::apply`]: crate::reflect::Reflect::apply
-//! [`reflection_size`]: crate::reflect::reflection_size
+//! [`Reflect::point_geometry`]: crate::scalar::reflect::Reflect::point_geometry
+//! [`Reflect::apply`]: crate::scalar::reflect::Reflect::apply
+//! [`reflection_size`]: crate::scalar::reflect::reflection_size
 
-use crate::batch::Chunk;
-use crate::lanes::{
+use crate::api::Status;
+use crate::api::{Operand, Scene};
+use crate::kernels::Chunk;
+use crate::scalar::real::Real;
+use crate::scalar::reflect::rank_tol;
+use crate::simd::hints::fence;
+use crate::simd::lanes::{
     abs, add, div, dot, dot2, dot3, energy_error, energy_error_head_on, eq, gt, in_range, jump,
     lanes, load, madd, msub, mul, reflection_size, select, sqrt, sub, with_dim, Dim, Flags, Lanes,
     Mask, Range, HANDBACK,
 };
-use crate::real::Real;
-use crate::reflect::rank_tol;
-use crate::scene::{Operand, Scene};
-use crate::status::Status;
-use crate::transpose::{fence, lane_to_line, lanes_to_lines, lanes_to_rows};
+use crate::simd::transpose::{lane_to_line, lanes_to_lines, lanes_to_rows};
 
 /// `rinv = 1/mass` entry by entry. The coordinates of one particle share its mass: where
 /// an entry is the one before it in every lane, its reciprocal is that one's, not divided
@@ -186,7 +187,7 @@ impl<T: Real, const L: usize> Block<T, L> {
     /// chunk, but for the impacts the blocks hand back ([`HANDBACK`]), which `one(ch, j)`
     /// solves (after the block's streamed lines, see [`fence`]); returns where the blocks
     /// end: the chunk's tail, of fewer than `L` impacts, is the caller's. `admissible_tol` as
-    /// in [`crate::reflect::Reflect::admissible`]; `auto`: hand back the impacts that
+    /// in [`crate::scalar::reflect::Reflect::admissible`]; `auto`: hand back the impacts that
     /// `Method::Auto` solves again in twice the precision. One call per chunk: the
     /// dispatch on `m` and the operands' set-up are not paid per block.
     pub fn run_chunk(

@@ -3,10 +3,10 @@
 //! the same impacts and none returns a silent wrong number for a flagged one. What the
 //! comparison methods do with the impacts that pass is their own arithmetic.
 
-use crate::local::Local;
-use crate::real::Real;
-use crate::reflect::Reflect;
-use crate::status::Status;
+use crate::api::Status;
+use crate::scalar::local::Local;
+use crate::scalar::real::Real;
+use crate::scalar::reflect::Reflect;
 
 #[derive(Clone, Debug)]
 pub struct Checks<C> {

@@ -6,7 +6,7 @@
 use std::cmp::Ordering;
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 
-use crate::real::Real;
+use crate::scalar::real::Real;
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct DoubleDouble {

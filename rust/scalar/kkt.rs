@@ -5,10 +5,10 @@
 
 use nalgebra::{DMatrix, DVector, RealField};
 
-use crate::checks::Checks;
-use crate::local::Local;
-use crate::real::{dot, Real};
-use crate::status::Status;
+use crate::api::Status;
+use crate::scalar::checks::Checks;
+use crate::scalar::local::Local;
+use crate::scalar::real::{dot, Real};
 
 pub struct Kkt<C> {
     checks: Checks<C>,

@@ -7,7 +7,7 @@
 //! these exist because the reflection kernel must also run on double-double and must not
 //! allocate per impact.
 
-use crate::real::{dot, Real};
+use crate::scalar::real::{dot, Real};
 
 /// `max |xᵢ|` (0 for an empty slice; NaN entries are passed over), in eight interleaved
 /// lanes so that it vectorises; the maximum is exact, so the lanes change no bit.

@@ -4,10 +4,31 @@
 //! with its largest entry in [1, 2) and no intermediate can overflow; the results are
 //! scaled back exactly at the end.
 
-use crate::linalg::max_abs;
-use crate::real::{dot, dot2, Real};
-use crate::reflect::Applied;
-use crate::status::Status;
+use crate::api::Status;
+use crate::scalar::linalg::max_abs;
+use crate::scalar::real::{dot, dot2, Real};
+
+/// One impact's results from `Reflect::apply` (reflect.rs), in the loaded units.
+#[derive(Clone, Debug)]
+pub struct Applied<C> {
+    pub dv: Vec<C>,
+    pub lam: Vec<C>,
+    pub mu: C,
+    pub energy_error: C,
+    pub cond: C,
+}
+
+impl<C: Real> Applied<C> {
+    pub fn new(m: usize, k: usize) -> Self {
+        Self {
+            dv: vec![C::ZERO; m],
+            lam: vec![C::ZERO; k],
+            mu: C::ZERO,
+            energy_error: C::ZERO,
+            cond: C::ZERO,
+        }
+    }
+}
 
 /// Scratch space and the loaded impact. Allocated once per worker, reused for every impact.
 #[derive(Clone, Debug)]

@@ -4,11 +4,11 @@
 //! with the status checks they share. The batch-major kernels are lane-by-lane twins of this
 //! code.
 
-pub mod checks;
-pub mod dd;
-pub mod kkt;
-pub mod linalg;
-pub mod local;
-pub mod real;
-pub mod reflect;
-pub mod schur;
+pub(crate) mod checks;
+pub(crate) mod dd;
+pub(crate) mod kkt;
+pub(crate) mod linalg;
+pub(crate) mod local;
+pub(crate) mod real;
+pub(crate) mod reflect;
+pub(crate) mod schur;

@@ -1,5 +1,5 @@
 //! The scalar types the kernels are generic over: `f32`, `f64` and the double-double
-//! [`crate::dd::DoubleDouble`] of the precision mode.
+//! (`dd.rs`, built on this trait) of the precision mode.
 //!
 //! Beside ordinary arithmetic the kernels need error-free transformations (for the
 //! compensated dot product that keeps grazing impacts accurate) and exact power-of-two

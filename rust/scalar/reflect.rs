@@ -9,10 +9,12 @@
 //! is paid. The rows of `A` are ordered by decreasing size first (Powell & Reid), which
 //! keeps large mass ratios harmless.
 
-use crate::linalg::{cholesky, inv_diag, lower_columns, max_abs, mul_lower, norm2, solve_lower_t};
-use crate::local::{Local, View};
-use crate::real::{dot, dot2, Real};
-use crate::status::Status;
+use crate::api::Status;
+use crate::scalar::linalg::{
+    cholesky, inv_diag, lower_columns, max_abs, mul_lower, norm2, solve_lower_t,
+};
+use crate::scalar::local::{Applied, Local, View};
+use crate::scalar::real::{dot, dot2, Real};
 
 /// Per-worker scratch space for the reflection kernel.
 #[derive(Clone, Debug)]
@@ -66,28 +68,6 @@ pub(crate) struct Geometry<'a, C> {
     pub mdir: &'a [C],
     pub r2: C,
     pub cond: C,
-}
-
-/// One impact's results from [`Reflect::apply`], in the loaded units.
-#[derive(Clone, Debug)]
-pub struct Applied<C> {
-    pub dv: Vec<C>,
-    pub lam: Vec<C>,
-    pub mu: C,
-    pub energy_error: C,
-    pub cond: C,
-}
-
-impl<C: Real> Applied<C> {
-    pub fn new(m: usize, k: usize) -> Self {
-        Self {
-            dv: vec![C::ZERO; m],
-            lam: vec![C::ZERO; k],
-            mu: C::ZERO,
-            energy_error: C::ZERO,
-            cond: C::ZERO,
-        }
-    }
 }
 
 /// How to size and aim the reflection, from `a1 = q·u` (keeps `|u⁺| = |u|` exactly),
@@ -349,13 +329,13 @@ impl<C: Real> Reflect<C> {
             if mx > C::ZERO {
                 let s = -mx.exponent();
                 if s != 0 {
-                    crate::real::scale(col, s);
+                    crate::scalar::real::scale(col, s);
                     let (src, sc) = if j < k {
                         (&mut x.g[j * m..(j + 1) * m], &mut x.sg[j])
                     } else {
                         (&mut x.n[..], &mut x.sn)
                     };
-                    crate::real::scale(src, s);
+                    crate::scalar::real::scale(src, s);
                     *sc += s;
                 }
             }
@@ -599,7 +579,7 @@ impl<C: Real> Reflect<C> {
             }
             s
         } else {
-            crate::real::dot3(x.mass, v, v)
+            crate::scalar::real::dot3(x.mass, v, v)
         };
         let mut cgv = C::ZERO;
         if k == 0 {

@@ -1,15 +1,15 @@
 //! The range-space solve of eqs. (2.3)–(2.4), as textbooks and most engines do it: Cholesky
 //! of `M`, then of the Schur complement `A = G M⁻¹ Gᵀ`, then `μ = (1+e)(n·v)/(nᵀWn)`.
 //! Forming `A` squares the condition number of the bilateral rows, which is why this method
-//! breaks down on nearly redundant rows where [`crate::reflect`] does not. Uses nalgebra;
+//! breaks down on nearly redundant rows where [`crate::scalar::reflect`] does not. Uses nalgebra;
 //! allocates per impact (a comparison method, not the default).
 
 use nalgebra::{Cholesky, DMatrix, DVector, RealField};
 
-use crate::checks::Checks;
-use crate::local::Local;
-use crate::real::{dot, Real};
-use crate::status::Status;
+use crate::api::Status;
+use crate::scalar::checks::Checks;
+use crate::scalar::local::Local;
+use crate::scalar::real::{dot, Real};
 
 pub struct Schur<C> {
     checks: Checks<C>,

@@ -2,12 +2,11 @@
 //! (impact `l` in lane `l`), so that each step of a formula becomes a few vector
 //! instructions over `L` impacts instead of a scalar chain per impact, and branches become
 //! per-lane selects. Each routine here is the lane-by-lane twin of a scalar one in
-//! [`crate::real`], with the same operations in the same order: the same bits per lane.
+//! [`crate::scalar::real`], with the same operations in the same order: the same bits per lane.
 
-use crate::real::Real;
-use crate::scene::Operand;
-use crate::status::Status;
-use crate::transpose::rows_to_lanes;
+use crate::api::{Operand, Status};
+use crate::scalar::real::Real;
+use crate::simd::transpose::rows_to_lanes;
 
 /// The status code of a lane handed back to the per-impact path.
 pub const HANDBACK: u8 = u8::MAX;
@@ -48,11 +47,11 @@ macro_rules! with_dim {
     (@ $m:expr, $d:ident, $e:expr, $($n:literal)*) => {
         match $m {
             $($n => {
-                let $d = $crate::lanes::Fixed::<$n>;
+                let $d = $crate::simd::lanes::Fixed::<$n>;
                 $e
             })*
             m => {
-                let $d = $crate::lanes::Any(m);
+                let $d = $crate::simd::lanes::Any(m);
                 $e
             }
         }
@@ -402,7 +401,7 @@ vcmp!(
     eq, _CMP_EQ_OQ, ==
 );
 
-/// The lanes where `|x|` lies strictly inside `2^±MAX_EXP/2` ([`crate::reflect::in_range`]
+/// The lanes where `|x|` lies strictly inside `2^±MAX_EXP/2` ([`crate::scalar::reflect::in_range`]
 /// lane by lane).
 #[inline(always)]
 pub(crate) fn in_range<T: Real, const L: usize>(x: [T; L]) -> Mask<L> {
@@ -936,7 +935,7 @@ pub(crate) fn join<T: Real, const L: usize>(s: [[T; L]; 4]) -> [T; L] {
 }
 
 /// `by_fours!(len, |s, i| body)`: `Σᵢ body` over `i < len` with entry `i` into accumulator
-/// `s` = number `i mod 4` (the order of [`crate::real::dot3`] and of the energy sum in
+/// `s` = number `i mod 4` (the order of [`crate::scalar::real::dot3`] and of the energy sum in
 /// `Reflect::apply`), joined as [`join`]. A macro, not a function taking a closure, so that
 /// the body is always inlined (LLVM outlined the closures of the large block kernels, a
 /// call per entry); the accumulators are named, not indexed, so that they stay in
@@ -966,12 +965,12 @@ macro_rules! by_fours {
             }
             i0 += 4;
         }
-        $crate::lanes::join([s0, s1, s2, s3])
+        $crate::simd::lanes::join([s0, s1, s2, s3])
     }};
 }
 pub(crate) use by_fours;
 
-/// [`crate::real::dot`] lane by lane over the first `len` entries: four interleaved
+/// [`crate::scalar::real::dot`] lane by lane over the first `len` entries: four interleaved
 /// accumulators over whole groups of four, the tail into the first. (The accumulators are
 /// named, not indexed, so that they stay in registers.)
 #[inline(always)]
@@ -996,7 +995,7 @@ pub fn dot<T: Real, A: Col<T, L> + ?Sized, B: Col<T, L> + ?Sized, const L: usize
     join([s0, s1, s2, s3])
 }
 
-/// [`crate::real::dot3`] lane by lane over the first `len` entries: entry `i` into
+/// [`crate::scalar::real::dot3`] lane by lane over the first `len` entries: entry `i` into
 /// accumulator `i mod 4`.
 #[inline(always)]
 pub fn dot3<T: Real, A: Col<T, L> + ?Sized, const L: usize>(
@@ -1025,7 +1024,7 @@ pub(crate) fn two_sum<T: Real, const L: usize>(a: [T; L], b: [T; L]) -> ([T; L],
     (s, add(sub(a, sub(s, bb)), sub(b, bb)))
 }
 
-/// [`crate::real::dot2`] (compensated) lane by lane over the first `len` entries: two
+/// [`crate::scalar::real::dot2`] (compensated) lane by lane over the first `len` entries: two
 /// error-free chains over the even and odd entries, joined error-free.
 #[inline(always)]
 pub fn dot2<T: Real, A: Col<T, L> + ?Sized, B: Col<T, L> + ?Sized, const L: usize>(
@@ -1120,7 +1119,7 @@ pub fn jump<T: Real, D: Col<T, L> + ?Sized, const L: usize>(
     })
 }
 
-/// [`crate::reflect::reflection_size`] lane by lane, the same operations in the same
+/// [`crate::scalar::reflect::reflection_size`] lane by lane, the same operations in the same
 /// order, its divisions and square root as whole vectors ([`div`], [`sqrt`]): `(a, γ, β)`
 /// from `a1`, `a2` and `uu`.
 #[inline(always)]
@@ -1176,7 +1175,7 @@ fn relative_change<T: Real, const L: usize>(
     div(madd(dt, mul(sub([T::ONE; L], e), mu), nv), uu)
 }
 
-/// [`crate::reflect::energy_change`] lane by lane, the same operations in the same order,
+/// [`crate::scalar::reflect::energy_change`] lane by lane, the same operations in the same order,
 /// divided by `uu` (`vᵀMv`): the relative energy error.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]

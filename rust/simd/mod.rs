@@ -1,6 +1,7 @@
 //! The SIMD layer: `L` impacts side by side in lanes (`[T; L]`, one impact per lane), the
-//! lane-by-lane arithmetic that twins the scalar code, and the moves between a batch's rows
-//! and a block's lanes.
+//! lane-by-lane arithmetic that twins the scalar code, the moves between a batch's rows
+//! and a block's lanes, and the hints to the memory system (prefetches, fences).
 
+pub(crate) mod hints;
 pub(crate) mod lanes;
 pub(crate) mod transpose;

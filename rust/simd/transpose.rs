@@ -11,8 +11,10 @@
 
 use std::marker::PhantomData;
 
+use crate::api::Operand;
+
 /// `L` rows read in place: row `l` is `len` entries at `first + l·stride` (`stride ≥ len`),
-/// each borrowed for `'a`, the memory between them not (see [`crate::scene::Operand`]).
+/// each borrowed for `'a`, the memory between them not (see [`Operand`]).
 #[derive(Clone, Copy)]
 pub struct Rows<'a, T, const L: usize> {
     first: *const T,
@@ -39,6 +41,30 @@ impl<'a, T, const L: usize> Rows<'a, T, L> {
         assert!(l < L);
         // SAFETY: row `l < L` is valid for `'a` (`from_raw_parts`).
         unsafe { std::slice::from_raw_parts(self.first.add(l * self.stride), self.len) }
+    }
+}
+
+impl<'a, T> Operand<'a, T> {
+    /// The rows of impacts `start..start + L`, in place; `None` if shared.
+    #[inline(always)]
+    pub(crate) fn span<const L: usize>(&self, start: usize) -> Option<Rows<'a, T, L>> {
+        if self.is_shared() {
+            return None;
+        }
+        assert!(
+            start + L <= self.rows(),
+            "rows {start}.. of an operand of {}",
+            self.rows()
+        );
+        // SAFETY: rows `start..start + L` exist (checked), each `len` entries borrowed for
+        // `'a` (`Operand::from_raw_parts`).
+        Some(unsafe {
+            Rows::from_raw_parts(
+                self.as_ptr().add(start * self.stride()),
+                self.len(),
+                self.stride(),
+            )
+        })
     }
 }
 
@@ -96,8 +122,8 @@ pub fn lanes_to_rows<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mu
 /// line read before it is written, none kept in the caches) when the build has AVX-512,
 /// `L` fills a vector, `m ≤ L` with each vector of the result meeting at most four rows
 /// (`m ≥ 2` for 64-bit entries, `m ≥ 4` for 32-bit) and `dst` starts on a line; else as
-/// [`lanes_to_rows`]. The caller ends a run of such stores with [`fence`] before anyone
-/// else reads `dst`.
+/// [`lanes_to_rows`]. The caller ends a run of such stores with [`super::hints::fence`]
+/// before anyone else reads `dst`.
 #[inline(always)]
 pub fn lanes_to_lines<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mut [T]) {
     let (src, dst) = (&src[..m], &mut dst[..L * m]);
@@ -132,52 +158,6 @@ pub fn lane_to_line<T: Copy, const L: usize>(x: &[T; L], dst: &mut [T]) {
         }
     }
     dst.copy_from_slice(x);
-}
-
-/// Order the non-temporal stores before it ahead of every later store (`sfence`).
-#[inline(always)]
-pub fn fence() {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: SSE, in every x86-64.
-    unsafe {
-        std::arch::x86_64::_mm_sfence()
-    };
-}
-
-/// Ask for every cache line of the `bytes` bytes at `p` to be brought to the second-level
-/// cache. A hint: nothing is read, no effect on any result, and any address will do.
-#[inline(always)]
-pub fn prefetch(p: *const u8, bytes: usize) {
-    #[cfg(target_arch = "x86_64")]
-    lines::<{ std::arch::x86_64::_MM_HINT_T1 }>(p, bytes);
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (p, bytes);
-}
-
-/// Ask for every cache line of the `bytes` bytes at `p` to be brought to the first-level
-/// cache, owned for writing (`prefetchw`): a later store then need not wait for the line.
-/// A hint: nothing is read or written, and any address will do.
-#[inline(always)]
-pub fn prefetch_write(p: *const u8, bytes: usize) {
-    #[cfg(target_arch = "x86_64")]
-    lines::<{ std::arch::x86_64::_MM_HINT_ET0 }>(p, bytes);
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (p, bytes);
-}
-
-/// One prefetch of kind `HINT` for every cache line of the `bytes` bytes at `p`.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-fn lines<const HINT: i32>(p: *const u8, bytes: usize) {
-    let lead = p as usize % 64;
-    let mut o = 0;
-    while o < lead + bytes {
-        // SAFETY: a prefetch never faults, whatever the address.
-        unsafe {
-            std::arch::x86_64::_mm_prefetch::<HINT>(p.wrapping_sub(lead).wrapping_add(o).cast())
-        };
-        o += 64;
-    }
 }
 
 /// The entry-by-entry moves (any target, any lane count).
@@ -670,6 +650,7 @@ mod wide {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::simd::hints::fence;
 
     type In<T, const L: usize> = fn(usize, Rows<'_, T, L>, &mut [[T; L]]);
     type Moves<T, const L: usize> = (In<T, L>, fn(usize, &[[T; L]], &mut [T]));

@@ -5,8 +5,8 @@
 //! the extended precision and the comparison methods.
 
 use carom::{
-    impact_map, pool::Lines, solve, Error, Mass, Method, Operand, Options, Outcome, Outputs,
-    Precision, Scene, Status,
+    impact_map, solve, Error, Lines, Mass, Method, Operand, Options, Outcome, Outputs, Precision,
+    Scene, Status,
 };
 use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
@@ -1166,7 +1166,7 @@ fn streamed_results_are_the_plain_ones() {
             .map(|i| particle(&mut rng, m, k, (i * 7 + m as u64) % 20))
             .collect();
         let per = (2 * m + 4) * 8 + 1;
-        let n = carom::batch::STREAM_BYTES / per + 1000;
+        let n = carom::STREAM_BYTES / per + 1000;
         let ps: Vec<Problem> = (0..n).map(|i| kinds[i % kinds.len()].clone()).collect();
         let b = Batch::of(&ps);
         let o = opts(Method::Auto, Precision::Working);
@@ -1191,7 +1191,7 @@ fn streamed_results_are_the_plain_ones() {
 }
 
 /// A batch solved into outputs one entry off a line (written with plain stores).
-fn off_lines<T: carom::batch::Extend>(
+fn off_lines<T: carom::Extend>(
     scene: &Scene<'_, T>,
     v: &Operand<'_, T>,
     o: &Options,
