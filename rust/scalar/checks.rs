@@ -4,10 +4,10 @@
 //! condition estimate, so that `cond` is the problem's whatever the method. What the
 //! comparison methods do with the impacts that pass is their own arithmetic.
 
-use crate::local::Local;
-use crate::real::Real;
-use crate::reflect::Reflect;
-use crate::status::Status;
+use crate::api::Status;
+use crate::scalar::local::Local;
+use crate::scalar::real::Real;
+use crate::scalar::reflect::Reflect;
 
 #[derive(Clone, Debug)]
 pub struct Checks<C> {

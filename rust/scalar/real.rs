@@ -1,5 +1,5 @@
 //! The scalar types the kernels are generic over: `f32`, `f64` and the double-double
-//! [`crate::dd::DoubleDouble`] of the precision mode.
+//! (`dd.rs`, built on this trait) of the precision mode.
 //!
 //! Beside ordinary arithmetic the kernels need error-free transformations (for the
 //! compensated dot product that keeps grazing impacts accurate) and exact power-of-two
@@ -197,7 +197,7 @@ impl_real!(f32, u32, 23, 127, 0xff, 120);
 
 /// Whether every entry is finite: `Σ (xᵢ − xᵢ)` is 0 then, NaN if an entry is infinite or
 /// NaN. The test of every result before it is returned as solved (`Status::Overflow`
-/// otherwise); [`crate::lanes::all_finite`] is its twin across lanes.
+/// otherwise); [`crate::simd::lanes::all_finite`] is its twin across lanes.
 #[inline(always)]
 #[allow(clippy::eq_op)]
 pub fn all_finite<T: Real>(x: &[T]) -> bool {
