@@ -14,6 +14,9 @@
 
 // `!(a < b)` is deliberate throughout: it is true for NaN, which must take the safe branch.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Every unsafe operation in its own `unsafe {}` block, each with a SAFETY comment.
+#![deny(unsafe_op_in_unsafe_fn)]
+#![warn(clippy::undocumented_unsafe_blocks)]
 // Index loops over several arrays at once read like the formulas they implement.
 #![allow(clippy::needless_range_loop)]
 

@@ -209,6 +209,8 @@ fn recycled<T: Recyclable, D: Dimension>(
     // the vector until it is dropped with the array.
     let view = unsafe { ArrayView::from_shape_ptr(dim, v.as_ptr()) };
     let owner = Bound::new(py, Recycled(T::owned(v)))?;
+    // SAFETY: `owner`, the array's base object, holds the vector `view` is of, unmoved, for
+    // as long as the array lives.
     Ok(unsafe { PyArray::borrow_from_array(&view, owner.into_any()) })
 }
 

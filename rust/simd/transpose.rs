@@ -226,9 +226,12 @@ mod wide {
             stride: usize,
             dst: *mut u8,
         ) {
-            match self {
-                Wide::B64 => rows_to_lanes::<__m512d, 8>(m, src.cast(), stride, dst.cast()),
-                Wide::B32 => rows_to_lanes::<__m512, 16>(m, src.cast(), stride, dst.cast()),
+            // SAFETY: the contract above, for the entries of this width.
+            unsafe {
+                match self {
+                    Wide::B64 => rows_to_lanes::<__m512d, 8>(m, src.cast(), stride, dst.cast()),
+                    Wide::B32 => rows_to_lanes::<__m512, 16>(m, src.cast(), stride, dst.cast()),
+                }
             }
         }
 
@@ -238,9 +241,12 @@ mod wide {
         /// `src` readable for `m·L` entries, `dst` writable for `L·m`, entries of this width.
         #[inline(always)]
         pub(super) unsafe fn lanes_to_rows(self, m: usize, src: *const u8, dst: *mut u8) {
-            match self {
-                Wide::B64 => lanes_to_rows::<__m512d, 8>(m, src.cast(), dst.cast()),
-                Wide::B32 => lanes_to_rows::<__m512, 16>(m, src.cast(), dst.cast()),
+            // SAFETY: the contract above, for the entries of this width.
+            unsafe {
+                match self {
+                    Wide::B64 => lanes_to_rows::<__m512d, 8>(m, src.cast(), dst.cast()),
+                    Wide::B32 => lanes_to_rows::<__m512, 16>(m, src.cast(), dst.cast()),
+                }
             }
         }
     }
@@ -252,12 +258,15 @@ mod wide {
         /// As [`Wide::lanes_to_rows`]; `dst` 64-byte aligned; `packs_rows(self, m)`.
         #[inline(always)]
         pub(super) unsafe fn lanes_to_lines(self, m: usize, src: *const u8, dst: *mut u8) {
-            match self {
-                Wide::B64 => {
-                    lanes_to_lines::<__m512d, 8>(m, src.cast(), dst.cast(), &PACKS64.packs[m])
-                }
-                Wide::B32 => {
-                    lanes_to_lines::<__m512, 16>(m, src.cast(), dst.cast(), &PACKS32.packs[m])
+            // SAFETY: the contract above, for the entries of this width.
+            unsafe {
+                match self {
+                    Wide::B64 => {
+                        lanes_to_lines::<__m512d, 8>(m, src.cast(), dst.cast(), &PACKS64.packs[m])
+                    }
+                    Wide::B32 => {
+                        lanes_to_lines::<__m512, 16>(m, src.cast(), dst.cast(), &PACKS32.packs[m])
+                    }
                 }
             }
         }
@@ -268,9 +277,12 @@ mod wide {
         /// `src` readable and `dst` (64-byte aligned) writable for one vector's entries.
         #[inline(always)]
         pub(super) unsafe fn stream(self, src: *const u8, dst: *mut u8) {
-            match self {
-                Wide::B64 => _mm512_stream_pd(dst.cast(), _mm512_loadu_pd(src.cast())),
-                Wide::B32 => _mm512_stream_ps(dst.cast(), _mm512_loadu_ps(src.cast())),
+            // SAFETY: AVX-512F; the pointers as the contract above says.
+            unsafe {
+                match self {
+                    Wide::B64 => _mm512_stream_pd(dst.cast(), _mm512_loadu_pd(src.cast())),
+                    Wide::B32 => _mm512_stream_ps(dst.cast(), _mm512_loadu_ps(src.cast())),
+                }
             }
         }
     }
@@ -309,36 +321,46 @@ mod wide {
         }
         #[inline(always)]
         unsafe fn load_first(n: usize, p: *const f64) -> Self {
-            _mm512_maskz_loadu_pd(((1u32 << n) - 1) as __mmask8, p)
+            // SAFETY: AVX-512F; `p` readable for the `n` entries loaded (the others masked).
+            unsafe { _mm512_maskz_loadu_pd(((1u32 << n) - 1) as __mmask8, p) }
         }
         #[inline(always)]
         unsafe fn load(p: *const f64) -> Self {
-            _mm512_loadu_pd(p)
+            // SAFETY: AVX-512F; `p` readable for 8 entries.
+            unsafe { _mm512_loadu_pd(p) }
         }
         #[inline(always)]
         unsafe fn store(p: *mut f64, v: Self) {
-            _mm512_storeu_pd(p, v)
+            // SAFETY: AVX-512F; `p` writable for 8 entries.
+            unsafe { _mm512_storeu_pd(p, v) }
         }
         #[inline(always)]
         unsafe fn store_first(n: usize, p: *mut f64, v: Self) {
-            _mm512_mask_storeu_pd(p, ((1u32 << n) - 1) as __mmask8, v)
+            // SAFETY: AVX-512F; `p` writable for the `n` entries stored (the others masked).
+            unsafe { _mm512_mask_storeu_pd(p, ((1u32 << n) - 1) as __mmask8, v) }
         }
         #[inline(always)]
         unsafe fn transpose(r: [Self; 8]) -> [Self; 8] {
-            transpose8(r)
+            // SAFETY: AVX-512F.
+            unsafe { transpose8(r) }
         }
         #[inline(always)]
         unsafe fn permute2(a: Self, idx: &[u64; 8], b: Self) -> Self {
-            _mm512_permutex2var_pd(a, _mm512_loadu_si512(idx.as_ptr().cast()), b)
+            // SAFETY: AVX-512F; `idx` is 64 readable bytes.
+            unsafe { _mm512_permutex2var_pd(a, _mm512_loadu_si512(idx.as_ptr().cast()), b) }
         }
         #[inline(always)]
         unsafe fn permute_into(out: Self, mask: u32, idx: &[u64; 8], a: Self) -> Self {
-            let idx = _mm512_loadu_si512(idx.as_ptr().cast());
-            _mm512_mask_permutexvar_pd(out, mask as __mmask8, idx, a)
+            // SAFETY: AVX-512F; `idx` is 64 readable bytes.
+            unsafe {
+                let idx = _mm512_loadu_si512(idx.as_ptr().cast());
+                _mm512_mask_permutexvar_pd(out, mask as __mmask8, idx, a)
+            }
         }
         #[inline(always)]
         unsafe fn stream(p: *mut f64, v: Self) {
-            _mm512_stream_pd(p, v)
+            // SAFETY: AVX-512F; `p` writable for 8 entries and on a line.
+            unsafe { _mm512_stream_pd(p, v) }
         }
     }
 
@@ -352,42 +374,56 @@ mod wide {
         }
         #[inline(always)]
         unsafe fn load_first(n: usize, p: *const f32) -> Self {
-            _mm512_maskz_loadu_ps(((1u32 << n) - 1) as __mmask16, p)
+            // SAFETY: AVX-512F; `p` readable for the `n` entries loaded (the others masked).
+            unsafe { _mm512_maskz_loadu_ps(((1u32 << n) - 1) as __mmask16, p) }
         }
         #[inline(always)]
         unsafe fn load(p: *const f32) -> Self {
-            _mm512_loadu_ps(p)
+            // SAFETY: AVX-512F; `p` readable for 16 entries.
+            unsafe { _mm512_loadu_ps(p) }
         }
         #[inline(always)]
         unsafe fn store(p: *mut f32, v: Self) {
-            _mm512_storeu_ps(p, v)
+            // SAFETY: AVX-512F; `p` writable for 16 entries.
+            unsafe { _mm512_storeu_ps(p, v) }
         }
         #[inline(always)]
         unsafe fn store_first(n: usize, p: *mut f32, v: Self) {
-            _mm512_mask_storeu_ps(p, ((1u32 << n) - 1) as __mmask16, v)
+            // SAFETY: AVX-512F; `p` writable for the `n` entries stored (the others masked).
+            unsafe { _mm512_mask_storeu_ps(p, ((1u32 << n) - 1) as __mmask16, v) }
         }
         #[inline(always)]
         unsafe fn transpose(r: [Self; 16]) -> [Self; 16] {
-            transpose16(r)
+            // SAFETY: AVX-512F.
+            unsafe { transpose16(r) }
         }
         #[inline(always)]
         unsafe fn permute2(a: Self, idx: &[u32; 16], b: Self) -> Self {
-            _mm512_permutex2var_ps(a, _mm512_loadu_si512(idx.as_ptr().cast()), b)
+            // SAFETY: AVX-512F; `idx` is 64 readable bytes.
+            unsafe { _mm512_permutex2var_ps(a, _mm512_loadu_si512(idx.as_ptr().cast()), b) }
         }
         #[inline(always)]
         unsafe fn permute_into(out: Self, mask: u32, idx: &[u32; 16], a: Self) -> Self {
-            let idx = _mm512_loadu_si512(idx.as_ptr().cast());
-            _mm512_mask_permutexvar_ps(out, mask as __mmask16, idx, a)
+            // SAFETY: AVX-512F; `idx` is 64 readable bytes.
+            unsafe {
+                let idx = _mm512_loadu_si512(idx.as_ptr().cast());
+                _mm512_mask_permutexvar_ps(out, mask as __mmask16, idx, a)
+            }
         }
         #[inline(always)]
         unsafe fn stream(p: *mut f32, v: Self) {
-            _mm512_stream_ps(p, v)
+            // SAFETY: AVX-512F; `p` writable for 16 entries and on a line.
+            unsafe { _mm512_stream_ps(p, v) }
         }
     }
 
     /// `N` rows of `m` at `src` (`stride` entries apart) into `m` vectors at `dst`, `N`
     /// columns at a time. (With `stride = m` the rows are one readable run of `N·m`
     /// entries.)
+    ///
+    /// # Safety
+    /// AVX-512F; row `l < N` readable for `m` entries at `src + l·stride`, `dst` writable
+    /// for `m·N` entries.
     #[inline(always)]
     unsafe fn rows_to_lanes<V: Vector<N>, const N: usize>(
         m: usize,
@@ -402,19 +438,25 @@ mod wide {
             // next row's first entries, read (a plain load, where a masked one takes a shuffle
             // port too) and left in the columns past `m`, unused; but past the last row's end.
             let r: [V; N] = std::array::from_fn(|l| {
-                if stride == m && l * m + c0 + N <= N * m {
-                    V::load(src.add(l * stride + c0))
-                } else {
-                    V::load_first(w, src.add(l * stride + c0))
+                // SAFETY: entries `c0..c0 + w` of row `l` are readable; a whole vector is
+                // read only where it ends inside the rows' one run of `N·m` entries.
+                unsafe {
+                    if stride == m && l * m + c0 + N <= N * m {
+                        V::load(src.add(l * stride + c0))
+                    } else {
+                        V::load_first(w, src.add(l * stride + c0))
+                    }
                 }
             });
-            let c = V::transpose(r);
+            // SAFETY: AVX-512F.
+            let c = unsafe { V::transpose(r) };
             // Every index a constant once the loop is unrolled, so that `c` stays in
             // registers (an iterator over its first `w` spilled it and moved it with
             // `memmove`).
             for (t, c) in c.iter().enumerate() {
                 if t < w {
-                    V::store(dst.add((c0 + t) * N), *c);
+                    // SAFETY: vector `c0 + t < m` of `dst` is writable.
+                    unsafe { V::store(dst.add((c0 + t) * N), *c) };
                 }
             }
             c0 += N;
@@ -422,6 +464,9 @@ mod wide {
     }
 
     /// `m` vectors at `src` out to `N` rows of `m` at `dst`.
+    ///
+    /// # Safety
+    /// AVX-512F; `src` readable for `m·N` entries, `dst` writable for `N·m`.
     #[inline(always)]
     unsafe fn lanes_to_rows<V: Vector<N>, const N: usize>(
         m: usize,
@@ -433,13 +478,17 @@ mod wide {
             let w = (m - c0).min(N);
             let c: [V; N] = std::array::from_fn(|t| {
                 if t < w {
-                    V::load(src.add((c0 + t) * N))
+                    // SAFETY: vector `c0 + t < m` of `src` is readable.
+                    unsafe { V::load(src.add((c0 + t) * N)) }
                 } else {
                     V::zero()
                 }
             });
-            for (l, r) in V::transpose(c).iter().enumerate() {
-                V::store_first(w, dst.add(l * m + c0), *r);
+            // SAFETY: AVX-512F.
+            let rows = unsafe { V::transpose(c) };
+            for (l, r) in rows.iter().enumerate() {
+                // SAFETY: entries `c0..c0 + w` of row `l < N` of `dst` are writable.
+                unsafe { V::store_first(w, dst.add(l * m + c0), *r) };
             }
             c0 += N;
         }
@@ -528,6 +577,9 @@ mod wide {
     /// `m` vectors at `src` out to `N` rows of `m` at `dst` (on a line; `packs_rows`):
     /// transposed as in [`lanes_to_rows`], then the rows packed into the `m` whole vectors
     /// they fill (`packs`), each streamed.
+    ///
+    /// # Safety
+    /// As [`lanes_to_rows`], and `dst` on a line.
     #[inline(always)]
     unsafe fn lanes_to_lines<V: Vector<N>, const N: usize>(
         m: usize,
@@ -537,21 +589,26 @@ mod wide {
     ) {
         let c: [V; N] = std::array::from_fn(|t| {
             if t < m {
-                V::load(src.add(t * N))
+                // SAFETY: vector `t < m` of `src` is readable.
+                unsafe { V::load(src.add(t * N)) }
             } else {
                 V::zero()
             }
         });
-        let r = V::transpose(c);
+        // SAFETY: AVX-512F.
+        let r = unsafe { V::transpose(c) };
         for (q, p) in packs.iter().enumerate().take(m) {
             let (a, b) = (r[p.first], r[(p.first + 1).min(N - 1)]);
-            let mut out = V::permute2(a, &p.pair, b);
+            // SAFETY: AVX-512F.
+            let mut out = unsafe { V::permute2(a, &p.pair, b) };
             for (e, (mask, idx)) in p.more.iter().enumerate() {
                 if *mask != 0 {
-                    out = V::permute_into(out, *mask, idx, r[p.first + 2 + e]);
+                    // SAFETY: AVX-512F.
+                    out = unsafe { V::permute_into(out, *mask, idx, r[p.first + 2 + e]) };
                 }
             }
-            V::stream(dst.add(N * q), out);
+            // SAFETY: the `m` vectors of `dst` (`N·m` entries, on a line) are writable.
+            unsafe { V::stream(dst.add(N * q), out) };
         }
     }
 
@@ -562,35 +619,38 @@ mod wide {
     /// AVX-512F (the build's target: this module is compiled only then).
     #[inline(always)]
     unsafe fn transpose8(r: [__m512d; 8]) -> [__m512d; 8] {
-        // t[2p] = (r[2p][0], r[2p+1][0], r[2p][2], r[2p+1][2], …), t[2p+1] the odd entries.
-        let t: [__m512d; 8] = std::array::from_fn(|i| {
-            let (a, b) = (r[i & !1], r[i | 1]);
-            if i & 1 == 0 {
-                _mm512_unpacklo_pd(a, b)
-            } else {
-                _mm512_unpackhi_pd(a, b)
-            }
-        });
-        // From rows 4q..4q+4: u[4q + s] holds entries (s mod 2) + 2·(s div 2) + {0, 4} of
-        // those four rows, for s = 0 (entries 0, 4), 1 (2, 6), 2 (1, 5), 3 (3, 7).
-        let u: [__m512d; 8] = std::array::from_fn(|i| {
-            let (q, s) = (i / 4, i % 4);
-            let (a, b) = (t[4 * q + s / 2], t[4 * q + 2 + s / 2]);
-            if s % 2 == 0 {
-                _mm512_shuffle_f64x2::<0x88>(a, b)
-            } else {
-                _mm512_shuffle_f64x2::<0xDD>(a, b)
-            }
-        });
-        // Column c = (half c div 4) of u[s] with u[4 + s], s the slot holding entry c.
-        std::array::from_fn(|c| {
-            let s = [0, 2, 1, 3][c % 4];
-            if c < 4 {
-                _mm512_shuffle_f64x2::<0x88>(u[s], u[4 + s])
-            } else {
-                _mm512_shuffle_f64x2::<0xDD>(u[s], u[4 + s])
-            }
-        })
+        // SAFETY: AVX-512F; register shuffles only.
+        unsafe {
+            // t[2p] = (r[2p][0], r[2p+1][0], r[2p][2], r[2p+1][2], …), t[2p+1] the odd entries.
+            let t: [__m512d; 8] = std::array::from_fn(|i| {
+                let (a, b) = (r[i & !1], r[i | 1]);
+                if i & 1 == 0 {
+                    _mm512_unpacklo_pd(a, b)
+                } else {
+                    _mm512_unpackhi_pd(a, b)
+                }
+            });
+            // From rows 4q..4q+4: u[4q + s] holds entries (s mod 2) + 2·(s div 2) + {0, 4} of
+            // those four rows, for s = 0 (entries 0, 4), 1 (2, 6), 2 (1, 5), 3 (3, 7).
+            let u: [__m512d; 8] = std::array::from_fn(|i| {
+                let (q, s) = (i / 4, i % 4);
+                let (a, b) = (t[4 * q + s / 2], t[4 * q + 2 + s / 2]);
+                if s % 2 == 0 {
+                    _mm512_shuffle_f64x2::<0x88>(a, b)
+                } else {
+                    _mm512_shuffle_f64x2::<0xDD>(a, b)
+                }
+            });
+            // Column c = (half c div 4) of u[s] with u[4 + s], s the slot holding entry c.
+            std::array::from_fn(|c| {
+                let s = [0, 2, 1, 3][c % 4];
+                if c < 4 {
+                    _mm512_shuffle_f64x2::<0x88>(u[s], u[4 + s])
+                } else {
+                    _mm512_shuffle_f64x2::<0xDD>(u[s], u[4 + s])
+                }
+            })
+        }
     }
 
     /// The 16 × 16 transpose of 32-bit entries: `out[t][l] = r[l][t]`.
@@ -599,51 +659,54 @@ mod wide {
     /// As [`transpose8`].
     #[inline(always)]
     unsafe fn transpose16(r: [__m512; 16]) -> [__m512; 16] {
-        // Pairs of rows: t[2p] = entries {0,1} of each 4-group interleaved, t[2p+1] {2,3}.
-        let t: [__m512; 16] = std::array::from_fn(|i| {
-            let (a, b) = (r[i & !1], r[i | 1]);
-            if i & 1 == 0 {
-                _mm512_unpacklo_ps(a, b)
-            } else {
-                _mm512_unpackhi_ps(a, b)
-            }
-        });
-        // Quads of rows 4q..4q+4: u[4q + s] holds entry s of each 4-group of the four rows.
-        let u: [__m512; 16] = std::array::from_fn(|i| {
-            let (q, s) = (i / 4, i % 4);
-            let (a, b) = (
-                _mm512_castps_pd(t[4 * q + s / 2]),
-                _mm512_castps_pd(t[4 * q + 2 + s / 2]),
-            );
-            _mm512_castpd_ps(if s % 2 == 0 {
-                _mm512_unpacklo_pd(a, b)
-            } else {
-                _mm512_unpackhi_pd(a, b)
+        // SAFETY: AVX-512F; register shuffles only.
+        unsafe {
+            // Pairs of rows: t[2p] = entries {0,1} of each 4-group interleaved, t[2p+1] {2,3}.
+            let t: [__m512; 16] = std::array::from_fn(|i| {
+                let (a, b) = (r[i & !1], r[i | 1]);
+                if i & 1 == 0 {
+                    _mm512_unpacklo_ps(a, b)
+                } else {
+                    _mm512_unpackhi_ps(a, b)
+                }
+            });
+            // Quads of rows 4q..4q+4: u[4q + s] holds entry s of each 4-group of the four rows.
+            let u: [__m512; 16] = std::array::from_fn(|i| {
+                let (q, s) = (i / 4, i % 4);
+                let (a, b) = (
+                    _mm512_castps_pd(t[4 * q + s / 2]),
+                    _mm512_castps_pd(t[4 * q + 2 + s / 2]),
+                );
+                _mm512_castpd_ps(if s % 2 == 0 {
+                    _mm512_unpacklo_pd(a, b)
+                } else {
+                    _mm512_unpackhi_pd(a, b)
+                })
+            });
+            // Rows 8h..8h+8: x[8h + 2s + e] = 128-bit pieces (e = 0: groups 0, 2; e = 1: 1, 3)
+            // of u[8h + s] and u[8h + 4 + s].
+            let x: [__m512; 16] = std::array::from_fn(|i| {
+                let (h, s, e) = (i / 8, (i % 8) / 2, i % 2);
+                let (a, b) = (u[8 * h + s], u[8 * h + 4 + s]);
+                if e == 0 {
+                    _mm512_shuffle_f32x4::<0x88>(a, b)
+                } else {
+                    _mm512_shuffle_f32x4::<0xDD>(a, b)
+                }
+            });
+            // Column c = 4g + s: group g of entry s, from x of rows 0..8 and rows 8..16.
+            std::array::from_fn(|c| {
+                let (g, s) = (c / 4, c % 4);
+                // x[2s + e] holds groups (e, e + 2) of rows 0..8 as pieces (0, 1) and (2, 3).
+                let e = g % 2;
+                let (a, b) = (x[2 * s + e], x[8 + 2 * s + e]);
+                if g < 2 {
+                    _mm512_shuffle_f32x4::<0x88>(a, b)
+                } else {
+                    _mm512_shuffle_f32x4::<0xDD>(a, b)
+                }
             })
-        });
-        // Rows 8h..8h+8: x[8h + 2s + e] = 128-bit pieces (e = 0: groups 0, 2; e = 1: 1, 3)
-        // of u[8h + s] and u[8h + 4 + s].
-        let x: [__m512; 16] = std::array::from_fn(|i| {
-            let (h, s, e) = (i / 8, (i % 8) / 2, i % 2);
-            let (a, b) = (u[8 * h + s], u[8 * h + 4 + s]);
-            if e == 0 {
-                _mm512_shuffle_f32x4::<0x88>(a, b)
-            } else {
-                _mm512_shuffle_f32x4::<0xDD>(a, b)
-            }
-        });
-        // Column c = 4g + s: group g of entry s, from x of rows 0..8 and rows 8..16.
-        std::array::from_fn(|c| {
-            let (g, s) = (c / 4, c % 4);
-            // x[2s + e] holds groups (e, e + 2) of rows 0..8 as pieces (0, 1) and (2, 3).
-            let e = g % 2;
-            let (a, b) = (x[2 * s + e], x[8 + 2 * s + e]);
-            if g < 2 {
-                _mm512_shuffle_f32x4::<0x88>(a, b)
-            } else {
-                _mm512_shuffle_f32x4::<0xDD>(a, b)
-            }
-        })
+        }
     }
 }
 
