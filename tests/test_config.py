@@ -1,6 +1,8 @@
-"""``carom.show_config()`` names the SIMD level that runs, and ``CAROM_SIMD`` is honoured or
-refused at import with the reason (never an illegal instruction)."""
+"""``carom.show_config()`` names the SIMD level that runs; ``CAROM_SIMD`` forces a level this
+CPU runs, or is refused at import with the reason (never an illegal instruction); and every
+level gives the same bits."""
 
+import hashlib
 import os
 import subprocess
 import sys
@@ -11,14 +13,23 @@ import pytest
 LEVELS = ("portable", "avx2", "avx512")
 
 
-def _import(simd: str | None) -> subprocess.CompletedProcess:
+def _run(simd: str | None, code: str) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k != "CAROM_SIMD"}
     if simd is not None:
         env["CAROM_SIMD"] = simd
-    code = "import carom; print(carom.show_config('dicts')['simd']['level'])"
     return subprocess.run(
-        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
     )
+
+
+def _import(simd: str | None) -> subprocess.CompletedProcess:
+    return _run(simd, "import carom; print(carom.show_config('dicts')['simd']['level'])")
+
+
+def _runnable() -> list[str]:
+    simd = carom.show_config("dicts")["simd"]
+    top = LEVELS.index(simd["cpu_level"])
+    return [lv for lv in LEVELS[: top + 1] if lv in simd["build_levels"]]
 
 
 def test_show_config_names_the_level_and_why(capsys):
@@ -26,8 +37,11 @@ def test_show_config_names_the_level_and_why(capsys):
     simd = info["simd"]
     assert simd["level"] in LEVELS and simd["build_level"] in LEVELS
     assert simd["cpu_level"] in LEVELS
+    assert set(simd["build_levels"]) <= set(LEVELS) and "portable" in simd["build_levels"]
     assert LEVELS.index(simd["build_level"]) <= LEVELS.index(simd["cpu_level"])
-    assert simd["lanes_float64"] * 8 == simd["lanes_float32"] * 4  # one 512-bit block
+    # A block is one register of the level: 16, 32 or 64 bytes.
+    width = {"portable": 16, "avx2": 32, "avx512": 64}[simd["level"]]
+    assert simd["lanes_float64"] * 8 == simd["lanes_float32"] * 4 == width
     assert set(simd["build_features"]) <= set(simd["cpu_features"])
     assert info["threads"] >= 1
     assert carom.show_config() is None
@@ -38,12 +52,23 @@ def test_show_config_names_the_level_and_why(capsys):
         carom.show_config("json")
 
 
-def test_the_build_level_runs_unasked_and_asked_by_name():
-    built = carom.show_config("dicts")["simd"]["build_level"]
-    for asked in (None, "", built, f" {built}\n"):
+def test_unasked_the_best_level_runs():
+    simd = carom.show_config("dicts")["simd"]
+    if simd["asked"]:
+        pytest.skip("CAROM_SIMD is set for this run")
+    assert simd["level"] == _runnable()[-1]
+    for asked in (None, ""):
         r = _import(asked)
         assert r.returncode == 0, r.stderr
-        assert r.stdout.strip() == built
+        assert r.stdout.strip() == _runnable()[-1]
+
+
+def test_every_level_this_cpu_runs_is_honoured_by_name():
+    for level in _runnable():
+        for asked in (level, f" {level}\n"):
+            r = _import(asked)
+            assert r.returncode == 0, r.stderr
+            assert r.stdout.strip() == level
 
 
 @pytest.mark.parametrize("asked", ["avx", "AVX512 please", "sse2"])
@@ -54,17 +79,53 @@ def test_an_unknown_level_is_refused_at_import_naming_the_levels(asked):
     assert "portable, avx2, avx512" in r.stderr
 
 
-def test_a_level_this_build_or_cpu_cannot_run_is_refused_at_import():
-    simd = carom.show_config("dicts")["simd"]
-    for level in LEVELS:
-        if level == simd["build_level"]:
-            continue
+def test_a_level_this_cpu_cannot_run_is_refused_at_import():
+    above = [lv for lv in LEVELS if lv not in _runnable()]
+    if not above:
+        pytest.skip("this CPU runs every level")
+    for level in above:
         r = _import(level)
         assert r.returncode != 0, level
         assert "ImportError" in r.stderr
-        why = (
-            "this CPU cannot run it"
-            if LEVELS.index(level) > LEVELS.index(simd["cpu_level"])
-            else "compiled for"
-        )
-        assert why in r.stderr, r.stderr
+        assert "cannot run it" in r.stderr or "no " + level in r.stderr, r.stderr
+
+
+# Every batch path (particles with and without a bilateral row, dense and diagonal-with-rows
+# blocks, a shared geometry), both dtypes, awkward operands among them: a digest of every
+# output's bits.
+_DIGEST = """
+import hashlib, numpy as np, carom
+from carom import scenes
+h = hashlib.sha256()
+batches = [
+    scenes.particles(1003, m=6, k=0, seed=1),
+    scenes.particles(1003, m=3, k=1, seed=2),
+    scenes.particles(517, m=17, k=1, seed=3),
+    scenes.particles(301, m=6, k=2, seed=8),
+    scenes.robot(509, seed=4),
+    scenes.rigid_bodies(255, seed=5),
+    scenes.broadcast(1001, m=12, k=3, seed=6),
+    scenes.broadcast(333, m=4, k=0, seed=7),
+]
+for b in batches:
+    for dtype in (np.float64, np.float32):
+        kw = {k: np.asarray(x, dtype) if np.ndim(x) else x for k, x in b.kwargs.items()}
+        v = np.array(b.v, dtype)
+        v[::97] *= 1e150 if dtype == np.float64 else 1e18
+        for method in ("auto", "reflect"):
+            r = carom.impact(v, **kw, method=method)
+            for name in ("v", "dv", "mu", "lam", "status", "energy_error", "cond"):
+                h.update(np.ascontiguousarray(getattr(r, name)).tobytes())
+print(h.hexdigest())
+"""
+
+
+def test_every_level_gives_the_same_bits():
+    levels = _runnable()
+    digests = {}
+    for level in levels:
+        r = _run(level, _DIGEST)
+        assert r.returncode == 0, r.stderr
+        digests[level] = r.stdout.strip()
+    assert len(set(digests.values())) == 1, digests
+    assert len(digests[levels[0]]) == len(hashlib.sha256().hexdigest())

@@ -13,10 +13,11 @@ from . import _core
 def show_config(mode: str = "stdout") -> dict | None:
     """Print (``mode="stdout"``) or return (``mode="dicts"``) how this carom runs here.
 
-    The SIMD level its kernels run (``portable``, ``avx2`` or ``avx512``) and why: the level
-    this build was compiled for (its target features; ``pip install .`` compiles for the
-    machine it runs on), the best this CPU runs, and ``CAROM_SIMD`` if set. A build this CPU
-    cannot run, or a ``CAROM_SIMD`` level that cannot run, is refused when carom is imported
+    The SIMD level its kernels run (``portable``, ``avx2`` or ``avx512``) and why: the best
+    this CPU runs, unless ``CAROM_SIMD`` names another; the levels this build holds (every
+    x86-64 build holds all three, chosen at run time) and the baseline features it was
+    compiled with throughout. Every level gives the same bits. A build this CPU cannot run,
+    or a ``CAROM_SIMD`` level that cannot run, is refused when carom is imported
     (``ImportError`` naming why), never with an illegal instruction.
     """
     if mode not in ("stdout", "dicts"):
@@ -33,15 +34,15 @@ def show_config(mode: str = "stdout") -> dict | None:
     if mode == "dicts":
         return info
     level, asked = simd["level"], simd["asked"]
-    why = f"CAROM_SIMD={asked}" if asked else "this build's level"
+    why = f"CAROM_SIMD={asked}" if asked else "the best this CPU runs"
     print(f"carom {info['carom']['version']} (python {info['python']}, numpy {info['numpy']})")
     print(
         f"  simd level: {level} ({why}); blocks of {simd['lanes_float64']} float64 or "
         f"{simd['lanes_float32']} float32 impacts"
     )
     print(
-        f"  this build: {', '.join(simd['build_levels'])} (compiled for: "
-        f"{' '.join(simd['build_features']) or 'the baseline'})"
+        f"  this build: {', '.join(simd['build_levels'])} (baseline: "
+        f"{' '.join(simd['build_features']) or 'the target default'})"
     )
     print(f"  this CPU ({info['machine']}): up to {simd['cpu_level']}")
     print(f"  threads: {info['threads']} (rayon's default; threads= per call)")

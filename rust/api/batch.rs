@@ -4,6 +4,7 @@
 use std::marker::PhantomData;
 
 use crate::memory::Lines;
+use crate::simd::level::Level;
 
 /// One input array: `rows × len`, each row `len` contiguous entries, the rows `stride ≥ len`
 /// entries apart (a NumPy view of every other field, a column block of a state array: no
@@ -205,6 +206,9 @@ pub struct Options {
     pub threads: usize,
     /// Which optional outputs to compute and return.
     pub outputs: Outputs,
+    /// The SIMD level the batch kernels run at; `None`: the process's (the best this CPU
+    /// runs, or `CAROM_SIMD`'s). Every level gives the same bits.
+    pub simd: Option<Level>,
 }
 
 /// The optional outputs (`v`, `mu` and `status` are always returned). An output not asked
@@ -236,6 +240,7 @@ impl Default for Options {
             admissible_tol: f64::NAN, // NaN: the dtype's sqrt(eps)
             threads: 0,
             outputs: Outputs::default(),
+            simd: None,
         }
     }
 }

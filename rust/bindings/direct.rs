@@ -479,6 +479,7 @@ fn solve<'py, T: Recyclable + Real + Storage>(
         threads: call.threads,
         admissible_tol: call.admissible_tol,
         outputs: dests.as_ref().map_or(call.want, |d| d.want),
+        simd: None,
     };
     match dests {
         Some(d) => into_caller(py, &p, &opts, &d),

@@ -22,7 +22,8 @@ use crate::api::{
 use crate::driver::Storage;
 use crate::memory::Lines;
 use crate::scalar::real::Real;
-use crate::simd::level::Config as Level;
+use crate::simd::isa::lanes_at;
+use crate::simd::level::{self, Config, Level};
 
 impl From<Error> for PyErr {
     fn from(e: Error) -> PyErr {
@@ -112,6 +113,7 @@ fn options(
         admissible_tol,
         threads,
         outputs,
+        simd: None,
     })
 }
 
@@ -477,27 +479,27 @@ fn _after_fork() {
     crate::driver::after_fork_in_child();
 }
 
-/// The `CAROM_SIMD` environment variable, if set.
-fn simd_asked() -> Option<String> {
-    std::env::var("CAROM_SIMD").ok()
-}
-
-/// Which SIMD level runs and why: the build's level and features, this CPU's, the override
-/// asked for, and the lanes a block holds (for `carom.show_config`).
+/// Which SIMD level runs and why: this CPU's best, the override asked for, the levels this
+/// build holds and its baseline features, and the lanes a block holds (for
+/// `carom.show_config`).
 #[pyfunction]
 fn simd_config(py: Python<'_>) -> PyResult<Bound<'_, pyo3::types::PyDict>> {
-    let c = Level::here();
-    let asked = simd_asked();
+    let c = Config::here();
+    let active = level::active().ok();
     let d = pyo3::types::PyDict::new(py);
-    d.set_item("level", c.choose(asked.as_deref()).map(|l| l.name()).ok())?;
-    d.set_item("asked", asked)?;
+    d.set_item("level", active.map(Level::name))?;
+    d.set_item("asked", level::asked())?;
     d.set_item("build_level", c.compiled_level().name())?;
-    d.set_item("build_levels", [c.compiled_level().name()])?;
+    d.set_item(
+        "build_levels",
+        Level::built().iter().map(|l| l.name()).collect::<Vec<_>>(),
+    )?;
     d.set_item("build_features", c.compiled.clone())?;
     d.set_item("cpu_level", c.cpu_level().name())?;
     d.set_item("cpu_features", c.cpu.clone())?;
-    d.set_item("lanes_float64", 8)?;
-    d.set_item("lanes_float32", 16)?;
+    let lanes = active.unwrap_or(Level::Portable);
+    d.set_item("lanes_float64", lanes_at::<f64>(lanes))?;
+    d.set_item("lanes_float32", lanes_at::<f32>(lanes))?;
     Ok(d)
 }
 
@@ -521,8 +523,7 @@ mod _core {
     /// run: before any kernel, so never an illegal instruction.
     #[pymodule_init]
     fn init(_m: &pyo3::Bound<'_, pyo3::types::PyModule>) -> pyo3::PyResult<()> {
-        super::Level::here()
-            .choose(super::simd_asked().as_deref())
+        super::level::active()
             .map(|_| ())
             .map_err(pyo3::exceptions::PyImportError::new_err)
     }

@@ -20,6 +20,8 @@ use crate::scalar::dd::DoubleDouble;
 use crate::scalar::kkt::Kkt;
 use crate::scalar::real::Real;
 use crate::scalar::schur::Schur;
+use crate::simd::isa::{cpu_level, lanes_at};
+use crate::simd::level::{self, Level};
 
 use paths::{run, run_reflect};
 
@@ -71,7 +73,17 @@ impl Storage for f64 {
         out: OutcomeMut<'_, f64>,
     ) -> Result<(), Error> {
         match (opts.method, opts.precision) {
-            (Method::Auto | Method::Reflect, _) => run_reflect::<f64, 8>(batch, v, opts, n, out),
+            (Method::Auto | Method::Reflect, _) => match level(opts)? {
+                Level::Avx512 => {
+                    run_reflect::<f64, { lanes_at::<f64>(Level::Avx512) }>(batch, v, opts, n, out)
+                }
+                Level::Avx2 => {
+                    run_reflect::<f64, { lanes_at::<f64>(Level::Avx2) }>(batch, v, opts, n, out)
+                }
+                Level::Portable => {
+                    run_reflect::<f64, { lanes_at::<f64>(Level::Portable) }>(batch, v, opts, n, out)
+                }
+            },
             (Method::Schur, Precision::Working) => {
                 run::<f64, f64, Schur<f64>>(batch, v, opts, n, out)
             }
@@ -94,7 +106,17 @@ impl Storage for f32 {
         out: OutcomeMut<'_, f32>,
     ) -> Result<(), Error> {
         match (opts.method, opts.precision) {
-            (Method::Auto | Method::Reflect, _) => run_reflect::<f32, 16>(batch, v, opts, n, out),
+            (Method::Auto | Method::Reflect, _) => match level(opts)? {
+                Level::Avx512 => {
+                    run_reflect::<f32, { lanes_at::<f32>(Level::Avx512) }>(batch, v, opts, n, out)
+                }
+                Level::Avx2 => {
+                    run_reflect::<f32, { lanes_at::<f32>(Level::Avx2) }>(batch, v, opts, n, out)
+                }
+                Level::Portable => {
+                    run_reflect::<f32, { lanes_at::<f32>(Level::Portable) }>(batch, v, opts, n, out)
+                }
+            },
             (Method::Schur, Precision::Working) => {
                 run::<f32, f32, Schur<f32>>(batch, v, opts, n, out)
             }
@@ -104,6 +126,20 @@ impl Storage for f32 {
             (Method::Kkt, Precision::Working) => run::<f32, f32, Kkt<f32>>(batch, v, opts, n, out),
             (Method::Kkt, Precision::Extended) => run::<f32, f64, Kkt<f64>>(batch, v, opts, n, out),
         }
+    }
+}
+
+/// The level a batch's kernels run at: the one asked for, if this CPU runs it, else the
+/// process's.
+fn level(opts: &Options) -> Result<Level, Error> {
+    match opts.simd {
+        Some(l) if l <= cpu_level() && Level::built().contains(&l) => Ok(l),
+        Some(l) => Err(Error::Unsupported(format!(
+            "SIMD level {} asked for: this CPU runs up to {}",
+            l.name(),
+            cpu_level().name()
+        ))),
+        None => level::active().map_err(Error::Unsupported),
     }
 }
 

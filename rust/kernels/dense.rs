@@ -25,6 +25,7 @@ use crate::kernels::formulas::{energy_error, jump, load, reflection_size};
 use crate::kernels::{BlockResults, Chunk};
 use crate::scalar::real::{needs_escalation, rank_tol, Real};
 use crate::simd::dots::{dot, dot2, dot3};
+use crate::simd::isa::vectorize;
 use crate::simd::lanes::{
     all_finite, count_ge, count_gt, div, eq, in_range, lanes, madd, max_of, msub, mul, select,
     sqrt, sub, with_dim, Dim, Flags, IntoMask, Lanes, Mask, HANDBACK,
@@ -35,7 +36,7 @@ use crate::simd::scaling::{max_abs, scale_in, scale_into, scan, Scaled};
 /// `0 ≤ p < m`): `p·L + l`. With AVX-512, as whole vectors.
 #[inline(always)]
 fn places<T: Real, const L: usize>(p: [T; L], m: usize) -> [u32; L] {
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    #[cfg(target_arch = "x86_64")]
     {
         use std::any::TypeId;
         use std::arch::x86_64::*;
@@ -82,7 +83,7 @@ fn scatter_rows<T: Real, const L: usize>(
     m: usize,
     k: usize,
 ) -> bool {
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    #[cfg(target_arch = "x86_64")]
     {
         use std::any::TypeId;
         use std::arch::x86_64::*;
@@ -398,7 +399,7 @@ impl<T: Real, const L: usize> DenseBlock<T, L> {
         admissible_tol: T,
         auto: bool,
     ) -> [u8; L] {
-        with_dim!(self.m, d => self.run_in(d, batch, v, ch, j, admissible_tol, auto))
+        with_dim!(T, L; self.m, d => self.run_in(d, batch, v, ch, j, admissible_tol, auto))
     }
 
     /// [`DenseBlock::run`] with the number of coordinates known to the compiler when small:
@@ -415,23 +416,28 @@ impl<T: Real, const L: usize> DenseBlock<T, L> {
         admissible_tol: T,
         auto: bool,
     ) -> [u8; L] {
-        let m = d.m();
-        let start = ch.start + j;
-        let mut loaded = self.load(m, batch, v, start);
-        let bad = if self.dense {
-            self.cholesky(m, &loaded.sm, batch, v, start)
-        } else {
-            self.diagonal_factor(m)
-        };
-        let columns = self.columns(m, &mut loaded.sn);
-        let geometry = self.geometry(m);
-        let jump = self.apply(m, admissible_tol, &geometry);
-        let checks = Checks {
-            bad,
-            handback: columns | geometry.handback,
-            auto,
-        };
-        self.finish(m, &loaded, &geometry, &jump, &checks, ch, j)
+        vectorize::<T, L, _>(
+            #[inline(always)]
+            || {
+                let m = d.m();
+                let start = ch.start + j;
+                let mut loaded = self.load(m, batch, v, start);
+                let bad = if self.dense {
+                    self.cholesky(m, &loaded.sm, batch, v, start)
+                } else {
+                    self.diagonal_factor(m)
+                };
+                let columns = self.columns(m, &mut loaded.sn);
+                let geometry = self.geometry(m);
+                let jump = self.apply(m, admissible_tol, &geometry);
+                let checks = Checks {
+                    bad,
+                    handback: columns | geometry.handback,
+                    auto,
+                };
+                self.finish(m, &loaded, &geometry, &jump, &checks, ch, j)
+            },
+        )
     }
 
     /// `Loaded::load`: each operand of the block's impacts into the lanes, scaled by its
@@ -735,7 +741,7 @@ impl<T: Real, const L: usize> DenseBlock<T, L> {
         // mass, a norm off the plain path (handed back), dependent, degenerate,
         // inadmissible, separating; then for a solved impact, a scaling back not exact or an
         // escalation (handed back). Lowest precedence first, as whole-vector selects.
-        let status = Flags::new(Status::Ok)
+        let status = Flags::<T, L>::new(Status::Ok)
             .set(lanes!(l => !out_exact[l] | escalate[l]), HANDBACK)
             .set(lanes!(l => !(nv[l] < T::ZERO)), Status::Separating as u8)
             .set(inadmissible, Status::Inadmissible as u8)
@@ -1036,7 +1042,9 @@ impl<T: Real, const L: usize> DenseBlock<T, L> {
         let over = ok.mask() & !fits;
         let mut status = res.status;
         if over.any() {
-            status = Flags(status).set(over, Status::Overflow as u8).0;
+            status = Flags::<T, L>::of(status)
+                .set(over, Status::Overflow as u8)
+                .0;
             for l in 0..L {
                 if over.get(l) {
                     ok[l] = false;

@@ -20,6 +20,7 @@ use crate::kernels::{BlockResults, Chunk};
 use crate::scalar::real::{needs_escalation, rank_tol, Real};
 use crate::simd::dots::{dot, dot2, dot3};
 use crate::simd::hints::fence;
+use crate::simd::isa::vectorize;
 use crate::simd::lanes::{
     abs, add, all_finite, div, eq, gt, in_range, lanes, madd, msub, mul, select, sqrt, sub,
     with_dim, Dim, Flags, IntoMask, Lanes, Mask, HANDBACK,
@@ -199,7 +200,7 @@ impl<T: Real, const L: usize> ParticleBlock<T, L> {
         auto: bool,
         one: &mut impl FnMut(&mut Chunk<'_, T>, usize),
     ) -> usize {
-        with_dim!(self.m, d => self.run_chunk_in(d, batch, v, ch, admissible_tol, auto, one))
+        with_dim!(T, L; self.m, d => self.run_chunk_in(d, batch, v, ch, admissible_tol, auto, one))
     }
 
     #[inline(never)]
@@ -214,32 +215,37 @@ impl<T: Real, const L: usize> ParticleBlock<T, L> {
         auto: bool,
         one: &mut impl FnMut(&mut Chunk<'_, T>, usize),
     ) -> usize {
-        let (mut j, k) = (0, self.k);
-        while j + L <= ch.len {
-            // In columns on the stack if there are at most `ON_STACK` coordinates, else in
-            // the block's own.
-            let status = if d.m() <= ON_STACK {
-                OnStack::new()
-                    .work(d.m())
-                    .run(d, k, batch, v, ch, j, admissible_tol, auto)
-            } else {
-                self.work().run(d, k, batch, v, ch, j, admissible_tol, auto)
-            };
-            let back = Flags(status).is(HANDBACK);
-            if back.any() {
-                // The block's streamed lines go before the impact's own stores.
-                fence();
-                for (l, b) in back.bools().into_iter().enumerate() {
-                    if b {
-                        one(ch, j + l);
+        vectorize::<T, L, _>(
+            #[inline(always)]
+            || {
+                let (mut j, k) = (0, self.k);
+                while j + L <= ch.len {
+                    // In columns on the stack if there are at most `ON_STACK` coordinates, else in
+                    // the block's own.
+                    let status = if d.m() <= ON_STACK {
+                        OnStack::new()
+                            .work(d.m())
+                            .run(d, k, batch, v, ch, j, admissible_tol, auto)
+                    } else {
+                        self.work().run(d, k, batch, v, ch, j, admissible_tol, auto)
+                    };
+                    let back = Flags::<T, L>::of(status).is(HANDBACK);
+                    if back.any() {
+                        // The block's streamed lines go before the impact's own stores.
+                        fence();
+                        for (l, b) in back.bools().into_iter().enumerate() {
+                            if b {
+                                one(ch, j + l);
+                            }
+                        }
                     }
+                    j += L;
                 }
-            }
-            j += L;
-        }
-        // Every streamed line written before the chunk counts as done.
-        fence();
-        j
+                // Every streamed line written before the chunk counts as done.
+                fence();
+                j
+            },
+        )
     }
 }
 
@@ -272,14 +278,14 @@ impl<T: Real, const L: usize> Work<'_, T, L> {
         // Without bilateral rows `cond` is 1 (or 0 where flagged): never ill-conditioned.
         if auto && k > 0 {
             let ill = lanes!(l => needs_escalation(res.cond[l])).mask();
-            let ok = Flags(res.status).is(Status::Ok as u8);
-            res.status = Flags(res.status).set(ok & ill, HANDBACK).0;
+            let ok = Flags::<T, L>::of(res.status).is(Status::Ok as u8);
+            res.status = Flags::<T, L>::of(res.status).set(ok & ill, HANDBACK).0;
         }
         // A solved lane with a result beyond the largest finite number is flagged `Overflow`
         // (`Row::finish`'s test; `v⁺` finite implies `Δv` finite).
         let scalars = [res.mu, res.lam, res.energy_error, res.cond];
         let fits = all_finite(&self.vp[..d.m()]) & all_finite(&scalars);
-        let over = Flags(res.status).is(Status::Ok as u8) & !fits;
+        let over = Flags::<T, L>::of(res.status).is(Status::Ok as u8) & !fits;
         if over.any() {
             self.overflowed(d, over, &mut res);
         }
@@ -291,20 +297,27 @@ impl<T: Real, const L: usize> Work<'_, T, L> {
     #[cold]
     #[inline(never)]
     fn overflowed<D: Dim>(&mut self, d: D, over: Mask<L>, res: &mut ParticleResults<T, L>) {
-        let zero = [T::ZERO; L];
-        for i in 0..d.m() {
-            self.vp[i] = select(over, self.v[i], self.vp[i]);
-            self.dv[i] = select(over, zero, self.dv[i]);
-        }
-        for x in [
-            &mut res.mu,
-            &mut res.lam,
-            &mut res.energy_error,
-            &mut res.cond,
-        ] {
-            *x = select(over, zero, *x);
-        }
-        res.status = Flags(res.status).set(over, Status::Overflow as u8).0;
+        vectorize::<T, L, _>(
+            #[inline(always)]
+            || {
+                let zero = [T::ZERO; L];
+                for i in 0..d.m() {
+                    self.vp[i] = select(over, self.v[i], self.vp[i]);
+                    self.dv[i] = select(over, zero, self.dv[i]);
+                }
+                for x in [
+                    &mut res.mu,
+                    &mut res.lam,
+                    &mut res.energy_error,
+                    &mut res.cond,
+                ] {
+                    *x = select(over, zero, *x);
+                }
+                res.status = Flags::<T, L>::of(res.status)
+                    .set(over, Status::Overflow as u8)
+                    .0;
+            },
+        )
     }
 
     /// Gather impacts `start..start + L` into the lanes; which are in the safe range with
@@ -360,7 +373,7 @@ impl<T: Real, const L: usize> Work<'_, T, L> {
         // The first that applies of: not safe or a bad mass (handed back), `r²` out of
         // range (handed back), separating; else solved. Lowest precedence first, as
         // whole-vector selects.
-        let status = Flags::new(Status::Ok)
+        let status = Flags::<T, L>::new(Status::Ok)
             .set(!gt([T::ZERO; L], nv), Status::Separating as u8)
             .set(!in_range(r2), HANDBACK)
             .set(!safe, HANDBACK);
@@ -422,7 +435,7 @@ impl<T: Real, const L: usize> Work<'_, T, L> {
         let beta_r: [T; L] = lanes!(l => b[l] * pp[l]);
         // The first that applies of: not safe or a bad mass, `‖g‖²`/`‖n‖²` out of range,
         // degenerate, `r²` out of range, inadmissible, separating; else solved.
-        let status = Flags::new(Status::Ok)
+        let status = Flags::<T, L>::new(Status::Ok)
             .set(!gt([T::ZERO; L], nv), Status::Separating as u8)
             .set(inadmissible, Status::Inadmissible as u8)
             .set(!in_range(pp), HANDBACK)

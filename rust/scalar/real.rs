@@ -114,21 +114,13 @@ macro_rules! impl_real {
             }
             #[inline(always)]
             fn two_prod(a: Self, b: Self) -> (Self, Self) {
+                // The fused multiply-add's error, exact wherever it is representable: one
+                // instruction where the code is compiled with FMA (the AVX2 and AVX-512
+                // kernels), else the C library's `fma` (correctly rounded, with the CPU's
+                // FMA where it has one). Dekker's splitting, FMA-free, overflows near the
+                // ends of the range: the same bits at every level need the one definition.
                 let p = a * b;
-                if cfg!(target_feature = "fma") {
-                    (p, a.mul_add(b, -p))
-                } else {
-                    // Dekker's TwoProduct with Veltkamp splitting: no FMA needed.
-                    const SPLIT: $t = ((1u64 << (($mant + 2) / 2)) + 1) as $t;
-                    let split = |x: $t| {
-                        let c = SPLIT * x;
-                        let h = c - (c - x);
-                        (h, x - h)
-                    };
-                    let (ah, al) = split(a);
-                    let (bh, bl) = split(b);
-                    (p, al * bl - (((p - ah * bh) - al * bh) - ah * bl))
-                }
+                (p, a.mul_add(b, -p))
             }
             #[inline(always)]
             fn max(self, other: Self) -> Self {

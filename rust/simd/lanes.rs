@@ -6,8 +6,12 @@
 //! lane-by-lane twin of a scalar one in [`crate::scalar::real`], with the same operations in
 //! the same order: the same bits per lane.
 
+use std::marker::PhantomData;
+
 use crate::api::Status;
 use crate::scalar::real::Real;
+use crate::simd::isa::lanes_level;
+use crate::simd::level::Level;
 
 /// The status code of a lane handed back to the per-impact path.
 pub const HANDBACK: u8 = u8::MAX;
@@ -39,11 +43,17 @@ impl Dim for Any {
     }
 }
 
-/// `with_dim!(m, d => body)`: `body` with `d` a [`Fixed`] dimension for `m ≤ 12`, else
-/// [`Any`].
+/// `with_dim!(T, L; m, d => body)`: `body` with `d` a [`Fixed`] dimension for `m ≤ 12`, else
+/// [`Any`]; [`Any`] for every `m` where `L` lanes of `T` do not unroll
+/// ([`crate::simd::isa::unrolls`]: the fixed dimensions are not even compiled there).
 macro_rules! with_dim {
-    ($m:expr, $d:ident => $e:expr) => {
-        with_dim!(@ $m, $d, $e, 1 2 3 4 5 6 7 8 9 10 11 12)
+    ($t:ty, $l:expr; $m:expr, $d:ident => $e:expr) => {
+        if const { $crate::simd::isa::unrolls::<$t, $l>() } {
+            with_dim!(@ $m, $d, $e, 1 2 3 4 5 6 7 8 9 10 11 12)
+        } else {
+            let $d = $crate::simd::lanes::Any($m);
+            $e
+        }
     };
     (@ $m:expr, $d:ident, $e:expr, $($n:literal)*) => {
         match $m {
@@ -132,7 +142,7 @@ macro_rules! vop {
         #[inline(always)]
         #[allow(unused_unsafe)]
         pub(crate) fn $name<T: Real, const L: usize>($($a: [T; L]),*) -> [T; L] {
-            #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+            #[cfg(target_arch = "x86_64")]
             {
                 use std::any::TypeId;
                 use std::arch::x86_64::*;
@@ -355,7 +365,7 @@ macro_rules! vcmp {
         $(#[$doc])*
         #[inline(always)]
         pub(crate) fn $name<T: Real, const L: usize>(a: [T; L], b: [T; L]) -> Mask<L> {
-            #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+            #[cfg(target_arch = "x86_64")]
             {
                 use std::any::TypeId;
                 use std::arch::x86_64::*;
@@ -425,7 +435,7 @@ pub(crate) fn all_finite<T: Real, const L: usize>(cols: &[[T; L]]) -> Mask<L> {
 /// `a` in the lanes of `c`, else `b`.
 #[inline(always)]
 pub(crate) fn select<T: Real, const L: usize>(c: Mask<L>, a: [T; L], b: [T; L]) -> [T; L] {
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    #[cfg(target_arch = "x86_64")]
     {
         use std::any::TypeId;
         use std::arch::x86_64::*;
@@ -468,7 +478,7 @@ pub(crate) fn select<T: Real, const L: usize>(c: Mask<L>, a: [T; L], b: [T; L]) 
 #[allow(clippy::type_complexity)]
 pub(crate) fn exponents<T: Real, const L: usize>(mx: [T; L]) -> ([i32; L], [T; L], Mask<L>) {
     let lim = T::MAX_EXP;
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    #[cfg(target_arch = "x86_64")]
     {
         use std::any::TypeId;
         use std::arch::x86_64::*;
@@ -521,29 +531,31 @@ pub(crate) fn exponents<T: Real, const L: usize>(mx: [T; L]) -> ([i32; L], [T; L
 
 /// Per-lane status codes built by precedence, lowest first: each [`Flags::set`] overrides
 /// what came before in the lanes where its condition holds (a vector select, where an
-/// `if`/`else` chain per lane stays scalar).
-pub(crate) struct Flags<const L: usize>(pub [u8; L]);
+/// `if`/`else` chain per lane stays scalar). `T` is the block's type, which with `L` names
+/// the instruction set ([`lanes_level`]).
+pub(crate) struct Flags<T, const L: usize>(pub [u8; L], PhantomData<T>);
 
-impl<const L: usize> Flags<L> {
+impl<T, const L: usize> Flags<T, L> {
     #[inline(always)]
     pub fn new(s: Status) -> Self {
-        Self([s as u8; L])
+        Self::of([s as u8; L])
+    }
+
+    #[inline(always)]
+    pub fn of(codes: [u8; L]) -> Self {
+        Self(codes, PhantomData)
     }
 
     /// `code` in the lanes where `cond` holds. With AVX-512BW one byte blend under the mask.
     #[inline(always)]
     pub fn set(self, cond: impl IntoMask<L>, code: u8) -> Self {
         let c = cond.mask();
-        #[cfg(all(
-            target_arch = "x86_64",
-            target_feature = "avx512bw",
-            target_feature = "avx512vl"
-        ))]
-        if L == 8 || L == 16 {
+        #[cfg(target_arch = "x86_64")]
+        if lanes_level::<T, L>() == Level::Avx512 && (L == 8 || L == 16) {
             use std::arch::x86_64::*;
             let mut o = self.0;
             // SAFETY: `o` is `L` = 8 or 16 bytes, loaded and stored as such; AVX-512BW and
-            // VL are the build's target.
+            // VL are this block's level.
             unsafe {
                 let p = o.as_mut_ptr().cast::<__m128i>();
                 let old = if L == 8 {
@@ -558,24 +570,21 @@ impl<const L: usize> Flags<L> {
                     _mm_storeu_si128(p, r)
                 }
             }
-            return Self(o);
+            return Self::of(o);
         }
-        Self(lanes!(l => if c.get(l) { code } else { self.0[l] }))
+        Self::of(lanes!(l => if c.get(l) { code } else { self.0[l] }))
     }
 
-    /// The lanes whose code is `code`. With AVX-512BW one byte compare into a mask (per-lane
-    /// compares compile to a scalar chain of `sete`, shifts and `or`s).
+    /// The lanes whose code is `code`: for 8 or 16 lanes one byte compare into a mask
+    /// (AVX-512BW), or into a byte mask and its sign bits (SSE2, every x86-64); per-lane
+    /// compares compile to a scalar chain of `sete`, shifts and `or`s.
     #[inline(always)]
     pub fn is(&self, code: u8) -> Mask<L> {
-        #[cfg(all(
-            target_arch = "x86_64",
-            target_feature = "avx512bw",
-            target_feature = "avx512vl"
-        ))]
+        #[cfg(target_arch = "x86_64")]
         if L == 8 || L == 16 {
             use std::arch::x86_64::*;
             // SAFETY: `self.0` is `L` = 8 or 16 bytes, loaded as such; AVX-512BW and VL are
-            // the build's target.
+            // this block's level where used, SSE2 the baseline.
             let k = unsafe {
                 let p = self.0.as_ptr().cast::<__m128i>();
                 let x = if L == 8 {
@@ -583,7 +592,12 @@ impl<const L: usize> Flags<L> {
                 } else {
                     _mm_loadu_si128(p)
                 };
-                _mm_cmpeq_epi8_mask(x, _mm_set1_epi8(code as i8))
+                let c = _mm_set1_epi8(code as i8);
+                if lanes_level::<T, L>() == Level::Avx512 {
+                    _mm_cmpeq_epi8_mask(x, c) as u32
+                } else {
+                    _mm_movemask_epi8(_mm_cmpeq_epi8(x, c)) as u32
+                }
             };
             // The upper 8 bytes are zero when `L` is 8: a zero `code` would match them.
             return Mask(k as u64 & Mask::<L>::FULL);
@@ -618,6 +632,7 @@ impl<const L: usize> IntoMask<L> for [bool; L] {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::simd::isa::{runs, vectorize};
 
     /// `div`, `mul` and `sqrt` against the scalar operations on awkward operands: zeros of both
     /// signs, subnormals, the ends of the range, infinities, NaN, negatives, ordinary ones.
@@ -715,25 +730,44 @@ mod tests {
 
     #[test]
     fn vector_operations_give_the_scalar_bits() {
-        check!(f64, 8);
-        check!(f64, 16);
-        check!(f32, 16);
-        check!(f64, 4);
+        // Each as compiled at its level, where this CPU runs it.
+        macro_rules! at_level {
+            ($t:ty, $l:literal) => {
+                if runs::<$t, $l>() {
+                    vectorize::<$t, $l, _>(|| check!($t, $l));
+                }
+            };
+        }
+        at_level!(f64, 8);
+        at_level!(f32, 16);
+        at_level!(f64, 4);
+        at_level!(f32, 8);
+        at_level!(f64, 2);
+        at_level!(f32, 4);
+        at_level!(f64, 16);
     }
 
-    /// `Flags::is` and `Mask::any` against their definitions lane by lane, for every code
-    /// that occurs in a block (zero among them: with 8 lanes the byte compare also sees the 8
-    /// bytes past the codes) and lane counts with and without the byte compare.
+    /// `Flags::is`, `Flags::set` and `Mask::any` against their definitions lane by lane, for
+    /// every code that occurs in a block (zero among them: with 8 lanes the byte compare also
+    /// sees the 8 bytes past the codes), at every level this CPU runs and lane counts with
+    /// and without the byte compare.
     #[test]
     fn flags_name_the_lanes_of_a_code() {
-        fn check<const L: usize>() {
+        fn check<T, const L: usize>() {
+            if !runs::<T, L>() {
+                return;
+            }
             let codes = [0u8, 1, 2, 3, 4, 5, HANDBACK];
             let mut s = 1u64;
+            let mut draw = || {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
+                s >> 33
+            };
             for _ in 0..200 {
-                let f = Flags::<L>(std::array::from_fn(|_| {
-                    s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
-                    codes[(s >> 33) as usize % codes.len()]
+                let f = Flags::<T, L>::of(std::array::from_fn(|_| {
+                    codes[draw() as usize % codes.len()]
                 }));
+                let cond = Mask::<L>(draw());
                 for c in codes {
                     let k = f.is(c);
                     for l in 0..L {
@@ -741,12 +775,19 @@ mod tests {
                     }
                     assert_eq!(k.0 >> L, 0, "bits past lane {L}");
                     assert_eq!(k.any(), f.0.contains(&c));
+                    let set = Flags::<T, L>::of(f.0).set(cond, c).0;
+                    for l in 0..L {
+                        assert_eq!(set[l], if cond.get(l) { c } else { f.0[l] });
+                    }
                 }
             }
         }
-        check::<8>();
-        check::<16>();
-        check::<4>();
+        check::<f64, 8>();
+        check::<f32, 16>();
+        check::<f32, 8>();
+        check::<f64, 4>();
+        check::<f64, 2>();
+        check::<u8, 16>();
     }
 
     /// Every scratch vector starts on a line and lies within the buffer, for any length and

@@ -1,15 +1,18 @@
-//! Which SIMD level runs: the one this build's kernels were compiled for, what this CPU can
-//! run, and the `CAROM_SIMD` override. A build whose compiled-in instructions the CPU lacks
-//! is refused before any kernel runs (never an illegal instruction).
+//! Which SIMD level runs: the best this CPU runs, or the one `CAROM_SIMD` asks for. Every
+//! x86-64 build holds the kernels of every level ([`super::isa`]); a build whose baseline
+//! instructions the CPU lacks (`target-cpu=native` elsewhere), or a level it cannot run, is
+//! refused before any kernel runs (never an illegal instruction).
+
+use std::sync::OnceLock;
 
 /// The lane layer's instruction-set levels, lowest first.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Level {
-    /// x86-64-v2 or any other target: the per-lane loops.
+    /// The build's baseline (x86-64-v2, or any other target): the per-lane loops.
     Portable,
-    /// AVX2 and FMA (x86-64-v3).
+    /// AVX2 and FMA: x86-64-v3.
     Avx2,
-    /// AVX-512 F, BW, VL, DQ (x86-64-v4).
+    /// AVX-512 F, BW, CD, DQ, VL: x86-64-v4.
     Avx512,
 }
 
@@ -28,12 +31,28 @@ impl Level {
         Level::ALL.into_iter().find(|l| l.name() == name.trim())
     }
 
-    /// The CPU features a level's kernels need.
+    /// The CPU features a level's kernels are compiled with (those of [`super::isa::vectorize`]).
     pub fn features(self) -> &'static [&'static str] {
+        const V3: [&str; 8] = [
+            "avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "lzcnt", "movbe",
+        ];
+        const V4: [&str; 13] = [
+            "avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "lzcnt", "movbe", "avx512f", "avx512bw",
+            "avx512cd", "avx512dq", "avx512vl",
+        ];
         match self {
             Level::Portable => &[],
-            Level::Avx2 => &["avx2", "fma"],
-            Level::Avx512 => &["avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512dq"],
+            Level::Avx2 => &V3,
+            Level::Avx512 => &V4,
+        }
+    }
+
+    /// The levels a build for this target holds: every one on x86-64, else the portable.
+    pub fn built() -> &'static [Level] {
+        if cfg!(target_arch = "x86_64") {
+            &Level::ALL
+        } else {
+            &Level::ALL[..1]
         }
     }
 
@@ -122,7 +141,7 @@ impl Config {
         }
     }
 
-    /// The level the kernels were compiled for: one per build.
+    /// The level of the features the build was compiled with throughout (its baseline).
     pub fn compiled_level(&self) -> Level {
         Level::best_of(&self.compiled)
     }
@@ -142,22 +161,25 @@ impl Config {
             .collect()
     }
 
-    /// The level that runs, given `CAROM_SIMD`'s value `asked` (`None` or empty: the
-    /// build's). Refused, with the reason: a build this CPU cannot run, an unknown name, a
-    /// level this CPU lacks, or one this build was not compiled for.
+    /// The level that runs, given `CAROM_SIMD`'s value `asked` (`None` or empty: the best
+    /// this CPU runs). Refused, with the reason: a build this CPU cannot run, an unknown
+    /// name, a level this CPU lacks, or one this target has no kernels for.
     pub fn choose(&self, asked: Option<&str>) -> Result<Level, String> {
         let missing = self.missing();
         if !missing.is_empty() {
             return Err(format!(
                 "this carom was compiled for a CPU with {} (built with target-cpu=native on \
                  another machine?); this CPU lacks them: build it here (pip install . \
-                 --no-binary carom) or with RUSTFLAGS=\"-C target-cpu=x86-64-v2\"",
+                 --no-binary carom) without RUSTFLAGS=\"-C target-cpu=...\"",
                 missing.join(", ")
             ));
         }
-        let built = self.compiled_level();
+        let best = *Level::built()
+            .iter()
+            .rfind(|&&l| l <= self.cpu_level())
+            .unwrap_or(&Level::Portable);
         let Some(name) = asked.map(str::trim).filter(|s| !s.is_empty()) else {
-            return Ok(built);
+            return Ok(best);
         };
         let names = Level::ALL.map(Level::name).join(", ");
         let Some(level) = Level::parse(name) else {
@@ -165,22 +187,33 @@ impl Config {
                 "CAROM_SIMD={name:?} is not a level: one of {names}"
             ));
         };
+        if !Level::built().contains(&level) {
+            return Err(format!(
+                "CAROM_SIMD={name}: this target has no {name} kernels (only portable)"
+            ));
+        }
         if level > self.cpu_level() {
             return Err(format!(
                 "CAROM_SIMD={name}: this CPU cannot run it (it runs up to {})",
                 self.cpu_level().name()
             ));
         }
-        if level != built {
-            return Err(format!(
-                "CAROM_SIMD={name}: this build's kernels are compiled for {} only (its \
-                 target features); build with RUSTFLAGS=\"-C target-cpu=x86-64-v2\" for \
-                 portable, \"-C target-cpu=x86-64-v3\" for avx2",
-                built.name()
-            ));
-        }
         Ok(level)
     }
+}
+
+/// The `CAROM_SIMD` environment variable, if set.
+pub fn asked() -> Option<String> {
+    std::env::var("CAROM_SIMD").ok()
+}
+
+/// The level that runs in this process: [`Config::choose`] on this CPU and `CAROM_SIMD` as
+/// it was when first asked (or why none can).
+pub fn active() -> Result<Level, String> {
+    static ACTIVE: OnceLock<Result<Level, String>> = OnceLock::new();
+    ACTIVE
+        .get_or_init(|| Config::here().choose(asked().as_deref()))
+        .clone()
 }
 
 #[cfg(test)]
@@ -194,15 +227,19 @@ mod tests {
         }
     }
 
-    const V4: &[&str] = &["avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512dq"];
+    fn v(level: Level) -> &'static [&'static str] {
+        level.features()
+    }
 
     #[test]
     fn levels_by_their_features() {
+        let (v3, v4) = (v(Level::Avx2), v(Level::Avx512));
         assert_eq!(Level::best_of(&[]), Level::Portable);
-        assert_eq!(Level::best_of(&["avx2"]), Level::Portable);
-        assert_eq!(Level::best_of(&["fma", "avx2", "sse4.2"]), Level::Avx2);
-        assert_eq!(Level::best_of(V4), Level::Avx512);
-        assert_eq!(Level::best_of(&V4[..5]), Level::Avx2);
+        assert_eq!(Level::best_of(&["avx2", "fma"]), Level::Portable);
+        assert_eq!(Level::best_of(v3), Level::Avx2);
+        assert_eq!(Level::best_of(v4), Level::Avx512);
+        assert_eq!(Level::best_of(&v4[..v4.len() - 1]), Level::Avx2);
+        assert!(v3.iter().all(|f| v4.contains(f)));
         for l in Level::ALL {
             assert_eq!(Level::parse(l.name()), Some(l));
         }
@@ -211,33 +248,41 @@ mod tests {
 
     #[test]
     fn a_build_the_cpu_cannot_run_is_refused_naming_what_it_lacks() {
-        let c = config(V4, &["avx2", "fma"]);
+        let c = config(v(Level::Avx512), v(Level::Avx2));
         let e = c.choose(None).unwrap_err();
-        assert!(e.contains("avx512f, avx512bw, avx512vl, avx512dq"), "{e}");
-        assert!(config(&["avx2", "fma"], V4).choose(None).is_ok());
+        assert!(
+            e.contains("avx512f, avx512bw, avx512cd, avx512dq, avx512vl"),
+            "{e}"
+        );
+        assert!(config(v(Level::Avx2), v(Level::Avx512))
+            .choose(None)
+            .is_ok());
     }
 
     #[test]
-    fn carom_simd_names_a_level_this_build_and_cpu_run() {
-        let c = config(&["avx2", "fma"], V4);
+    fn carom_simd_names_a_level_this_cpu_runs_and_none_is_the_best() {
+        let c = config(&[], v(Level::Avx2));
         assert_eq!(c.choose(None), Ok(Level::Avx2));
         assert_eq!(c.choose(Some("")), Ok(Level::Avx2));
-        assert_eq!(c.choose(Some(" avx2 ")), Ok(Level::Avx2));
+        assert_eq!(c.choose(Some(" portable ")), Ok(Level::Portable));
         let e = c.choose(Some("avx")).unwrap_err();
         assert!(e.contains("one of portable, avx2, avx512"), "{e}");
         let e = c.choose(Some("avx512")).unwrap_err();
-        assert!(e.contains("compiled for avx2 only"), "{e}");
-        let e = config(&[], &["avx2", "fma"])
-            .choose(Some("avx512"))
-            .unwrap_err();
-        assert!(e.contains("this CPU cannot run it"), "{e}");
+        assert!(
+            e.contains("this CPU cannot run it (it runs up to avx2)"),
+            "{e}"
+        );
+        // A build for a higher baseline runs the lower levels' kernels too.
+        let c = config(v(Level::Avx512), v(Level::Avx512));
+        assert_eq!(c.choose(None), Ok(Level::Avx512));
+        assert_eq!(c.choose(Some("portable")), Ok(Level::Portable));
     }
 
     #[test]
-    fn this_build_runs_here() {
+    fn this_build_runs_here_at_its_best_level() {
         let c = Config::here();
         assert!(c.missing().is_empty(), "{c:?}");
-        assert_eq!(c.choose(None), Ok(c.compiled_level()));
+        assert_eq!(c.choose(None), Ok(c.cpu_level()));
         assert!(c.compiled_level() <= c.cpu_level());
     }
 }

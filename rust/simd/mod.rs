@@ -4,6 +4,7 @@
 
 pub(crate) mod dots;
 pub(crate) mod hints;
+pub(crate) mod isa;
 pub(crate) mod lanes;
 pub(crate) mod level;
 pub(crate) mod scaling;

@@ -32,7 +32,7 @@ pub(crate) struct Range<T, const L: usize> {
 
 /// `Range`'s two folds of bit patterns, `(max(hi, |x|), min(lo, |x| − 1))` (all unsigned),
 /// on one vector of 64- or 32-bit entries.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+#[cfg(target_arch = "x86_64")]
 macro_rules! range_bits {
     (64, $hi:expr, $lo:expr, $x:expr) => {
         range_bits!(
@@ -80,13 +80,13 @@ impl<T: Real, const L: usize> Range<T, L> {
     /// Bit patterns (see the type) in this build and lane count.
     #[inline(always)]
     fn bits() -> bool {
-        #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+        #[cfg(target_arch = "x86_64")]
         {
             use std::any::TypeId;
             (TypeId::of::<T>() == TypeId::of::<f64>() && L == 8)
                 || (TypeId::of::<T>() == TypeId::of::<f32>() && L == 16)
         }
-        #[cfg(not(all(target_arch = "x86_64", target_feature = "avx512f")))]
+        #[cfg(not(target_arch = "x86_64"))]
         false
     }
 
@@ -117,7 +117,7 @@ impl<T: Real, const L: usize> Range<T, L> {
     #[inline(always)]
     #[allow(unused_unsafe)]
     pub fn add_positive(&mut self, x: &[[T; L]]) {
-        #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+        #[cfg(target_arch = "x86_64")]
         {
             use std::any::TypeId;
             use std::arch::x86_64::*;
@@ -156,7 +156,7 @@ impl<T: Real, const L: usize> Range<T, L> {
     #[inline(always)]
     #[allow(unused_unsafe)]
     pub fn add(&mut self, x: &[[T; L]]) {
-        #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+        #[cfg(target_arch = "x86_64")]
         {
             use std::any::TypeId;
             if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
@@ -182,7 +182,7 @@ impl<T: Real, const L: usize> Range<T, L> {
     #[inline(always)]
     #[allow(unused_unsafe)]
     pub fn within(&self, bottom: T, top: T) -> Mask<L> {
-        #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+        #[cfg(target_arch = "x86_64")]
         {
             use std::any::TypeId;
             use std::arch::x86_64::*;

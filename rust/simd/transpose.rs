@@ -92,7 +92,7 @@ pub fn rows_to_lanes<T: Copy, const L: usize>(m: usize, rows: Rows<'_, T, L>, ds
         stride: usize,
         dst: &mut [[T; L]],
     ) {
-        #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+        #[cfg(target_arch = "x86_64")]
         if let Some(w) = Zmm::of::<T, L>() {
             // SAFETY: as above, `dst` holds `m·L` entries of `T`, whose size is the width
             // `w` handles.
@@ -108,7 +108,7 @@ pub fn rows_to_lanes<T: Copy, const L: usize>(m: usize, rows: Rows<'_, T, L>, ds
 #[inline(always)]
 pub fn lanes_to_rows<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mut [T]) {
     let (src, dst) = (&src[..m], &mut dst[..L * m]);
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    #[cfg(target_arch = "x86_64")]
     if let Some(w) = Zmm::of::<T, L>() {
         // SAFETY: as in `rows_to_lanes`.
         unsafe { w.lanes_to_rows(m, src.as_ptr().cast(), dst.as_mut_ptr().cast()) };
@@ -126,7 +126,7 @@ pub fn lanes_to_rows<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mu
 #[inline(always)]
 pub fn lanes_to_lines<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mut [T]) {
     let (src, dst) = (&src[..m], &mut dst[..L * m]);
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    #[cfg(target_arch = "x86_64")]
     if let Some(w) = Zmm::of::<T, L>() {
         if zmm::packs_rows(w, m) && (dst.as_ptr() as usize).is_multiple_of(64) {
             // SAFETY: as in `rows_to_lanes`; `dst` on a line; rows of `m` packed.
@@ -138,7 +138,7 @@ pub fn lanes_to_lines<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &m
 }
 
 /// Whether [`lanes_to_lines`] streams rows of `m` (given a destination on a line).
-#[cfg(all(test, target_arch = "x86_64", target_feature = "avx512f"))]
+#[cfg(all(test, target_arch = "x86_64"))]
 fn streams<T, const L: usize>(m: usize) -> bool {
     Zmm::of::<T, L>().is_some_and(|w| zmm::packs_rows(w, m))
 }
@@ -147,7 +147,7 @@ fn streams<T, const L: usize>(m: usize) -> bool {
 #[inline(always)]
 pub fn lane_to_line<T: Copy, const L: usize>(x: &[T; L], dst: &mut [T]) {
     let dst = &mut dst[..L];
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+    #[cfg(target_arch = "x86_64")]
     if let Some(w) = Zmm::of::<T, L>() {
         if (dst.as_ptr() as usize).is_multiple_of(64) {
             // SAFETY: `x` and `dst` hold one vector of entries of the width `w` handles;
@@ -189,14 +189,14 @@ mod portable {
 }
 
 /// A full AVX-512 vector of lanes: 8 entries of 64 bits or 16 of 32.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+#[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
 enum Zmm {
     B64,
     B32,
 }
 
-#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+#[cfg(target_arch = "x86_64")]
 mod zmm {
     use super::Zmm;
     use std::arch::x86_64::*;
@@ -790,7 +790,7 @@ mod tests {
                     "m {m} lead {lead}: wrote outside"
                 );
             }
-            #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+            #[cfg(target_arch = "x86_64")]
             assert_eq!(streams::<T, L>(m), streamed.contains(&m), "m {m}");
             let _ = &streamed;
         }

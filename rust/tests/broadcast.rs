@@ -7,7 +7,7 @@ use crate::common::*;
 
 /// Velocities for one shared batch, of kinds picked by `kind`: benign, or the cases the
 /// broadcast block must flag or hand back exactly as the per-impact path does.
-fn shared_velocity(rng: &mut Rng, p: &Problem, kind: usize) -> Vec<f64> {
+pub fn shared_velocity(rng: &mut Rng, p: &Problem, kind: usize) -> Vec<f64> {
     let m = p.m;
     let s = 1.0 + 0.5 * rng.uniform();
     let mut v: Vec<f64> = p.v.iter().map(|x| x * s).collect();

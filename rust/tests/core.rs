@@ -15,6 +15,7 @@ mod dense;
 mod driver;
 mod errors;
 mod formula;
+mod levels;
 mod paper;
 mod points;
 mod statuses;

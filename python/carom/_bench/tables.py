@@ -62,13 +62,16 @@ def jsonable(x):
 
 
 def header(args) -> str:
-    """The first line of every report: versions, cpus and carom's threads."""
+    """The first line of every report: versions, cpus, carom's threads and SIMD level."""
     import carom
 
     threads = threads_used(args.threads)
+    simd = carom.show_config("dicts")["simd"]
+    why = f"CAROM_SIMD={simd['asked'].strip()}" if simd["asked"] else "this CPU's best"
     return (
         f"carom {carom.__version__} bench — numpy {np.__version__}, python "
-        f"{platform.python_version()}, {os.cpu_count()} cpus, carom threads {threads}"
+        f"{platform.python_version()}, {os.cpu_count()} cpus, carom threads {threads}, "
+        f"simd {simd['level']} ({why}; the CPU runs up to {simd['cpu_level']})"
         + (", quick" if args.quick else "")
     )
 
@@ -84,6 +87,7 @@ def meta(args) -> dict:
         "machine": platform.machine(),
         "cpus": os.cpu_count(),
         "threads": threads_used(args.threads),
+        "simd": carom.show_config("dicts")["simd"]["level"],
         "quick": bool(args.quick),
         "seed": args.seed,
         "argv": sys.argv[1:],

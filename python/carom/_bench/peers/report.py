@@ -237,6 +237,9 @@ class Peers:
         peers = cls(pinocchio=have["pinocchio"])
         if have["numba"]:
             try:
+                cpu = _numba_cpu_for_carom_level()
+                if cpu:
+                    notes.append(f"numba: compiled for {cpu}, carom's SIMD level")
                 from . import numba_prange
 
                 if threads:
@@ -495,3 +498,24 @@ def peers_table(args) -> list[dict]:
         copier.close()
     report.print()
     return report.records
+
+
+# The LLVM CPU whose instructions match each of carom's SIMD levels.
+_NUMBA_CPUS = {"portable": "x86-64-v2", "avx2": "haswell"}
+
+
+def _numba_cpu_for_carom_level() -> str | None:
+    """Compile numba's loops for carom's SIMD level (``NUMBA_CPU_NAME``, read when numba is
+    first imported) unless the caller chose a CPU; the best level is the host's, numba's
+    default. Returns the CPU set, if any."""
+    import os
+    import sys
+
+    import carom
+
+    level = carom.show_config("dicts")["simd"]["level"]
+    cpu = _NUMBA_CPUS.get(level)
+    if cpu is None or "NUMBA_CPU_NAME" in os.environ or "numba" in sys.modules:
+        return None
+    os.environ["NUMBA_CPU_NAME"] = cpu
+    return cpu
