@@ -223,8 +223,8 @@ impl<T: Real> Shared<T> {
                 };
                 let mut en = energy_error(acc, mu, gamma, beta_r, a1_r, uu, e, nv);
                 let (mut mu_out, mut cond) = (mu_out, [geo.cond; L]);
-                // A solved lane with a result beyond the largest finite number is flagged `Overflow`
-                // (`Row::finish`'s test; `v⁺` finite implies `Δv` finite).
+                // A solved lane with a result beyond the largest finite number is flagged
+                // `Overflow` (`Row::finish`'s test; `v⁺` finite implies `Δv` finite).
                 let fits = all_finite(vp) & all_finite(&b.lam[..k]) & all_finite(&[mu_out, en]);
                 let solved = Flags::<T, L>::of(status).is(Status::Ok as u8);
                 let status = Flags::<T, L>::of(status)
