@@ -138,15 +138,19 @@ pub fn dot2<T: Real, A: Col<T, L> + ?Sized, B: Col<T, L> + ?Sized, const L: usiz
             $c = add($c, add(ep, es));
         };
     }
-    // Each chain from its first product and its error, as `real::dot2`.
-    let first = |i: usize| {
-        if i < len {
-            two_prod(a.row(i), b.row(i))
-        } else {
-            ([T::ZERO; L], [T::ZERO; L])
-        }
-    };
-    let ((mut s0, mut c0), (mut s1, mut c1)) = (first(0), first(1));
+    // Each chain from its first product and its error, as `real::dot2`. (A macro: a closure
+    // may be outlined, and then compiled without the level's features, every intrinsic
+    // in it a call.)
+    macro_rules! first {
+        ($i:expr) => {
+            if $i < len {
+                two_prod(a.row($i), b.row($i))
+            } else {
+                ([T::ZERO; L], [T::ZERO; L])
+            }
+        };
+    }
+    let ((mut s0, mut c0), (mut s1, mut c1)) = (first!(0), first!(1));
     let mut i = 2;
     while i < len {
         step!(s0, c0, i);

@@ -12,6 +12,7 @@ use crate::api::Status;
 use crate::scalar::real::Real;
 use crate::simd::isa::lanes_level;
 use crate::simd::level::Level;
+use crate::simd::wide::wide;
 
 /// The status code of a lane handed back to the per-impact path.
 pub const HANDBACK: u8 = u8::MAX;
@@ -130,44 +131,29 @@ macro_rules! lanes {
 }
 pub(crate) use lanes;
 
-/// `vop!(name(a, b, ..) = f64 expr, f32 expr, portable expr)`: a lane-by-lane operation on
-/// whole vectors. With AVX-512 and a full vector of lanes (8 `f64` or 16 `f32`) it is
-/// written in intrinsics: then LLVM's loop vectorizer leaves the loops around it alone (it
-/// had vectorized them across the entries, each lane an interleaved stream of shuffles,
-/// instead of one instruction per entry). The same correctly rounded operations either way
-/// (no contraction into fused multiply-adds): the same bits.
+/// `vop!(name(a, b, ..) = |W| vector expr, per-lane expr)`: a lane-by-lane operation on
+/// whole vectors. Where `L` lanes of `T` fill one register (AVX-512 or AVX2, [`wide`]) it is
+/// written in that register's operations, `W` its vector type: then LLVM's loop vectorizer
+/// leaves the loops around it alone (it had vectorized them across the entries, each lane
+/// an interleaved stream of shuffles, instead of one instruction per entry). The same
+/// correctly rounded operations either way (no contraction into fused multiply-adds): the
+/// same bits.
 macro_rules! vop {
-    ($(#[$doc:meta])* $name:ident($($a:ident),*) = $pd:expr, $ps:expr, $any:expr) => {
+    ($(#[$doc:meta])* $name:ident($($a:ident),*) = |$w:ident| $wide:expr, $any:expr) => {
         $(#[$doc])*
         #[inline(always)]
-        #[allow(unused_unsafe)]
         pub(crate) fn $name<T: Real, const L: usize>($($a: [T; L]),*) -> [T; L] {
-            #[cfg(target_arch = "x86_64")]
-            {
-                use std::any::TypeId;
-                use std::arch::x86_64::*;
-                if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
-                    let mut o = [T::ZERO; L];
-                    // SAFETY: `T` is `f64` and `L` is 8: each array is one vector; AVX-512F
-                    // is the build's target.
-                    unsafe {
-                        $(let $a = _mm512_loadu_pd($a.as_ptr().cast());)*
-                        let r: __m512d = $pd;
-                        _mm512_storeu_pd(o.as_mut_ptr().cast(), r);
-                    }
-                    return o;
+            wide!(T, L; $w => {
+                let mut o = [T::ZERO; L];
+                // SAFETY: `$w` holds `L` lanes of `T` (`wide!`): each array is one vector;
+                // the kernels run this at its level (`vectorize`).
+                unsafe {
+                    $(let $a = $w::load($a.as_ptr().cast());)*
+                    let r: $w = $wide;
+                    r.store(o.as_mut_ptr().cast());
                 }
-                if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
-                    let mut o = [T::ZERO; L];
-                    // SAFETY: as above, `f32` and 16.
-                    unsafe {
-                        $(let $a = _mm512_loadu_ps($a.as_ptr().cast());)*
-                        let r: __m512 = $ps;
-                        _mm512_storeu_ps(o.as_mut_ptr().cast(), r);
-                    }
-                    return o;
-                }
-            }
+                return o;
+            });
             $any
         }
     };
@@ -175,33 +161,25 @@ macro_rules! vop {
 
 vop!(
     /// `a·b` lane by lane.
-    mul(a, b) = _mm512_mul_pd(a, b), _mm512_mul_ps(a, b), lanes!(l => a[l] * b[l])
+    mul(a, b) = |W| W::mul(a, b), lanes!(l => a[l] * b[l])
 );
 vop!(
     /// `a − b` lane by lane.
-    sub(a, b) = _mm512_sub_pd(a, b), _mm512_sub_ps(a, b), lanes!(l => a[l] - b[l])
+    sub(a, b) = |W| W::sub(a, b), lanes!(l => a[l] - b[l])
 );
 vop!(
     /// `a + b` lane by lane.
-    add(a, b) = _mm512_add_pd(a, b), _mm512_add_ps(a, b), lanes!(l => a[l] + b[l])
+    add(a, b) = |W| W::add(a, b), lanes!(l => a[l] + b[l])
 );
 vop!(
     /// `−a` lane by lane (the sign flipped: exact, `−0` for `0`).
-    neg(a) = _mm512_castsi512_pd(_mm512_xor_si512(
-        _mm512_castpd_si512(a),
-        _mm512_set1_epi64(i64::MIN)
-    )),
-    _mm512_castsi512_ps(_mm512_xor_si512(
-        _mm512_castps_si512(a),
-        _mm512_set1_epi32(i32::MIN)
-    )),
+    neg(a) = |W| W::neg(a),
     lanes!(l => -a[l])
 );
 vop!(
     /// The rounding error `a·b − p` of `p = a·b`, exactly ([`Real::two_prod`]'s: one fused
-    /// multiply-subtract, which every AVX-512 machine has).
-    prod_err(a, b, p) = _mm512_fmsub_pd(a, b, p),
-    _mm512_fmsub_ps(a, b, p),
+    /// multiply-subtract, which every AVX2 and AVX-512 machine has).
+    prod_err(a, b, p) = |W| W::fmsub(a, b, p),
     {
         let _ = p; // recomputed: `Real::two_prod` takes the factors alone
         lanes!(l => T::two_prod(a[l], b[l]).1)
@@ -209,25 +187,19 @@ vop!(
 );
 vop!(
     /// `a − b·c` lane by lane (a product, then a difference).
-    msub(a, b, c) = _mm512_sub_pd(a, _mm512_mul_pd(b, c)),
-    _mm512_sub_ps(a, _mm512_mul_ps(b, c)),
+    msub(a, b, c) = |W| W::sub(a, W::mul(b, c)),
     lanes!(l => a[l] - b[l] * c[l])
 );
 vop!(
     /// `a + b·c` lane by lane (a product, then a sum).
-    madd(a, b, c) = _mm512_add_pd(a, _mm512_mul_pd(b, c)),
-    _mm512_add_ps(a, _mm512_mul_ps(b, c)),
+    madd(a, b, c) = |W| W::add(a, W::mul(b, c)),
     lanes!(l => a[l] + b[l] * c[l])
 );
 vop!(
     /// The larger of `m` and `|x|` lane by lane, NaN passed over (`if |x| > m`).
-    max_of(m, x) = {
-        let a = _mm512_abs_pd(x);
-        _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(a, m), m, a)
-    },
-    {
-        let a = _mm512_abs_ps(x);
-        _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(a, m), m, a)
+    max_of(m, x) = |W| {
+        let a = W::abs(x);
+        W::blend(W::cmp::<_CMP_GT_OQ>(a, m), a, m)
     },
     lanes!(l => {
         let a = x[l].abs();
@@ -238,17 +210,10 @@ vop!(
 vop!(
     /// The smaller of `m` and `|x|` lane by lane, zeros and NaN passed over (`|x|` taken as
     /// 1 if it is 0; `if |x| < m`).
-    min_nonzero(m, x) = {
-        let a = _mm512_abs_pd(x);
-        let zero = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a, _mm512_setzero_pd());
-        let b = _mm512_mask_blend_pd(zero, a, _mm512_set1_pd(1.0));
-        _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(b, m), m, b)
-    },
-    {
-        let a = _mm512_abs_ps(x);
-        let zero = _mm512_cmp_ps_mask::<_CMP_EQ_OQ>(a, _mm512_setzero_ps());
-        let b = _mm512_mask_blend_ps(zero, a, _mm512_set1_ps(1.0));
-        _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_LT_OQ>(b, m), m, b)
+    min_nonzero(m, x) = |W| {
+        let a = W::abs(x);
+        let b = W::blend(W::cmp::<_CMP_EQ_OQ>(a, W::splat(0.0)), W::splat(1.0), a);
+        W::blend(W::cmp::<_CMP_LT_OQ>(b, m), b, m)
     },
     lanes!(l => {
         let a = x[l].abs();
@@ -258,48 +223,26 @@ vop!(
 );
 vop!(
     /// `|x|` lane by lane.
-    abs(x) = _mm512_abs_pd(x), _mm512_abs_ps(x), lanes!(l => x[l].abs())
+    abs(x) = |W| W::abs(x), lanes!(l => x[l].abs())
 );
 vop!(
     /// `c + 1` in the lanes where `t ≥ key`, else `c`.
-    count_ge(c, t, key) = _mm512_mask_add_pd(
-        c,
-        _mm512_cmp_pd_mask::<_CMP_GE_OQ>(t, key),
-        c,
-        _mm512_set1_pd(1.0)
-    ),
-    _mm512_mask_add_ps(
-        c,
-        _mm512_cmp_ps_mask::<_CMP_GE_OQ>(t, key),
-        c,
-        _mm512_set1_ps(1.0)
-    ),
+    count_ge(c, t, key) = |W| W::add_where(W::cmp::<_CMP_GE_OQ>(t, key), c, W::splat(1.0)),
     lanes!(l => if t[l] >= key[l] { c[l] + T::ONE } else { c[l] })
 );
 vop!(
     /// `c + 1` in the lanes where `t > key`, else `c`.
-    count_gt(c, t, key) = _mm512_mask_add_pd(
-        c,
-        _mm512_cmp_pd_mask::<_CMP_GT_OQ>(t, key),
-        c,
-        _mm512_set1_pd(1.0)
-    ),
-    _mm512_mask_add_ps(
-        c,
-        _mm512_cmp_ps_mask::<_CMP_GT_OQ>(t, key),
-        c,
-        _mm512_set1_ps(1.0)
-    ),
+    count_gt(c, t, key) = |W| W::add_where(W::cmp::<_CMP_GT_OQ>(t, key), c, W::splat(1.0)),
     lanes!(l => if t[l] > key[l] { c[l] + T::ONE } else { c[l] })
 );
 vop!(
     /// `a / b` lane by lane (LLVM leaves lane-wise divisions scalar otherwise: one `vdivsd`
     /// per lane, several times slower).
-    div(a, b) = _mm512_div_pd(a, b), _mm512_div_ps(a, b), lanes!(l => a[l] / b[l])
+    div(a, b) = |W| W::div(a, b), lanes!(l => a[l] / b[l])
 );
 vop!(
     /// `√a` lane by lane (as [`div`]).
-    sqrt(a) = _mm512_sqrt_pd(a), _mm512_sqrt_ps(a), lanes!(l => a[l].sqrt())
+    sqrt(a) = |W| W::sqrt(a), lanes!(l => a[l].sqrt())
 );
 
 /// Which lanes a condition holds in: bit `l` for lane `l` (`L ≤ 64`). With AVX-512 it is
@@ -365,31 +308,13 @@ macro_rules! vcmp {
         $(#[$doc])*
         #[inline(always)]
         pub(crate) fn $name<T: Real, const L: usize>(a: [T; L], b: [T; L]) -> Mask<L> {
-            #[cfg(target_arch = "x86_64")]
-            {
-                use std::any::TypeId;
-                use std::arch::x86_64::*;
-                if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
-                    // SAFETY: `T` is `f64` and `L` is 8: each array is one vector.
-                    let k = unsafe {
-                        _mm512_cmp_pd_mask::<$pred>(
-                            _mm512_loadu_pd(a.as_ptr().cast()),
-                            _mm512_loadu_pd(b.as_ptr().cast()),
-                        )
-                    };
-                    return Mask(k as u64);
-                }
-                if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
-                    // SAFETY: as above, `f32` and 16.
-                    let k = unsafe {
-                        _mm512_cmp_ps_mask::<$pred>(
-                            _mm512_loadu_ps(a.as_ptr().cast()),
-                            _mm512_loadu_ps(b.as_ptr().cast()),
-                        )
-                    };
-                    return Mask(k as u64);
-                }
-            }
+            wide!(T, L; W => {
+                // SAFETY: `W` holds `L` lanes of `T`: each array is one vector (as in `vop!`).
+                let k = unsafe {
+                    W::bits(W::cmp::<$pred>(W::load(a.as_ptr().cast()), W::load(b.as_ptr().cast())))
+                };
+                return Mask(k);
+            });
             let mut k = 0u64;
             for l in 0..L {
                 k |= ((a[l] $op b[l]) as u64) << l;
@@ -435,37 +360,15 @@ pub(crate) fn all_finite<T: Real, const L: usize>(cols: &[[T; L]]) -> Mask<L> {
 /// `a` in the lanes of `c`, else `b`.
 #[inline(always)]
 pub(crate) fn select<T: Real, const L: usize>(c: Mask<L>, a: [T; L], b: [T; L]) -> [T; L] {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::any::TypeId;
-        use std::arch::x86_64::*;
-        if TypeId::of::<T>() == TypeId::of::<f64>() && L == 8 {
-            let mut o = [T::ZERO; L];
-            // SAFETY: `T` is `f64` and `L` is 8: each array is one vector.
-            unsafe {
-                let r = _mm512_mask_blend_pd(
-                    c.0 as u8,
-                    _mm512_loadu_pd(b.as_ptr().cast()),
-                    _mm512_loadu_pd(a.as_ptr().cast()),
-                );
-                _mm512_storeu_pd(o.as_mut_ptr().cast(), r);
-            }
-            return o;
+    wide!(T, L; W => {
+        let mut o = [T::ZERO; L];
+        // SAFETY: `W` holds `L` lanes of `T`: each array is one vector (as in `vop!`).
+        unsafe {
+            let (a, b) = (W::load(a.as_ptr().cast()), W::load(b.as_ptr().cast()));
+            W::blend(W::mask(c.0), a, b).store(o.as_mut_ptr().cast());
         }
-        if TypeId::of::<T>() == TypeId::of::<f32>() && L == 16 {
-            let mut o = [T::ZERO; L];
-            // SAFETY: as above, `f32` and 16.
-            unsafe {
-                let r = _mm512_mask_blend_ps(
-                    c.0 as u16,
-                    _mm512_loadu_ps(b.as_ptr().cast()),
-                    _mm512_loadu_ps(a.as_ptr().cast()),
-                );
-                _mm512_storeu_ps(o.as_mut_ptr().cast(), r);
-            }
-            return o;
-        }
-    }
+        return o;
+    });
     lanes!(l => if c.get(l) { a[l] } else { b[l] })
 }
 
@@ -473,7 +376,7 @@ pub(crate) fn select<T: Real, const L: usize>(c: Mask<L>, a: [T; L], b: [T; L]) 
 /// `e = −exponent(mx)` (0 for a zero or infinite `mx`), the factors `2^e` (`e` clamped to
 /// `±MAX_EXP`), and the lanes where `|e| < MAX_EXP`. With AVX-512 by `getexp` and `scalef`
 /// on whole vectors, which give exactly the integer route's exponents and powers
-/// (subnormals included).
+/// (subnormals included); with AVX2 by that route on whole vectors.
 #[inline(always)]
 #[allow(clippy::type_complexity)]
 pub(crate) fn exponents<T: Real, const L: usize>(mx: [T; L]) -> ([i32; L], [T; L], Mask<L>) {
@@ -515,6 +418,75 @@ pub(crate) fn exponents<T: Real, const L: usize>(mx: [T; L]) -> ([i32; L], [T; L
             };
             return (e, f, Mask(exact as u64));
         }
+        // AVX2 has neither: the integer route of `Real::exponent` and `Real::pow2` on the
+        // bit patterns (a subnormal's exponent from its copy times 2^60), whole vectors.
+        if TypeId::of::<T>() == TypeId::of::<f64>() && L == 4 {
+            let (mut e, mut f) = ([0i32; L], [T::ZERO; L]);
+            // SAFETY: `T` is `f64` and `L` is 4: each array is one vector, `e` four `i32`;
+            // AVX2 is this block's level.
+            let exact = unsafe {
+                let x = _mm256_loadu_pd(mx.as_ptr().cast());
+                let e0 = _mm256_srli_epi64::<52>(_mm256_castpd_si256(x));
+                let x60 = _mm256_mul_pd(x, _mm256_set1_pd(f64::from_bits((1023 + 60) << 52)));
+                let es = _mm256_srli_epi64::<52>(_mm256_castpd_si256(x60));
+                let subnormal = _mm256_cmpeq_epi64(e0, _mm256_setzero_si256());
+                let fields =
+                    _mm256_blendv_epi8(e0, _mm256_sub_epi64(es, _mm256_set1_epi64x(60)), subnormal);
+                let ex = _mm256_sub_epi64(_mm256_set1_epi64x(1023), fields);
+                // The low halves of the four 64-bit lanes: four `i32`.
+                let low = _mm256_setr_epi32(0, 2, 4, 6, 0, 2, 4, 6);
+                let ex = _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(ex, low));
+                let bit = _mm_setr_epi32(1, 2, 4, 8);
+                let kept = _mm_cmpeq_epi32(_mm_and_si128(_mm_set1_epi32(keep.0 as i32), bit), bit);
+                let ex = _mm_and_si128(ex, kept);
+                _mm_storeu_si128(e.as_mut_ptr().cast(), ex);
+                let lim = _mm_set1_epi32(lim);
+                let ec = _mm_min_epi32(
+                    _mm_max_epi32(ex, _mm_sub_epi32(_mm_setzero_si128(), lim)),
+                    lim,
+                );
+                let p = _mm256_add_epi64(_mm256_cvtepi32_epi64(ec), _mm256_set1_epi64x(1023));
+                _mm256_storeu_pd(
+                    f.as_mut_ptr().cast(),
+                    _mm256_castsi256_pd(_mm256_slli_epi64::<52>(p)),
+                );
+                _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(lim, _mm_abs_epi32(ex))))
+            };
+            return (e, f, Mask(exact as u64));
+        }
+        if TypeId::of::<T>() == TypeId::of::<f32>() && L == 8 {
+            let (mut e, mut f) = ([0i32; L], [T::ZERO; L]);
+            // SAFETY: as above, `f32` and 8, `e` eight `i32`.
+            let exact = unsafe {
+                let x = _mm256_loadu_ps(mx.as_ptr().cast());
+                let e0 = _mm256_srli_epi32::<23>(_mm256_castps_si256(x));
+                let x60 = _mm256_mul_ps(x, _mm256_set1_ps(f32::from_bits((127 + 60) << 23)));
+                let es = _mm256_srli_epi32::<23>(_mm256_castps_si256(x60));
+                let subnormal = _mm256_cmpeq_epi32(e0, _mm256_setzero_si256());
+                let fields =
+                    _mm256_blendv_epi8(e0, _mm256_sub_epi32(es, _mm256_set1_epi32(60)), subnormal);
+                let ex = _mm256_sub_epi32(_mm256_set1_epi32(127), fields);
+                let bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+                let kept = _mm256_cmpeq_epi32(
+                    _mm256_and_si256(_mm256_set1_epi32(keep.0 as i32), bit),
+                    bit,
+                );
+                let ex = _mm256_and_si256(ex, kept);
+                _mm256_storeu_si256(e.as_mut_ptr().cast(), ex);
+                let lim = _mm256_set1_epi32(lim);
+                let ec = _mm256_min_epi32(
+                    _mm256_max_epi32(ex, _mm256_sub_epi32(_mm256_setzero_si256(), lim)),
+                    lim,
+                );
+                let p = _mm256_slli_epi32::<23>(_mm256_add_epi32(ec, _mm256_set1_epi32(127)));
+                _mm256_storeu_ps(f.as_mut_ptr().cast(), _mm256_castsi256_ps(p));
+                _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpgt_epi32(
+                    lim,
+                    _mm256_abs_epi32(ex),
+                )))
+            };
+            return (e, f, Mask(exact as u64));
+        }
     }
     let e: [i32; L] = lanes!(l => if mx[l] == T::ZERO || !mx[l].is_finite() {
         0
@@ -546,52 +518,52 @@ impl<T, const L: usize> Flags<T, L> {
         Self(codes, PhantomData)
     }
 
-    /// `code` in the lanes where `cond` holds. With AVX-512BW one byte blend under the mask.
+    /// `code` in the lanes where `cond` holds: for 4, 8 or 16 lanes one byte blend, under
+    /// the mask (AVX-512BW) or under a byte mask made from its bits (SSE4.1, the baseline);
+    /// a per-lane `if` stays a scalar chain.
     #[inline(always)]
     pub fn set(self, cond: impl IntoMask<L>, code: u8) -> Self {
         let c = cond.mask();
-        #[cfg(target_arch = "x86_64")]
-        if lanes_level::<T, L>() == Level::Avx512 && (L == 8 || L == 16) {
+        #[cfg(all(target_arch = "x86_64", target_feature = "sse4.1"))]
+        if L == 4 || L == 8 || L == 16 {
             use std::arch::x86_64::*;
             let mut o = self.0;
-            // SAFETY: `o` is `L` = 8 or 16 bytes, loaded and stored as such; AVX-512BW and
-            // VL are this block's level.
+            // SAFETY: `o` is `L` bytes, loaded and stored as such (`codes`); AVX-512BW and VL
+            // are this block's level where used, SSE4.1 the build's baseline.
             unsafe {
-                let p = o.as_mut_ptr().cast::<__m128i>();
-                let old = if L == 8 {
-                    _mm_loadl_epi64(p)
+                let old = codes::load(&o);
+                let new = _mm_set1_epi8(code as i8);
+                let r = if lanes_level::<T, L>() == Level::Avx512 {
+                    _mm_mask_blend_epi8(c.0 as u16, old, new)
                 } else {
-                    _mm_loadu_si128(p)
+                    // Byte `l` all ones where bit `l` is set: the mask's low byte into
+                    // bytes 0..8, its high byte into 8..16, each byte tested for its bit.
+                    let half = _mm_setr_epi8(0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1);
+                    let bytes = _mm_shuffle_epi8(_mm_set1_epi16(c.0 as u16 as i16), half);
+                    let bit =
+                        _mm_setr_epi8(1, 2, 4, 8, 16, 32, 64, -128, 1, 2, 4, 8, 16, 32, 64, -128);
+                    let k = _mm_and_si128(bytes, bit);
+                    _mm_blendv_epi8(old, new, _mm_cmpeq_epi8(k, bit))
                 };
-                let r = _mm_mask_blend_epi8(c.0 as u16, old, _mm_set1_epi8(code as i8));
-                if L == 8 {
-                    _mm_storel_epi64(p, r)
-                } else {
-                    _mm_storeu_si128(p, r)
-                }
+                codes::store(&mut o, r);
             }
             return Self::of(o);
         }
         Self::of(lanes!(l => if c.get(l) { code } else { self.0[l] }))
     }
 
-    /// The lanes whose code is `code`: for 8 or 16 lanes one byte compare into a mask
+    /// The lanes whose code is `code`: for 4, 8 or 16 lanes one byte compare into a mask
     /// (AVX-512BW), or into a byte mask and its sign bits (SSE2, every x86-64); per-lane
     /// compares compile to a scalar chain of `sete`, shifts and `or`s.
     #[inline(always)]
     pub fn is(&self, code: u8) -> Mask<L> {
         #[cfg(target_arch = "x86_64")]
-        if L == 8 || L == 16 {
+        if L == 4 || L == 8 || L == 16 {
             use std::arch::x86_64::*;
-            // SAFETY: `self.0` is `L` = 8 or 16 bytes, loaded as such; AVX-512BW and VL are
+            // SAFETY: `self.0` is `L` bytes, loaded as such (`codes`); AVX-512BW and VL are
             // this block's level where used, SSE2 the baseline.
             let k = unsafe {
-                let p = self.0.as_ptr().cast::<__m128i>();
-                let x = if L == 8 {
-                    _mm_loadl_epi64(p)
-                } else {
-                    _mm_loadu_si128(p)
-                };
+                let x = codes::load(&self.0);
                 let c = _mm_set1_epi8(code as i8);
                 if lanes_level::<T, L>() == Level::Avx512 {
                     _mm_cmpeq_epi8_mask(x, c) as u32
@@ -599,10 +571,47 @@ impl<T, const L: usize> Flags<T, L> {
                     _mm_movemask_epi8(_mm_cmpeq_epi8(x, c)) as u32
                 }
             };
-            // The upper 8 bytes are zero when `L` is 8: a zero `code` would match them.
+            // The bytes past `L` are zero: a zero `code` would match them.
             return Mask(k as u64 & Mask::<L>::FULL);
         }
         lanes!(l => self.0[l] == code).mask()
+    }
+}
+
+/// `L` = 4, 8 or 16 status bytes in and out of the low bytes of an SSE register (zeros
+/// above).
+#[cfg(target_arch = "x86_64")]
+mod codes {
+    use std::arch::x86_64::*;
+
+    /// # Safety
+    /// `L` is 4, 8 or 16.
+    #[inline(always)]
+    pub(super) unsafe fn load<const L: usize>(x: &[u8; L]) -> __m128i {
+        let p = x.as_ptr();
+        // SAFETY: `p` is readable for `L` bytes, the width read.
+        unsafe {
+            match L {
+                4 => _mm_cvtsi32_si128(p.cast::<i32>().read_unaligned()),
+                8 => _mm_loadl_epi64(p.cast()),
+                _ => _mm_loadu_si128(p.cast()),
+            }
+        }
+    }
+
+    /// # Safety
+    /// As [`load`].
+    #[inline(always)]
+    pub(super) unsafe fn store<const L: usize>(x: &mut [u8; L], r: __m128i) {
+        let p = x.as_mut_ptr();
+        // SAFETY: `p` is writable for `L` bytes, the width written.
+        unsafe {
+            match L {
+                4 => p.cast::<i32>().write_unaligned(_mm_cvtsi128_si32(r)),
+                8 => _mm_storel_epi64(p.cast(), r),
+                _ => _mm_storeu_si128(p.cast(), r),
+            }
+        }
     }
 }
 
@@ -787,6 +796,7 @@ mod tests {
         check::<f32, 8>();
         check::<f64, 4>();
         check::<f64, 2>();
+        check::<f32, 4>();
         check::<u8, 16>();
     }
 

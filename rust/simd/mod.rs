@@ -9,3 +9,4 @@ pub(crate) mod lanes;
 pub(crate) mod level;
 pub(crate) mod scaling;
 pub(crate) mod transpose;
+pub(crate) mod wide;

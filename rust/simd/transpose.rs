@@ -2,12 +2,12 @@
 //! impact each; in, each row contiguous, anywhere; out, one after another as the caller's
 //! C-ordered arrays hold them) into `m` columns of `L` lanes, and back.
 //!
-//! These are pure moves of bits. With AVX-512 and a full vector of lanes (8 × 64-bit or
-//! 16 × 32-bit entries) the rows are loaded as vectors and transposed in registers, 8 × 8
-//! (16 × 16) entries at a time: 3 (4) shuffles per register instead of one insert or
-//! extract per entry. Elsewhere, and for other lane counts, an entry-by-entry loop. Out to
-//! results far beyond the caches, the transposed rows can be packed into whole 64-byte lines
-//! and streamed with non-temporal stores ([`lanes_to_lines`]).
+//! These are pure moves of bits. Where the lanes fill one register — AVX-512's (8 × 64-bit
+//! or 16 × 32-bit entries) or AVX2's (4 × 64-bit or 8 × 32-bit) — the rows are loaded as
+//! vectors and transposed in registers, a square of entries at a time: 2 to 4 shuffles per
+//! register instead of one insert or extract per entry. Elsewhere an entry-by-entry loop.
+//! Out to results far beyond the caches, AVX-512's transposed rows can be packed into whole
+//! 64-byte lines and streamed with non-temporal stores ([`lanes_to_lines`]).
 
 use std::marker::PhantomData;
 
@@ -93,7 +93,7 @@ pub fn rows_to_lanes<T: Copy, const L: usize>(m: usize, rows: Rows<'_, T, L>, ds
         dst: &mut [[T; L]],
     ) {
         #[cfg(target_arch = "x86_64")]
-        if let Some(w) = Zmm::of::<T, L>() {
+        if let Some(w) = Reg::of::<T, L>() {
             // SAFETY: as above, `dst` holds `m·L` entries of `T`, whose size is the width
             // `w` handles.
             unsafe { w.rows_to_lanes(m, src.cast(), stride, dst.as_mut_ptr().cast()) };
@@ -109,7 +109,7 @@ pub fn rows_to_lanes<T: Copy, const L: usize>(m: usize, rows: Rows<'_, T, L>, ds
 pub fn lanes_to_rows<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mut [T]) {
     let (src, dst) = (&src[..m], &mut dst[..L * m]);
     #[cfg(target_arch = "x86_64")]
-    if let Some(w) = Zmm::of::<T, L>() {
+    if let Some(w) = Reg::of::<T, L>() {
         // SAFETY: as in `rows_to_lanes`.
         unsafe { w.lanes_to_rows(m, src.as_ptr().cast(), dst.as_mut_ptr().cast()) };
         return;
@@ -127,8 +127,8 @@ pub fn lanes_to_rows<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mu
 pub fn lanes_to_lines<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &mut [T]) {
     let (src, dst) = (&src[..m], &mut dst[..L * m]);
     #[cfg(target_arch = "x86_64")]
-    if let Some(w) = Zmm::of::<T, L>() {
-        if zmm::packs_rows(w, m) && (dst.as_ptr() as usize).is_multiple_of(64) {
+    if let Some(w) = Reg::of::<T, L>() {
+        if x86::packs_rows(w, m) && (dst.as_ptr() as usize).is_multiple_of(64) {
             // SAFETY: as in `rows_to_lanes`; `dst` on a line; rows of `m` packed.
             unsafe { w.lanes_to_lines(m, src.as_ptr().cast(), dst.as_mut_ptr().cast()) };
             return;
@@ -140,7 +140,7 @@ pub fn lanes_to_lines<T: Copy, const L: usize>(m: usize, src: &[[T; L]], dst: &m
 /// Whether [`lanes_to_lines`] streams rows of `m` (given a destination on a line).
 #[cfg(all(test, target_arch = "x86_64"))]
 fn streams<T, const L: usize>(m: usize) -> bool {
-    Zmm::of::<T, L>().is_some_and(|w| zmm::packs_rows(w, m))
+    Reg::of::<T, L>().is_some_and(|w| x86::packs_rows(w, m))
 }
 
 /// `dst ← x` (one vector of lanes), streamed under the conditions of [`lanes_to_lines`].
@@ -148,7 +148,7 @@ fn streams<T, const L: usize>(m: usize) -> bool {
 pub fn lane_to_line<T: Copy, const L: usize>(x: &[T; L], dst: &mut [T]) {
     let dst = &mut dst[..L];
     #[cfg(target_arch = "x86_64")]
-    if let Some(w) = Zmm::of::<T, L>() {
+    if let Some(w) = Reg::of::<T, L>().filter(|w| w.is_line()) {
         if (dst.as_ptr() as usize).is_multiple_of(64) {
             // SAFETY: `x` and `dst` hold one vector of entries of the width `w` handles;
             // `dst` on a line.
@@ -188,27 +188,38 @@ mod portable {
     }
 }
 
-/// A full AVX-512 vector of lanes: 8 entries of 64 bits or 16 of 32.
+/// A register full of lanes: AVX-512's 8 entries of 64 bits or 16 of 32, AVX2's 4 of 64
+/// or 8 of 32.
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
-enum Zmm {
-    B64,
-    B32,
+enum Reg {
+    Z64,
+    Z32,
+    Y64,
+    Y32,
 }
 
 #[cfg(target_arch = "x86_64")]
-mod zmm {
-    use super::Zmm;
+mod x86 {
+    use super::Reg;
     use std::arch::x86_64::*;
 
-    impl Zmm {
+    impl Reg {
         #[inline(always)]
         pub(super) fn of<T, const L: usize>() -> Option<Self> {
             match (std::mem::size_of::<T>(), L) {
-                (8, 8) => Some(Zmm::B64),
-                (4, 16) => Some(Zmm::B32),
+                (8, 8) => Some(Reg::Z64),
+                (4, 16) => Some(Reg::Z32),
+                (8, 4) => Some(Reg::Y64),
+                (4, 8) => Some(Reg::Y32),
                 _ => None,
             }
+        }
+
+        /// Whether the register is a whole 64-byte line (AVX-512).
+        #[inline(always)]
+        pub(super) fn is_line(self) -> bool {
+            matches!(self, Reg::Z64 | Reg::Z32)
         }
 
         /// `dst` (`m` vectors) from `L` rows of `m` at `src`, `stride` entries apart, `T`
@@ -228,8 +239,10 @@ mod zmm {
             // SAFETY: the contract above, for the entries of this width.
             unsafe {
                 match self {
-                    Zmm::B64 => rows_to_lanes::<__m512d, 8>(m, src.cast(), stride, dst.cast()),
-                    Zmm::B32 => rows_to_lanes::<__m512, 16>(m, src.cast(), stride, dst.cast()),
+                    Reg::Z64 => rows_to_lanes::<__m512d, 8>(m, src.cast(), stride, dst.cast()),
+                    Reg::Z32 => rows_to_lanes::<__m512, 16>(m, src.cast(), stride, dst.cast()),
+                    Reg::Y64 => rows_to_lanes::<__m256d, 4>(m, src.cast(), stride, dst.cast()),
+                    Reg::Y32 => rows_to_lanes::<__m256, 8>(m, src.cast(), stride, dst.cast()),
                 }
             }
         }
@@ -243,34 +256,37 @@ mod zmm {
             // SAFETY: the contract above, for the entries of this width.
             unsafe {
                 match self {
-                    Zmm::B64 => lanes_to_rows::<__m512d, 8>(m, src.cast(), dst.cast()),
-                    Zmm::B32 => lanes_to_rows::<__m512, 16>(m, src.cast(), dst.cast()),
+                    Reg::Z64 => lanes_to_rows::<__m512d, 8>(m, src.cast(), dst.cast()),
+                    Reg::Z32 => lanes_to_rows::<__m512, 16>(m, src.cast(), dst.cast()),
+                    Reg::Y64 => lanes_to_rows::<__m256d, 4>(m, src.cast(), dst.cast()),
+                    Reg::Y32 => lanes_to_rows::<__m256, 8>(m, src.cast(), dst.cast()),
                 }
             }
         }
     }
 
-    impl Zmm {
+    impl Reg {
         /// `dst` (`L` rows of `m`, on a line) from `src` (`m` vectors), streamed.
         ///
         /// # Safety
-        /// As [`Zmm::lanes_to_rows`]; `dst` 64-byte aligned; `packs_rows(self, m)`.
+        /// As [`Reg::lanes_to_rows`]; `dst` 64-byte aligned; `packs_rows(self, m)`.
         #[inline(always)]
         pub(super) unsafe fn lanes_to_lines(self, m: usize, src: *const u8, dst: *mut u8) {
             // SAFETY: the contract above, for the entries of this width.
             unsafe {
                 match self {
-                    Zmm::B64 => {
+                    Reg::Z64 => {
                         lanes_to_lines::<__m512d, 8>(m, src.cast(), dst.cast(), &PACKS64.packs[m])
                     }
-                    Zmm::B32 => {
+                    Reg::Z32 => {
                         lanes_to_lines::<__m512, 16>(m, src.cast(), dst.cast(), &PACKS32.packs[m])
                     }
+                    Reg::Y64 | Reg::Y32 => unreachable!("AVX2 rows are not packed into lines"),
                 }
             }
         }
 
-        /// One vector from `src` streamed to `dst`.
+        /// One vector (a whole line, `is_line`) from `src` streamed to `dst`.
         ///
         /// # Safety
         /// `src` readable and `dst` (64-byte aligned) writable for one vector's entries.
@@ -279,15 +295,16 @@ mod zmm {
             // SAFETY: AVX-512F; the pointers as the contract above says.
             unsafe {
                 match self {
-                    Zmm::B64 => _mm512_stream_pd(dst.cast(), _mm512_loadu_pd(src.cast())),
-                    Zmm::B32 => _mm512_stream_ps(dst.cast(), _mm512_loadu_ps(src.cast())),
+                    Reg::Z64 => _mm512_stream_pd(dst.cast(), _mm512_loadu_pd(src.cast())),
+                    Reg::Z32 => _mm512_stream_ps(dst.cast(), _mm512_loadu_ps(src.cast())),
+                    Reg::Y64 | Reg::Y32 => unreachable!("AVX2 vectors are half a line"),
                 }
             }
         }
     }
 
-    /// A vector of `N` entries and the moves the transposes need. All unsafe: AVX-512F
-    /// (this module is compiled only then), and pointers readable or writable for the
+    /// A vector of `N` entries and the moves the transposes need. All unsafe: its level's
+    /// features (the kernels' leaves have them), and pointers readable or writable for the
     /// entries named.
     trait Vector<const N: usize>: Copy {
         type Entry;
@@ -302,6 +319,10 @@ mod zmm {
         unsafe fn store_first(n: usize, p: *mut Self::Entry, v: Self);
         /// `out[t][l] = r[l][t]`.
         unsafe fn transpose(r: [Self; N]) -> [Self; N];
+    }
+
+    /// The permutes and streaming stores that pack transposed rows into lines (AVX-512).
+    trait Packed<const N: usize>: Vector<N> {
         /// Entry `i` of the result: entry `idx[i] mod N` of `a` if `idx[i] < N`, else of `b`.
         unsafe fn permute2(a: Self, idx: &[Self::Index; N], b: Self) -> Self;
         /// `out` with entry `i` replaced by entry `idx[i]` of `a` where bit `i` of `mask` is set.
@@ -343,6 +364,9 @@ mod zmm {
             // SAFETY: AVX-512F.
             unsafe { transpose8(r) }
         }
+    }
+
+    impl Packed<8> for __m512d {
         #[inline(always)]
         unsafe fn permute2(a: Self, idx: &[u64; 8], b: Self) -> Self {
             // SAFETY: AVX-512F; `idx` is 64 readable bytes.
@@ -396,6 +420,9 @@ mod zmm {
             // SAFETY: AVX-512F.
             unsafe { transpose16(r) }
         }
+    }
+
+    impl Packed<16> for __m512 {
         #[inline(always)]
         unsafe fn permute2(a: Self, idx: &[u32; 16], b: Self) -> Self {
             // SAFETY: AVX-512F; `idx` is 64 readable bytes.
@@ -413,6 +440,158 @@ mod zmm {
         unsafe fn stream(p: *mut f32, v: Self) {
             // SAFETY: AVX-512F; `p` writable for 16 entries and on a line.
             unsafe { _mm512_stream_ps(p, v) }
+        }
+    }
+
+    impl Vector<4> for __m256d {
+        type Entry = f64;
+        type Index = u64;
+        #[inline(always)]
+        fn zero() -> Self {
+            // SAFETY: AVX.
+            unsafe { _mm256_setzero_pd() }
+        }
+        #[inline(always)]
+        unsafe fn load_first(n: usize, p: *const f64) -> Self {
+            // SAFETY: AVX2; `p` readable for the `n` entries loaded (the others masked, which
+            // do not fault).
+            unsafe { _mm256_maskload_pd(p, first64(n)) }
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f64) -> Self {
+            // SAFETY: AVX; `p` readable for 4 entries.
+            unsafe { _mm256_loadu_pd(p) }
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut f64, v: Self) {
+            // SAFETY: AVX; `p` writable for 4 entries.
+            unsafe { _mm256_storeu_pd(p, v) }
+        }
+        #[inline(always)]
+        unsafe fn store_first(n: usize, p: *mut f64, v: Self) {
+            // SAFETY: AVX2; `p` writable for the `n` entries stored (the others masked).
+            unsafe { _mm256_maskstore_pd(p, first64(n), v) }
+        }
+        #[inline(always)]
+        unsafe fn transpose(r: [Self; 4]) -> [Self; 4] {
+            // SAFETY: AVX; register shuffles only. Pairs of rows interleaved, then halves.
+            unsafe {
+                let t0 = _mm256_unpacklo_pd(r[0], r[1]);
+                let t1 = _mm256_unpackhi_pd(r[0], r[1]);
+                let t2 = _mm256_unpacklo_pd(r[2], r[3]);
+                let t3 = _mm256_unpackhi_pd(r[2], r[3]);
+                [
+                    _mm256_permute2f128_pd::<0x20>(t0, t2),
+                    _mm256_permute2f128_pd::<0x20>(t1, t3),
+                    _mm256_permute2f128_pd::<0x31>(t0, t2),
+                    _mm256_permute2f128_pd::<0x31>(t1, t3),
+                ]
+            }
+        }
+    }
+
+    impl Vector<8> for __m256 {
+        type Entry = f32;
+        type Index = u32;
+        #[inline(always)]
+        fn zero() -> Self {
+            // SAFETY: AVX.
+            unsafe { _mm256_setzero_ps() }
+        }
+        #[inline(always)]
+        unsafe fn load_first(n: usize, p: *const f32) -> Self {
+            // SAFETY: AVX2; `p` readable for the `n` entries loaded (the others masked).
+            unsafe { _mm256_maskload_ps(p, first32(n)) }
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> Self {
+            // SAFETY: AVX; `p` readable for 8 entries.
+            unsafe { _mm256_loadu_ps(p) }
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut f32, v: Self) {
+            // SAFETY: AVX; `p` writable for 8 entries.
+            unsafe { _mm256_storeu_ps(p, v) }
+        }
+        #[inline(always)]
+        unsafe fn store_first(n: usize, p: *mut f32, v: Self) {
+            // SAFETY: AVX2; `p` writable for the `n` entries stored (the others masked).
+            unsafe { _mm256_maskstore_ps(p, first32(n), v) }
+        }
+        #[inline(always)]
+        unsafe fn transpose(r: [Self; 8]) -> [Self; 8] {
+            // SAFETY: AVX; register shuffles only. Pairs of rows interleaved (`t`), then
+            // 64-bit pairs of four rows (`u[4q + c]`: column c of rows 4q..4q+4 in the low
+            // half, column c + 4 in the high), then halves.
+            unsafe {
+                let t: [__m256; 8] = array(
+                    #[inline(always)]
+                    |i| {
+                        let (a, b) = (r[2 * (i / 2)], r[2 * (i / 2) + 1]);
+                        if i % 2 == 0 {
+                            _mm256_unpacklo_ps(a, b)
+                        } else {
+                            _mm256_unpackhi_ps(a, b)
+                        }
+                    },
+                );
+                let u: [__m256; 8] = array(
+                    #[inline(always)]
+                    |i| {
+                        let (q, c) = (i / 4, i % 4);
+                        let (a, b) = (t[4 * q + c / 2], t[4 * q + 2 + c / 2]);
+                        if c % 2 == 0 {
+                            _mm256_shuffle_ps::<0x44>(a, b)
+                        } else {
+                            _mm256_shuffle_ps::<0xEE>(a, b)
+                        }
+                    },
+                );
+                array(
+                    #[inline(always)]
+                    |c| {
+                        if c < 4 {
+                            _mm256_permute2f128_ps::<0x20>(u[c], u[4 + c])
+                        } else {
+                            _mm256_permute2f128_ps::<0x31>(u[c - 4], u[c])
+                        }
+                    },
+                )
+            }
+        }
+    }
+
+    /// `[f(0), …, f(N − 1)]`, every call inlined: `std::array::from_fn` may not be, and
+    /// then the intrinsics in `f`, compiled without the level's features, are calls.
+    #[inline(always)]
+    fn array<V: Copy, const N: usize>(mut f: impl FnMut(usize) -> V) -> [V; N] {
+        let mut o = [f(0); N];
+        for (i, x) in o.iter_mut().enumerate().skip(1) {
+            *x = f(i);
+        }
+        o
+    }
+
+    /// All-ones in the 64-bit entries `i < n` (`n ≤ 4`).
+    ///
+    /// # Safety
+    /// AVX2.
+    #[inline(always)]
+    unsafe fn first64(n: usize) -> __m256i {
+        // SAFETY: AVX2.
+        unsafe { _mm256_cmpgt_epi64(_mm256_set1_epi64x(n as i64), _mm256_setr_epi64x(0, 1, 2, 3)) }
+    }
+
+    /// All-ones in the 32-bit entries `i < n` (`n ≤ 8`).
+    ///
+    /// # Safety
+    /// AVX2.
+    #[inline(always)]
+    unsafe fn first32(n: usize) -> __m256i {
+        // SAFETY: AVX2.
+        unsafe {
+            let i = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+            _mm256_cmpgt_epi32(_mm256_set1_epi32(n as i32), i)
         }
     }
 
@@ -436,17 +615,20 @@ mod zmm {
             // Rows one after another (`stride = m`): a whole vector from the row on holds the
             // next row's first entries, read (a plain load, where a masked one takes a shuffle
             // port too) and left in the columns past `m`, unused; but past the last row's end.
-            let r: [V; N] = std::array::from_fn(|l| {
-                // SAFETY: entries `c0..c0 + w` of row `l` are readable; a whole vector is
-                // read only where it ends inside the rows' one run of `N·m` entries.
-                unsafe {
-                    if stride == m && l * m + c0 + N <= N * m {
-                        V::load(src.add(l * stride + c0))
-                    } else {
-                        V::load_first(w, src.add(l * stride + c0))
+            let r: [V; N] = array(
+                #[inline(always)]
+                |l| {
+                    // SAFETY: entries `c0..c0 + w` of row `l` are readable; a whole vector is
+                    // read only where it ends inside the rows' one run of `N·m` entries.
+                    unsafe {
+                        if stride == m && l * m + c0 + N <= N * m {
+                            V::load(src.add(l * stride + c0))
+                        } else {
+                            V::load_first(w, src.add(l * stride + c0))
+                        }
                     }
-                }
-            });
+                },
+            );
             // SAFETY: AVX-512F.
             let c = unsafe { V::transpose(r) };
             // Every index a constant once the loop is unrolled, so that `c` stays in
@@ -474,14 +656,17 @@ mod zmm {
         let mut c0 = 0;
         while c0 < m {
             let w = (m - c0).min(N);
-            let c: [V; N] = std::array::from_fn(|t| {
-                if t < w {
-                    // SAFETY: vector `c0 + t < m` of `src` is readable.
-                    unsafe { V::load(src.add((c0 + t) * N)) }
-                } else {
-                    V::zero()
-                }
-            });
+            let c: [V; N] = array(
+                #[inline(always)]
+                |t| {
+                    if t < w {
+                        // SAFETY: vector `c0 + t < m` of `src` is readable.
+                        unsafe { V::load(src.add((c0 + t) * N)) }
+                    } else {
+                        V::zero()
+                    }
+                },
+            );
             // SAFETY: AVX-512F.
             let rows = unsafe { V::transpose(c) };
             for (l, r) in rows.iter().enumerate() {
@@ -563,12 +748,13 @@ mod zmm {
     packs!(PACKS64, u64, 8);
     packs!(PACKS32, u32, 16);
 
-    /// Whether [`Zmm::lanes_to_lines`] takes rows of `m`.
+    /// Whether [`Reg::lanes_to_lines`] takes rows of `m`.
     #[inline(always)]
-    pub(super) fn packs_rows(w: Zmm, m: usize) -> bool {
+    pub(super) fn packs_rows(w: Reg, m: usize) -> bool {
         match w {
-            Zmm::B64 => m <= 8 && PACKS64.ok[m],
-            Zmm::B32 => m <= 16 && PACKS32.ok[m],
+            Reg::Z64 => m <= 8 && PACKS64.ok[m],
+            Reg::Z32 => m <= 16 && PACKS32.ok[m],
+            Reg::Y64 | Reg::Y32 => false,
         }
     }
 
@@ -579,20 +765,23 @@ mod zmm {
     /// # Safety
     /// As [`lanes_to_rows`], and `dst` on a line.
     #[inline(always)]
-    unsafe fn lanes_to_lines<V: Vector<N>, const N: usize>(
+    unsafe fn lanes_to_lines<V: Packed<N>, const N: usize>(
         m: usize,
         src: *const V::Entry,
         dst: *mut V::Entry,
         packs: &[Pack<V::Index, N>; N],
     ) {
-        let c: [V; N] = std::array::from_fn(|t| {
-            if t < m {
-                // SAFETY: vector `t < m` of `src` is readable.
-                unsafe { V::load(src.add(t * N)) }
-            } else {
-                V::zero()
-            }
-        });
+        let c: [V; N] = array(
+            #[inline(always)]
+            |t| {
+                if t < m {
+                    // SAFETY: vector `t < m` of `src` is readable.
+                    unsafe { V::load(src.add(t * N)) }
+                } else {
+                    V::zero()
+                }
+            },
+        );
         // SAFETY: AVX-512F.
         let r = unsafe { V::transpose(c) };
         for (q, p) in packs.iter().enumerate().take(m) {
@@ -620,34 +809,43 @@ mod zmm {
         // SAFETY: AVX-512F; register shuffles only.
         unsafe {
             // t[2p] = (r[2p][0], r[2p+1][0], r[2p][2], r[2p+1][2], …), t[2p+1] the odd entries.
-            let t: [__m512d; 8] = std::array::from_fn(|i| {
-                let (a, b) = (r[i & !1], r[i | 1]);
-                if i & 1 == 0 {
-                    _mm512_unpacklo_pd(a, b)
-                } else {
-                    _mm512_unpackhi_pd(a, b)
-                }
-            });
+            let t: [__m512d; 8] = array(
+                #[inline(always)]
+                |i| {
+                    let (a, b) = (r[i & !1], r[i | 1]);
+                    if i & 1 == 0 {
+                        _mm512_unpacklo_pd(a, b)
+                    } else {
+                        _mm512_unpackhi_pd(a, b)
+                    }
+                },
+            );
             // From rows 4q..4q+4: u[4q + s] holds entries (s mod 2) + 2·(s div 2) + {0, 4} of
             // those four rows, for s = 0 (entries 0, 4), 1 (2, 6), 2 (1, 5), 3 (3, 7).
-            let u: [__m512d; 8] = std::array::from_fn(|i| {
-                let (q, s) = (i / 4, i % 4);
-                let (a, b) = (t[4 * q + s / 2], t[4 * q + 2 + s / 2]);
-                if s % 2 == 0 {
-                    _mm512_shuffle_f64x2::<0x88>(a, b)
-                } else {
-                    _mm512_shuffle_f64x2::<0xDD>(a, b)
-                }
-            });
+            let u: [__m512d; 8] = array(
+                #[inline(always)]
+                |i| {
+                    let (q, s) = (i / 4, i % 4);
+                    let (a, b) = (t[4 * q + s / 2], t[4 * q + 2 + s / 2]);
+                    if s % 2 == 0 {
+                        _mm512_shuffle_f64x2::<0x88>(a, b)
+                    } else {
+                        _mm512_shuffle_f64x2::<0xDD>(a, b)
+                    }
+                },
+            );
             // Column c = (half c div 4) of u[s] with u[4 + s], s the slot holding entry c.
-            std::array::from_fn(|c| {
-                let s = [0, 2, 1, 3][c % 4];
-                if c < 4 {
-                    _mm512_shuffle_f64x2::<0x88>(u[s], u[4 + s])
-                } else {
-                    _mm512_shuffle_f64x2::<0xDD>(u[s], u[4 + s])
-                }
-            })
+            array(
+                #[inline(always)]
+                |c| {
+                    let s = [0, 2, 1, 3][c % 4];
+                    if c < 4 {
+                        _mm512_shuffle_f64x2::<0x88>(u[s], u[4 + s])
+                    } else {
+                        _mm512_shuffle_f64x2::<0xDD>(u[s], u[4 + s])
+                    }
+                },
+            )
         }
     }
 
@@ -660,50 +858,62 @@ mod zmm {
         // SAFETY: AVX-512F; register shuffles only.
         unsafe {
             // Pairs of rows: t[2p] = entries {0,1} of each 4-group interleaved, t[2p+1] {2,3}.
-            let t: [__m512; 16] = std::array::from_fn(|i| {
-                let (a, b) = (r[i & !1], r[i | 1]);
-                if i & 1 == 0 {
-                    _mm512_unpacklo_ps(a, b)
-                } else {
-                    _mm512_unpackhi_ps(a, b)
-                }
-            });
+            let t: [__m512; 16] = array(
+                #[inline(always)]
+                |i| {
+                    let (a, b) = (r[i & !1], r[i | 1]);
+                    if i & 1 == 0 {
+                        _mm512_unpacklo_ps(a, b)
+                    } else {
+                        _mm512_unpackhi_ps(a, b)
+                    }
+                },
+            );
             // Quads of rows 4q..4q+4: u[4q + s] holds entry s of each 4-group of the four rows.
-            let u: [__m512; 16] = std::array::from_fn(|i| {
-                let (q, s) = (i / 4, i % 4);
-                let (a, b) = (
-                    _mm512_castps_pd(t[4 * q + s / 2]),
-                    _mm512_castps_pd(t[4 * q + 2 + s / 2]),
-                );
-                _mm512_castpd_ps(if s % 2 == 0 {
-                    _mm512_unpacklo_pd(a, b)
-                } else {
-                    _mm512_unpackhi_pd(a, b)
-                })
-            });
+            let u: [__m512; 16] = array(
+                #[inline(always)]
+                |i| {
+                    let (q, s) = (i / 4, i % 4);
+                    let (a, b) = (
+                        _mm512_castps_pd(t[4 * q + s / 2]),
+                        _mm512_castps_pd(t[4 * q + 2 + s / 2]),
+                    );
+                    _mm512_castpd_ps(if s % 2 == 0 {
+                        _mm512_unpacklo_pd(a, b)
+                    } else {
+                        _mm512_unpackhi_pd(a, b)
+                    })
+                },
+            );
             // Rows 8h..8h+8: x[8h + 2s + e] = 128-bit pieces (e = 0: groups 0, 2; e = 1: 1, 3)
             // of u[8h + s] and u[8h + 4 + s].
-            let x: [__m512; 16] = std::array::from_fn(|i| {
-                let (h, s, e) = (i / 8, (i % 8) / 2, i % 2);
-                let (a, b) = (u[8 * h + s], u[8 * h + 4 + s]);
-                if e == 0 {
-                    _mm512_shuffle_f32x4::<0x88>(a, b)
-                } else {
-                    _mm512_shuffle_f32x4::<0xDD>(a, b)
-                }
-            });
+            let x: [__m512; 16] = array(
+                #[inline(always)]
+                |i| {
+                    let (h, s, e) = (i / 8, (i % 8) / 2, i % 2);
+                    let (a, b) = (u[8 * h + s], u[8 * h + 4 + s]);
+                    if e == 0 {
+                        _mm512_shuffle_f32x4::<0x88>(a, b)
+                    } else {
+                        _mm512_shuffle_f32x4::<0xDD>(a, b)
+                    }
+                },
+            );
             // Column c = 4g + s: group g of entry s, from x of rows 0..8 and rows 8..16.
-            std::array::from_fn(|c| {
-                let (g, s) = (c / 4, c % 4);
-                // x[2s + e] holds groups (e, e + 2) of rows 0..8 as pieces (0, 1) and (2, 3).
-                let e = g % 2;
-                let (a, b) = (x[2 * s + e], x[8 + 2 * s + e]);
-                if g < 2 {
-                    _mm512_shuffle_f32x4::<0x88>(a, b)
-                } else {
-                    _mm512_shuffle_f32x4::<0xDD>(a, b)
-                }
-            })
+            array(
+                #[inline(always)]
+                |c| {
+                    let (g, s) = (c / 4, c % 4);
+                    // x[2s + e] holds groups (e, e + 2) of rows 0..8 as pieces (0, 1) and (2, 3).
+                    let e = g % 2;
+                    let (a, b) = (x[2 * s + e], x[8 + 2 * s + e]);
+                    if g < 2 {
+                        _mm512_shuffle_f32x4::<0x88>(a, b)
+                    } else {
+                        _mm512_shuffle_f32x4::<0xDD>(a, b)
+                    }
+                },
+            )
         }
     }
 }
@@ -712,6 +922,7 @@ mod zmm {
 mod tests {
     use super::*;
     use crate::simd::hints::fence;
+    use crate::simd::isa::{runs, vectorize};
 
     type In<T, const L: usize> = fn(usize, Rows<'_, T, L>, &mut [[T; L]]);
     type Moves<T, const L: usize> = (In<T, L>, fn(usize, &[[T; L]], &mut [T]));
@@ -802,20 +1013,32 @@ mod tests {
         assert_eq!(&back[skip..skip + L], &x[..]);
     }
 
+    /// `f()` compiled for the level of `L` lanes of `T`, if this CPU runs it.
+    fn at<T, const L: usize>(f: impl FnOnce()) {
+        if runs::<T, L>() {
+            vectorize::<T, L, _>(f);
+        }
+    }
+
     #[test]
     fn lines_are_the_rows() {
-        check_lines::<f64, 8>(2..=8);
-        check_lines::<f32, 16>(4..=16);
-        check_lines::<f64, 4>(0..=0);
-        check_lines::<u64, 8>(2..=8);
+        at::<f64, 8>(|| check_lines::<f64, 8>(2..=8));
+        at::<f32, 16>(|| check_lines::<f32, 16>(4..=16));
+        at::<f64, 4>(|| check_lines::<f64, 4>(0..=0));
+        at::<f32, 8>(|| check_lines::<f32, 8>(0..=0));
+        at::<u64, 8>(|| check_lines::<u64, 8>(2..=8));
+        check_lines::<f64, 2>(0..=0);
     }
 
     #[test]
     fn rows_and_lanes_round_trip() {
-        check::<f64, 8>();
-        check::<f32, 16>();
-        check::<f64, 4>();
-        check::<f32, 8>();
-        check::<u64, 8>();
+        at::<f64, 8>(check::<f64, 8>);
+        at::<f32, 16>(check::<f32, 16>);
+        at::<f64, 4>(check::<f64, 4>);
+        at::<f32, 8>(check::<f32, 8>);
+        at::<u64, 8>(check::<u64, 8>);
+        at::<u32, 8>(check::<u32, 8>);
+        check::<f64, 2>();
+        check::<f32, 4>();
     }
 }
