@@ -89,71 +89,79 @@ mod x86 {
         unsafe fn mask(bits: u64) -> Self::M;
     }
 
+    /// The operations every register type has alike, from its level's table of intrinsics
+    /// (`z!`, `y!`) and compare `cmp`.
+    macro_rules! arith {
+        ($t:ident, $s:ident, $e:ty, $cmp:ident) => {
+            #[inline(always)]
+            unsafe fn load(p: *const $e) -> Self {
+                // SAFETY: the trait's contract.
+                unsafe { $t!($s, loadu)(p) }
+            }
+            #[inline(always)]
+            unsafe fn store(self, p: *mut $e) {
+                // SAFETY: the trait's contract.
+                unsafe { $t!($s, storeu)(p, self) }
+            }
+            #[inline(always)]
+            unsafe fn splat(x: f64) -> Self {
+                // SAFETY: the trait's contract.
+                unsafe { $t!($s, set1)(x as $e) }
+            }
+            #[inline(always)]
+            unsafe fn add(a: Self, b: Self) -> Self {
+                // SAFETY: the trait's contract.
+                unsafe { $t!($s, add)(a, b) }
+            }
+            #[inline(always)]
+            unsafe fn sub(a: Self, b: Self) -> Self {
+                // SAFETY: the trait's contract.
+                unsafe { $t!($s, sub)(a, b) }
+            }
+            #[inline(always)]
+            unsafe fn mul(a: Self, b: Self) -> Self {
+                // SAFETY: the trait's contract.
+                unsafe { $t!($s, mul)(a, b) }
+            }
+            #[inline(always)]
+            unsafe fn div(a: Self, b: Self) -> Self {
+                // SAFETY: the trait's contract.
+                unsafe { $t!($s, div)(a, b) }
+            }
+            #[inline(always)]
+            unsafe fn sqrt(a: Self) -> Self {
+                // SAFETY: the trait's contract.
+                unsafe { $t!($s, sqrt)(a) }
+            }
+            #[inline(always)]
+            unsafe fn fmsub(a: Self, b: Self, c: Self) -> Self {
+                // SAFETY: the trait's contract (FMA is part of both levels).
+                unsafe { $t!($s, fmsub)(a, b, c) }
+            }
+            #[inline(always)]
+            unsafe fn neg(a: Self) -> Self {
+                // SAFETY: the trait's contract.
+                unsafe { $t!($s, xor)(a, $t!($s, set1)(-0.0)) }
+            }
+            #[inline(always)]
+            unsafe fn cmp<const P: i32>(a: Self, b: Self) -> Self::M {
+                // SAFETY: the trait's contract.
+                unsafe { $cmp::<P>(a, b) }
+            }
+        };
+    }
+
     /// The AVX-512 vectors: a compare's mask is a mask register.
     macro_rules! zmm {
         ($v:ty, $e:ty, $m:ty, $s:ident, $cmp:ident) => {
             impl Wide for $v {
                 type E = $e;
                 type M = $m;
-                #[inline(always)]
-                unsafe fn load(p: *const $e) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { z!($s, loadu)(p) }
-                }
-                #[inline(always)]
-                unsafe fn store(self, p: *mut $e) {
-                    // SAFETY: the trait's contract.
-                    unsafe { z!($s, storeu)(p, self) }
-                }
-                #[inline(always)]
-                unsafe fn splat(x: f64) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { z!($s, set1)(x as $e) }
-                }
-                #[inline(always)]
-                unsafe fn add(a: Self, b: Self) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { z!($s, add)(a, b) }
-                }
-                #[inline(always)]
-                unsafe fn sub(a: Self, b: Self) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { z!($s, sub)(a, b) }
-                }
-                #[inline(always)]
-                unsafe fn mul(a: Self, b: Self) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { z!($s, mul)(a, b) }
-                }
-                #[inline(always)]
-                unsafe fn div(a: Self, b: Self) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { z!($s, div)(a, b) }
-                }
-                #[inline(always)]
-                unsafe fn sqrt(a: Self) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { z!($s, sqrt)(a) }
-                }
-                #[inline(always)]
-                unsafe fn fmsub(a: Self, b: Self, c: Self) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { z!($s, fmsub)(a, b, c) }
-                }
+                arith!(z, $s, $e, $cmp);
                 #[inline(always)]
                 unsafe fn abs(a: Self) -> Self {
                     // SAFETY: the trait's contract.
                     unsafe { z!($s, abs)(a) }
-                }
-                #[inline(always)]
-                unsafe fn neg(a: Self) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { z!($s, xor)(a, z!($s, set1)(-0.0)) }
-                }
-                #[inline(always)]
-                unsafe fn cmp<const P: i32>(a: Self, b: Self) -> $m {
-                    // SAFETY: the trait's contract.
-                    unsafe { $cmp::<P>(a, b) }
                 }
                 #[inline(always)]
                 unsafe fn blend(m: $m, a: Self, b: Self) -> Self {
@@ -268,65 +276,11 @@ mod x86 {
             impl Wide for $v {
                 type E = $e;
                 type M = $v;
-                #[inline(always)]
-                unsafe fn load(p: *const $e) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { y!($s, loadu)(p) }
-                }
-                #[inline(always)]
-                unsafe fn store(self, p: *mut $e) {
-                    // SAFETY: the trait's contract.
-                    unsafe { y!($s, storeu)(p, self) }
-                }
-                #[inline(always)]
-                unsafe fn splat(x: f64) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { y!($s, set1)(x as $e) }
-                }
-                #[inline(always)]
-                unsafe fn add(a: Self, b: Self) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { y!($s, add)(a, b) }
-                }
-                #[inline(always)]
-                unsafe fn sub(a: Self, b: Self) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { y!($s, sub)(a, b) }
-                }
-                #[inline(always)]
-                unsafe fn mul(a: Self, b: Self) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { y!($s, mul)(a, b) }
-                }
-                #[inline(always)]
-                unsafe fn div(a: Self, b: Self) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { y!($s, div)(a, b) }
-                }
-                #[inline(always)]
-                unsafe fn sqrt(a: Self) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { y!($s, sqrt)(a) }
-                }
-                #[inline(always)]
-                unsafe fn fmsub(a: Self, b: Self, c: Self) -> Self {
-                    // SAFETY: the trait's contract (FMA is part of the AVX2 level).
-                    unsafe { y!($s, fmsub)(a, b, c) }
-                }
+                arith!(y, $s, $e, $cmp);
                 #[inline(always)]
                 unsafe fn abs(a: Self) -> Self {
                     // SAFETY: the trait's contract.
                     unsafe { y!($s, andnot)(y!($s, set1)(-0.0), a) }
-                }
-                #[inline(always)]
-                unsafe fn neg(a: Self) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { y!($s, xor)(a, y!($s, set1)(-0.0)) }
-                }
-                #[inline(always)]
-                unsafe fn cmp<const P: i32>(a: Self, b: Self) -> Self {
-                    // SAFETY: the trait's contract.
-                    unsafe { $cmp::<P>(a, b) }
                 }
                 #[inline(always)]
                 unsafe fn blend(m: Self, a: Self, b: Self) -> Self {
