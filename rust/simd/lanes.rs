@@ -466,11 +466,7 @@ pub(crate) fn exponents<T: Real, const L: usize>(mx: [T; L]) -> ([i32; L], [T; L
                 let fields =
                     _mm256_blendv_epi8(e0, _mm256_sub_epi32(es, _mm256_set1_epi32(60)), subnormal);
                 let ex = _mm256_sub_epi32(_mm256_set1_epi32(127), fields);
-                let bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
-                let kept = _mm256_cmpeq_epi32(
-                    _mm256_and_si256(_mm256_set1_epi32(keep.0 as i32), bit),
-                    bit,
-                );
+                let kept = _mm256_castps_si256(crate::simd::wide::mask_ps(keep.0));
                 let ex = _mm256_and_si256(ex, kept);
                 _mm256_storeu_si256(e.as_mut_ptr().cast(), ex);
                 let lim = _mm256_set1_epi32(lim);

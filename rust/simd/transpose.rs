@@ -308,8 +308,6 @@ mod x86 {
     /// entries named.
     trait Vector<const N: usize>: Copy {
         type Entry;
-        /// An entry index of the permutes, as wide as an entry.
-        type Index: Copy;
         fn zero() -> Self;
         /// The first `n` entries at `p`, zeros after.
         unsafe fn load_first(n: usize, p: *const Self::Entry) -> Self;
@@ -323,6 +321,8 @@ mod x86 {
 
     /// The permutes and streaming stores that pack transposed rows into lines (AVX-512).
     trait Packed<const N: usize>: Vector<N> {
+        /// An entry index of the permutes, as wide as an entry.
+        type Index: Copy;
         /// Entry `i` of the result: entry `idx[i] mod N` of `a` if `idx[i] < N`, else of `b`.
         unsafe fn permute2(a: Self, idx: &[Self::Index; N], b: Self) -> Self;
         /// `out` with entry `i` replaced by entry `idx[i]` of `a` where bit `i` of `mask` is set.
@@ -333,7 +333,6 @@ mod x86 {
 
     impl Vector<8> for __m512d {
         type Entry = f64;
-        type Index = u64;
         #[inline(always)]
         fn zero() -> Self {
             // SAFETY: AVX-512F.
@@ -367,6 +366,7 @@ mod x86 {
     }
 
     impl Packed<8> for __m512d {
+        type Index = u64;
         #[inline(always)]
         unsafe fn permute2(a: Self, idx: &[u64; 8], b: Self) -> Self {
             // SAFETY: AVX-512F; `idx` is 64 readable bytes.
@@ -389,7 +389,6 @@ mod x86 {
 
     impl Vector<16> for __m512 {
         type Entry = f32;
-        type Index = u32;
         #[inline(always)]
         fn zero() -> Self {
             // SAFETY: AVX-512F.
@@ -423,6 +422,7 @@ mod x86 {
     }
 
     impl Packed<16> for __m512 {
+        type Index = u32;
         #[inline(always)]
         unsafe fn permute2(a: Self, idx: &[u32; 16], b: Self) -> Self {
             // SAFETY: AVX-512F; `idx` is 64 readable bytes.
@@ -445,7 +445,6 @@ mod x86 {
 
     impl Vector<4> for __m256d {
         type Entry = f64;
-        type Index = u64;
         #[inline(always)]
         fn zero() -> Self {
             // SAFETY: AVX.
@@ -492,7 +491,6 @@ mod x86 {
 
     impl Vector<8> for __m256 {
         type Entry = f32;
-        type Index = u32;
         #[inline(always)]
         fn zero() -> Self {
             // SAFETY: AVX.

@@ -45,7 +45,7 @@ macro_rules! wide {
 pub(crate) use wide;
 
 #[cfg(target_arch = "x86_64")]
-pub(crate) use x86::Wide;
+pub(crate) use x86::{mask_ps, Wide};
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
@@ -424,7 +424,7 @@ mod x86 {
     /// # Safety
     /// AVX2.
     #[inline(always)]
-    unsafe fn mask_ps(bits: u64) -> __m256 {
+    pub(crate) unsafe fn mask_ps(bits: u64) -> __m256 {
         // SAFETY: AVX2 (the contract).
         unsafe {
             let lane = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
