@@ -59,6 +59,15 @@ pub fn runs<T, const L: usize>() -> bool {
     lanes_level::<T, L>() <= cpu_level()
 }
 
+/// `f()` compiled for the level of `L` lanes of `T`, if this CPU runs it (a test of lane
+/// code outside a kernel: run bare, its intrinsics are calls this CPU may not have).
+#[cfg(test)]
+pub fn at<T, const L: usize>(f: impl FnOnce()) {
+    if runs::<T, L>() {
+        vectorize::<T, L, _>(f);
+    }
+}
+
 /// `f()`, compiled with the target features of `L` lanes of `T` ([`lanes_level`]).
 /// `#[inline(always)]` code `f` calls (the lane primitives, the kernels' steps) inlines into
 /// it and is compiled for that level too; give the closure `#[inline(always)]` as well.

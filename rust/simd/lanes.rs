@@ -637,7 +637,7 @@ impl<const L: usize> IntoMask<L> for [bool; L] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::simd::isa::{runs, vectorize};
+    use crate::simd::isa::{at, runs};
 
     /// `div`, `mul` and `sqrt` against the scalar operations on awkward operands: zeros of both
     /// signs, subnormals, the ends of the range, infinities, NaN, negatives, ordinary ones.
@@ -736,20 +736,13 @@ mod tests {
     #[test]
     fn vector_operations_give_the_scalar_bits() {
         // Each as compiled at its level, where this CPU runs it.
-        macro_rules! at_level {
-            ($t:ty, $l:literal) => {
-                if runs::<$t, $l>() {
-                    vectorize::<$t, $l, _>(|| check!($t, $l));
-                }
-            };
-        }
-        at_level!(f64, 8);
-        at_level!(f32, 16);
-        at_level!(f64, 4);
-        at_level!(f32, 8);
-        at_level!(f64, 2);
-        at_level!(f32, 4);
-        at_level!(f64, 16);
+        at::<f64, 8>(|| check!(f64, 8));
+        at::<f32, 16>(|| check!(f32, 16));
+        at::<f64, 4>(|| check!(f64, 4));
+        at::<f32, 8>(|| check!(f32, 8));
+        at::<f64, 2>(|| check!(f64, 2));
+        at::<f32, 4>(|| check!(f32, 4));
+        at::<f64, 16>(|| check!(f64, 16));
     }
 
     /// `Flags::is`, `Flags::set` and `Mask::any` against their definitions lane by lane, for

@@ -325,6 +325,7 @@ pub(crate) fn scan<T: Real, const L: usize>(x: &[[T; L]]) -> Scaled<T, L> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::simd::isa::at;
 
     /// `Range::within` against the scalar test (`driver::safe_range`'s) on entries at and
     /// next to the ends of the range, zeros, subnormals, infinities and NaN, several folds;
@@ -387,9 +388,9 @@ mod tests {
 
     #[test]
     fn range_is_the_scalar_safe_range() {
-        check_range!(f64, 8);
-        check_range!(f64, 16);
-        check_range!(f32, 16);
-        check_range!(f64, 4);
+        at::<f64, 8>(|| check_range!(f64, 8));
+        at::<f64, 16>(|| check_range!(f64, 16));
+        at::<f32, 16>(|| check_range!(f32, 16));
+        at::<f64, 4>(|| check_range!(f64, 4));
     }
 }

@@ -920,7 +920,7 @@ mod x86 {
 mod tests {
     use super::*;
     use crate::simd::hints::fence;
-    use crate::simd::isa::{runs, vectorize};
+    use crate::simd::isa::at;
 
     type In<T, const L: usize> = fn(usize, Rows<'_, T, L>, &mut [[T; L]]);
     type Moves<T, const L: usize> = (In<T, L>, fn(usize, &[[T; L]], &mut [T]));
@@ -1009,13 +1009,6 @@ mod tests {
         lane_to_line(&x, &mut back[skip..]);
         fence();
         assert_eq!(&back[skip..skip + L], &x[..]);
-    }
-
-    /// `f()` compiled for the level of `L` lanes of `T`, if this CPU runs it.
-    fn at<T, const L: usize>(f: impl FnOnce()) {
-        if runs::<T, L>() {
-            vectorize::<T, L, _>(f);
-        }
     }
 
     #[test]
