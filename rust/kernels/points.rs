@@ -219,11 +219,14 @@ impl<T: Real, const L: usize> ParticleBlock<T, L> {
             #[inline(always)]
             || {
                 let (mut j, k) = (0, self.k);
+                // Zeroed once per chunk, not per block: each block writes every entry it
+                // reads first (zeroing them per block was a memset of 9 × 12 vectors).
+                let mut stack = OnStack::new();
                 while j + L <= ch.len {
                     // In columns on the stack if there are at most `ON_STACK` coordinates, else in
                     // the block's own.
                     let status = if d.m() <= ON_STACK {
-                        OnStack::new()
+                        stack
                             .work(d.m())
                             .run(d, k, batch, v, ch, j, admissible_tol, auto)
                     } else {

@@ -1004,7 +1004,8 @@ mod tests {
             let _ = &streamed;
         }
         let x: [T; L] = std::array::from_fn(|l| T::from(l as u16));
-        let mut back = vec![T::from(9999); 3 * L];
+        // Room for a start on a line (up to 63 bytes in) and the vector after it.
+        let mut back = vec![T::from(9999); L + 64 / std::mem::size_of::<T>()];
         let skip = back.as_ptr().align_offset(64);
         lane_to_line(&x, &mut back[skip..]);
         fence();
