@@ -109,7 +109,7 @@ struct Work<'a, T, const L: usize> {
     e: [T; L],
 }
 
-/// Columns of up to `ON_STACK` entries live on the stack, in the block's own frame: the
+/// Columns of up to `ON_STACK` entries live on the stack, in the kernel leaf's own frame: the
 /// compiler then sees every store and load of them (the dimension a constant) and keeps
 /// what it can in registers, where columns on the heap are written out and read back.
 const ON_STACK: usize = 12;
@@ -219,8 +219,8 @@ impl<T: Real, const L: usize> ParticleBlock<T, L> {
             #[inline(always)]
             || {
                 let (mut j, k) = (0, self.k);
-                // Zeroed once per chunk, not per block: each block writes every entry it
-                // reads first (zeroing them per block was a memset of 9 × 12 vectors).
+                // Zeroed once per chunk: each block writes every entry it reads first, so
+                // zeroing per block would only add a memset of all nine columns.
                 let mut stack = OnStack::new();
                 while j + L <= ch.len {
                     // In columns on the stack if there are at most `ON_STACK` coordinates, else in
