@@ -21,11 +21,12 @@
 #![allow(clippy::needless_range_loop)]
 
 // The rooms, from the bottom up, each using only those before it: memory, api, scalar,
-// simd, kernels, driver, bindings. The public surface is the API alone (below).
+// simd, kernels, driver, events, bindings. The public surface is the API alone (below).
 mod api;
 #[cfg(feature = "python")]
 mod bindings;
 mod driver;
+pub mod events;
 mod kernels;
 mod memory;
 mod scalar;

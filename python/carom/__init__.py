@@ -23,6 +23,7 @@ from ._status import Status
 __all__ = [
     "Impact",
     "Status",
+    "events",
     "impact",
     "impact_map",
     "reference",
@@ -45,7 +46,7 @@ def release_buffers() -> int:
     return _core.release_buffers()
 
 
-_LAZY = ("scenes", "stress", "truth")
+_LAZY = ("events", "scenes", "stress", "truth")
 
 
 def __getattr__(name: str):

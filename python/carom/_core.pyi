@@ -17,6 +17,7 @@ __all__ = [
     "overlapping",
     "release_buffers",
     "simd_config",
+    "simulate",
 ]
 
 _F64 = NDArray[np.float64]
@@ -118,3 +119,17 @@ def impact_into_f32(
     out: tuple[_F32, _F32 | None, _F32, _F32 | None, _U8, _F32 | None, _F32 | None],
 ) -> None: ...
 def simd_config() -> dict[str, object]: ...
+def simulate(
+    q: _F64,
+    v: _F64,
+    mass: _F64,
+    dense: bool,
+    bilateral: _F64 | None,
+    acceleration: _F64 | None,
+    constraints: list[tuple[str, list[int], list[int], _F64, _F64]],
+    t_final: _F64 | None,
+    max_events: int | None,
+    log: bool,
+    states: bool,
+    threads: int,
+) -> dict[str, np.ndarray]: ...

@@ -339,12 +339,15 @@ impl<T> OutcomeMut<'_, T> {
 pub enum Error {
     Shape(String),
     Unsupported(String),
+    /// A value the call cannot run with (a start outside its table, a restitution beyond
+    /// [0, 1]).
+    Value(String),
 }
 
 impl std::fmt::Display for Error {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Error::Shape(s) | Error::Unsupported(s) => f.write_str(s),
+            Error::Shape(s) | Error::Unsupported(s) | Error::Value(s) => f.write_str(s),
         }
     }
 }

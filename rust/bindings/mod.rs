@@ -6,6 +6,7 @@
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 mod direct;
+mod events;
 mod numbers;
 
 use numpy::ndarray::{Array, ArrayView, Dimension, IntoDimension};
@@ -513,6 +514,8 @@ fn default_threads() -> usize {
 mod _core {
     #[pymodule_export]
     use super::direct::{impact_direct, impact_map_direct};
+    #[pymodule_export]
+    use super::events::simulate;
     #[pymodule_export]
     use super::{
         _after_fork, default_threads, impact_f32, impact_f64, impact_into_f32, impact_into_f64,

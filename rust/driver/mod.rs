@@ -9,10 +9,13 @@ mod escalation;
 mod map;
 mod paths;
 mod row;
+mod single;
 mod threads;
 
 pub use map::impact_map;
+pub use single::Single;
 pub use threads::after_fork_in_child;
+pub(crate) use threads::with_threads;
 
 use crate::api::{Batch, Error, Method, Operand, Options, Outcome, OutcomeMut, Outputs, Precision};
 use crate::memory::{self, Pooled};

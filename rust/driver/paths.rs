@@ -230,16 +230,7 @@ pub(super) fn run_points<S: Storage, const L: usize>(
             one(&mut ch, j);
         }
     };
-    let init = || {
-        let point = Point {
-            general: None,
-            fast: Reflect::new(m, k),
-            res: Applied::new(m, k),
-            row: Row::new(m, k),
-            escalation: Escalation::new(auto),
-        };
-        (None, point)
-    };
+    let init = || (None, Point::new(m, k, auto));
     drive(&plan, cost_ns(m, k, false, true, false), out, init, work)
 }
 
@@ -296,8 +287,23 @@ pub(super) struct Point<S: Storage> {
 }
 
 impl<S: Storage> Point<S> {
+    pub(super) fn new(m: usize, k: usize, auto: bool) -> Self {
+        Point {
+            general: None,
+            fast: Reflect::new(m, k),
+            res: Applied::new(m, k),
+            row: Row::new(m, k),
+            escalation: Escalation::new(auto),
+        }
+    }
+
+    /// The last impact's results.
+    pub(super) fn row(&self) -> &Row<S> {
+        &self.row
+    }
+
     /// Solve impact `i` into `self.row`.
-    fn solve(&mut self, batch: &Batch<'_, S>, v: &Operand<'_, S>, i: usize, tol: S) {
+    pub(super) fn solve(&mut self, batch: &Batch<'_, S>, v: &Operand<'_, S>, i: usize, tol: S) {
         let (m, k) = (batch.m, batch.k);
         let vi = v.row(i);
         let ni = batch.normal.row(i);

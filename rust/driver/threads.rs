@@ -42,7 +42,7 @@ pub(super) fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, Error> {
 
 /// Run `f` on the requested number of threads (0: rayon's default; 1 or a forked child:
 /// the calling thread).
-pub(super) fn with_threads<R: Send>(
+pub(crate) fn with_threads<R: Send>(
     threads: usize,
     f: impl FnOnce(bool) -> R + Send,
 ) -> Result<R, Error> {

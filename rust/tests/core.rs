@@ -14,6 +14,7 @@ mod contracts;
 mod dense;
 mod driver;
 mod errors;
+mod events;
 mod formula;
 mod levels;
 mod paper;

@@ -1,0 +1,330 @@
+//! A batch of independent systems, each run to its end on the pool's threads (chunks of
+//! systems, merged in order: the same results whatever the threads), and what the runs
+//! return: the final states, how each run ended, and the log of impacts if asked for.
+
+use rayon::prelude::*;
+
+use crate::api::{Error, Mass, Operand, Status};
+use crate::driver::with_threads;
+
+use super::constraint::Constraint;
+use super::run::{run, Scratch};
+
+/// How a system's run ended.
+#[repr(u8)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// At `t_final`: the state there.
+    TFinal = 0,
+    /// Right after its `max_events`-th impact.
+    MaxEvents = 1,
+    /// No constraint will ever be struck again: the state just after the last impact, or
+    /// at `t_final` if one was given.
+    Free = 2,
+    /// At the accumulation point of infinitely many impacts in finite time (a bouncing
+    /// ball with `e < 1`), at rest on the constraint.
+    Zeno = 3,
+    /// An impact carom flags (its status in the log): the state just before it.
+    Flagged = 4,
+}
+
+/// The systems of a run, their operands per system (rows) or shared (one row).
+#[derive(Clone, Debug)]
+pub struct Systems<'a> {
+    /// Coordinates per system.
+    pub m: usize,
+    /// Bilateral rows (0 for none).
+    pub k: usize,
+    /// Starting positions and velocities, rows of `m`.
+    pub q: Operand<'a, f64>,
+    pub v: Operand<'a, f64>,
+    pub mass: Mass<'a, f64>,
+    /// `G` (rows of `k·m`), kept through the flights and the impacts: `G v = 0`.
+    pub bilateral: Option<Operand<'a, f64>>,
+    /// Uniform acceleration `a` (rows of `m`), in `q`'s coordinates.
+    pub acceleration: Option<Operand<'a, f64>>,
+    pub constraints: Vec<Constraint<'a>>,
+    /// Rows of 1; at least one of `t_final` and `max_events`.
+    pub t_final: Option<Operand<'a, f64>>,
+    pub max_events: Option<u64>,
+}
+
+impl Systems<'_> {
+    pub fn dense(&self) -> bool {
+        matches!(self.mass, Mass::Dense(_))
+    }
+
+    /// The number of systems: every operand has one row per system or one for all.
+    pub fn count(&self) -> Result<usize, Error> {
+        let mut rows = vec![("q", self.q.rows()), ("v", self.v.rows())];
+        rows.push(("mass", self.mass.operand().rows()));
+        if let Some(g) = &self.bilateral {
+            rows.push(("bilateral", g.rows()));
+        }
+        if let Some(a) = &self.acceleration {
+            rows.push(("acceleration", a.rows()));
+        }
+        if let Some(t) = &self.t_final {
+            rows.push(("t_final", t.rows()));
+        }
+        for c in &self.constraints {
+            rows.push(("constraint parameters", c.params.rows()));
+            rows.push(("restitution", c.restitution.rows()));
+        }
+        let n = rows.iter().map(|r| r.1).max().unwrap_or(1);
+        if let Some((name, r)) = rows.iter().find(|r| r.1 != 1 && r.1 != n) {
+            return Err(Error::Shape(format!(
+                "{name} is given for {r} systems, others for {n}"
+            )));
+        }
+        Ok(n)
+    }
+
+    fn check(&self, n: usize) -> Result<(), Error> {
+        let (m, k) = (self.m, self.k);
+        let lens = [
+            ("q", self.q.len(), m),
+            ("v", self.v.len(), m),
+            (
+                if self.dense() { "mass_matrix" } else { "mass" },
+                self.mass.operand().len(),
+                if self.dense() { m * m } else { m },
+            ),
+        ];
+        for (name, got, want) in lens {
+            if got != want {
+                return Err(Error::Shape(format!(
+                    "{name}: {want} entries per system, got {got}"
+                )));
+            }
+        }
+        if self.t_final.is_none() && self.max_events.is_none() {
+            return Err(Error::Value(
+                "give t_final or max_events (or both): a run must end".into(),
+            ));
+        }
+        if self.constraints.is_empty() {
+            return Err(Error::Value("constraints: at least one".into()));
+        }
+        if self.bilateral.as_ref().is_some_and(|g| g.len() != k * m) {
+            return Err(Error::Shape(format!("bilateral: {k} × {m} per system")));
+        }
+        for (j, c) in self.constraints.iter().enumerate() {
+            c.check(j, m, n)?;
+        }
+        Ok(())
+    }
+
+    /// Every start inside its table (to `tol`, relative), every restitution in [0, 1].
+    fn check_starts(&self, n: usize, tol: f64) -> Result<(), Error> {
+        let mut normal = vec![0.0; self.m];
+        for (j, c) in self.constraints.iter().enumerate() {
+            for i in 0..c.restitution.rows() {
+                let e = c.restitution.row(i)[0];
+                if !(0.0..=1.0).contains(&e) {
+                    return Err(Error::Value(format!(
+                        "constraints[{j}]: restitution {e} of system {i} is not in [0, 1]"
+                    )));
+                }
+            }
+            let starts = if c.params.is_shared() && self.q.is_shared() {
+                1
+            } else {
+                n
+            };
+            for i in 0..starts {
+                let (depth, size) = c.outside(c.params.row(i), self.q.row(i), &mut normal);
+                if depth > tol * size {
+                    return Err(Error::Value(format!(
+                        "system {i} starts outside constraints[{j}] (by {depth:.3e}): \
+                         a run starts inside its table or on its boundary"
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What a run returns besides the final states.
+#[derive(Clone, Copy, Debug)]
+pub struct Options {
+    /// Log every impact.
+    pub log: bool,
+    /// With the log, `q` at each impact and `v` just after it.
+    pub states: bool,
+    /// Threads (0: the pool's default, 1: the calling thread).
+    pub threads: usize,
+    /// How far outside a start may be, relative to the system's size.
+    pub start_tol: f64,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            log: false,
+            states: false,
+            threads: 0,
+            start_tol: 1e-9,
+        }
+    }
+}
+
+/// The impacts of a run, as columns, by system and then time.
+#[derive(Clone, Debug, Default)]
+pub struct Log {
+    on: bool,
+    states: bool,
+    pub system: Vec<u64>,
+    pub time: Vec<f64>,
+    /// Index into the constraints.
+    pub constraint: Vec<u32>,
+    pub mu: Vec<f64>,
+    /// The impact's status (`Status` as `u8`).
+    pub status: Vec<u8>,
+    /// With states: `q` at the impact and `v` just after it, rows of `m`.
+    pub q: Vec<f64>,
+    pub v: Vec<f64>,
+}
+
+impl Log {
+    fn new(opts: &Options) -> Self {
+        Self {
+            on: opts.log,
+            states: opts.log && opts.states,
+            ..Default::default()
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    pub(super) fn push(
+        &mut self,
+        system: usize,
+        time: f64,
+        constraint: usize,
+        mu: f64,
+        status: Status,
+        q: &[f64],
+        v: &[f64],
+    ) {
+        if !self.on {
+            return;
+        }
+        self.system.push(system as u64);
+        self.time.push(time);
+        self.constraint.push(constraint as u32);
+        self.mu.push(mu);
+        self.status.push(status as u8);
+        if self.states {
+            self.q.extend_from_slice(q);
+            self.v.extend_from_slice(v);
+        }
+    }
+
+    fn append(&mut self, other: Log) {
+        self.system.extend(other.system);
+        self.time.extend(other.time);
+        self.constraint.extend(other.constraint);
+        self.mu.extend(other.mu);
+        self.status.extend(other.status);
+        self.q.extend(other.q);
+        self.v.extend(other.v);
+    }
+
+    pub fn len(&self) -> usize {
+        self.time.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.time.is_empty()
+    }
+}
+
+/// The end of every system's run.
+#[derive(Clone, Debug, Default)]
+pub struct Finals {
+    /// Rows of `m`.
+    pub q: Vec<f64>,
+    pub v: Vec<f64>,
+    /// The time each system reached.
+    pub t: Vec<f64>,
+    /// Impacts per system.
+    pub events: Vec<u64>,
+    /// [`Outcome`] as `u8`.
+    pub outcome: Vec<u8>,
+    /// `(E_end − E_start + E_restitution)/E_start`: the relative drift of `T + V` beyond
+    /// what the impacts' restitution took.
+    pub energy_error: Vec<f64>,
+    pub log: Log,
+}
+
+impl Finals {
+    fn with_capacity(n: usize, m: usize, opts: &Options) -> Self {
+        Self {
+            q: Vec::with_capacity(n * m),
+            v: Vec::with_capacity(n * m),
+            t: Vec::with_capacity(n),
+            events: Vec::with_capacity(n),
+            outcome: Vec::with_capacity(n),
+            energy_error: Vec::with_capacity(n),
+            log: Log::new(opts),
+        }
+    }
+
+    fn append(&mut self, other: Finals) {
+        self.q.extend(other.q);
+        self.v.extend(other.v);
+        self.t.extend(other.t);
+        self.events.extend(other.events);
+        self.outcome.extend(other.outcome);
+        self.energy_error.extend(other.energy_error);
+        self.log.append(other.log);
+    }
+}
+
+/// Systems per chunk: at least a few, at most a sixteenth of each thread's share.
+fn chunk_size(n: usize) -> usize {
+    let threads = rayon::current_num_threads().max(1);
+    (n / (16 * threads)).clamp(1, 4096)
+}
+
+/// Run every system to its end.
+pub fn simulate(sys: &Systems<'_>, opts: &Options) -> Result<Finals, Error> {
+    let n = sys.count()?;
+    sys.check(n)?;
+    sys.check_starts(n, opts.start_tol)?;
+    let (m, k, dense) = (sys.m, sys.k, sys.dense());
+    let size = chunk_size(n);
+    let chunk = |s: &mut Scratch, c: usize| {
+        let range = c * size..((c + 1) * size).min(n);
+        let mut f = Finals::with_capacity(range.len(), m, opts);
+        for i in range {
+            let end = run(sys, i, s, &mut f.log);
+            f.q.extend_from_slice(s.q());
+            f.v.extend_from_slice(s.v());
+            f.t.push(end.t);
+            f.events.push(end.events);
+            f.outcome.push(end.outcome as u8);
+            f.energy_error.push(end.energy_error);
+        }
+        f
+    };
+    let chunks = n.div_ceil(size);
+    let parts: Vec<Finals> = with_threads(opts.threads, |parallel| {
+        let init = || Scratch::new(m, k, dense);
+        if parallel && chunks > 1 {
+            (0..chunks)
+                .into_par_iter()
+                .map_init(init, |s, c| chunk(s, c))
+                .collect()
+        } else {
+            let mut s = init();
+            (0..chunks).map(|c| chunk(&mut s, c)).collect()
+        }
+    })?;
+    let mut out = Finals::with_capacity(n, m, opts);
+    for p in parts {
+        out.append(p);
+    }
+    Ok(out)
+}

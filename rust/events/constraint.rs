@@ -1,0 +1,285 @@
+//! The one-sided constraints `φ(q) ≥ 0` of an event-driven run, each a smooth piece of a
+//! table's boundary: what `φ` is, its gradient `n = ∂φ/∂q` (the struck constraint's normal
+//! of the impact, eq. 2.2, up to a positive factor, to which the impact is invariant), and
+//! `φ` along a flight `q + v τ + a τ²/2` as a polynomial in `τ` (roots.rs finds its events).
+
+use crate::api::{Error, Operand};
+use crate::scalar::real::dot2;
+
+use super::roots::Poly;
+
+/// Which boundary a constraint is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    /// `n·q ≥ offset`. Parameters: `n` (m), `offset`.
+    Plane,
+    /// `|q[first] − q[second]| ≥ radius`, or `|q[first] − centre| ≥ radius` without `second`.
+    /// Parameters: `centre` (d; unread with `second`), `radius`.
+    Distance,
+    /// `Σ ((q[first]_j − c_j)/a_j)² ≤ 1`: inside an ellipse or ellipsoid. Parameters:
+    /// `centre` (d), semi-axes `a` (d).
+    Inside,
+    /// `q[first]` within `radius` of the segment from `start` to `end`: the Bunimovich
+    /// stadium in the plane, a capsule in space. Parameters: `start` (d), `end` (d), `radius`.
+    Capsule,
+}
+
+impl Kind {
+    /// Parameters per system, for `m` coordinates and a point of `d` of them.
+    pub fn params(self, m: usize, d: usize) -> usize {
+        match self {
+            Kind::Plane => m + 1,
+            Kind::Distance => d + 1,
+            Kind::Inside => 2 * d,
+            Kind::Capsule => 2 * d + 1,
+        }
+    }
+}
+
+/// One constraint of a run, its parameters and restitution per system or shared.
+#[derive(Clone, Debug)]
+pub struct Constraint<'a> {
+    pub kind: Kind,
+    /// The point's coordinates (`Plane`: unread).
+    pub first: Vec<usize>,
+    /// `Distance` between two points: the second's coordinates; else empty.
+    pub second: Vec<usize>,
+    /// Rows of [`Kind::params`].
+    pub params: Operand<'a, f64>,
+    /// Rows of 1: `e ∈ [0, 1]` of its impacts.
+    pub restitution: Operand<'a, f64>,
+}
+
+/// A flight's state, read by the constraints: `q(τ) = q + v τ + a τ²/2`.
+pub(super) struct Flight<'s> {
+    pub q: &'s [f64],
+    pub v: &'s [f64],
+    /// `a/2`, zeros without an acceleration.
+    pub half_a: &'s [f64],
+}
+
+/// `(x0 + x1 τ + x2 τ²)²` added into `p` with `sign`.
+#[inline]
+fn add_square(p: &mut Poly, sign: f64, x0: f64, x1: f64, x2: f64) {
+    let c = &mut p.c;
+    c[0] = (sign * x0).mul_add(x0, c[0]);
+    c[1] += sign * 2.0 * x0 * x1;
+    c[2] += sign * x1.mul_add(x1, 2.0 * x0 * x2);
+    c[3] += sign * 2.0 * x1 * x2;
+    c[4] = (sign * x2).mul_add(x2, c[4]);
+}
+
+impl Constraint<'_> {
+    /// Check the coordinates and the parameters' shape against `m` coordinates.
+    pub fn check(&self, index: usize, m: usize, n: usize) -> Result<(), Error> {
+        let d = self.first.len();
+        let bad = |what: String| Err(Error::Shape(format!("constraints[{index}]: {what}")));
+        if self.kind != Kind::Plane && !(1..=3).contains(&d) {
+            return bad(format!("a point of 1 to 3 coordinates, got {d}"));
+        }
+        if !self.second.is_empty() && (self.kind != Kind::Distance || self.second.len() != d) {
+            return bad("a second point only for Distance, of as many coordinates".into());
+        }
+        if let Some(&i) = self.first.iter().chain(&self.second).find(|&&i| i >= m) {
+            return bad(format!("coordinate {i} out of range for m = {m}"));
+        }
+        let want = self.kind.params(m, d);
+        if self.params.len() != want {
+            return bad(format!(
+                "{want} parameters per system, got {}",
+                self.params.len()
+            ));
+        }
+        for (o, name) in [
+            (&self.params, "parameters"),
+            (&self.restitution, "restitution"),
+        ] {
+            if o.rows() != 1 && o.rows() != n {
+                return bad(format!("{name} for {} systems in a batch of {n}", o.rows()));
+            }
+        }
+        Ok(())
+    }
+
+    /// `φ(q)` for one system's parameters `p`, and its gradient into `n` (length m; zero off
+    /// the constraint's coordinates), scaled by a positive factor.
+    pub(super) fn value_and_normal(&self, p: &[f64], q: &[f64], n: &mut [f64]) -> f64 {
+        let d = self.first.len();
+        match self.kind {
+            Kind::Plane => {
+                let m = q.len();
+                n.copy_from_slice(&p[..m]);
+                dot2(&p[..m], q) - p[m]
+            }
+            Kind::Distance => {
+                n.fill(0.0);
+                let r = p[d];
+                let mut s = 0.0;
+                for j in 0..d {
+                    let other = self.second.get(j).map_or(p[j], |&i| q[i]);
+                    let dj = q[self.first[j]] - other;
+                    n[self.first[j]] = dj;
+                    if let Some(&i) = self.second.get(j) {
+                        n[i] = -dj;
+                    }
+                    s = dj.mul_add(dj, s);
+                }
+                (-r).mul_add(r, s)
+            }
+            Kind::Inside => {
+                n.fill(0.0);
+                let mut s = 0.0;
+                for j in 0..d {
+                    let (c, a) = (p[j], p[d + j]);
+                    let y = (q[self.first[j]] - c) / a;
+                    n[self.first[j]] = -y / a;
+                    s = y.mul_add(y, s);
+                }
+                1.0 - s
+            }
+            Kind::Capsule => {
+                n.fill(0.0);
+                let (a, b, r) = (&p[..d], &p[d..2 * d], p[2 * d]);
+                let (mut wu, mut uu) = (0.0, 0.0);
+                for j in 0..d {
+                    let u = b[j] - a[j];
+                    wu = (q[self.first[j]] - a[j]).mul_add(u, wu);
+                    uu = u.mul_add(u, uu);
+                }
+                let s = if uu > 0.0 {
+                    (wu / uu).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                let mut dist2 = 0.0;
+                for j in 0..d {
+                    let c = s.mul_add(b[j] - a[j], a[j]);
+                    let w = q[self.first[j]] - c;
+                    n[self.first[j]] = -w;
+                    dist2 = w.mul_add(w, dist2);
+                }
+                r.mul_add(r, -dist2)
+            }
+        }
+    }
+
+    /// How far a system's start is outside the allowed region, as a length (0 inside),
+    /// and the length it is measured against.
+    pub(super) fn outside(&self, p: &[f64], q: &[f64], n: &mut [f64]) -> (f64, f64) {
+        let phi = self.value_and_normal(p, q, n);
+        let d = self.first.len();
+        let size = q.iter().fold(1.0f64, |s, x| s.max(x.abs()));
+        if !(phi < 0.0) {
+            return (if phi.is_nan() { f64::INFINITY } else { 0.0 }, size);
+        }
+        match self.kind {
+            Kind::Plane => (-phi / n.iter().map(|x| x * x).sum::<f64>().sqrt(), size),
+            // |d|² − R² = (|d| − R)(|d| + R); −φ/2R is the depth to first order.
+            Kind::Distance => (-phi / (2.0 * p[d]), size + p[d]),
+            Kind::Inside => (-phi, 1.0),
+            Kind::Capsule => (-phi / (2.0 * p[2 * d]), size + p[2 * d]),
+        }
+    }
+
+    /// The first `τ > 0` at which the flight leaves the allowed region through this
+    /// constraint, if it ever does.
+    pub(super) fn entry(&self, p: &[f64], f: &Flight<'_>) -> Option<f64> {
+        let d = self.first.len();
+        match self.kind {
+            Kind::Plane => {
+                let m = f.q.len();
+                let poly = Poly {
+                    c: [
+                        dot2(&p[..m], f.q) - p[m],
+                        dot2(&p[..m], f.v),
+                        dot2(&p[..m], f.half_a),
+                        0.0,
+                        0.0,
+                    ],
+                };
+                poly.first_entry()
+            }
+            Kind::Distance => {
+                let r = p[d];
+                let mut poly = Poly::default();
+                for j in 0..d {
+                    let i = self.first[j];
+                    let (x0, x1, x2) = match self.second.get(j) {
+                        Some(&k) => (f.q[i] - f.q[k], f.v[i] - f.v[k], f.half_a[i] - f.half_a[k]),
+                        None => (f.q[i] - p[j], f.v[i], f.half_a[i]),
+                    };
+                    add_square(&mut poly, 1.0, x0, x1, x2);
+                }
+                poly.c[0] = (-r).mul_add(r, poly.c[0]);
+                poly.first_entry()
+            }
+            Kind::Inside => {
+                let mut poly = Poly::default();
+                poly.c[0] = 1.0;
+                for j in 0..d {
+                    let i = self.first[j];
+                    let (c, a) = (p[j], p[d + j]);
+                    add_square(
+                        &mut poly,
+                        -1.0,
+                        (f.q[i] - c) / a,
+                        f.v[i] / a,
+                        f.half_a[i] / a,
+                    );
+                }
+                poly.first_entry()
+            }
+            Kind::Capsule => self.capsule_entry(p, f),
+        }
+    }
+
+    /// The stadium's boundary is three smooth pieces — the side (a cylinder about the
+    /// segment's line) and the caps (spheres about its ends) — each with its own polynomial
+    /// along the flight; a crossing of a piece counts where the point's projection on the
+    /// segment's line is within that piece's part (a hair of overlap at the joins, where the
+    /// pieces meet tangentially, so that rounding cannot let a point slip between them).
+    fn capsule_entry(&self, p: &[f64], f: &Flight<'_>) -> Option<f64> {
+        let d = self.first.len();
+        let (a, b, r) = (&p[..d], &p[d..2 * d], p[2 * d]);
+        let mut uu = 0.0;
+        let mut sigma = [0.0; 3]; // (p(τ) − a)·u, by powers of τ
+        let mut side = Poly::default();
+        let mut cap_a = Poly::default();
+        let mut cap_b = Poly::default();
+        side.c[0] = r * r;
+        cap_a.c[0] = r * r;
+        cap_b.c[0] = r * r;
+        for j in 0..d {
+            let i = self.first[j];
+            let u = b[j] - a[j];
+            uu = u.mul_add(u, uu);
+            let (w0, w1, w2) = (f.q[i] - a[j], f.v[i], f.half_a[i]);
+            sigma[0] = w0.mul_add(u, sigma[0]);
+            sigma[1] = w1.mul_add(u, sigma[1]);
+            sigma[2] = w2.mul_add(u, sigma[2]);
+            add_square(&mut side, -1.0, w0, w1, w2);
+            add_square(&mut cap_a, -1.0, w0, w1, w2);
+            add_square(&mut cap_b, -1.0, f.q[i] - b[j], w1, w2);
+        }
+        if uu > 0.0 {
+            add_square(&mut side, 1.0 / uu, sigma[0], sigma[1], sigma[2]);
+        }
+        let at = |t: f64| sigma[2].mul_add(t, sigma[1]).mul_add(t, sigma[0]);
+        let slack = 1e-12 * uu;
+        let mut best: Option<f64> = None;
+        let mut consider = |poly: &Poly, ok: &dyn Fn(f64) -> bool| {
+            for t in poly.entries().into_iter().flatten() {
+                if ok(at(t)) {
+                    best = Some(best.map_or(t, |b| b.min(t)));
+                    break;
+                }
+            }
+        };
+        if uu > 0.0 {
+            consider(&side, &|s| s >= -slack && s <= uu + slack);
+            consider(&cap_b, &|s| s >= uu - slack);
+        }
+        consider(&cap_a, &|s| s <= slack || uu == 0.0);
+        best
+    }
+}

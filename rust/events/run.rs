@@ -1,0 +1,390 @@
+//! One system's run: fly to the first event, resolve the impact by carom's impact map,
+//! repeat until the run ends (its [`Outcome`]).
+//!
+//! The rule for events at one instant: the earliest crossing first, ties in the order of
+//! the constraints; after an impact, any other constraint the point is on or beyond and
+//! still approaches (`φ ≤ 0`, `n·v < 0`) is struck at the same instant, the first such in
+//! order, until none approaches. A constraint just struck is not struck again at the same
+//! instant unless another impact came between (a corner bounces the point back and forth
+//! a finite number of times). In a Newton's cradle of touching balls this passes the
+//! impulse down the line one contact at a time: the last ball leaves with the first's
+//! velocity and the others stop.
+
+use crate::api::Status;
+use crate::driver::Single;
+use crate::scalar::dd::DoubleDouble;
+use crate::scalar::real::{dot, dot2, Real};
+
+use super::batch::{Log, Outcome, Systems};
+use super::constraint::{Flight, Kind};
+
+/// A ball bouncing on a plane under an acceleration into it with `e < 1` makes infinitely
+/// many impacts in finite time. The tail of the bounces from one impact on is exact in
+/// closed form (the normal motion is a bouncing ball whose flights shrink by `e`; the
+/// motion along the plane never sees the impacts), and is taken in one step once it lasts
+/// less than this fraction of the time run so far …
+const ZENO_TAIL: f64 = 1e-9;
+/// … or after this many bounces on the plane in a row.
+const ZENO_STREAK: u64 = 10_000;
+/// Events in a row at which carom's impact finds the point not approaching (a grazing
+/// touch) before the run is flagged.
+const GRAZES: u32 = 1_000;
+
+/// A worker's scratch space for runs of one shape.
+pub(super) struct Scratch {
+    single: Single<f64>,
+    q: Vec<f64>,
+    /// The velocity in twice the precision, `v + lo` (see [`run`]).
+    v: Vec<f64>,
+    lo: Vec<f64>,
+    half_a: Vec<f64>,
+    n: Vec<f64>,
+    jump: Vec<f64>,
+    wn: Vec<f64>,
+    p0v: Vec<f64>,
+    p0a: Vec<f64>,
+}
+
+impl Scratch {
+    pub(super) fn new(m: usize, k: usize, dense: bool) -> Self {
+        let z = vec![0.0; m];
+        Self {
+            single: Single::new(m, k, dense),
+            q: z.clone(),
+            v: z.clone(),
+            lo: z.clone(),
+            half_a: z.clone(),
+            n: z.clone(),
+            jump: z.clone(),
+            wn: z.clone(),
+            p0v: z.clone(),
+            p0a: z,
+        }
+    }
+
+    pub(super) fn q(&self) -> &[f64] {
+        &self.q
+    }
+    pub(super) fn v(&self) -> &[f64] {
+        &self.v
+    }
+}
+
+/// How one run ended; its final `q` and `v` are in the scratch space.
+pub(super) struct End {
+    pub outcome: Outcome,
+    pub events: u64,
+    pub t: f64,
+    pub energy_error: f64,
+}
+
+/// `T + V = ½ vᵀMv − (M a)·q`: the energy a uniform acceleration `a` keeps.
+fn energy(dense: bool, mass: &[f64], q: &[f64], v: &[f64], half_a: &[f64]) -> (f64, f64) {
+    let m = q.len();
+    let (mut t, mut pot) = (0.0, 0.0);
+    if dense {
+        for i in 0..m {
+            let row = &mass[i * m..(i + 1) * m];
+            t += v[i] * dot(row, v);
+            pot -= 2.0 * half_a[i] * dot(row, q);
+        }
+    } else {
+        for i in 0..m {
+            t += mass[i] * v[i] * v[i];
+            pot -= 2.0 * mass[i] * half_a[i] * q[i];
+        }
+    }
+    (0.5 * t, pot)
+}
+
+/// `q ← q + v τ + a τ²/2`, `v ← v + a τ` (`v + lo` in twice the precision).
+#[inline]
+fn fly(q: &mut [f64], v: &mut [f64], lo: &mut [f64], half_a: &[f64], tau: f64) {
+    for i in 0..q.len() {
+        q[i] = tau.mul_add(half_a[i].mul_add(tau, v[i]) + lo[i], q[i]);
+        if half_a[i] != 0.0 {
+            (v[i], lo[i]) = add_twice(v[i], lo[i], 2.0 * half_a[i] * tau);
+        }
+    }
+}
+
+/// The velocity of a run is carried in twice the precision, `v + lo`, and an elastic
+/// impact's jump `J` (carom's `Δv`, to within an ulp) is applied as `(1 + σ) J` with
+/// `σ = −(v + v⁺)ᵀ M J / JᵀMJ`, a few ulps, its numerator in double-double: then
+/// `T(v + (1 + σ) J) = T(v)` to that precision. Rounding `v⁺ = v + Δv` at every impact, and
+/// `Δv`'s own rounding, are biased (~5e-18 of the energy per impact, which a run of 10⁶
+/// bounces turns into a drift of 5e-12): so kept, the energy of an elastic run walks by
+/// ~1e-16 per impact at random, and stays within 1e-13 over 10⁶.
+fn elastic_correction(dense: bool, mass: &[f64], v: &[f64], lo: &[f64], jump: &[f64]) -> f64 {
+    let m = v.len();
+    let dd = DoubleDouble::new;
+    let mut num = dd(0.0);
+    let mut den = 0.0;
+    for i in 0..m {
+        let mj = if dense {
+            let mut x = dd(0.0);
+            for k in 0..m {
+                x += dd(mass[i * m + k]) * dd(jump[k]);
+            }
+            x
+        } else {
+            dd(mass[i]) * dd(jump[i])
+        };
+        let sum = DoubleDouble {
+            hi: v[i],
+            lo: lo[i],
+        } * dd(2.0)
+            + dd(jump[i]);
+        num += sum * mj;
+        den += jump[i] * mj.hi;
+    }
+    if den > 0.0 {
+        -num.hi / den
+    } else {
+        0.0
+    }
+}
+
+/// `(hi + lo) + x` as a normalised pair (Knuth's two-sum).
+#[inline(always)]
+fn add_twice(hi: f64, lo: f64, x: f64) -> (f64, f64) {
+    let (s, e) = f64::two_sum(hi, x);
+    f64::two_sum(s, e + lo)
+}
+
+/// Run system `i` to its end, logging its impacts into `log` if it is on.
+pub(super) fn run(sys: &Systems<'_>, i: usize, s: &mut Scratch, log: &mut Log) -> End {
+    let dense = sys.dense();
+    let mass = sys.mass.operand().row(i);
+    let g: &[f64] = sys.bilateral.as_ref().map_or(&[], |g| g.row(i));
+    s.q.copy_from_slice(sys.q.row(i));
+    s.v.copy_from_slice(sys.v.row(i));
+    s.lo.fill(0.0);
+    match &sys.acceleration {
+        Some(a) => {
+            for (h, &x) in s.half_a.iter_mut().zip(a.row(i)) {
+                *h = 0.5 * x;
+            }
+        }
+        None => s.half_a.fill(0.0),
+    }
+    let t_final = sys.t_final.as_ref().map_or(f64::INFINITY, |t| t.row(i)[0]);
+    let max_events = sys.max_events.unwrap_or(u64::MAX);
+    let (t0, v0) = energy(dense, mass, &s.q, &s.v, &s.half_a);
+    let scale = (t0 + v0).abs().max(t0);
+    // The energy restitution takes, by the impacts' own account.
+    let mut taken = 0.0;
+    let mut t = 0.0;
+    let mut events = 0u64;
+    // The constraint struck at this instant (not struck again before another impact), one
+    // to leave out of the next search (a grazing touch), the run of bounces on one plane.
+    let mut last: Option<usize> = None;
+    let mut skip: Option<usize> = None;
+    let mut streak = (usize::MAX, 0u64);
+    let mut grazes = 0u32;
+    let outcome = 'run: loop {
+        // Struck at this instant: on or beyond a constraint and approaching it.
+        let mut next: Option<(f64, usize)> = None;
+        for (c, con) in sys.constraints.iter().enumerate() {
+            if Some(c) == last || Some(c) == skip {
+                continue;
+            }
+            let phi = con.value_and_normal(con.params.row(i), &s.q, &mut s.n);
+            if phi <= 0.0 && dot2(&s.n, &s.v) < 0.0 {
+                next = Some((0.0, c));
+                break;
+            }
+        }
+        if next.is_none() {
+            let flight = Flight {
+                q: &s.q,
+                v: &s.v,
+                half_a: &s.half_a,
+            };
+            for (c, con) in sys.constraints.iter().enumerate() {
+                if Some(c) == skip {
+                    continue;
+                }
+                if let Some(tau) = con.entry(con.params.row(i), &flight) {
+                    if next.is_none_or(|(b, _)| tau < b) {
+                        next = Some((tau, c));
+                    }
+                }
+            }
+        }
+        skip = None;
+        let remaining = t_final - t;
+        let (tau, c) = match next {
+            None => {
+                if remaining.is_finite() {
+                    fly(&mut s.q, &mut s.v, &mut s.lo, &s.half_a, remaining);
+                    t = t_final;
+                }
+                break Outcome::Free;
+            }
+            Some((tau, _)) if tau > remaining => {
+                fly(&mut s.q, &mut s.v, &mut s.lo, &s.half_a, remaining);
+                t = t_final;
+                break Outcome::TFinal;
+            }
+            Some(x) => x,
+        };
+        if tau > 0.0 {
+            fly(&mut s.q, &mut s.v, &mut s.lo, &s.half_a, tau);
+            t += tau;
+            last = None;
+        }
+        let con = &sys.constraints[c];
+        let p = con.params.row(i);
+        let phi = con.value_and_normal(p, &s.q, &mut s.n);
+        let e = con.restitution.row(i)[0];
+        let nv = dot2(&s.n, &s.v);
+        let solved = s.single.solve(&s.v, &s.n, mass, g, e);
+        let (status, mu) = (solved.status, solved.mu);
+        match status {
+            Status::Ok => {
+                grazes = 0;
+                // The impact map is linear in v: the low part's jump is the jump scaled by
+                // n·lo / n·v.
+                let ratio = dot(&s.n, &s.lo) / nv;
+                for j in 0..s.v.len() {
+                    let d = solved.dv[j];
+                    s.wn[j] = -d / mu;
+                    s.jump[j] = d.mul_add(ratio, d);
+                }
+                let sigma = if e == 1.0 {
+                    elastic_correction(dense, mass, &s.v, &s.lo, &s.jump)
+                } else {
+                    0.0
+                };
+                for j in 0..s.v.len() {
+                    let d = s.jump[j];
+                    (s.v[j], s.lo[j]) = add_twice(s.v[j], sigma.mul_add(d, s.lo[j]), d);
+                }
+                // ΔT = −(1 − e) μ (n·v) / 2 (eq. 2.2 with restitution).
+                taken += 0.5 * (1.0 - e) * mu * nv;
+                events += 1;
+                log.push(i, t, c, mu, status, &s.q, &s.v);
+                last = Some(c);
+                if events >= max_events {
+                    break Outcome::MaxEvents;
+                }
+                streak = if streak.0 == c {
+                    (c, streak.1 + 1)
+                } else {
+                    (c, 1)
+                };
+                if con.kind == Kind::Plane && e < 1.0 {
+                    if let Some(tail) = zeno_tail(sys, i, s, c, e, t, t_final, streak.1) {
+                        let before = energy(dense, mass, &s.q, &s.v, &s.half_a);
+                        accumulate(s, tail, phi);
+                        let after = energy(dense, mass, &s.q, &s.v, &s.half_a);
+                        taken += (before.0 + before.1) - (after.0 + after.1);
+                        t += tail;
+                        break 'run Outcome::Zeno;
+                    }
+                }
+            }
+            Status::Separating => {
+                // Not approaching where the crossing was found (a grazing touch, to
+                // rounding): nothing happens; or at rest on the constraint, pulled into it.
+                let na = dot(&s.n, &s.half_a);
+                if phi <= 0.0 && na < 0.0 && nv <= 0.0 {
+                    break Outcome::Zeno;
+                }
+                grazes += 1;
+                if grazes >= GRAZES {
+                    log.push(i, t, c, mu, status, &s.q, &s.v);
+                    break Outcome::Flagged;
+                }
+                skip = Some(c);
+            }
+            _ => {
+                log.push(i, t, c, mu, status, &s.q, &s.v);
+                break Outcome::Flagged;
+            }
+        }
+    };
+    for (v, lo) in s.v.iter_mut().zip(&mut s.lo) {
+        *v += *lo;
+        *lo = 0.0;
+    }
+    let (t1, v1) = energy(dense, mass, &s.q, &s.v, &s.half_a);
+    let drift = (t1 + v1) - (t0 + v0) + taken;
+    End {
+        outcome,
+        events,
+        t,
+        energy_error: if scale > 0.0 { drift / scale } else { drift },
+    }
+}
+
+/// After an impact on plane `c` with restitution `e < 1` under an acceleration into it:
+/// the time left to the bounces' accumulation point, if the run should take it in one
+/// step now — the tail is short enough (or the bounces many enough), the run lasts that
+/// long, and no other constraint is reached on the way (checked along the next flight and
+/// along the plane, where the bounces shrink to).
+#[allow(clippy::too_many_arguments)]
+fn zeno_tail(
+    sys: &Systems<'_>,
+    i: usize,
+    s: &mut Scratch,
+    c: usize,
+    e: f64,
+    t: f64,
+    t_final: f64,
+    streak: u64,
+) -> Option<f64> {
+    let acc = 2.0 * dot(&s.n, &s.half_a); // φ̈ = n·a
+    if !(acc < 0.0) {
+        return None;
+    }
+    let rate = dot2(&s.n, &s.v).max(0.0); // φ̇ just after the impact
+    let flight = 2.0 * rate / -acc;
+    let tail = flight / (1.0 - e);
+    if !(tail <= ZENO_TAIL * (t + tail) || streak >= ZENO_STREAK) || t + tail > t_final {
+        return None;
+    }
+    // The motion splits along W n, which the impacts change, and the rest, which they do
+    // not: x = P₀x + (n·x / nᵀWn) W n with P₀ the impact map of e = 0.
+    let w = dot(&s.n, &s.wn);
+    if !(w > 0.0) {
+        return None;
+    }
+    for j in 0..s.q.len() {
+        s.p0v[j] = s.v[j] - dot(&s.n, &s.v) / w * s.wn[j];
+        s.p0a[j] = s.half_a[j] - dot(&s.n, &s.half_a) / w * s.wn[j];
+    }
+    let along = Flight {
+        q: &s.q,
+        v: &s.p0v,
+        half_a: &s.p0a,
+    };
+    let next = Flight {
+        q: &s.q,
+        v: &s.v,
+        half_a: &s.half_a,
+    };
+    for (k, con) in sys.constraints.iter().enumerate() {
+        if k == c {
+            continue;
+        }
+        let p = con.params.row(i);
+        let hit = |f: &Flight<'_>, within: f64| con.entry(p, f).is_some_and(|x| x <= within);
+        if hit(&along, tail) || hit(&next, flight) {
+            return None;
+        }
+    }
+    Some(tail)
+}
+
+/// Take the bounces' tail of length `tail` in one step: along the plane the free motion,
+/// across it rest on the plane (`φ = 0`).
+fn accumulate(s: &mut Scratch, tail: f64, phi: f64) {
+    let w = dot(&s.n, &s.wn);
+    for j in 0..s.q.len() {
+        s.q[j] = tail.mul_add(s.p0a[j].mul_add(tail, s.p0v[j]), s.q[j]) - phi / w * s.wn[j];
+        s.v[j] = (2.0 * s.p0a[j]).mul_add(tail, s.p0v[j]);
+        s.lo[j] = 0.0;
+    }
+}
