@@ -323,3 +323,36 @@ def test_scaling_quick_times_one_impact_as_arrays_and_as_lists(tmp_path):
     for r in sizes:
         assert r["ns_per_impact"] == pytest.approx(r["seconds"] / r["n"] * 1e9)
     assert {r["m"] for r in doc["records"] if r["table"] == "scaling-m"} == {2, 4, 8, 16}
+
+
+def test_events_quick_runs_without_peers():
+    res = _run("--events", "--quick", timeout=300, disable="numba,billiards")
+    assert res.returncode == 0, res.stderr
+    assert "numba: not installed" in res.stdout and "billiards: not installed" in res.stdout
+    for system in ("ellipse", "stadium", "Galperin", "disks in a box"):
+        line = next(x for x in res.stdout.splitlines() if system in x and "ns" in x)
+        assert re.search(r"\d+\.\d+ ns +\d+\.\d+ M/s/core", line), line
+    # the Python loop is always there: carom in the core beats it
+    line = next(x for x in res.stdout.splitlines() if x.startswith("stadium"))
+    ratio = float(re.search(r"Python loop +([\d.]+)×", line).group(1))
+    assert ratio > 1
+
+
+@pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba not installed")
+def test_numba_event_loops_agree():
+    from carom._bench.peers import numba_events as nb
+    from carom.events import systems
+
+    s = systems.ellipse(50, seed=2)
+    np.testing.assert_allclose(
+        nb.ellipse(s.q, s.v, 2.0, 1.0, 20), s.simulate(max_events=20).q, atol=1e-8
+    )
+    s = systems.stadium(50, seed=2)
+    np.testing.assert_allclose(
+        nb.stadium(s.q, s.v, 1.0, 1.0, 10), s.simulate(max_events=10).q, atol=1e-8
+    )
+    assert nb.galperin(100.0**3) == systems.galperin(4).facts["collisions"]
+    s = systems.disks_in_box(4, 10, radius=0.1, seed=2)
+    np.testing.assert_allclose(
+        nb.disks(s.q, s.v, 0.1, 1.0, 10), s.simulate(max_events=10).q, atol=1e-8
+    )

@@ -6,6 +6,8 @@ use rayon::prelude::*;
 
 use crate::api::{Error, Mass, Operand, Status};
 use crate::driver::with_threads;
+use crate::simd::isa::vectorize;
+use crate::simd::level::{self, Level};
 
 use super::constraint::Constraint;
 use super::run::{run, Scratch};
@@ -197,7 +199,7 @@ impl Log {
     }
 
     #[allow(clippy::too_many_arguments)]
-    #[inline]
+    #[inline(always)]
     pub(super) fn push(
         &mut self,
         system: usize,
@@ -288,6 +290,27 @@ fn chunk_size(n: usize) -> usize {
     (n / (16 * threads)).clamp(1, 4096)
 }
 
+/// Run systems `range` to their ends.
+#[inline(always)]
+fn run_chunk(
+    sys: &Systems<'_>,
+    opts: &Options,
+    s: &mut Scratch,
+    range: std::ops::Range<usize>,
+) -> Finals {
+    let mut f = Finals::with_capacity(range.len(), sys.m, opts);
+    for i in range {
+        let end = run(sys, i, s, &mut f.log);
+        f.q.extend_from_slice(s.q());
+        f.v.extend_from_slice(s.v());
+        f.t.push(end.t);
+        f.events.push(end.events);
+        f.outcome.push(end.outcome as u8);
+        f.energy_error.push(end.energy_error);
+    }
+    f
+}
+
 /// Run every system to its end.
 pub fn simulate(sys: &Systems<'_>, opts: &Options) -> Result<Finals, Error> {
     let n = sys.count()?;
@@ -295,19 +318,20 @@ pub fn simulate(sys: &Systems<'_>, opts: &Options) -> Result<Finals, Error> {
     sys.check_starts(n, opts.start_tol)?;
     let (m, k, dense) = (sys.m, sys.k, sys.dense());
     let size = chunk_size(n);
+    // The loop compiled with FMA where the CPU has it: the fused multiply-adds of the
+    // impact's compensated arithmetic are then instructions, not library calls (the same
+    // correctly rounded results, so the same bits at every level).
+    let fused = level::active().map_err(Error::Unsupported)? >= Level::Avx2;
     let chunk = |s: &mut Scratch, c: usize| {
         let range = c * size..((c + 1) * size).min(n);
-        let mut f = Finals::with_capacity(range.len(), m, opts);
-        for i in range {
-            let end = run(sys, i, s, &mut f.log);
-            f.q.extend_from_slice(s.q());
-            f.v.extend_from_slice(s.v());
-            f.t.push(end.t);
-            f.events.push(end.events);
-            f.outcome.push(end.outcome as u8);
-            f.energy_error.push(end.energy_error);
+        if fused {
+            vectorize::<f64, 4, _>(
+                #[inline(always)]
+                || run_chunk(sys, opts, s, range),
+            )
+        } else {
+            run_chunk(sys, opts, s, range)
         }
-        f
     };
     let chunks = n.div_ceil(size);
     let parts: Vec<Finals> = with_threads(opts.threads, |parallel| {

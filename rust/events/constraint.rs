@@ -4,7 +4,7 @@
 //! `φ` along a flight `q + v τ + a τ²/2` as a polynomial in `τ` (roots.rs finds its events).
 
 use crate::api::{Error, Operand};
-use crate::scalar::real::dot2;
+use crate::scalar::real::dot;
 
 use super::roots::Poly;
 
@@ -50,6 +50,16 @@ pub struct Constraint<'a> {
     pub restitution: Operand<'a, f64>,
 }
 
+/// When a flight next strikes a constraint.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) enum Next {
+    /// At once: on or beyond it and approaching.
+    Now,
+    /// After this long.
+    At(f64),
+    Never,
+}
+
 /// A flight's state, read by the constraints: `q(τ) = q + v τ + a τ²/2`.
 pub(super) struct Flight<'s> {
     pub q: &'s [f64],
@@ -59,14 +69,14 @@ pub(super) struct Flight<'s> {
 }
 
 /// `(x0 + x1 τ + x2 τ²)²` added into `p` with `sign`.
-#[inline]
+#[inline(always)]
 fn add_square(p: &mut Poly, sign: f64, x0: f64, x1: f64, x2: f64) {
     let c = &mut p.c;
-    c[0] = (sign * x0).mul_add(x0, c[0]);
-    c[1] += sign * 2.0 * x0 * x1;
-    c[2] += sign * x1.mul_add(x1, 2.0 * x0 * x2);
-    c[3] += sign * 2.0 * x1 * x2;
-    c[4] = (sign * x2).mul_add(x2, c[4]);
+    c[0] += sign * (x0 * x0);
+    c[1] += sign * (2.0 * x0 * x1);
+    c[2] += sign * (x1 * x1 + 2.0 * x0 * x2);
+    c[3] += sign * (2.0 * x1 * x2);
+    c[4] += sign * (x2 * x2);
 }
 
 impl Constraint<'_> {
@@ -103,13 +113,14 @@ impl Constraint<'_> {
 
     /// `φ(q)` for one system's parameters `p`, and its gradient into `n` (length m; zero off
     /// the constraint's coordinates), scaled by a positive factor.
+    #[inline(always)]
     pub(super) fn value_and_normal(&self, p: &[f64], q: &[f64], n: &mut [f64]) -> f64 {
         let d = self.first.len();
         match self.kind {
             Kind::Plane => {
                 let m = q.len();
                 n.copy_from_slice(&p[..m]);
-                dot2(&p[..m], q) - p[m]
+                dot(&p[..m], q) - p[m]
             }
             Kind::Distance => {
                 n.fill(0.0);
@@ -122,9 +133,9 @@ impl Constraint<'_> {
                     if let Some(&i) = self.second.get(j) {
                         n[i] = -dj;
                     }
-                    s = dj.mul_add(dj, s);
+                    s += dj * dj;
                 }
-                (-r).mul_add(r, s)
+                s - r * r
             }
             Kind::Inside => {
                 n.fill(0.0);
@@ -133,7 +144,7 @@ impl Constraint<'_> {
                     let (c, a) = (p[j], p[d + j]);
                     let y = (q[self.first[j]] - c) / a;
                     n[self.first[j]] = -y / a;
-                    s = y.mul_add(y, s);
+                    s += y * y;
                 }
                 1.0 - s
             }
@@ -143,8 +154,8 @@ impl Constraint<'_> {
                 let (mut wu, mut uu) = (0.0, 0.0);
                 for j in 0..d {
                     let u = b[j] - a[j];
-                    wu = (q[self.first[j]] - a[j]).mul_add(u, wu);
-                    uu = u.mul_add(u, uu);
+                    wu += (q[self.first[j]] - a[j]) * u;
+                    uu += u * u;
                 }
                 let s = if uu > 0.0 {
                     (wu / uu).clamp(0.0, 1.0)
@@ -153,12 +164,12 @@ impl Constraint<'_> {
                 };
                 let mut dist2 = 0.0;
                 for j in 0..d {
-                    let c = s.mul_add(b[j] - a[j], a[j]);
+                    let c = a[j] + s * (b[j] - a[j]);
                     let w = q[self.first[j]] - c;
                     n[self.first[j]] = -w;
-                    dist2 = w.mul_add(w, dist2);
+                    dist2 += w * w;
                 }
-                r.mul_add(r, -dist2)
+                r * r - dist2
             }
         }
     }
@@ -181,23 +192,25 @@ impl Constraint<'_> {
         }
     }
 
-    /// The first `τ > 0` at which the flight leaves the allowed region through this
-    /// constraint, if it ever does.
-    pub(super) fn entry(&self, p: &[f64], f: &Flight<'_>) -> Option<f64> {
+    /// When the flight leaves the allowed region through this constraint: now (the point
+    /// is on or beyond it, `φ ≤ 0`, and approaching, `φ̇ < 0`), at the first `τ > 0` where
+    /// `φ` falls through zero, or never. `n` is scratch space (length m).
+    #[inline(always)]
+    pub(super) fn next(&self, p: &[f64], f: &Flight<'_>, n: &mut [f64]) -> Next {
         let d = self.first.len();
-        match self.kind {
+        let poly = match self.kind {
             Kind::Plane => {
                 let m = f.q.len();
-                let poly = Poly {
+                let np = &p[..m];
+                Poly {
                     c: [
-                        dot2(&p[..m], f.q) - p[m],
-                        dot2(&p[..m], f.v),
-                        dot2(&p[..m], f.half_a),
+                        dot(np, f.q) - p[m],
+                        dot(np, f.v),
+                        dot(np, f.half_a),
                         0.0,
                         0.0,
                     ],
-                };
-                poly.first_entry()
+                }
             }
             Kind::Distance => {
                 let r = p[d];
@@ -210,8 +223,8 @@ impl Constraint<'_> {
                     };
                     add_square(&mut poly, 1.0, x0, x1, x2);
                 }
-                poly.c[0] = (-r).mul_add(r, poly.c[0]);
-                poly.first_entry()
+                poly.c[0] -= r * r;
+                poly
             }
             Kind::Inside => {
                 let mut poly = Poly::default();
@@ -227,10 +240,21 @@ impl Constraint<'_> {
                         f.half_a[i] / a,
                     );
                 }
-                poly.first_entry()
+                poly
             }
-            Kind::Capsule => self.capsule_entry(p, f),
+            Kind::Capsule => {
+                let phi = self.value_and_normal(p, f.q, n);
+                if phi <= 0.0 && dot(n, f.v) < 0.0 {
+                    return Next::Now;
+                }
+                return self.capsule_entry(p, f).map_or(Next::Never, Next::At);
+            }
+        };
+        // φ(0) and φ̇(0) = ∇φ·v are the polynomial's first two coefficients.
+        if poly.c[0] <= 0.0 && poly.c[1] < 0.0 {
+            return Next::Now;
         }
+        poly.first_entry().map_or(Next::Never, Next::At)
     }
 
     /// The stadium's boundary is three smooth pieces — the side (a cylinder about the
@@ -252,11 +276,11 @@ impl Constraint<'_> {
         for j in 0..d {
             let i = self.first[j];
             let u = b[j] - a[j];
-            uu = u.mul_add(u, uu);
+            uu += u * u;
             let (w0, w1, w2) = (f.q[i] - a[j], f.v[i], f.half_a[i]);
-            sigma[0] = w0.mul_add(u, sigma[0]);
-            sigma[1] = w1.mul_add(u, sigma[1]);
-            sigma[2] = w2.mul_add(u, sigma[2]);
+            sigma[0] += w0 * u;
+            sigma[1] += w1 * u;
+            sigma[2] += w2 * u;
             add_square(&mut side, -1.0, w0, w1, w2);
             add_square(&mut cap_a, -1.0, w0, w1, w2);
             add_square(&mut cap_b, -1.0, f.q[i] - b[j], w1, w2);
@@ -264,7 +288,7 @@ impl Constraint<'_> {
         if uu > 0.0 {
             add_square(&mut side, 1.0 / uu, sigma[0], sigma[1], sigma[2]);
         }
-        let at = |t: f64| sigma[2].mul_add(t, sigma[1]).mul_add(t, sigma[0]);
+        let at = |t: f64| (sigma[2] * t + sigma[1]) * t + sigma[0];
         let slack = 1e-12 * uu;
         let mut best: Option<f64> = None;
         let mut consider = |poly: &Poly, ok: &dyn Fn(f64) -> bool| {

@@ -6,6 +6,8 @@
 //! puts near zero; and the direction is read from the polynomial's shape, not from a
 //! tolerance on the time.
 
+use crate::scalar::real::Real;
+
 /// `φ(τ) = c[0] + c[1] τ + … + c[4] τ⁴`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Poly {
@@ -14,12 +16,13 @@ pub struct Poly {
 
 impl Poly {
     /// The polynomial's degree, leading zeros dropped (0 for a constant).
+    #[inline(always)]
     pub fn degree(&self) -> usize {
         (1..5).rev().find(|&d| self.c[d] != 0.0).unwrap_or(0)
     }
 
     /// `φ(τ)`, by Horner's rule.
-    #[inline]
+    #[inline(always)]
     pub fn at(&self, t: f64) -> f64 {
         let c = &self.c;
         c[4].mul_add(t, c[3])
@@ -38,11 +41,13 @@ impl Poly {
     /// The first `τ > 0` at which `φ` crosses zero from above: `φ > 0` just before, `φ ≤ 0`
     /// just after (a tangency that stays above zero is not a crossing). `None` if it never
     /// does.
+    #[inline(always)]
     pub fn first_entry(&self) -> Option<f64> {
         self.entries()[0]
     }
 
     /// Every such crossing, ascending (a polynomial of degree ≤ 4 has at most two).
+    #[inline(always)]
     pub fn entries(&self) -> [Option<f64>; 2] {
         let c = &self.c;
         match self.degree() {
@@ -114,6 +119,7 @@ fn bisect(p: &Poly, mut a: f64, mut b: f64) -> f64 {
 /// the stable formula (the one of larger magnitude first, the other as `c0 / (c2 r)`): no
 /// cancellation, so the root near zero after an impact is accurate and classified right.
 /// A convex `φ` falls through zero at its smaller root, a concave one at its larger.
+#[inline(always)]
 fn quadratic_entry(c0: f64, c1: f64, c2: f64) -> Option<f64> {
     let (lo, hi) = quadratic_roots(c0, c1, c2)?;
     if lo == hi {
@@ -124,17 +130,18 @@ fn quadratic_entry(c0: f64, c1: f64, c2: f64) -> Option<f64> {
 }
 
 /// The real roots of `c0 + c1 τ + c2 τ²` (`c2 ≠ 0`), ascending; `None` if there are none.
+#[inline(always)]
 fn quadratic_roots(c0: f64, c1: f64, c2: f64) -> Option<(f64, f64)> {
     // c1² − 4 c2 c0 without overflow for any coefficients the flights produce: scale by
     // the largest magnitude (an exact power of two).
     let big = c0.abs().max(c1.abs()).max(c2.abs());
     let s = if big > 0.0 && big.is_finite() {
-        2f64.powi(-big.log2().floor() as i32)
+        <f64 as Real>::pow2(-Real::exponent(big))
     } else {
         1.0
     };
     let (a0, a1, a2) = (c0 * s, c1 * s, c2 * s);
-    let disc = a1.mul_add(a1, -4.0 * a2 * a0);
+    let disc = a1 * a1 - 4.0 * a2 * a0;
     if !(disc >= 0.0) {
         return None;
     }

@@ -16,7 +16,7 @@ use crate::scalar::dd::DoubleDouble;
 use crate::scalar::real::{dot, dot2, Real};
 
 use super::batch::{Log, Outcome, Systems};
-use super::constraint::{Flight, Kind};
+use super::constraint::{Flight, Kind, Next};
 
 /// A ball bouncing on a plane under an acceleration into it with `e < 1` makes infinitely
 /// many impacts in finite time. The tail of the bounces from one impact on is exact in
@@ -39,6 +39,7 @@ pub(super) struct Scratch {
     lo: Vec<f64>,
     half_a: Vec<f64>,
     n: Vec<f64>,
+    n2: Vec<f64>,
     jump: Vec<f64>,
     wn: Vec<f64>,
     p0v: Vec<f64>,
@@ -55,6 +56,7 @@ impl Scratch {
             lo: z.clone(),
             half_a: z.clone(),
             n: z.clone(),
+            n2: z.clone(),
             jump: z.clone(),
             wn: z.clone(),
             p0v: z.clone(),
@@ -98,10 +100,10 @@ fn energy(dense: bool, mass: &[f64], q: &[f64], v: &[f64], half_a: &[f64]) -> (f
 }
 
 /// `q ← q + v τ + a τ²/2`, `v ← v + a τ` (`v + lo` in twice the precision).
-#[inline]
+#[inline(always)]
 fn fly(q: &mut [f64], v: &mut [f64], lo: &mut [f64], half_a: &[f64], tau: f64) {
     for i in 0..q.len() {
-        q[i] = tau.mul_add(half_a[i].mul_add(tau, v[i]) + lo[i], q[i]);
+        q[i] += tau * ((half_a[i] * tau + v[i]) + lo[i]);
         if half_a[i] != 0.0 {
             (v[i], lo[i]) = add_twice(v[i], lo[i], 2.0 * half_a[i] * tau);
         }
@@ -115,34 +117,64 @@ fn fly(q: &mut [f64], v: &mut [f64], lo: &mut [f64], half_a: &[f64], tau: f64) {
 /// `Δv`'s own rounding, are biased (~5e-18 of the energy per impact, which a run of 10⁶
 /// bounces turns into a drift of 5e-12): so kept, the energy of an elastic run walks by
 /// ~1e-16 per impact at random, and stays within 1e-13 over 10⁶.
+#[inline(always)]
 fn elastic_correction(dense: bool, mass: &[f64], v: &[f64], lo: &[f64], jump: &[f64]) -> f64 {
     let m = v.len();
-    let dd = DoubleDouble::new;
-    let mut num = dd(0.0);
-    let mut den = 0.0;
-    for i in 0..m {
-        let mj = if dense {
-            let mut x = dd(0.0);
+    let (mut num, mut tail, mut den) = (0.0, 0.0, 0.0);
+    if dense {
+        let dd = DoubleDouble::new;
+        let mut acc = dd(0.0);
+        for i in 0..m {
+            let mut mj = dd(0.0);
             for k in 0..m {
-                x += dd(mass[i * m + k]) * dd(jump[k]);
+                mj += dd(mass[i * m + k]) * dd(jump[k]);
             }
-            x
-        } else {
-            dd(mass[i]) * dd(jump[i])
-        };
-        let sum = DoubleDouble {
-            hi: v[i],
-            lo: lo[i],
-        } * dd(2.0)
-            + dd(jump[i]);
-        num += sum * mj;
-        den += jump[i] * mj.hi;
+            acc += (DoubleDouble {
+                hi: v[i],
+                lo: lo[i],
+            } * dd(2.0)
+                + dd(jump[i]))
+                * mj;
+            den += jump[i] * mj.hi;
+        }
+        num = acc.hi;
+    } else {
+        // Σ (m_i J_i)(2 v_i + J_i): each factor exact as a pair, each product's error
+        // kept, summed with the errors carried (Dekker's products: no fused multiply-add,
+        // which is a library call where the baseline lacks it).
+        for i in 0..m {
+            let (p, pe) = two_prod(mass[i], jump[i]);
+            let (s, se) = f64::two_sum(2.0 * v[i], jump[i]);
+            let se = se + 2.0 * lo[i];
+            let (t, te) = two_prod(p, s);
+            let (sum, c) = f64::two_sum(num, t);
+            num = sum;
+            tail += c + te + (p * se + pe * s);
+            den += p * jump[i];
+        }
+        num += tail;
     }
-    if den > 0.0 {
-        -num.hi / den
+    let sigma = -num / den;
+    if den > 0.0 && sigma.is_finite() {
+        sigma
     } else {
         0.0
     }
+}
+
+/// `a·b = p + e` exactly (Dekker), for `|a|, |b|` well inside the range; else `e` is not
+/// finite, and the caller's correction is dropped.
+#[inline(always)]
+fn two_prod(a: f64, b: f64) -> (f64, f64) {
+    const SPLIT: f64 = 134_217_729.0; // 2^27 + 1
+    let split = |x: f64| {
+        let c = SPLIT * x;
+        let hi = c - (c - x);
+        (hi, x - hi)
+    };
+    let p = a * b;
+    let ((ah, al), (bh, bl)) = (split(a), split(b));
+    (p, ((ah * bh - p) + ah * bl + al * bh) + al * bl)
 }
 
 /// `(hi + lo) + x` as a normalised pair (Knuth's two-sum).
@@ -152,7 +184,9 @@ fn add_twice(hi: f64, lo: f64, x: f64) -> (f64, f64) {
     f64::two_sum(s, e + lo)
 }
 
-/// Run system `i` to its end, logging its impacts into `log` if it is on.
+/// Run system `i` to its end, logging its impacts into `log` if it is on. Inlined into the
+/// batch's loop (compiled with FMA where the CPU has it).
+#[inline(always)]
 pub(super) fn run(sys: &Systems<'_>, i: usize, s: &mut Scratch, log: &mut Log) -> End {
     let dense = sys.dense();
     let mass = sys.mass.operand().row(i);
@@ -183,33 +217,25 @@ pub(super) fn run(sys: &Systems<'_>, i: usize, s: &mut Scratch, log: &mut Log) -
     let mut streak = (usize::MAX, 0u64);
     let mut grazes = 0u32;
     let outcome = 'run: loop {
-        // Struck at this instant: on or beyond a constraint and approaching it.
+        // Struck at once (on or beyond a constraint and approaching it: the first such in
+        // order), else the earliest crossing (ties: the first in order).
         let mut next: Option<(f64, usize)> = None;
+        let flight = Flight {
+            q: &s.q,
+            v: &s.v,
+            half_a: &s.half_a,
+        };
         for (c, con) in sys.constraints.iter().enumerate() {
-            if Some(c) == last || Some(c) == skip {
+            if Some(c) == skip {
                 continue;
             }
-            let phi = con.value_and_normal(con.params.row(i), &s.q, &mut s.n);
-            if phi <= 0.0 && dot2(&s.n, &s.v) < 0.0 {
-                next = Some((0.0, c));
-                break;
-            }
-        }
-        if next.is_none() {
-            let flight = Flight {
-                q: &s.q,
-                v: &s.v,
-                half_a: &s.half_a,
-            };
-            for (c, con) in sys.constraints.iter().enumerate() {
-                if Some(c) == skip {
-                    continue;
+            match con.next(con.params.row(i), &flight, &mut s.n) {
+                Next::Now if Some(c) != last => {
+                    next = Some((0.0, c));
+                    break;
                 }
-                if let Some(tau) = con.entry(con.params.row(i), &flight) {
-                    if next.is_none_or(|(b, _)| tau < b) {
-                        next = Some((tau, c));
-                    }
-                }
+                Next::At(tau) if next.is_none_or(|(b, _)| tau < b) => next = Some((tau, c)),
+                _ => {}
             }
         }
         skip = None;
@@ -238,7 +264,7 @@ pub(super) fn run(sys: &Systems<'_>, i: usize, s: &mut Scratch, log: &mut Log) -
         let p = con.params.row(i);
         let phi = con.value_and_normal(p, &s.q, &mut s.n);
         let e = con.restitution.row(i)[0];
-        let nv = dot2(&s.n, &s.v);
+        let nv = dot(&s.n, &s.v);
         let solved = s.single.solve(&s.v, &s.n, mass, g, e);
         let (status, mu) = (solved.status, solved.mu);
         match status {
@@ -370,9 +396,12 @@ fn zeno_tail(
             continue;
         }
         let p = con.params.row(i);
-        let hit = |f: &Flight<'_>, within: f64| con.entry(p, f).is_some_and(|x| x <= within);
-        if hit(&along, tail) || hit(&next, flight) {
-            return None;
+        for (f, within) in [(&along, tail), (&next, flight)] {
+            match con.next(p, f, &mut s.n2) {
+                Next::Now => return None,
+                Next::At(x) if x <= within => return None,
+                _ => {}
+            }
         }
     }
     Some(tail)

@@ -1,6 +1,6 @@
 """``python -m carom bench``: error against run time on the built-in scenes.
 
-Three reports, each measured in one process so that the ratios are fair on a noisy machine
+Four reports, each measured in one process so that the ratios are fair on a noisy machine
 (every timing is the best of several runs):
 
 * default: every method of carom (and the NumPy oracle :mod:`carom.reference`) on the
@@ -14,14 +14,18 @@ Three reports, each measured in one process so that the ratios are fair on a noi
   than numba, twice Pinocchio's speed, 3 µs for one impact from Python);
 * ``--scaling``: time per impact against the number of coordinates ``m`` and the batch
   size, one impact given as arrays against the same given as Python lists, and the peak
-  memory of a ten-million-impact batch.
+  memory of a ten-million-impact batch;
+* ``--events``: event-driven runs of :mod:`carom.events` (billiards, Galperin's blocks,
+  disks in a box) against a numba loop written for each system, a Python loop calling
+  :func:`carom.impact`, and the PyPI ``billiards`` package, as impacts per second per core.
 
 ``m`` is the number of degrees of freedom (coordinates), ``k`` the number of bilateral
 constraint rows kept through the impact.
 """
 
 # One job a module: methods (the default report), peers/ (one module per peer, and
-# peers/report.py: the --peers report with its speed targets), scaling (--scaling),
+# peers/report.py: the --peers report with its speed targets), scaling (--scaling), events
+# (--events, its numba peers in peers/numba_events.py),
 # bandwidth (the memory-copy yardstick), split (carom's time split into Python layer and
 # core), timing and tables (how everything is timed and printed).
 
@@ -31,6 +35,7 @@ import argparse
 import json
 import time
 
+from .events import events_table
 from .methods import methods_table
 from .peers.report import peers_table
 from .scaling import scaling_table
@@ -67,6 +72,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="carom against NumPy, numba, JAX, Pinocchio, with the speed targets",
     )
     p.add_argument(
+        "--events",
+        action="store_true",
+        help="event-driven runs (carom.events) against numba loops, a Python loop, billiards",
+    )
+    p.add_argument(
         "--scaling",
         action="store_true",
         help="time per impact against m and batch size; one impact as arrays and as lists",
@@ -82,12 +92,14 @@ def run(args: argparse.Namespace) -> int:
     records: list[dict] = []
     t0 = time.perf_counter()
     print(header(args))
-    if not (args.peers or args.scaling):
+    if not (args.peers or args.scaling or args.events):
         records += methods_table(args)
     if args.peers:
         records += peers_table(args)
     if args.scaling:
         records += scaling_table(args)
+    if args.events:
+        records += events_table(args)
     print(f"\ntotal {time.perf_counter() - t0:.1f} s")
     if args.json:
         doc = {"meta": meta(args), "records": records}
