@@ -13,6 +13,7 @@ mod single;
 mod threads;
 
 pub use map::impact_map;
+pub(crate) use paths::safe_range;
 pub use single::Single;
 pub use threads::after_fork_in_child;
 pub(crate) use threads::with_threads;

@@ -165,7 +165,7 @@ pub(super) fn one<S: Real, C: Real, K: Kernel<C>>(
 /// finite: then no product of a few of them can over- or underflow, and computing in the
 /// input's own units gives the same bits as the scaled general path.
 #[inline(always)]
-pub(super) fn safe_range<S: Real>(x: &[S]) -> bool {
+pub(crate) fn safe_range<S: Real>(x: &[S]) -> bool {
     let lo = S::ONE.ldexp(-S::SAFE_EXP);
     let hi = S::ONE.ldexp(S::SAFE_EXP);
     let mut ok = true;

@@ -66,6 +66,8 @@ pub(super) struct Flight<'s> {
     pub v: &'s [f64],
     /// `a/2`, zeros without an acceleration.
     pub half_a: &'s [f64],
+    /// Whether `a` has a nonzero entry.
+    pub accelerated: bool,
 }
 
 /// `(x0 + x1 τ + x2 τ²)²` added into `p` with `sign`.
@@ -202,14 +204,13 @@ impl Constraint<'_> {
             Kind::Plane => {
                 let m = f.q.len();
                 let np = &p[..m];
+                let c2 = if f.accelerated {
+                    dot(np, f.half_a)
+                } else {
+                    0.0
+                };
                 Poly {
-                    c: [
-                        dot(np, f.q) - p[m],
-                        dot(np, f.v),
-                        dot(np, f.half_a),
-                        0.0,
-                        0.0,
-                    ],
+                    c: [dot(np, f.q) - p[m], dot(np, f.v), c2, 0.0, 0.0],
                 }
             }
             Kind::Distance => {
@@ -232,13 +233,8 @@ impl Constraint<'_> {
                 for j in 0..d {
                     let i = self.first[j];
                     let (c, a) = (p[j], p[d + j]);
-                    add_square(
-                        &mut poly,
-                        -1.0,
-                        (f.q[i] - c) / a,
-                        f.v[i] / a,
-                        f.half_a[i] / a,
-                    );
+                    let w = -1.0 / (a * a);
+                    add_square(&mut poly, w, f.q[i] - c, f.v[i], f.half_a[i]);
                 }
                 poly
             }

@@ -135,7 +135,9 @@ fn quadratic_roots(c0: f64, c1: f64, c2: f64) -> Option<(f64, f64)> {
     // c1² − 4 c2 c0 without overflow for any coefficients the flights produce: scale by
     // the largest magnitude (an exact power of two).
     let big = c0.abs().max(c1.abs()).max(c2.abs());
-    let s = if big > 0.0 && big.is_finite() {
+    let s = if (1e-100..=1e100).contains(&big) {
+        1.0 // no product of two of them can over- or underflow
+    } else if big > 0.0 && big.is_finite() {
         <f64 as Real>::pow2(-Real::exponent(big))
     } else {
         1.0

@@ -11,9 +11,10 @@
 //! velocity and the others stop.
 
 use crate::api::Status;
-use crate::driver::Single;
+use crate::driver::{safe_range, Single};
 use crate::scalar::dd::DoubleDouble;
 use crate::scalar::real::{dot, dot2, Real};
+use crate::scalar::reflect::point_free_jump;
 
 use super::batch::{Log, Outcome, Systems};
 use super::constraint::{Flight, Kind, Next};
@@ -40,6 +41,9 @@ pub(super) struct Scratch {
     half_a: Vec<f64>,
     n: Vec<f64>,
     n2: Vec<f64>,
+    dv: Vec<f64>,
+    /// `1/mᵢ` of a system of point masses without bilateral rows, in the safe range.
+    inv_mass: Option<Vec<f64>>,
     jump: Vec<f64>,
     wn: Vec<f64>,
     p0v: Vec<f64>,
@@ -57,6 +61,8 @@ impl Scratch {
             half_a: z.clone(),
             n: z.clone(),
             n2: z.clone(),
+            dv: z.clone(),
+            inv_mass: None,
             jump: z.clone(),
             wn: z.clone(),
             p0v: z.clone(),
@@ -177,6 +183,14 @@ fn two_prod(a: f64, b: f64) -> (f64, f64) {
     (p, ((ah * bh - p) + ah * bl + al * bh) + al * bl)
 }
 
+/// `v + Δv` and `Δv` finite.
+#[inline(always)]
+fn fits(v: &[f64], dv: &[f64]) -> bool {
+    v.iter()
+        .zip(dv)
+        .all(|(&a, &d)| d.is_finite() && (a + d).is_finite())
+}
+
 /// `(hi + lo) + x` as a normalised pair (Knuth's two-sum).
 #[inline(always)]
 fn add_twice(hi: f64, lo: f64, x: f64) -> (f64, f64) {
@@ -202,6 +216,13 @@ pub(super) fn run(sys: &Systems<'_>, i: usize, s: &mut Scratch, log: &mut Log) -
         }
         None => s.half_a.fill(0.0),
     }
+    let accelerated = s.half_a.iter().any(|&x| x != 0.0);
+    let lean = !dense && g.is_empty() && safe_range(mass) && mass.iter().all(|&x| x > 0.0);
+    match (&mut s.inv_mass, lean) {
+        (Some(inv), true) => inv.iter_mut().zip(mass).for_each(|(r, &x)| *r = 1.0 / x),
+        (slot, true) => *slot = Some(mass.iter().map(|&x| 1.0 / x).collect()),
+        (slot, false) => *slot = None,
+    }
     let t_final = sys.t_final.as_ref().map_or(f64::INFINITY, |t| t.row(i)[0]);
     let max_events = sys.max_events.unwrap_or(u64::MAX);
     let (t0, v0) = energy(dense, mass, &s.q, &s.v, &s.half_a);
@@ -224,6 +245,7 @@ pub(super) fn run(sys: &Systems<'_>, i: usize, s: &mut Scratch, log: &mut Log) -
             q: &s.q,
             v: &s.v,
             half_a: &s.half_a,
+            accelerated,
         };
         for (c, con) in sys.constraints.iter().enumerate() {
             if Some(c) == skip {
@@ -265,8 +287,24 @@ pub(super) fn run(sys: &Systems<'_>, i: usize, s: &mut Scratch, log: &mut Log) -
         let phi = con.value_and_normal(p, &s.q, &mut s.n);
         let e = con.restitution.row(i)[0];
         let nv = dot(&s.n, &s.v);
-        let solved = s.single.solve(&s.v, &s.n, mass, g, e);
-        let (status, mu) = (solved.status, solved.mu);
+        // Point masses without bilateral rows in the safe range: the particle path's
+        // arithmetic straight (`point_free_jump`, the same bits); anything else, and results
+        // that do not fit, through the batch's per-impact paths.
+        let lean = match s.inv_mass.as_deref() {
+            Some(inv) if e.is_finite() && safe_range(&s.v) && safe_range(&s.n) => {
+                match point_free_jump(&s.n, inv, &s.v, e, &mut s.dv) {
+                    Some(Ok(mu)) if mu.is_finite() && fits(&s.v, &s.dv) => Some((Status::Ok, mu)),
+                    Some(Err(st)) => Some((st, 0.0)),
+                    _ => None,
+                }
+            }
+            _ => None,
+        };
+        let (status, mu) = lean.unwrap_or_else(|| {
+            let solved = s.single.solve(&s.v, &s.n, mass, g, e);
+            s.dv.copy_from_slice(solved.dv);
+            (solved.status, solved.mu)
+        });
         match status {
             Status::Ok => {
                 grazes = 0;
@@ -274,9 +312,8 @@ pub(super) fn run(sys: &Systems<'_>, i: usize, s: &mut Scratch, log: &mut Log) -
                 // n·lo / n·v.
                 let ratio = dot(&s.n, &s.lo) / nv;
                 for j in 0..s.v.len() {
-                    let d = solved.dv[j];
-                    s.wn[j] = -d / mu;
-                    s.jump[j] = d.mul_add(ratio, d);
+                    let d = s.dv[j];
+                    s.jump[j] = d * ratio + d;
                 }
                 let sigma = if e == 1.0 {
                     elastic_correction(dense, mass, &s.v, &s.lo, &s.jump)
@@ -372,7 +409,11 @@ fn zeno_tail(
         return None;
     }
     // The motion splits along W n, which the impacts change, and the rest, which they do
-    // not: x = P₀x + (n·x / nᵀWn) W n with P₀ the impact map of e = 0.
+    // not: x = P₀x + (n·x / nᵀWn) W n with P₀ the impact map of e = 0 (scale-free in W n:
+    // the jump just made, −μ W n, stands for it).
+    for j in 0..s.q.len() {
+        s.wn[j] = s.jump[j];
+    }
     let w = dot(&s.n, &s.wn);
     if !(w > 0.0) {
         return None;
@@ -385,11 +426,13 @@ fn zeno_tail(
         q: &s.q,
         v: &s.p0v,
         half_a: &s.p0a,
+        accelerated: true,
     };
     let next = Flight {
         q: &s.q,
         v: &s.v,
         half_a: &s.half_a,
+        accelerated: true,
     };
     for (k, con) in sys.constraints.iter().enumerate() {
         if k == c {

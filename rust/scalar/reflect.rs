@@ -132,6 +132,41 @@ pub(crate) fn in_range<C: Real>(x: C) -> bool {
     (a > C::ONE.ldexp(-C::MAX_EXP / 2)) & (a < C::ONE.ldexp(C::MAX_EXP / 2))
 }
 
+/// One impact of point masses without bilateral rows, for a caller that makes its impacts
+/// one at a time (the event loop): [`Reflect::point_geometry`] then [`Reflect::apply`] for
+/// such an impact, step for step — the same bits — without the scratch space or the energy
+/// measure. `inv_mass` holds `1/mᵢ` (as `point_masses_free` computes them, masses positive);
+/// every entry in the safe range, `e` finite. The jump goes into `dv` (length m) and `μ` is
+/// returned; `None` where that path hands the impact to the general one (`nᵀWn` out of
+/// range). The caller checks the results are finite (else the batch path flags Overflow).
+#[inline(always)]
+pub fn point_free_jump<C: Real>(
+    n: &[C],
+    inv_mass: &[C],
+    v: &[C],
+    e: C,
+    dv: &mut [C],
+) -> Option<Result<C, Status>> {
+    let m = n.len();
+    let dir = &mut dv[..m];
+    for i in 0..m {
+        dir[i] = n[i] * inv_mass[i];
+    }
+    let r2 = dot(n, dir);
+    if !in_range(r2) {
+        return None;
+    }
+    let nv = dot2(n, v);
+    if !(nv < C::ZERO) {
+        return Some(Err(Status::Separating));
+    }
+    let mu = (C::ONE + e) * nv / r2;
+    for d in dir.iter_mut() {
+        *d *= -mu;
+    }
+    Some(Ok(mu))
+}
+
 impl<C: Real> Reflect<C> {
     pub fn new(m: usize, k: usize) -> Self {
         Self {
@@ -667,5 +702,66 @@ impl<C: Real> Reflect<C> {
             }
         }
         Status::Ok
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `point_free_jump` gives the bits of `point_geometry` + `apply` (the particle path's
+    /// impact) on random point-mass impacts without rows, grazing and separating ones too.
+    #[test]
+    fn point_free_jump_is_the_particle_paths_impact() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for m in 1..=7 {
+            let mut r = Reflect::<f64>::new(m, 0);
+            let mut out = Applied::new(m, 0);
+            let mut dv = vec![0.0; m];
+            for trial in 0..2000 {
+                let n: Vec<f64> = (0..m).map(|_| next()).collect();
+                let mass: Vec<f64> = (0..m).map(|_| 0.1 + 10.0 * next().abs()).collect();
+                let mut v: Vec<f64> = (0..m).map(|_| next()).collect();
+                if trial % 7 == 0 {
+                    // nearly grazing: v almost orthogonal to n
+                    let nn: f64 = n.iter().map(|x| x * x).sum();
+                    let nv: f64 = n.iter().zip(&v).map(|(a, b)| a * b).sum();
+                    for (vi, ni) in v.iter_mut().zip(&n) {
+                        *vi -= (nv / nn) * ni * (1.0 - 1e-12);
+                    }
+                }
+                let e = if trial % 3 == 0 { 1.0 } else { next().abs() };
+                let inv: Vec<f64> = mass.iter().map(|&x| 1.0 / x).collect();
+                let view = View {
+                    n: &n,
+                    mass: &mass,
+                    g: &[],
+                    dense: false,
+                };
+                let want = match r.point_geometry(&view) {
+                    Some(Ok(())) => Some(r.apply::<f64>(&view, &v, e, 1e-8, &mut out)),
+                    Some(Err(s)) => Some(s),
+                    None => None,
+                };
+                let got = point_free_jump(&n, &inv, &v, e, &mut dv);
+                match (want, got) {
+                    (Some(Status::Ok), Some(Ok(mu))) => {
+                        assert_eq!(mu.to_bits(), out.mu.to_bits(), "m = {m}, trial {trial}");
+                        for i in 0..m {
+                            assert_eq!(dv[i].to_bits(), out.dv[i].to_bits(), "m = {m}, {trial}");
+                        }
+                    }
+                    (Some(s), Some(Err(t))) => assert_eq!(s, t),
+                    (None, None) => {}
+                    (w, g) => panic!("m = {m}, trial {trial}: {w:?} vs {g:?}"),
+                }
+            }
+        }
     }
 }
