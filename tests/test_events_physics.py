@@ -13,7 +13,7 @@ from carom import Status
 from carom.events import Outcome, systems
 
 
-@pytest.mark.parametrize("digits", range(1, 8))
+@pytest.mark.parametrize("digits", range(1, 9))
 def test_galperin_counts_the_digits_of_pi(digits):
     s = systems.galperin(digits)
     run = s.simulate(max_events=10**9)

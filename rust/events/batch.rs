@@ -9,7 +9,7 @@ use crate::driver::with_threads;
 use crate::simd::isa::vectorize;
 use crate::simd::level::{self, Level};
 
-use super::constraint::Constraint;
+use super::constraint::{Constraint, Table};
 use super::run::{run, Scratch};
 
 /// How a system's run ended.
@@ -118,9 +118,9 @@ impl Systems<'_> {
     }
 
     /// Every start inside its table (to `tol`, relative), every restitution in [0, 1].
-    fn check_starts(&self, n: usize, tol: f64) -> Result<(), Error> {
+    fn check_starts(&self, tables: &[Table], n: usize, tol: f64) -> Result<(), Error> {
         let mut normal = vec![0.0; self.m];
-        for (j, c) in self.constraints.iter().enumerate() {
+        for (j, (c, table)) in self.constraints.iter().zip(tables).enumerate() {
             for i in 0..c.restitution.rows() {
                 let e = c.restitution.row(i)[0];
                 if !(0.0..=1.0).contains(&e) {
@@ -135,7 +135,7 @@ impl Systems<'_> {
                 n
             };
             for i in 0..starts {
-                let (depth, size) = c.outside(c.params.row(i), self.q.row(i), &mut normal);
+                let (depth, size) = c.outside(table.row(i), self.q.row(i), &mut normal);
                 if depth > tol * size {
                     return Err(Error::Value(format!(
                         "system {i} starts outside constraints[{j}] (by {depth:.3e}): \
@@ -294,13 +294,14 @@ fn chunk_size(n: usize) -> usize {
 #[inline(always)]
 fn run_chunk(
     sys: &Systems<'_>,
+    tables: &[Table],
     opts: &Options,
     s: &mut Scratch,
     range: std::ops::Range<usize>,
 ) -> Finals {
     let mut f = Finals::with_capacity(range.len(), sys.m, opts);
     for i in range {
-        let end = run(sys, i, s, &mut f.log);
+        let end = run(sys, tables, i, s, &mut f.log);
         f.q.extend_from_slice(s.q());
         f.v.extend_from_slice(s.v());
         f.t.push(end.t);
@@ -315,7 +316,8 @@ fn run_chunk(
 pub fn simulate(sys: &Systems<'_>, opts: &Options) -> Result<Finals, Error> {
     let n = sys.count()?;
     sys.check(n)?;
-    sys.check_starts(n, opts.start_tol)?;
+    let tables: Vec<Table> = sys.constraints.iter().map(Constraint::table).collect();
+    sys.check_starts(&tables, n, opts.start_tol)?;
     let (m, k, dense) = (sys.m, sys.k, sys.dense());
     let size = chunk_size(n);
     // The loop compiled with FMA where the CPU has it: the fused multiply-adds of the
@@ -327,10 +329,10 @@ pub fn simulate(sys: &Systems<'_>, opts: &Options) -> Result<Finals, Error> {
         if fused {
             vectorize::<f64, 4, _>(
                 #[inline(always)]
-                || run_chunk(sys, opts, s, range),
+                || run_chunk(sys, &tables, opts, s, range),
             )
         } else {
-            run_chunk(sys, opts, s, range)
+            run_chunk(sys, &tables, opts, s, range)
         }
     };
     let chunks = n.div_ceil(size);

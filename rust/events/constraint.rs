@@ -50,6 +50,24 @@ pub struct Constraint<'a> {
     pub restitution: Operand<'a, f64>,
 }
 
+/// A constraint's parameters as the run reads them: each system's row (or one shared) with
+/// what the run derives from it once appended (`Inside`: `1/a_j`, `1/a_j²`), so that no
+/// event divides by a parameter.
+#[derive(Clone, Debug)]
+pub(super) struct Table {
+    data: Vec<f64>,
+    width: usize,
+    shared: bool,
+}
+
+impl Table {
+    #[inline(always)]
+    pub(super) fn row(&self, i: usize) -> &[f64] {
+        let i = if self.shared { 0 } else { i };
+        &self.data[i * self.width..(i + 1) * self.width]
+    }
+}
+
 /// When a flight next strikes a constraint.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(super) enum Next {
@@ -113,7 +131,29 @@ impl Constraint<'_> {
         Ok(())
     }
 
-    /// `φ(q)` for one system's parameters `p`, and its gradient into `n` (length m; zero off
+    /// The parameters with what the run derives from them ([`Table`]).
+    pub(super) fn table(&self) -> Table {
+        let d = self.first.len();
+        let rows = self.params.rows();
+        let extra = if self.kind == Kind::Inside { 2 * d } else { 0 };
+        let width = self.params.len() + extra;
+        let mut data = Vec::with_capacity(rows * width);
+        for i in 0..rows {
+            let p = self.params.row(i);
+            data.extend_from_slice(p);
+            if self.kind == Kind::Inside {
+                data.extend(p[d..2 * d].iter().map(|a| 1.0 / a));
+                data.extend(p[d..2 * d].iter().map(|a| 1.0 / (a * a)));
+            }
+        }
+        Table {
+            data,
+            width,
+            shared: rows == 1,
+        }
+    }
+
+    /// `φ(q)` for one system's parameters `p` (a [`Table`] row), and its gradient into `n` (length m; zero off
     /// the constraint's coordinates), scaled by a positive factor.
     #[inline(always)]
     pub(super) fn value_and_normal(&self, p: &[f64], q: &[f64], n: &mut [f64]) -> f64 {
@@ -143,9 +183,10 @@ impl Constraint<'_> {
                 n.fill(0.0);
                 let mut s = 0.0;
                 for j in 0..d {
-                    let (c, a) = (p[j], p[d + j]);
-                    let y = (q[self.first[j]] - c) / a;
-                    n[self.first[j]] = -y / a;
+                    let (c, inv_a, inv_a2) = (p[j], p[2 * d + j], p[3 * d + j]);
+                    let x = q[self.first[j]] - c;
+                    let y = x * inv_a;
+                    n[self.first[j]] = -x * inv_a2;
                     s += y * y;
                 }
                 1.0 - s
@@ -232,9 +273,8 @@ impl Constraint<'_> {
                 poly.c[0] = 1.0;
                 for j in 0..d {
                     let i = self.first[j];
-                    let (c, a) = (p[j], p[d + j]);
-                    let w = -1.0 / (a * a);
-                    add_square(&mut poly, w, f.q[i] - c, f.v[i], f.half_a[i]);
+                    let (c, inv_a2) = (p[j], p[3 * d + j]);
+                    add_square(&mut poly, -inv_a2, f.q[i] - c, f.v[i], f.half_a[i]);
                 }
                 poly
             }

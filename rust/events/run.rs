@@ -17,7 +17,7 @@ use crate::scalar::real::{dot, dot2, Real};
 use crate::scalar::reflect::point_free_jump;
 
 use super::batch::{Log, Outcome, Systems};
-use super::constraint::{Flight, Kind, Next};
+use super::constraint::{Flight, Kind, Next, Table};
 
 /// A ball bouncing on a plane under an acceleration into it with `e < 1` makes infinitely
 /// many impacts in finite time. The tail of the bounces from one impact on is exact in
@@ -201,7 +201,13 @@ fn add_twice(hi: f64, lo: f64, x: f64) -> (f64, f64) {
 /// Run system `i` to its end, logging its impacts into `log` if it is on. Inlined into the
 /// batch's loop (compiled with FMA where the CPU has it).
 #[inline(always)]
-pub(super) fn run(sys: &Systems<'_>, i: usize, s: &mut Scratch, log: &mut Log) -> End {
+pub(super) fn run(
+    sys: &Systems<'_>,
+    tables: &[Table],
+    i: usize,
+    s: &mut Scratch,
+    log: &mut Log,
+) -> End {
     let dense = sys.dense();
     let mass = sys.mass.operand().row(i);
     let g: &[f64] = sys.bilateral.as_ref().map_or(&[], |g| g.row(i));
@@ -251,7 +257,7 @@ pub(super) fn run(sys: &Systems<'_>, i: usize, s: &mut Scratch, log: &mut Log) -
             if Some(c) == skip {
                 continue;
             }
-            match con.next(con.params.row(i), &flight, &mut s.n) {
+            match con.next(tables[c].row(i), &flight, &mut s.n) {
                 Next::Now if Some(c) != last => {
                     next = Some((0.0, c));
                     break;
@@ -283,7 +289,7 @@ pub(super) fn run(sys: &Systems<'_>, i: usize, s: &mut Scratch, log: &mut Log) -
             last = None;
         }
         let con = &sys.constraints[c];
-        let p = con.params.row(i);
+        let p = tables[c].row(i);
         let phi = con.value_and_normal(p, &s.q, &mut s.n);
         let e = con.restitution.row(i)[0];
         let nv = dot(&s.n, &s.v);
@@ -338,7 +344,7 @@ pub(super) fn run(sys: &Systems<'_>, i: usize, s: &mut Scratch, log: &mut Log) -
                     (c, 1)
                 };
                 if con.kind == Kind::Plane && e < 1.0 {
-                    if let Some(tail) = zeno_tail(sys, i, s, c, e, t, t_final, streak.1) {
+                    if let Some(tail) = zeno_tail(sys, tables, i, s, c, e, t, t_final, streak.1) {
                         let before = energy(dense, mass, &s.q, &s.v, &s.half_a);
                         accumulate(s, tail, phi);
                         let after = energy(dense, mass, &s.q, &s.v, &s.half_a);
@@ -390,6 +396,7 @@ pub(super) fn run(sys: &Systems<'_>, i: usize, s: &mut Scratch, log: &mut Log) -
 #[allow(clippy::too_many_arguments)]
 fn zeno_tail(
     sys: &Systems<'_>,
+    tables: &[Table],
     i: usize,
     s: &mut Scratch,
     c: usize,
@@ -438,7 +445,7 @@ fn zeno_tail(
         if k == c {
             continue;
         }
-        let p = con.params.row(i);
+        let p = tables[k].row(i);
         for (f, within) in [(&along, tail), (&next, flight)] {
             match con.next(p, f, &mut s.n2) {
                 Next::Now => return None,

@@ -104,7 +104,7 @@ def events_table(args) -> list[dict]:
             peers["Python loop"] = (tp / few) / (t / impacts)
         record(name, impacts, t, peers)
 
-    digits = 6 if quick else 7
+    digits = 6 if quick else 8
     s = systems.galperin(digits)
     t, run = best(lambda: s.simulate(max_events=10**12), repeat)
     peers = {}
