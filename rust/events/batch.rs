@@ -295,13 +295,14 @@ fn chunk_size(n: usize) -> usize {
 fn run_chunk(
     sys: &Systems<'_>,
     tables: &[Table],
+    masks: &[u64],
     opts: &Options,
     s: &mut Scratch,
     range: std::ops::Range<usize>,
 ) -> Finals {
     let mut f = Finals::with_capacity(range.len(), sys.m, opts);
     for i in range {
-        let end = run(sys, tables, i, s, &mut f.log);
+        let end = run(sys, tables, masks, i, s, &mut f.log);
         f.q.extend_from_slice(s.q());
         f.v.extend_from_slice(s.v());
         f.t.push(end.t);
@@ -317,6 +318,11 @@ pub fn simulate(sys: &Systems<'_>, opts: &Options) -> Result<Finals, Error> {
     let n = sys.count()?;
     sys.check(n)?;
     let tables: Vec<Table> = sys.constraints.iter().map(Constraint::table).collect();
+    let masks: Vec<u64> = sys
+        .constraints
+        .iter()
+        .map(|c| c.coordinates(sys.m))
+        .collect();
     sys.check_starts(&tables, n, opts.start_tol)?;
     let (m, k, dense) = (sys.m, sys.k, sys.dense());
     let size = chunk_size(n);
@@ -329,10 +335,10 @@ pub fn simulate(sys: &Systems<'_>, opts: &Options) -> Result<Finals, Error> {
         if fused {
             vectorize::<f64, 4, _>(
                 #[inline(always)]
-                || run_chunk(sys, &tables, opts, s, range),
+                || run_chunk(sys, &tables, &masks, opts, s, range),
             )
         } else {
-            run_chunk(sys, &tables, opts, s, range)
+            run_chunk(sys, &tables, &masks, opts, s, range)
         }
     };
     let chunks = n.div_ceil(size);

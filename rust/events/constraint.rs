@@ -131,6 +131,29 @@ impl Constraint<'_> {
         Ok(())
     }
 
+    /// The coordinates whose motion the constraint reads, as bits (`j mod 64`; every bit
+    /// for more than 64 coordinates): a plane's nonzero normal entries in any system, a
+    /// point's or two points' coordinates.
+    pub(super) fn coordinates(&self, m: usize) -> u64 {
+        if m > 64 {
+            return u64::MAX;
+        }
+        let bit = |j: usize| 1u64 << j;
+        match self.kind {
+            Kind::Plane => (0..self.params.rows())
+                .flat_map(|i| {
+                    let p = self.params.row(i);
+                    (0..m).filter(move |&j| p[j] != 0.0)
+                })
+                .fold(0, |acc, j| acc | bit(j)),
+            _ => self
+                .first
+                .iter()
+                .chain(&self.second)
+                .fold(0, |acc, &j| acc | bit(j)),
+        }
+    }
+
     /// The parameters with what the run derives from them ([`Table`]).
     pub(super) fn table(&self) -> Table {
         let d = self.first.len();
@@ -237,21 +260,35 @@ impl Constraint<'_> {
 
     /// When the flight leaves the allowed region through this constraint: now (the point
     /// is on or beyond it, `φ ≤ 0`, and approaching, `φ̇ < 0`), at the first `τ > 0` where
-    /// `φ` falls through zero, or never. `n` is scratch space (length m).
+    /// `φ` falls through zero, or never. `coords`: [`Constraint::coordinates`]; `n` is
+    /// scratch space (length m).
     #[inline(always)]
-    pub(super) fn next(&self, p: &[f64], f: &Flight<'_>, n: &mut [f64]) -> Next {
+    pub(super) fn next(&self, p: &[f64], coords: u64, f: &Flight<'_>, n: &mut [f64]) -> Next {
         let d = self.first.len();
         let poly = match self.kind {
             Kind::Plane => {
+                // Over the normal's nonzero coordinates only (a wall of one disk among many).
                 let m = f.q.len();
-                let np = &p[..m];
-                let c2 = if f.accelerated {
-                    dot(np, f.half_a)
-                } else {
-                    0.0
+                let mut c = [0.0; 3];
+                let mut term = |j: usize| {
+                    let nj = p[j];
+                    c[0] += nj * f.q[j];
+                    c[1] += nj * f.v[j];
+                    if f.accelerated {
+                        c[2] += nj * f.half_a[j];
+                    }
                 };
+                if m > 64 {
+                    (0..m).for_each(term);
+                } else {
+                    let mut bits = coords;
+                    while bits != 0 {
+                        term(bits.trailing_zeros() as usize);
+                        bits &= bits - 1;
+                    }
+                }
                 Poly {
-                    c: [dot(np, f.q) - p[m], dot(np, f.v), c2, 0.0, 0.0],
+                    c: [c[0] - p[m], c[1], c[2], 0.0, 0.0],
                 }
             }
             Kind::Distance => {

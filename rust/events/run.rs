@@ -42,6 +42,8 @@ pub(super) struct Scratch {
     n: Vec<f64>,
     n2: Vec<f64>,
     dv: Vec<f64>,
+    /// Each constraint's next crossing, an absolute time (NaN: to be timed; ∞: never).
+    cache: Vec<f64>,
     /// `1/mᵢ` of a system of point masses without bilateral rows, in the safe range.
     inv_mass: Option<Vec<f64>>,
     jump: Vec<f64>,
@@ -62,6 +64,7 @@ impl Scratch {
             n: z.clone(),
             n2: z.clone(),
             dv: z.clone(),
+            cache: Vec::new(),
             inv_mass: None,
             jump: z.clone(),
             wn: z.clone(),
@@ -204,6 +207,7 @@ fn add_twice(hi: f64, lo: f64, x: f64) -> (f64, f64) {
 pub(super) fn run(
     sys: &Systems<'_>,
     tables: &[Table],
+    masks: &[u64],
     i: usize,
     s: &mut Scratch,
     log: &mut Log,
@@ -223,6 +227,8 @@ pub(super) fn run(
         None => s.half_a.fill(0.0),
     }
     let accelerated = s.half_a.iter().any(|&x| x != 0.0);
+    s.cache.clear();
+    s.cache.resize(sys.constraints.len(), f64::NAN);
     let lean = !dense && g.is_empty() && safe_range(mass) && mass.iter().all(|&x| x > 0.0);
     match (&mut s.inv_mass, lean) {
         (Some(inv), true) => inv.iter_mut().zip(mass).for_each(|(r, &x)| *r = 1.0 / x),
@@ -245,8 +251,11 @@ pub(super) fn run(
     let mut grazes = 0u32;
     let outcome = 'run: loop {
         // Struck at once (on or beyond a constraint and approaching it: the first such in
-        // order), else the earliest crossing (ties: the first in order).
-        let mut next: Option<(f64, usize)> = None;
+        // order), else the earliest crossing (ties: the first in order). A constraint's
+        // crossing is kept, as an absolute time, until an impact changes the velocity of one
+        // of its coordinates (`masks`): in a box of many disks an impact re-times only the
+        // walls and pairs of the disks it moved.
+        let mut next: Option<(f64, usize, Option<f64>)> = None;
         let flight = Flight {
             q: &s.q,
             v: &s.v,
@@ -257,13 +266,24 @@ pub(super) fn run(
             if Some(c) == skip {
                 continue;
             }
-            match con.next(tables[c].row(i), &flight, &mut s.n) {
-                Next::Now if Some(c) != last => {
-                    next = Some((0.0, c));
-                    break;
+            let mut fresh = None;
+            if s.cache[c].is_nan() {
+                match con.next(tables[c].row(i), masks[c], &flight, &mut s.n) {
+                    Next::Now if Some(c) != last => {
+                        next = Some((t, c, Some(0.0)));
+                        break;
+                    }
+                    Next::Now => continue, // just struck, left stale: timed after the next flight
+                    Next::At(tau) => {
+                        s.cache[c] = t + tau;
+                        fresh = Some(tau);
+                    }
+                    Next::Never => s.cache[c] = f64::INFINITY,
                 }
-                Next::At(tau) if next.is_none_or(|(b, _)| tau < b) => next = Some((tau, c)),
-                _ => {}
+            }
+            let at = s.cache[c];
+            if at < f64::INFINITY && next.is_none_or(|(b, _, _)| at < b) {
+                next = Some((at, c, fresh));
             }
         }
         skip = None;
@@ -276,12 +296,16 @@ pub(super) fn run(
                 }
                 break Outcome::Free;
             }
-            Some((tau, _)) if tau > remaining => {
-                fly(&mut s.q, &mut s.v, &mut s.lo, &s.half_a, remaining);
-                t = t_final;
-                break Outcome::TFinal;
+            Some((at, c, fresh)) => {
+                // A crossing timed in this pass flies its own τ; a kept one, to its time.
+                let tau = fresh.unwrap_or_else(|| (at - t).max(0.0));
+                if tau > remaining {
+                    fly(&mut s.q, &mut s.v, &mut s.lo, &s.half_a, remaining);
+                    t = t_final;
+                    break Outcome::TFinal;
+                }
+                (tau, c)
             }
-            Some(x) => x,
         };
         if tau > 0.0 {
             fly(&mut s.q, &mut s.v, &mut s.lo, &s.half_a, tau);
@@ -328,13 +352,27 @@ pub(super) fn run(
                 };
                 for j in 0..s.v.len() {
                     let d = s.jump[j];
-                    (s.v[j], s.lo[j]) = add_twice(s.v[j], sigma.mul_add(d, s.lo[j]), d);
+                    if d != 0.0 {
+                        (s.v[j], s.lo[j]) = add_twice(s.v[j], sigma * d + s.lo[j], d);
+                    }
                 }
                 // ΔT = −(1 − e) μ (n·v) / 2 (eq. 2.2 with restitution).
                 taken += 0.5 * (1.0 - e) * mu * nv;
                 events += 1;
                 log.push(i, t, c, mu, status, &s.q, &s.v);
                 last = Some(c);
+                let mut moved = 0u64;
+                for (j, &d) in s.jump.iter().enumerate() {
+                    moved |= u64::from(d != 0.0) << (j & 63);
+                }
+                if s.q.len() > 64 {
+                    moved = u64::MAX;
+                }
+                for (k, &mask) in masks.iter().enumerate() {
+                    if mask & moved != 0 {
+                        s.cache[k] = f64::NAN;
+                    }
+                }
                 if events >= max_events {
                     break Outcome::MaxEvents;
                 }
@@ -344,7 +382,9 @@ pub(super) fn run(
                     (c, 1)
                 };
                 if con.kind == Kind::Plane && e < 1.0 {
-                    if let Some(tail) = zeno_tail(sys, tables, i, s, c, e, t, t_final, streak.1) {
+                    if let Some(tail) =
+                        zeno_tail(sys, tables, masks, i, s, c, e, t, t_final, streak.1)
+                    {
                         let before = energy(dense, mass, &s.q, &s.v, &s.half_a);
                         accumulate(s, tail, phi);
                         let after = energy(dense, mass, &s.q, &s.v, &s.half_a);
@@ -367,6 +407,7 @@ pub(super) fn run(
                     break Outcome::Flagged;
                 }
                 skip = Some(c);
+                s.cache[c] = f64::NAN;
             }
             _ => {
                 log.push(i, t, c, mu, status, &s.q, &s.v);
@@ -397,6 +438,7 @@ pub(super) fn run(
 fn zeno_tail(
     sys: &Systems<'_>,
     tables: &[Table],
+    masks: &[u64],
     i: usize,
     s: &mut Scratch,
     c: usize,
@@ -447,7 +489,7 @@ fn zeno_tail(
         }
         let p = tables[k].row(i);
         for (f, within) in [(&along, tail), (&next, flight)] {
-            match con.next(p, f, &mut s.n2) {
+            match con.next(p, masks[k], f, &mut s.n2) {
                 Next::Now => return None,
                 Next::At(x) if x <= within => return None,
                 _ => {}
