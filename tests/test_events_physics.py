@@ -10,7 +10,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 from carom import Status
-from carom.events import Outcome, systems
+from carom.events import Capsule, Inside, Outcome, Plane, simulate, systems
 
 
 @pytest.mark.parametrize("digits", range(1, 9))
@@ -182,3 +182,58 @@ def test_disks_in_a_box_keep_energy_and_stay_apart():
     for i in range(4):
         for j in range(i + 1, 4):
             assert np.all(np.linalg.norm(q[:, i] - q[:, j], axis=1) >= 0.2 - 1e-12)
+
+
+@pytest.mark.parametrize("e", [0.0, 0.5, 0.9])
+def test_accumulations_off_a_plane_end_without_hanging(e):
+    # a ball chattering to rest in a bowl; a ball bouncing down into a wedge; no max_events:
+    # an accumulation the run does not detect would hang or fall through the boundary
+    bowl = simulate(
+        [0.3, 0.0],
+        [0.0, 0.0],
+        acceleration=[0.0, -1.0],
+        constraints=Inside([0, 1], center=0.0, semi_axes=1.0, restitution=e),
+        t_final=1e6,
+    )
+    assert bowl.outcome == Outcome.ZENO and float(bowl.t) < 100
+    assert np.hypot(*bowl.q) <= 1 + 1e-12
+    q = bowl.q
+    assert abs(q @ bowl.v) <= 1e-12  # no velocity across the bowl left
+    wedge = simulate(
+        [0.1, 1.0],
+        [0.0, 0.0],
+        acceleration=[0.0, -1.0],
+        constraints=[
+            Plane([1.0, 1.0], 0.0, restitution=e),
+            Plane([-1.0, 1.0], 0.0, restitution=e),
+        ],
+        t_final=1e6,
+    )
+    assert wedge.outcome == Outcome.ZENO and float(wedge.t) < 100
+    assert wedge.q[1] >= abs(wedge.q[0]) - 1e-12
+    assert abs(float(bowl.energy_error)) < 1e-12 and abs(float(wedge.energy_error)) < 1e-12
+
+
+@pytest.mark.parametrize("table", ["ellipse", "stadium"])
+def test_dissipative_tables_under_gravity_end_inside(table):
+    # random starts and restitutions, gravity, no max_events: every run ends (ZENO at the
+    # latest) and no logged impact or final state is outside the table
+    rng = np.random.default_rng(0)
+    n = 300
+    q = rng.uniform(-0.5, 0.5, (n, 2))
+    v = rng.standard_normal((n, 2))
+    e = rng.uniform(0, 1, n)
+    if table == "ellipse":
+        con = Inside([0, 1], center=0.0, semi_axes=[1.0, 0.7], restitution=e)
+    else:
+        con = Capsule([0, 1], [-0.5, 0.0], [0.5, 0.0], radius=1.0, restitution=e)
+    run = simulate(q, v, acceleration=[0.0, -1.0], constraints=con, t_final=1e4, log="states")
+    assert np.all(run.outcome == Outcome.ZENO)
+    pts = np.concatenate([run.log.q, run.q])
+    if table == "ellipse":
+        outside = np.sqrt(pts[:, 0] ** 2 + (pts[:, 1] / 0.7) ** 2) - 1
+    else:
+        x = np.clip(pts[:, 0], -0.5, 0.5)
+        outside = np.hypot(pts[:, 0] - x, pts[:, 1]) - 1
+    assert outside.max() < 1e-12
+    assert np.abs(run.energy_error).max() < 1e-9

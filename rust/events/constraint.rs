@@ -88,6 +88,21 @@ pub(super) struct Flight<'s> {
     pub accelerated: bool,
 }
 
+/// Right after an impact the point is on the boundary it struck to rounding, often a hair
+/// beyond it (`φ(0) ≈ −1e-16`) as it leaves inwards; a hop lower than that hair (a ball
+/// chattering to rest in a bowl) would never rise above zero in the polynomial, its landing
+/// would be missed and the point fall through. So a start within rounding of the boundary
+/// (of `scale`, the size of the terms `φ(0)` was summed from), leaving it inwards, counts as
+/// on it.
+#[inline(always)]
+fn on_boundary(poly: &mut Poly, scale: f64) {
+    let c = &mut poly.c;
+    let leaving = c[1] > 0.0 || (c[1] == 0.0 && c[2] > 0.0);
+    if c[0] < 0.0 && -c[0] <= 64.0 * f64::EPSILON * scale && leaving {
+        c[0] = 0.0;
+    }
+}
+
 /// `(x0 + x1 τ + x2 τ²)²` added into `p` with `sign`.
 #[inline(always)]
 fn add_square(p: &mut Poly, sign: f64, x0: f64, x1: f64, x2: f64) {
@@ -259,13 +274,14 @@ impl Constraint<'_> {
     }
 
     /// When the flight leaves the allowed region through this constraint: now (the point
-    /// is on or beyond it, `φ ≤ 0`, and approaching, `φ̇ < 0`), at the first `τ > 0` where
+    /// is on or beyond it, `φ ≤ 0`, and approaching, `φ̇ < 0`, or at rest on it and pulled
+    /// beyond by the acceleration), at the first `τ > 0` where
     /// `φ` falls through zero, or never. `coords`: [`Constraint::coordinates`]; `n` is
     /// scratch space (length m).
     #[inline(always)]
     pub(super) fn next(&self, p: &[f64], coords: u64, f: &Flight<'_>, n: &mut [f64]) -> Next {
         let d = self.first.len();
-        let poly = match self.kind {
+        let mut poly = match self.kind {
             Kind::Plane => {
                 // Over the normal's nonzero coordinates only (a wall of one disk among many).
                 let m = f.q.len();
@@ -323,10 +339,18 @@ impl Constraint<'_> {
                 return self.capsule_entry(p, f).map_or(Next::Never, Next::At);
             }
         };
-        // φ(0) and φ̇(0) = ∇φ·v are the polynomial's first two coefficients.
-        if poly.c[0] <= 0.0 && poly.c[1] < 0.0 {
+        // φ(0) and φ̇(0) = ∇φ·v are the polynomial's first two coefficients (and φ̈(0)/2
+        // the third: at rest on the boundary and pulled beyond it is leaving it too).
+        let c = &poly.c;
+        if c[0] <= 0.0 && (c[1] < 0.0 || (c[1] == 0.0 && c[2] < 0.0)) {
             return Next::Now;
         }
+        let scale = match self.kind {
+            Kind::Plane => (poly.c[0] + p[f.q.len()]).abs() + p[f.q.len()].abs(),
+            Kind::Distance => 2.0 * p[d] * p[d] + poly.c[0].abs(),
+            _ => 2.0 + poly.c[0].abs(),
+        };
+        on_boundary(&mut poly, scale);
         poly.first_entry().map_or(Next::Never, Next::At)
     }
 
@@ -364,6 +388,10 @@ impl Constraint<'_> {
         let at = |t: f64| (sigma[2] * t + sigma[1]) * t + sigma[0];
         let slack = 1e-12 * uu;
         let mut best: Option<f64> = None;
+        for piece in [&mut side, &mut cap_a, &mut cap_b] {
+            let scale = r * r + (r * r - piece.c[0]).abs();
+            on_boundary(piece, scale);
+        }
         let mut consider = |poly: &Poly, ok: &dyn Fn(f64) -> bool| {
             for t in poly.entries().into_iter().flatten() {
                 if ok(at(t)) {

@@ -27,6 +27,15 @@ use super::constraint::{Flight, Kind, Next, Table};
 const ZENO_TAIL: f64 = 1e-9;
 /// … or after this many bounces on the plane in a row.
 const ZENO_STREAK: u64 = 10_000;
+/// Any other accumulation of impacts (in a bowl, in a corner, or on a plane whose tail
+/// would reach another constraint): this many dissipative impacts in a row, each after a
+/// flight of less than `ZENO_TAIL` of the time run so far (or grazing, below), end the run
+/// there, at rest across the constraint (its velocity along it kept).
+const ZENO_TINY: u32 = 64;
+/// The cosine of incidence below which a dissipative impact under an acceleration counts
+/// towards `ZENO_TINY` as well: the point is sliding along the constraint, bouncing by
+/// less than this fraction of its speed.
+const GRAZING: f64 = 1e-6;
 /// Events in a row at which carom's impact finds the point not approaching (a grazing
 /// touch) before the run is flagged.
 const GRAZES: u32 = 1_000;
@@ -249,6 +258,10 @@ pub(super) fn run(
     let mut skip: Option<usize> = None;
     let mut streak = (usize::MAX, 0u64);
     let mut grazes = 0u32;
+    // Time flown since the last impact, and impacts in a row after flights too short to
+    // see (a ball coming to rest in a bowl or a corner, whose tail has no closed form).
+    let mut flown = 0.0;
+    let mut tiny = 0u32;
     let outcome = 'run: loop {
         // Struck at once (on or beyond a constraint and approaching it: the first such in
         // order), else the earliest crossing (ties: the first in order). A constraint's
@@ -256,6 +269,7 @@ pub(super) fn run(
         // of its coordinates (`masks`): in a box of many disks an impact re-times only the
         // walls and pairs of the disks it moved.
         let mut next: Option<(f64, usize, Option<f64>)> = None;
+        let mut rest = false;
         let flight = Flight {
             q: &s.q,
             v: &s.v,
@@ -273,7 +287,14 @@ pub(super) fn run(
                         next = Some((t, c, Some(0.0)));
                         break;
                     }
-                    Next::Now => continue, // just struck, left stale: timed after the next flight
+                    // Just struck and still not leaving: under an acceleration the impacts
+                    // have accumulated (a ball come to rest in a bowl); else rounding left a
+                    // hair of approach, timed again after the next flight.
+                    Next::Now if accelerated => {
+                        rest = true;
+                        break;
+                    }
+                    Next::Now => continue,
                     Next::At(tau) => {
                         s.cache[c] = t + tau;
                         fresh = Some(tau);
@@ -287,8 +308,15 @@ pub(super) fn run(
             }
         }
         skip = None;
+        if rest {
+            rest_on(s, dense, mass, &mut taken);
+            break Outcome::Zeno;
+        }
         let remaining = t_final - t;
         let (tau, c) = match next {
+            // On a constraint (to rounding), leaving through it at once, and no crossing
+            // found: at rest on it (an accumulation the polynomials no longer resolve), not free.
+            None if resting(sys, tables, i, s) => break Outcome::Zeno,
             None => {
                 if remaining.is_finite() {
                     fly(&mut s.q, &mut s.v, &mut s.lo, &s.half_a, remaining);
@@ -310,13 +338,14 @@ pub(super) fn run(
         if tau > 0.0 {
             fly(&mut s.q, &mut s.v, &mut s.lo, &s.half_a, tau);
             t += tau;
+            flown += tau;
             last = None;
         }
         let con = &sys.constraints[c];
         let p = tables[c].row(i);
         let phi = con.value_and_normal(p, &s.q, &mut s.n);
         let e = con.restitution.row(i)[0];
-        let nv = dot(&s.n, &s.v);
+        let nv = dot2(&s.n, &s.v);
         // Point masses without bilateral rows in the safe range: the particle path's
         // arithmetic straight (`point_free_jump`, the same bits); anything else, and results
         // that do not fit, through the batch's per-impact paths.
@@ -341,6 +370,7 @@ pub(super) fn run(
                 // The impact map is linear in v: the low part's jump is the jump scaled by
                 // n·lo / n·v.
                 let ratio = dot(&s.n, &s.lo) / nv;
+                let ratio = if ratio.is_finite() { ratio } else { 0.0 };
                 for j in 0..s.v.len() {
                     let d = s.dv[j];
                     s.jump[j] = d * ratio + d;
@@ -393,12 +423,32 @@ pub(super) fn run(
                         break 'run Outcome::Zeno;
                     }
                 }
+                // Chattering: dissipative impacts under an acceleration at grazing incidence
+                // (the approach's cosine below `GRAZING`), as a ball rolling in a bowl makes
+                // ever more of — a sliding contact, which a run of impacts only approximates.
+                let grazing = {
+                    let nn = dot(&s.n, &s.n).sqrt();
+                    let vv = dot(&s.v, &s.v).sqrt();
+                    nv.abs() <= GRAZING * nn * vv
+                };
+                tiny = if e < 1.0 && (flown <= ZENO_TAIL * t || accelerated && grazing) {
+                    tiny + 1
+                } else {
+                    0
+                };
+                flown = 0.0;
+                if tiny >= ZENO_TINY {
+                    rest_on(s, dense, mass, &mut taken);
+                    break 'run Outcome::Zeno;
+                }
             }
             Status::Separating => {
                 // Not approaching where the crossing was found (a grazing touch, to
-                // rounding): nothing happens; or at rest on the constraint, pulled into it.
+                // rounding): nothing happens; or, pulled across the constraint, come to rest
+                // on it (the impacts accumulated to flights below the time's resolution): its
+                // velocity across it is rounding already.
                 let na = dot(&s.n, &s.half_a);
-                if phi <= 0.0 && na < 0.0 && nv <= 0.0 {
+                if na < 0.0 {
                     break Outcome::Zeno;
                 }
                 grazes += 1;
@@ -497,6 +547,41 @@ fn zeno_tail(
         }
     }
     Some(tail)
+}
+
+/// Whether the point is on a constraint to rounding (`|φ|` within 1e-9 of the size of its
+/// terms) and its flight leaves through it at once — pulled across, or sliding along a
+/// curved one — though no crossing was found (the polynomials' start lost to rounding): a
+/// sliding contact the run ends at, rather than let the point leave its table.
+fn resting(sys: &Systems<'_>, tables: &[Table], i: usize, s: &mut Scratch) -> bool {
+    let probe = 1e-6;
+    for j in 0..s.q.len() {
+        s.p0v[j] = s.q[j] + probe * (s.v[j] + probe * s.half_a[j]);
+    }
+    sys.constraints.iter().zip(tables).any(|(con, table)| {
+        let p = table.row(i);
+        let phi = con.value_and_normal(p, &s.q, &mut s.n2);
+        let (_, size) = con.outside(p, &s.q, &mut s.n2);
+        let ahead = con.value_and_normal(p, &s.p0v, &mut s.n2);
+        phi.abs() <= 1e-9 * (size + 1.0) && ahead < phi.min(0.0)
+    })
+}
+
+/// At rest on the constraint last struck (its normal in `s.n`, its jump in `s.jump`): the
+/// velocity along W n (the jump's direction) taken off, as an impact of e = 0 would, the
+/// energy that takes counted to restitution.
+fn rest_on(s: &mut Scratch, dense: bool, mass: &[f64], taken: &mut f64) {
+    let before = energy(dense, mass, &s.q, &s.v, &s.half_a);
+    let w = dot(&s.n, &s.jump);
+    if w > 0.0 {
+        let f = dot(&s.n, &s.v) / w;
+        for j in 0..s.v.len() {
+            s.v[j] -= f * s.jump[j];
+            s.lo[j] = 0.0;
+        }
+    }
+    let after = energy(dense, mass, &s.q, &s.v, &s.half_a);
+    *taken += (before.0 + before.1) - (after.0 + after.1);
 }
 
 /// Take the bounces' tail of length `tail` in one step: along the plane the free motion,
