@@ -67,10 +67,15 @@ def simulate(
     form (quadratics) or by isolation and bisection (quartics, under an acceleration).
 
     A system's run ends at ``t_final``, right after its ``max_events``-th impact, when no
-    constraint will be struck again (``FREE``), at a Zeno point (``ZENO``: a ball bouncing on a
-    plane with ``e < 1`` under an acceleration into it; the tail of its bounces is taken in
-    closed form once it lasts less than 1e-9 of the run's time, or after 10⁴ bounces in a row,
-    and the run ends there at rest on the plane) or at an impact carom flags (``FLAGGED``).
+    constraint will be struck again (``FREE``), at a Zeno point (``ZENO``) or at an impact
+    carom flags (``FLAGGED``). Zeno points: a ball bouncing on a plane with ``e < 1`` under an
+    acceleration into it has the tail of its bounces taken in closed form once it lasts less
+    than 1e-9 of the run's time (or after 10⁴ bounces in a row), and the run ends at the
+    accumulation time at rest on the plane. Other accumulations — in a bowl, a wedge, a
+    stadium under gravity — end ``ZENO`` after 64 dissipative impacts in a row each after a
+    flight below 1e-9 of the run's time or at grazing incidence (cosine below 1e-6), or when
+    the point rests on a constraint that would let it leave: at rest across the constraint,
+    its velocity along it kept (sliding contact is not modelled).
 
     Events at one instant: the earliest crossing first, ties in the order of ``constraints``;
     after an impact, every other constraint the point is on (or, to rounding, beyond) and
