@@ -237,3 +237,24 @@ def test_dissipative_tables_under_gravity_end_inside(table):
         outside = np.hypot(pts[:, 0] - x, pts[:, 1]) - 1
     assert outside.max() < 1e-12
     assert np.abs(run.energy_error).max() < 1e-9
+
+
+@pytest.mark.parametrize("table", ["stadium", "sinai"])
+def test_ten_million_bounces_stay_inside(table):
+    # 10⁷ bounces of a batch, every logged impact and every end checked, in ten runs of 10⁶
+    # (1000 points × 1000 bounces, each run picking up where the last ended)
+    s = getattr(systems, table)(1000, seed=11)
+    q, v = s.q, s.v
+    worst = -np.inf
+    for _ in range(10):
+        run = simulate(q, v, **s.kwargs, max_events=1000, log="states")
+        assert np.all(run.outcome == Outcome.MAX_EVENTS)
+        pts = np.concatenate([run.log.q, run.q])
+        if table == "stadium":
+            x = np.clip(pts[:, 0], -1.0, 1.0)
+            out = np.hypot(pts[:, 0] - x, pts[:, 1]) - 1
+        else:
+            out = np.maximum(np.abs(pts).max(axis=1) - 1, 0.5 - np.hypot(*pts.T))
+        worst = max(worst, out.max())
+        q, v = run.q, run.v
+    assert worst < 1e-12
