@@ -55,8 +55,8 @@ pub(super) struct Scratch {
     cache: Vec<f64>,
     /// `1/mᵢ` of a system of point masses without bilateral rows, in the safe range.
     inv_mass: Option<Vec<f64>>,
+    /// The last impact's jump (as applied): along W n, which the Zeno steps read it for.
     jump: Vec<f64>,
-    wn: Vec<f64>,
     p0v: Vec<f64>,
     p0a: Vec<f64>,
 }
@@ -76,7 +76,6 @@ impl Scratch {
             cache: Vec::new(),
             inv_mass: None,
             jump: z.clone(),
-            wn: z.clone(),
             p0v: z.clone(),
             p0a: z,
         }
@@ -309,7 +308,7 @@ pub(super) fn run(
         }
         skip = None;
         if rest {
-            rest_on(s, dense, mass, &mut taken);
+            settle(s, dense, mass, &mut taken, rest_on);
             break Outcome::Zeno;
         }
         let remaining = t_final - t;
@@ -415,10 +414,7 @@ pub(super) fn run(
                     if let Some(tail) =
                         zeno_tail(sys, tables, masks, i, s, c, e, t, t_final, streak.1)
                     {
-                        let before = energy(dense, mass, &s.q, &s.v, &s.half_a);
-                        accumulate(s, tail, phi);
-                        let after = energy(dense, mass, &s.q, &s.v, &s.half_a);
-                        taken += (before.0 + before.1) - (after.0 + after.1);
+                        settle(s, dense, mass, &mut taken, |s| accumulate(s, tail, phi));
                         t += tail;
                         break 'run Outcome::Zeno;
                     }
@@ -438,7 +434,7 @@ pub(super) fn run(
                 };
                 flown = 0.0;
                 if tiny >= ZENO_TINY {
-                    rest_on(s, dense, mass, &mut taken);
+                    settle(s, dense, mass, &mut taken, rest_on);
                     break 'run Outcome::Zeno;
                 }
             }
@@ -510,16 +506,13 @@ fn zeno_tail(
     // The motion splits along W n, which the impacts change, and the rest, which they do
     // not: x = P₀x + (n·x / nᵀWn) W n with P₀ the impact map of e = 0 (scale-free in W n:
     // the jump just made, −μ W n, stands for it).
-    for j in 0..s.q.len() {
-        s.wn[j] = s.jump[j];
-    }
-    let w = dot(&s.n, &s.wn);
+    let w = dot(&s.n, &s.jump);
     if !(w > 0.0) {
         return None;
     }
     for j in 0..s.q.len() {
-        s.p0v[j] = s.v[j] - dot(&s.n, &s.v) / w * s.wn[j];
-        s.p0a[j] = s.half_a[j] - dot(&s.n, &s.half_a) / w * s.wn[j];
+        s.p0v[j] = s.v[j] - dot(&s.n, &s.v) / w * s.jump[j];
+        s.p0a[j] = s.half_a[j] - dot(&s.n, &s.half_a) / w * s.jump[j];
     }
     let along = Flight {
         q: &s.q,
@@ -567,11 +560,24 @@ fn resting(sys: &Systems<'_>, tables: &[Table], i: usize, s: &mut Scratch) -> bo
     })
 }
 
-/// At rest on the constraint last struck (its normal in `s.n`, its jump in `s.jump`): the
-/// velocity along W n (the jump's direction) taken off, as an impact of e = 0 would, the
-/// energy that takes counted to restitution.
-fn rest_on(s: &mut Scratch, dense: bool, mass: &[f64], taken: &mut f64) {
+/// `f` applied to the state, the energy it takes counted to restitution (a Zeno end: the
+/// tail of infinitely many dissipative impacts).
+fn settle(
+    s: &mut Scratch,
+    dense: bool,
+    mass: &[f64],
+    taken: &mut f64,
+    f: impl FnOnce(&mut Scratch),
+) {
     let before = energy(dense, mass, &s.q, &s.v, &s.half_a);
+    f(s);
+    let after = energy(dense, mass, &s.q, &s.v, &s.half_a);
+    *taken += (before.0 + before.1) - (after.0 + after.1);
+}
+
+/// At rest on the constraint last struck (its normal in `s.n`, its jump in `s.jump`): the
+/// velocity along W n (the jump's direction) taken off, as an impact of e = 0 would.
+fn rest_on(s: &mut Scratch) {
     let w = dot(&s.n, &s.jump);
     if w > 0.0 {
         let f = dot(&s.n, &s.v) / w;
@@ -580,16 +586,14 @@ fn rest_on(s: &mut Scratch, dense: bool, mass: &[f64], taken: &mut f64) {
             s.lo[j] = 0.0;
         }
     }
-    let after = energy(dense, mass, &s.q, &s.v, &s.half_a);
-    *taken += (before.0 + before.1) - (after.0 + after.1);
 }
 
 /// Take the bounces' tail of length `tail` in one step: along the plane the free motion,
 /// across it rest on the plane (`φ = 0`).
 fn accumulate(s: &mut Scratch, tail: f64, phi: f64) {
-    let w = dot(&s.n, &s.wn);
+    let w = dot(&s.n, &s.jump);
     for j in 0..s.q.len() {
-        s.q[j] = tail.mul_add(s.p0a[j].mul_add(tail, s.p0v[j]), s.q[j]) - phi / w * s.wn[j];
+        s.q[j] = tail.mul_add(s.p0a[j].mul_add(tail, s.p0v[j]), s.q[j]) - phi / w * s.jump[j];
         s.v[j] = (2.0 * s.p0a[j]).mul_add(tail, s.p0v[j]);
         s.lo[j] = 0.0;
     }

@@ -10,18 +10,16 @@ import numpy as np
 
 from .. import _core
 from .._inputs import _as_array, _flatten, check_options
-from ._constraints import Constraint
+from ._constraints import Constraint, _real
 from ._run import Log, Run
 
 
 def _state(x, name: str) -> np.ndarray:
-    a = _as_array(x, name).astype(np.float64, copy=False)
+    a = _real(x, name)
     if a.ndim == 0:
         raise ValueError(f"{name} must have shape (..., m), got a scalar")
     if a.shape[-1] == 0:
         raise ValueError(f"{name} must have at least one coordinate")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite")
     return a
 
 
@@ -172,14 +170,12 @@ def simulate(
         if np.any(np.isnan(tf)) or np.any(tf < 0):
             raise ValueError("t_final must be non-negative")
         ops.append(("t_final", tf[..., None], 1))
-    specs = []
     for j, c in enumerate(constraints):
         c._check(m, j)
         try:
             params = c._params(m)
         except ValueError as exc:
             raise ValueError(f"constraints[{j}]: {exc}") from None
-        specs.append((c, params, c.restitution[..., None]))
         ops.append((f"constraints[{j}] parameters", params, 1))
         ops.append((f"constraints[{j}] restitution", c.restitution[..., None], 1))
 
@@ -210,7 +206,7 @@ def simulate(
             flat[f"constraints[{j}] parameters"],
             flat[f"constraints[{j}] restitution"],
         )
-        for j, (c, _, _) in enumerate(specs)
+        for j, c in enumerate(constraints)
     ]
     out = _core.simulate(
         flat["q"],
