@@ -21,7 +21,7 @@
 #![allow(clippy::needless_range_loop)]
 
 // The rooms, from the bottom up, each using only those before it: memory, api, scalar,
-// simd, kernels, driver, events, bindings. The public surface is the API alone (below).
+// simd, kernels, driver, events, montecarlo, bindings. The public surface is the API alone (below).
 mod api;
 #[cfg(feature = "python")]
 mod bindings;
@@ -29,6 +29,7 @@ mod driver;
 pub mod events;
 mod kernels;
 mod memory;
+pub mod montecarlo;
 mod scalar;
 mod simd;
 

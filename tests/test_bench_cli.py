@@ -356,3 +356,19 @@ def test_numba_event_loops_agree():
     np.testing.assert_allclose(
         nb.disks(s.q, s.v, 0.1, 1.0, 10), s.simulate(max_events=10).q, atol=1e-8
     )
+
+
+def test_montecarlo_quick_reports_overhead_and_dask(tmp_path):
+    out = tmp_path / "mc.json"
+    res = _run("--montecarlo", "--quick", "--size", "100000", "--json", str(out), timeout=300)
+    assert res.returncode == 0, res.stderr
+    for name in ("particles", "broadcast", "wall"):
+        line = next(x for x in res.stdout.splitlines() if x.startswith(name))
+        assert re.search(r"ns +-?\d+\.\d+%", line), line
+    recs = {r["experiment"]: r for r in json.loads(out.read_text())["records"]}
+    for name in ("particles", "broadcast", "wall"):
+        r = recs[name]
+        assert r["run_drawn_ns"] > 0 and r["impact_ns"] > 0
+        assert r["overhead"] == pytest.approx(r["run_drawn_ns"] / r["impact_ns"] - 1)
+    if importlib.util.find_spec("distributed") is not None:
+        assert "of local" in res.stdout and recs["wall dask"]["dask_rate"] > 0

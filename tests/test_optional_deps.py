@@ -63,3 +63,32 @@ def test_the_command_line_says_at_once_what_to_install():
     assert run.returncode == 2
     assert "Traceback" not in run.stderr, run.stderr
     assert "pip install 'carom[truth]'" in run.stderr, run.stderr
+
+
+_MONTECARLO_BARE = """
+import sys
+for name in ("mpmath", "tqdm", "pyarrow", "pandas", "xarray", "dask", "distributed"):
+    sys.modules[name] = None
+from carom import montecarlo as mc
+from carom.montecarlo import experiments
+s = mc.run(experiments.wall().sample, 20_000, progress=True, bins=10, quantiles=True)
+assert s["v"].count > 19_000 and s["v"].quantile(0.5) > 0
+try:
+    mc.run(experiments.wall().sample, 10, keep="/nonexistent-dir-for-carom")
+except ImportError as e:
+    print("keep:", e)
+from carom.__main__ import main
+sys.exit(main(["montecarlo", "--n", "1000", "--no-progress"]))
+"""
+
+
+def test_montecarlo_needs_none_of_its_extras():
+    run = subprocess.run(
+        [sys.executable, "-c", _MONTECARLO_BARE], capture_output=True, text=True, timeout=120
+    )
+    assert run.returncode == 0, run.stderr
+    # without tqdm the bar is carom's own line, rewritten in place
+    assert "100%" in run.stderr and "/s" in run.stderr, run.stderr
+    assert "keep: keep= writes Parquet and needs pyarrow" in run.stdout
+    assert "pip install 'carom[montecarlo]'" in run.stdout
+    assert "truth" in run.stdout  # the CLI ran without mpmath

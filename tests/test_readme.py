@@ -82,10 +82,20 @@ def test_layout_block_lists_every_file_and_only_files_that_exist():
 
 
 @pytest.mark.parametrize("i", range(len(_blocks("python"))))
-def test_tour_runs_as_written(i):
+def test_tour_runs_as_written(i, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # where a block's files (plots) go
     code = _blocks("python")[i]
     ns: dict = {}
     exec(compile(code, f"README.md python block {i}", "exec"), ns)
+    if "wall" in ns:  # the Monte Carlo tour: its figures as the comments give them
+        from carom.montecarlo import experiments
+
+        first = ns["mc"].run(ns["wall"], 1_000_000, seed=1)
+        lo, hi = first["v"].ci(0.999)
+        assert lo[0] < experiments.wall().truth["v[0]"] < hi[0]
+        assert first.status_counts[ns["carom"].Status.SEPARATING] == 429
+        assert (tmp_path / "wall.png").stat().st_size > 10_000
+        assert ns["s"]["speed"].count == 10**7
     if "P" in ns:  # the tour's last steps ran: the map and the Monte Carlo-sized batch
         assert ns["P"].shape == (3, 3)
         assert ns["ok"].any()

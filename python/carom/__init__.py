@@ -26,6 +26,7 @@ __all__ = [
     "events",
     "impact",
     "impact_map",
+    "montecarlo",
     "reference",
     "release_buffers",
     "scenes",
@@ -46,7 +47,7 @@ def release_buffers() -> int:
     return _core.release_buffers()
 
 
-_LAZY = ("events", "scenes", "stress", "truth")
+_LAZY = ("events", "montecarlo", "scenes", "stress", "truth")
 
 
 def __getattr__(name: str):

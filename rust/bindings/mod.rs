@@ -7,6 +7,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 
 mod direct;
 mod events;
+mod montecarlo;
 mod numbers;
 
 use numpy::ndarray::{Array, ArrayView, Dimension, IntoDimension};
@@ -516,6 +517,8 @@ mod _core {
     use super::direct::{impact_direct, impact_map_direct};
     #[pymodule_export]
     use super::events::simulate;
+    #[pymodule_export]
+    use super::montecarlo::{reduce, tally};
     #[pymodule_export]
     use super::{
         _after_fork, default_threads, impact_f32, impact_f64, impact_into_f32, impact_into_f64,

@@ -17,7 +17,9 @@ Four reports, each measured in one process so that the ratios are fair on a nois
   memory of a ten-million-impact batch;
 * ``--events``: event-driven runs of :mod:`carom.events` (billiards, Galperin's blocks,
   disks in a box) against a numba loop written for each system, a Python loop calling
-  :func:`carom.impact`, and the PyPI ``billiards`` package, as impacts per second per core.
+  :func:`carom.impact`, and the PyPI ``billiards`` package, as impacts per second per core;
+* ``--montecarlo``: :func:`carom.montecarlo.run` beside the bare impacts on the same chunks
+  (the run's overhead), with its sampling, and on a two-process Dask cluster.
 
 ``m`` is the number of degrees of freedom (coordinates), ``k`` the number of bilateral
 constraint rows kept through the impact.
@@ -25,7 +27,7 @@ constraint rows kept through the impact.
 
 # One job a module: methods (the default report), peers/ (one module per peer, and
 # peers/report.py: the --peers report with its speed targets), scaling (--scaling), events
-# (--events, its numba peers in peers/numba_events.py),
+# (--events, its numba peers in peers/numba_events.py), montecarlo (--montecarlo),
 # bandwidth (the memory-copy yardstick), split (carom's time split into Python layer and
 # core), timing and tables (how everything is timed and printed).
 
@@ -37,6 +39,7 @@ import time
 
 from .events import events_table
 from .methods import methods_table
+from .montecarlo import montecarlo_table
 from .peers.report import peers_table
 from .scaling import scaling_table
 from .tables import header, jsonable, meta
@@ -77,6 +80,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="event-driven runs (carom.events) against numba loops, a Python loop, billiards",
     )
     p.add_argument(
+        "--montecarlo",
+        action="store_true",
+        help="carom.montecarlo.run beside the bare impacts, with its sampling, and on Dask",
+    )
+    p.add_argument(
         "--scaling",
         action="store_true",
         help="time per impact against m and batch size; one impact as arrays and as lists",
@@ -92,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     records: list[dict] = []
     t0 = time.perf_counter()
     print(header(args))
-    if not (args.peers or args.scaling or args.events):
+    if not (args.peers or args.scaling or args.events or args.montecarlo):
         records += methods_table(args)
     if args.peers:
         records += peers_table(args)
@@ -100,6 +108,8 @@ def run(args: argparse.Namespace) -> int:
         records += scaling_table(args)
     if args.events:
         records += events_table(args)
+    if args.montecarlo:
+        records += montecarlo_table(args)
     print(f"\ntotal {time.perf_counter() - t0:.1f} s")
     if args.json:
         doc = {"meta": meta(args), "records": records}

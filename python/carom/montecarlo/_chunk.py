@@ -1,0 +1,247 @@
+"""One chunk of a run, wherever it runs (this process or a Dask worker): its samples drawn
+from the stream of ``(seed, chunk)``, evaluated, observed, and reduced to statistics that
+merge in chunk order."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .. import _core
+from .._status import Status
+from ._statistics import SUBSAMPLE
+
+#: The impact fields observed by default (over the impacts whose status is OK).
+IMPACT_FIELDS = ("v", "dv", "mu", "lam", "energy_error", "cond")
+#: The fields of an event-driven run observed by default (every system).
+RUN_FIELDS = ("q", "v", "t", "events", "energy_error")
+
+
+class ChunkError(RuntimeError):
+    """A chunk of a Monte Carlo run failed: ``chunk`` is its index, ``__cause__`` the error."""
+
+    def __init__(self, message: str, chunk: int):
+        super().__init__(message)
+        self.chunk = chunk
+
+    def __reduce__(self):
+        return (ChunkError, (self.args[0], self.chunk))
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What every chunk of a run needs (sent whole to Dask workers)."""
+
+    sample: Any
+    evaluate: Any
+    observe: dict | None
+    seed: Any
+    n: int
+    chunk: int
+    bins: Any
+    quantiles: Any
+    keep: str | None
+
+    @property
+    def chunks(self) -> int:
+        return -(-self.n // self.chunk)
+
+    def rows(self, i: int) -> range:
+        return range(i * self.chunk, min(self.n, (i + 1) * self.chunk))
+
+
+@dataclass
+class Part:
+    """One chunk's statistics: per observable its shape and ``_core.reduce``'s columns."""
+
+    index: int
+    size: int
+    shapes: dict = field(default_factory=dict)
+    stats: dict = field(default_factory=dict)
+    edges: dict = field(default_factory=dict)
+    tally: np.ndarray | None = None
+    counted: str | None = None  # "status" or "outcome"
+
+
+def generator(seed, i: int) -> np.random.Generator:
+    """Chunk ``i``'s stream: ``SeedSequence(seed).spawn(i + 1)[i]``, made directly."""
+    entropy = seed if isinstance(seed, (int, np.integer)) else list(seed)
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(entropy, spawn_key=(i,))))
+
+
+def _fail(plan: Plan, i: int, what: str, exc: BaseException | None = None):
+    r = plan.rows(i)
+    msg = f"chunk {i} (samples {r.start}..{r.stop - 1}): {what}"
+    if exc is not None:
+        msg += f": {type(exc).__name__}: {exc}"
+    err = ChunkError(msg, i)
+    if exc is not None:
+        raise err from exc
+    raise err
+
+
+def _observations(plan: Plan, i: int, result) -> tuple[dict, np.ndarray | None, str | None]:
+    """``{name: (values, masked)}`` and the status (or outcome) codes of the result."""
+    codes, counted = None, None
+    for name in ("status", "outcome"):
+        c = getattr(result, name, None)
+        if c is None and isinstance(result, dict):
+            c = result.get(name)
+        if c is not None:
+            codes, counted = c, name
+            break
+    obs: dict = {}
+    if plan.observe is not None:
+        for name, f in plan.observe.items():
+            try:
+                obs[name] = (f(result), False)
+            except Exception as exc:
+                _fail(plan, i, f"observe[{name!r}] raised", exc)
+        return obs, codes, counted
+    masked = counted == "status"
+    if isinstance(result, dict):
+        items = result.items()
+    elif hasattr(result, "_fields"):
+        items = ((f, getattr(result, f)) for f in result._fields)
+    elif dataclasses.is_dataclass(result):
+        items = ((f.name, getattr(result, f.name)) for f in dataclasses.fields(result))
+    else:
+        _fail(
+            plan,
+            i,
+            f"evaluate returned a {type(result).__name__}: pass observe= to say what to "
+            "measure (the defaults read a carom.Impact, a carom.events.Run or a dict of arrays)",
+        )
+    for name, a in items:
+        if name in ("status", "outcome") or a is None or not isinstance(a, np.ndarray):
+            continue
+        if a.dtype.kind not in "fiub" or a.ndim == 0 or a.size == 0:
+            continue
+        obs[name] = (a, masked)
+    return obs, codes, counted
+
+
+def _as_rows(plan: Plan, i: int, name: str, a, size: int) -> tuple[np.ndarray, tuple]:
+    try:
+        arr = np.asarray(a)
+    except Exception as exc:
+        _fail(plan, i, f"observable {name!r} is not an array", exc)
+    if arr.dtype.kind not in "fiub":
+        _fail(plan, i, f"observable {name!r} has dtype {arr.dtype}, not a number")
+    if arr.ndim == 0 or arr.shape[0] != size:
+        _fail(
+            plan,
+            i,
+            f"observable {name!r} has shape {arr.shape}; it needs one row per sample, "
+            f"({size}, ...)",
+        )
+    shape = arr.shape[1:]
+    x = np.ascontiguousarray(arr.reshape(size, -1) if arr.ndim != 2 else arr, dtype=np.float64)
+    if x.shape[1] == 0:
+        _fail(plan, i, f"observable {name!r} has no values per sample (shape {arr.shape})")
+    return x, shape
+
+
+def auto_edges(x: np.ndarray, status: np.ndarray | None, bins: int) -> np.ndarray:
+    """``bins`` even bins over the finite values' range (widened by 1 % each side)."""
+    v = x if status is None else x[status == 0]
+    v = v[np.isfinite(v)]
+    if not v.size:
+        lo, hi = -1.0, 1.0
+    else:
+        lo, hi = float(v.min()), float(v.max())
+        pad = 0.01 * (hi - lo) if hi > lo else 0.5 * max(abs(lo), 1.0)
+        lo, hi = lo - pad, hi + pad
+    return np.linspace(lo, hi, bins + 1)
+
+
+def _edges_for(plan: Plan, name: str, edges: dict):
+    """The edges of ``name``: fixed, given, or ``int`` (to be made from chunk 0)."""
+    if name in edges:
+        return edges[name]
+    b = plan.bins
+    if isinstance(b, dict):
+        b = b.get(name)
+    return b
+
+
+def _quantiles_for(plan: Plan, name: str) -> bool:
+    q = plan.quantiles
+    return bool(q) if isinstance(q, bool) else name in q
+
+
+def compute(plan: Plan, i: int, edges: dict) -> Part:
+    """Chunk ``i``: sample, evaluate, observe, reduce (and keep the per-sample outputs)."""
+    rows = plan.rows(i)
+    size = len(rows)
+    rng = generator(plan.seed, i)
+    try:
+        kwargs = plan.sample(rng, size)
+    except Exception as exc:
+        _fail(plan, i, "sample raised", exc)
+    if not isinstance(kwargs, dict):
+        _fail(plan, i, f"sample returned a {type(kwargs).__name__}, not a dict of keywords")
+    try:
+        result = plan.evaluate(**kwargs)
+    except Exception as exc:
+        _fail(plan, i, f"{getattr(plan.evaluate, '__name__', 'evaluate')} raised", exc)
+    obs, codes, counted = _observations(plan, i, result)
+    part = Part(i, size, counted=counted)
+    status = None
+    if codes is not None:
+        c = np.asarray(codes)
+        if c.shape != (size,):
+            _fail(plan, i, f"the result's {counted} has shape {c.shape}, not ({size},)")
+        status = np.ascontiguousarray(c, dtype=np.uint8)
+        part.tally = _core.tally(status)
+    kept = {}
+    for name, (a, masked) in obs.items():
+        x, shape = _as_rows(plan, i, name, a, size)
+        where = status if masked else None
+        e = _edges_for(plan, name, edges)
+        if isinstance(e, (int, np.integer)) and not isinstance(e, bool):
+            if int(e) < 1:
+                raise ValueError(f"bins must be >= 1, got {e}")
+            e = auto_edges(x, where, int(e))
+        if e is not None:
+            e = np.ascontiguousarray(e, dtype=np.float64)
+            part.edges[name] = e
+        r = dict(_core.reduce(x, where, e, 0))
+        if _quantiles_for(plan, name):
+            _subsample(x, where, r)
+        part.shapes[name] = shape
+        part.stats[name] = r
+        kept[name] = (x, shape)
+    if plan.keep is not None:
+        from ._keep import write_part
+
+        write_part(plan.keep, i, rows.start, kept, status, counted)
+    return part
+
+
+def _subsample(x: np.ndarray, where, r: dict) -> None:
+    """A strided subsample of each column (the finite, kept values), with its weight."""
+    step = max(1, -(-x.shape[0] // SUBSAMPLE))
+    sub = x[::step]
+    if where is not None:
+        sub = sub[where[::step] == 0]
+    cols, weights = [], []
+    for j in range(x.shape[1]):
+        c = sub[:, j]
+        c = c[np.isfinite(c)]
+        cols.append(np.sort(c))
+        weights.append(float(r["count"][j]) / len(c) if len(c) else 0.0)
+    r["subsample"], r["weight"] = cols, weights
+
+
+def status_names(counted: str | None):
+    if counted == "status":
+        return Status
+    if counted == "outcome":
+        from ..events import Outcome
+
+        return Outcome
+    return None

@@ -1,0 +1,237 @@
+"""Built-in samplers: laws of the operands, and :class:`Impacts`, which draws a chunk of
+impacts from them for :func:`carom.impact`.
+
+Each law draws ``size`` independent values of its shape from a ``numpy.random.Generator``;
+:class:`Impacts` draws its operands in a fixed order (``normal``, ``mass``, ``mass_matrix``,
+``restitution``, then ``v``), so a seed and a chunk give the same impacts every time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class Law:
+    """A distribution of one operand: ``law.draw(rng, size)`` gives ``(size,) + law.shape``."""
+
+    shape: tuple[int, ...] = ()
+
+    def draw(self, rng: np.random.Generator, size: int) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError
+
+
+def _finite(name: str, a) -> np.ndarray:
+    arr = np.asarray(a, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {a!r}")
+    return arr
+
+
+class Normal(Law):
+    """Independent normals ``N(mean, scale²)`` elementwise (``mean`` and ``scale`` broadcast
+    to the operand's shape), or with ``cov=`` the multivariate normal ``N(mean, cov)``
+    (``mean`` of shape ``(d,)``, ``cov`` symmetric positive semi-definite ``(d, d)``, drawn
+    as ``mean + L z`` with ``cov = L Lᵀ``, ``z`` standard normal)."""
+
+    def __init__(self, mean=0.0, scale=1.0, *, cov=None):
+        self.mean = _finite("Normal: mean", mean)
+        if cov is None:
+            self.scale = _finite("Normal: scale", scale)
+            if np.any(self.scale < 0):
+                raise ValueError(f"Normal: scale must be >= 0, got {scale!r}")
+            self.shape = np.broadcast_shapes(self.mean.shape, self.scale.shape)
+            self._chol = None
+        else:
+            c = _finite("Normal: cov", cov)
+            d = self.mean.shape
+            if len(d) != 1 or c.shape != (d[0], d[0]):
+                raise ValueError(
+                    f"Normal: cov must be (d, d) for a mean of shape (d,), got mean "
+                    f"{self.mean.shape} and cov {c.shape}"
+                )
+            if not np.allclose(c, c.T, rtol=1e-12, atol=0.0):
+                raise ValueError("Normal: cov must be symmetric")
+            w, u = np.linalg.eigh(c)
+            if w.min() < -1e-12 * max(w.max(), 0.0):
+                raise ValueError(
+                    f"Normal: cov must be positive semi-definite (eigenvalue {w.min()})"
+                )
+            # L = U sqrt(Λ): a square root that exists for a singular cov too.
+            self._chol = u * np.sqrt(np.clip(w, 0.0, None))
+            self.shape = d
+
+    def draw(self, rng, size):
+        z = rng.standard_normal((size,) + self.shape)
+        if self._chol is None:
+            return self.mean + self.scale * z
+        return self.mean + z @ self._chol.T
+
+    def __repr__(self):
+        if self._chol is None:
+            return f"Normal(mean={self.mean.tolist()}, scale={self.scale.tolist()})"
+        return f"Normal(mean={self.mean.tolist()}, cov=...)"
+
+
+class Uniform(Law):
+    """Independent uniforms on ``[low, high)`` elementwise (broadcast to a shape)."""
+
+    def __init__(self, low=0.0, high=1.0):
+        self.low = _finite("Uniform: low", low)
+        self.high = _finite("Uniform: high", high)
+        if np.any(self.high < self.low):
+            raise ValueError(f"Uniform: needs low <= high, got low={low!r}, high={high!r}")
+        self.shape = np.broadcast_shapes(self.low.shape, self.high.shape)
+
+    def draw(self, rng, size):
+        return self.low + (self.high - self.low) * rng.random((size,) + self.shape)
+
+    def __repr__(self):
+        return f"Uniform({self.low.tolist()}, {self.high.tolist()})"
+
+
+class LogUniform(Law):
+    """``exp(U)`` with ``U`` uniform on ``[log low, log high)``: a density ``∝ 1/x`` on
+    ``[low, high)``, ``0 < low <= high`` (masses spread evenly over decades)."""
+
+    def __init__(self, low, high):
+        self.low = _finite("LogUniform: low", low)
+        self.high = _finite("LogUniform: high", high)
+        if np.any(self.low <= 0) or np.any(self.high < self.low):
+            raise ValueError(f"LogUniform: needs 0 < low <= high, got low={low!r}, high={high!r}")
+        self.shape = np.broadcast_shapes(self.low.shape, self.high.shape)
+        self._a, self._b = np.log(self.low), np.log(self.high)
+
+    def draw(self, rng, size):
+        return np.exp(self._a + (self._b - self._a) * rng.random((size,) + self.shape))
+
+    def __repr__(self):
+        return f"LogUniform({self.low.tolist()}, {self.high.tolist()})"
+
+
+class Direction(Law):
+    """Uniform on the unit sphere of ``R^m`` (a standard normal vector, normalised), or with
+    ``pair=(i0, i1)`` (two lists of coordinates) the vector that is ``-d`` on ``i0``, ``d`` on
+    ``i1`` and 0 elsewhere, ``d`` uniform on the unit sphere of ``R^len(i0)``: the normal
+    ``(-d̂, d̂)`` of two particles' contact."""
+
+    def __init__(self, m: int, *, pair: tuple | None = None):
+        m = int(m)
+        if m < 1:
+            raise ValueError(f"Direction: m must be >= 1, got {m}")
+        self.m = m
+        self.shape = (m,)
+        self.pair = None
+        if pair is not None:
+            a, b = (np.asarray(p, dtype=np.intp) for p in pair)
+            if a.shape != b.shape or a.ndim != 1 or len(a) == 0:
+                raise ValueError("Direction: pair must be two index lists of one length")
+            if np.any((a < 0) | (a >= m) | (b < 0) | (b >= m)) or len(set(a) | set(b)) < 2 * len(a):
+                raise ValueError(f"Direction: pair indices must be distinct and in [0, {m})")
+            self.pair = (a, b)
+
+    def draw(self, rng, size):
+        d = self.m if self.pair is None else len(self.pair[0])
+        while True:
+            z = rng.standard_normal((size, d))
+            r = np.linalg.norm(z, axis=1, keepdims=True)
+            if np.all(r > 0):  # a zero draw has probability 0; redraw rather than divide
+                break
+        u = z / r
+        if self.pair is None:
+            return u
+        out = np.zeros((size, self.m))
+        out[:, self.pair[0]] = -u
+        out[:, self.pair[1]] = u
+        return out
+
+    def __repr__(self):
+        return f"Direction({self.m}" + (", pair=...)" if self.pair is not None else ")")
+
+
+_ORDER = ("normal", "mass", "mass_matrix", "restitution", "v")
+
+
+class Impacts:
+    """A sampler of impacts for :func:`carom.impact`: pass it as ``sample`` to
+    :func:`carom.montecarlo.run`.
+
+    Each keyword is a fixed array (shared by every impact of the run, broadcast by
+    :func:`carom.impact`) or a law (:class:`Normal`, :class:`Uniform`, :class:`LogUniform`,
+    :class:`Direction`, or any :class:`Law`), drawn afresh for each impact. ``bilateral``
+    rows are fixed (``(k, m)``); the velocities drawn are then projected onto ``G v = 0`` in
+    the kinetic metric, ``v ← v − M⁻¹Gᵀ(GM⁻¹Gᵀ)⁻¹G v``, so every impact is admissible.
+    """
+
+    def __init__(
+        self,
+        *,
+        v,
+        normal,
+        mass=None,
+        mass_matrix=None,
+        bilateral=None,
+        restitution=1.0,
+    ):
+        if (mass is None) == (mass_matrix is None):
+            raise ValueError("Impacts: give exactly one of mass and mass_matrix")
+        self.operands = {
+            "normal": normal,
+            "mass": mass,
+            "mass_matrix": mass_matrix,
+            "restitution": restitution,
+            "v": v,
+        }
+        for k, a in self.operands.items():
+            if a is not None and not isinstance(a, Law):
+                self.operands[k] = _finite(f"Impacts: {k}", a)
+        sv = self._shape("v")
+        if len(sv) != 1:
+            raise ValueError(f"Impacts: v must have the shape (m,) per impact, got {sv}")
+        self.m = sv[0]
+        self.bilateral = None if bilateral is None else _finite("Impacts: bilateral", bilateral)
+        if self.bilateral is not None and (
+            self.bilateral.ndim != 2 or self.bilateral.shape[1] != self.m
+        ):
+            raise ValueError(
+                f"Impacts: bilateral must be fixed rows of shape (k, {self.m}), got "
+                f"{self.bilateral.shape}"
+            )
+
+    def _shape(self, key):
+        a = self.operands[key]
+        return a.shape if isinstance(a, Law) else np.shape(a)
+
+    def __call__(self, rng: np.random.Generator, size: int) -> dict:
+        out = {}
+        for key in _ORDER:
+            a = self.operands[key]
+            if a is None:
+                continue
+            out[key] = a.draw(rng, size) if isinstance(a, Law) else a
+        if self.bilateral is not None:
+            out["bilateral"] = self.bilateral
+            out["v"] = _project(out["v"], self.bilateral, out.get("mass"), out.get("mass_matrix"))
+        return out
+
+    def __repr__(self):
+        parts = ", ".join(
+            f"{k}={a!r}" if isinstance(a, Law) else f"{k}=<fixed {np.shape(a)}>"
+            for k, a in self.operands.items()
+            if a is not None
+        )
+        return f"Impacts({parts})"
+
+
+def _project(v, g, mass, mass_matrix):
+    """``v − M⁻¹Gᵀ(GM⁻¹Gᵀ)⁻¹G v`` for each row of ``v`` (``M`` per row or shared)."""
+    v = np.asarray(v, dtype=float)
+    m = v.shape[-1]
+    if mass is not None:
+        minv_gt = np.swapaxes(g, -1, -2) / np.asarray(mass)[..., :, None]  # (.., m, k)
+    else:
+        mm = np.broadcast_to(mass_matrix, np.broadcast_shapes(np.shape(mass_matrix), (m, m)))
+        minv_gt = np.linalg.solve(mm, np.broadcast_to(g.T, mm.shape[:-2] + g.T.shape))
+    s = g @ minv_gt  # (.., k, k)
+    gv = v @ g.T  # (size, k)
+    y = np.linalg.solve(np.broadcast_to(s, gv.shape[:-1] + s.shape[-2:]), gv[..., None])
+    return v - (minv_gt @ y)[..., 0]

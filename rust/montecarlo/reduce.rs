@@ -1,0 +1,459 @@
+//! One chunk's columns reduced to moments, extrema and histogram counts.
+//!
+//! The chunk is cut into blocks of `BLOCK` rows; a block is read once, its sums taken about a
+//! shift (the block's first finite value of the column), and the blocks merged in row order
+//! by Chan's formulas. Which thread reduces a block changes nothing.
+
+use rayon::prelude::*;
+
+use crate::api::Error;
+use crate::driver::with_threads;
+use crate::simd::isa::vectorize;
+use crate::simd::level::{self, Level};
+
+/// Rows per block: a block of a few columns stays in the L2 cache between its two uses.
+const BLOCK: usize = 2048;
+
+/// Count, mean, sum of squared deviations and extrema of the finite values seen; `missing`
+/// counts the non-finite ones (left out of everything else).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Moments {
+    pub count: u64,
+    pub mean: f64,
+    pub m2: f64,
+    pub min: f64,
+    pub max: f64,
+    pub missing: u64,
+}
+
+impl Default for Moments {
+    fn default() -> Self {
+        Moments {
+            count: 0,
+            mean: 0.0,
+            m2: 0.0,
+            min: f64::INFINITY,
+            max: f64::NEG_INFINITY,
+            missing: 0,
+        }
+    }
+}
+
+impl Moments {
+    /// Chan, Golub and LeVeque's pairwise update: `self` then `b`, in that order.
+    pub fn merge(&mut self, b: &Moments) {
+        self.missing += b.missing;
+        if b.count == 0 {
+            return;
+        }
+        if self.count == 0 {
+            let missing = self.missing;
+            *self = *b;
+            self.missing = missing;
+            return;
+        }
+        let (na, nb) = (self.count as f64, b.count as f64);
+        let n = na + nb;
+        let delta = b.mean - self.mean;
+        self.mean += delta * (nb / n);
+        self.m2 += b.m2 + delta * delta * (na * nb / n);
+        self.count += b.count;
+        self.min = self.min.min(b.min);
+        self.max = self.max.max(b.max);
+    }
+}
+
+/// A column's statistics over a chunk: its moments and, with edges, the counts of its
+/// finite values in each bin `[e_i, e_{i+1})` (the last bin closed), below the first edge and
+/// above the last (`under`, `over`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Column {
+    pub moments: Moments,
+    pub counts: Vec<u64>,
+    pub under: u64,
+    pub over: u64,
+}
+
+impl Column {
+    fn empty(bins: usize) -> Self {
+        Column {
+            moments: Moments::default(),
+            counts: vec![0; bins],
+            under: 0,
+            over: 0,
+        }
+    }
+
+    fn merge(&mut self, b: &Column) {
+        self.moments.merge(&b.moments);
+        for (c, d) in self.counts.iter_mut().zip(&b.counts) {
+            *c += d;
+        }
+        self.under += b.under;
+        self.over += b.over;
+    }
+}
+
+/// Histogram edges, with the arithmetic shortcut for evenly spaced ones (checked against the
+/// edges themselves, so a value's bin is the one the edges say).
+struct Edges<'a> {
+    e: &'a [f64],
+    lo: f64,
+    inv: f64,
+    even: bool,
+}
+
+impl<'a> Edges<'a> {
+    fn new(e: &'a [f64]) -> Result<Self, Error> {
+        if e.len() < 2 {
+            return Err(Error::Value(
+                "bins: at least two edges are needed".to_string(),
+            ));
+        }
+        if !e.iter().all(|x| x.is_finite()) || !e.windows(2).all(|w| w[0] < w[1]) {
+            return Err(Error::Value(
+                "bins: the edges must be finite and increasing".to_string(),
+            ));
+        }
+        let b = e.len() - 1;
+        let (lo, hi) = (e[0], e[b]);
+        let w = (hi - lo) / b as f64;
+        let even = e
+            .iter()
+            .enumerate()
+            .all(|(i, &x)| (x - (lo + w * i as f64)).abs() <= 1e-9 * w);
+        Ok(Edges {
+            e,
+            lo,
+            inv: 1.0 / w,
+            even,
+        })
+    }
+
+    #[inline(always)]
+    fn bins(&self) -> usize {
+        self.e.len() - 1
+    }
+
+    /// The bin of a finite `x` within `[e_0, e_b]`.
+    #[inline(always)]
+    fn bin(&self, x: f64) -> usize {
+        let b = self.bins();
+        if self.even {
+            let mut i = (((x - self.lo) * self.inv) as usize).min(b - 1);
+            if x < self.e[i] {
+                i -= 1;
+            } else if i + 1 < b && x >= self.e[i + 1] {
+                i += 1;
+            }
+            i
+        } else {
+            (self.e.partition_point(|&e| e <= x) - 1).min(b - 1)
+        }
+    }
+}
+
+/// How many of each status code (the index) a chunk holds.
+pub fn tally(codes: &[u8]) -> [u64; 256] {
+    let mut c = [0u64; 256];
+    // Four tables break the dependency of repeated codes on one counter.
+    let mut t = [[0u32; 256]; 4];
+    for q in codes.chunks(1 << 20) {
+        let mut it = q.chunks_exact(4);
+        for w in &mut it {
+            t[0][w[0] as usize] += 1;
+            t[1][w[1] as usize] += 1;
+            t[2][w[2] as usize] += 1;
+            t[3][w[3] as usize] += 1;
+        }
+        for &x in it.remainder() {
+            t[0][x as usize] += 1;
+        }
+        for (i, ci) in c.iter_mut().enumerate() {
+            *ci += (t[0][i] + t[1][i] + t[2][i] + t[3][i]) as u64;
+        }
+        t = [[0u32; 256]; 4];
+    }
+    c
+}
+
+/// The statistics of each of the `d` columns of `x` (rows of `d` values, row-major), over the
+/// rows whose `status` is 0 (every row without `status`), histogrammed with `edges`.
+pub fn reduce(
+    x: &[f64],
+    d: usize,
+    status: Option<&[u8]>,
+    edges: Option<&[f64]>,
+    threads: usize,
+) -> Result<Vec<Column>, Error> {
+    if d == 0 {
+        return Err(Error::Value("reduce: a column count of 0".to_string()));
+    }
+    if !x.len().is_multiple_of(d) {
+        return Err(Error::Value(format!(
+            "reduce: {} values are not rows of {d}",
+            x.len()
+        )));
+    }
+    let rows = x.len() / d;
+    if let Some(s) = status {
+        if s.len() != rows {
+            return Err(Error::Value(format!(
+                "reduce: {} status codes for {rows} rows",
+                s.len()
+            )));
+        }
+    }
+    let edges = edges.map(Edges::new).transpose()?;
+    let bins = edges.as_ref().map_or(0, |e| e.bins());
+    // Compiled for the widest registers this CPU has: the sums are position by position, so
+    // every level gives the same bits.
+    let wide = level::active().map_err(Error::Unsupported)?;
+    let block = |b: usize| {
+        let r = b * BLOCK..((b + 1) * BLOCK).min(rows);
+        let (x, s, e) = (
+            &x[r.start * d..r.end * d],
+            status.map(|s| &s[r]),
+            edges.as_ref(),
+        );
+        match wide {
+            Level::Avx512 => vectorize::<f64, 8, _>(
+                #[inline(always)]
+                || one_block(x, d, s, e),
+            ),
+            Level::Avx2 => vectorize::<f64, 4, _>(
+                #[inline(always)]
+                || one_block(x, d, s, e),
+            ),
+            Level::Portable => one_block(x, d, s, e),
+        }
+    };
+    let nblocks = rows.div_ceil(BLOCK);
+    let parts: Vec<Vec<Column>> = with_threads(threads, |parallel| {
+        if parallel && nblocks > 1 {
+            (0..nblocks).into_par_iter().map(block).collect()
+        } else {
+            (0..nblocks).map(block).collect()
+        }
+    })?;
+    let mut out = vec![Column::empty(bins); d];
+    for p in &parts {
+        for (o, c) in out.iter_mut().zip(p) {
+            o.merge(c);
+        }
+    }
+    Ok(out)
+}
+
+/// One block: the shift, then one pass for the shifted sums and extrema, and one for the
+/// histogram when asked.
+#[inline(always)]
+fn one_block(x: &[f64], d: usize, status: Option<&[u8]>, edges: Option<&Edges>) -> Vec<Column> {
+    let rows = x.len() / d;
+    let keep = |r: usize| status.is_none_or(|s| s[r] == 0);
+    let mut shift = vec![0.0; d];
+    let mut found = vec![false; d];
+    let mut left = d;
+    'rows: for r in 0..rows {
+        if keep(r) {
+            for j in 0..d {
+                let v = x[r * d + j];
+                if !found[j] && v.is_finite() {
+                    (shift[j], found[j]) = (v, true);
+                    left -= 1;
+                    if left == 0 {
+                        break 'rows;
+                    }
+                }
+            }
+        }
+    }
+    // `g` rows side by side: the loop over their `d·g` values vectorises whatever `d` is.
+    let g = 32usize.div_ceil(d);
+    let w = d * g;
+    let sh: Vec<f64> = (0..w).map(|t| shift[t % d]).collect();
+    let mut acc = Sums::new(w);
+    let mut kept = 0u64;
+    let groups = rows / g;
+    for q in 0..groups {
+        let vals = &x[q * w..(q + 1) * w];
+        let s = status.map(|s| &s[q * g..(q + 1) * g]);
+        if s.is_none_or(|s| s.iter().all(|&c| c == 0)) {
+            acc.add(0, vals, &sh);
+            kept += g as u64;
+        } else if let Some(s) = s {
+            for (r, _) in s.iter().enumerate().filter(|(_, &c)| c == 0) {
+                acc.add(r * d, &vals[r * d..(r + 1) * d], &sh);
+                kept += 1;
+            }
+        }
+    }
+    for r in groups * g..rows {
+        if keep(r) {
+            kept += 1;
+            acc.add(0, &x[r * d..(r + 1) * d], &sh);
+        }
+    }
+    let bins = edges.map_or(0, |e| e.bins());
+    let mut out: Vec<Column> = (0..d)
+        .map(|j| {
+            let mut s = [0.0f64; 3];
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for t in (j..w).step_by(d) {
+                s[0] += acc.n[t];
+                s[1] += acc.s1[t];
+                s[2] += acc.s2[t];
+                lo = lo.min(acc.lo[t]);
+                hi = hi.max(acc.hi[t]);
+            }
+            let n = s[0] as u64;
+            let mut m = Moments {
+                count: n,
+                missing: kept - n,
+                ..Moments::default()
+            };
+            if n > 0 {
+                let dm = s[1] / s[0];
+                m.mean = shift[j] + dm;
+                m.m2 = (s[2] - s[1] * dm).max(0.0);
+                (m.min, m.max) = (lo, hi);
+            }
+            Column {
+                moments: m,
+                ..Column::empty(bins)
+            }
+        })
+        .collect();
+    if let Some(e) = edges {
+        let (first, last) = (e.e[0], e.e[e.bins()]);
+        for r in 0..rows {
+            if !keep(r) {
+                continue;
+            }
+            for j in 0..d {
+                let v = x[r * d + j];
+                let c = &mut out[j];
+                if !v.is_finite() {
+                } else if v < first {
+                    c.under += 1;
+                } else if v > last {
+                    c.over += 1;
+                } else {
+                    c.counts[e.bin(v)] += 1;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Per-position running sums of a block: count, shifted first and second powers, extrema
+/// (counts in f64: exact far beyond a block's size).
+struct Sums {
+    n: Vec<f64>,
+    s1: Vec<f64>,
+    s2: Vec<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+}
+
+impl Sums {
+    #[inline(always)]
+    fn new(w: usize) -> Self {
+        Sums {
+            n: vec![0.0; w],
+            s1: vec![0.0; w],
+            s2: vec![0.0; w],
+            lo: vec![f64::INFINITY; w],
+            hi: vec![f64::NEG_INFINITY; w],
+        }
+    }
+
+    /// Add the finite ones of `vals` at positions `at..`, shifted by `sh` there.
+    #[inline(always)]
+    fn add(&mut self, at: usize, vals: &[f64], sh: &[f64]) {
+        let r = at..at + vals.len();
+        let (n, s1, s2) = (
+            &mut self.n[r.clone()],
+            &mut self.s1[r.clone()],
+            &mut self.s2[r.clone()],
+        );
+        let (lo, hi, sh) = (&mut self.lo[r.clone()], &mut self.hi[r.clone()], &sh[r]);
+        for t in 0..vals.len() {
+            let v = vals[t];
+            let ok = v.is_finite();
+            let y = if ok { v - sh[t] } else { 0.0 };
+            n[t] += if ok { 1.0 } else { 0.0 };
+            s1[t] += y;
+            s2[t] += y * y;
+            lo[t] = lo[t].min(if ok { v } else { f64::INFINITY });
+            hi[t] = hi[t].max(if ok { v } else { f64::NEG_INFINITY });
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(x: &[f64]) -> (f64, f64) {
+        let n = x.len() as f64;
+        let mean = x.iter().sum::<f64>() / n;
+        (mean, x.iter().map(|v| (v - mean) * (v - mean)).sum())
+    }
+
+    #[test]
+    fn moments_match_two_pass_and_merge_in_order() {
+        let x: Vec<f64> = (0..10_000)
+            .map(|i| 1e6 + ((i * 7919) % 1000) as f64 * 1e-3)
+            .collect();
+        let c = &reduce(&x, 1, None, None, 1).unwrap()[0];
+        let (mean, m2) = naive(&x);
+        assert_eq!(c.moments.count, 10_000);
+        assert!((c.moments.mean - mean).abs() <= 1e-9);
+        assert!((c.moments.m2 - m2).abs() <= 1e-9 * m2);
+        let par = &reduce(&x, 1, None, None, 2).unwrap()[0];
+        assert_eq!(c, par);
+    }
+
+    #[test]
+    fn status_and_non_finite_are_left_out() {
+        let x = [1.0, f64::NAN, 3.0, 100.0, f64::INFINITY, 5.0];
+        let s = [0u8, 0, 0, 4, 0, 0];
+        let c = &reduce(&x, 1, Some(&s), None, 1).unwrap()[0];
+        assert_eq!(c.moments.count, 3);
+        assert_eq!(c.moments.missing, 2);
+        assert_eq!(c.moments.mean, 3.0);
+        assert_eq!((c.moments.min, c.moments.max), (1.0, 5.0));
+    }
+
+    #[test]
+    fn histogram_follows_the_edges() {
+        let e: Vec<f64> = (0..=10).map(|i| i as f64 * 0.1).collect();
+        let x: Vec<f64> = (0..=1000).map(|i| i as f64 * 1e-3 - 0.05).collect();
+        let c = &reduce(&x, 1, None, Some(&e), 1).unwrap()[0];
+        for (b, &k) in c.counts.iter().enumerate() {
+            let want = x
+                .iter()
+                .filter(|&&v| v >= e[b] && (v < e[b + 1] || (b == 9 && v <= e[10])))
+                .count() as u64;
+            assert_eq!(k, want, "bin {b}");
+        }
+        assert_eq!(c.under, x.iter().filter(|&&v| v < 0.0).count() as u64);
+        assert_eq!(c.over, x.iter().filter(|&&v| v > 1.0).count() as u64);
+        let uneven = [0.0, 0.5, 0.6, 2.0];
+        let u = &reduce(&x, 1, None, Some(&uneven), 1).unwrap()[0];
+        assert_eq!(
+            u.counts.iter().sum::<u64>() + u.under + u.over,
+            x.len() as u64
+        );
+    }
+
+    #[test]
+    fn tally_counts_every_code() {
+        let codes: Vec<u8> = (0..100_003u32).map(|i| (i % 7) as u8).collect();
+        let t = tally(&codes);
+        assert_eq!(t.iter().sum::<u64>(), 100_003);
+        assert_eq!(t[3], codes.iter().filter(|&&c| c == 3).count() as u64);
+    }
+}
