@@ -29,7 +29,10 @@ def _samples(sample, n, chunk, seed=0):
     out = []
     for i in range(-(-n // chunk)):
         size = min(chunk, n - i * chunk)
-        out.append(sample(generator(seed, i), size))
+        if isinstance(sample, mc.Impacts):
+            out.append(sample.draw(sample.key(seed), i * chunk, size))
+        else:
+            out.append(sample(generator(seed, i), size))
     return out
 
 
@@ -312,14 +315,16 @@ def test_impacts_project_velocities_onto_the_bilateral_rows_in_the_kinetic_metri
     ex = experiments.broadcast()
     g = ex.sample.bilateral
     mm = ex.sample.operands["mass_matrix"]
-    kw = ex.sample(np.random.default_rng(0), 500)
-    v = kw["v"]
+    key = (12, 34)
+    v = ex.sample.draw(key, 0, 500)["v"]
     assert np.abs(v @ g.T).max() <= 1e-12 * np.abs(v).max()
     # the removed part is M⁻¹Gᵀy: M (v_drawn − v) lies in the row space of G
-    raw = ex.sample.operands["v"].draw(np.random.default_rng(0), 500)
-    r = (raw - v) @ mm.T
+    raw = mc.Impacts(v=ex.sample.operands["v"], normal=g[0], mass_matrix=mm).draw(key, 0, 500)
+    r = (raw["v"] - v) @ mm.T
     resid = r - (r @ np.linalg.pinv(g)) @ g
     assert np.abs(resid).max() <= 1e-10 * np.abs(r).max()
+    for s in (ex.sample, mc.Impacts(v=mc.Normal(np.zeros(12)), normal=g[0], mass_matrix=mm)):
+        assert s.fusable
     # with masses per sample (diagonal) too
     imp = mc.Impacts(
         v=mc.Normal(np.zeros(4), 1.0),
@@ -328,6 +333,9 @@ def test_impacts_project_velocities_onto_the_bilateral_rows_in_the_kinetic_metri
         bilateral=[[1.0, 1.0, 0.0, 0.0]],
     )
     kw = imp(np.random.default_rng(1), 300)
+    assert np.abs(kw["v"][:, 0] + kw["v"][:, 1]).max() <= 1e-12
+    # the same in NumPy (the law of a sampler the core cannot draw)
+    kw = imp._numpy(np.random.default_rng(1), 300)
     assert np.abs(kw["v"][:, 0] + kw["v"][:, 1]).max() <= 1e-12
 
 
@@ -348,6 +356,85 @@ def test_sampler_and_law_errors_name_the_argument():
         mc.Impacts(v=[1.0, 0.0], normal=[1.0, 0.0], mass=[1.0, 1.0], bilateral=[1.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="finite"):
         mc.Impacts(v=[np.nan], normal=[1.0], mass=[1.0])
+
+
+# -------------------------------------------------------------------------------------------
+# drawn in the core, and the fused path
+
+
+@pytest.mark.parametrize("name", sorted(experiments.ALL))
+@pytest.mark.parametrize("chunk", [3000, 65536])
+def test_the_fused_path_gives_the_general_paths_bits(name, chunk):
+    ex = experiments.ALL[name]()
+    assert ex.sample.fusable
+    kw = dict(seed=9, chunk=chunk, bins=12, progress=False)
+    fused = mc.run(ex.sample, 20_000, **kw)
+    general = mc.run(ex.sample, 20_000, fused=False, **kw)
+    assert_same_summary(fused, general)
+    for k in fused:
+        assert np.array_equal(fused[k].histogram.counts, general[k].histogram.counts)
+        assert np.array_equal(fused[k].histogram.edges, general[k].histogram.edges)
+
+
+def test_an_impact_is_drawn_by_its_index_alone():
+    s = experiments.particles().sample
+    key = s.key(5)
+    whole = s.draw(key, 0, 100)
+    tail = s.draw(key, 40, 60)
+    for k in ("v", "normal", "mass"):
+        assert np.array_equal(whole[k][40:], tail[k])
+    assert s.key(5) != s.key(6)
+
+
+def _core_draw(law, size=20_000, m=None, key=(1, 2)):
+    """``size`` draws of ``law`` as the core draws a velocity of that law."""
+    m = m or law.shape[0]
+    s = mc.Impacts(v=law, normal=np.eye(m)[0], mass=np.ones(m))
+    assert s.fusable
+    return s.draw(key, 0, size)["v"]
+
+
+def test_the_core_draws_the_stated_laws():
+    x = _core_draw(mc.Normal([1.0, -2.0], [0.5, 3.0]))
+    for j, (mu, sd) in enumerate([(1.0, 0.5), (-2.0, 3.0)]):
+        d, crit = _ks(x[:, j], lambda t, mu=mu, sd=sd: _phi((t - mu) / sd))
+        assert d < crit, j
+    cov = np.array([[2.0, 0.6], [0.6, 1.0]])
+    y = _core_draw(mc.Normal([0.0, 1.0], cov=cov), size=200_000)
+    np.testing.assert_allclose(np.cov(y.T), cov, atol=0.03)
+    u = _core_draw(mc.Uniform([-1.0, 0.0], [3.0, 1.0]))
+    d, crit = _ks(u[:, 0], lambda t: (t + 1) / 4)
+    assert d < crit and u[:, 0].min() >= -1 and u[:, 0].max() < 3
+    g = _core_draw(mc.LogUniform([0.1, 1.0], [10.0, 2.0]))
+    d, crit = _ks(g[:, 0], lambda t: (np.log(t) - np.log(0.1)) / (np.log(10.0) - np.log(0.1)))
+    assert d < crit
+    w = _core_draw(mc.Direction(3))
+    np.testing.assert_allclose(np.linalg.norm(w, axis=1), 1.0, rtol=1e-15)
+    d, crit = _ks(w[:, 2], lambda t: (t + 1) / 2)
+    assert d < crit
+    p = _core_draw(mc.Direction(6, pair=([0, 1, 2], [3, 4, 5])))
+    np.testing.assert_array_equal(p[:, :3], -p[:, 3:])
+    d, crit = _ks(p[:, 4], lambda t: (t + 1) / 2)
+    assert d < crit
+    # restitution drawn per impact
+    s = mc.Impacts(v=[-1.0], normal=[1.0], mass=[1.0], restitution=mc.Uniform(0.2, 0.4))
+    e = s.draw((3, 4), 0, 20_000)["restitution"]
+    d, crit = _ks(e, lambda t: (t - 0.2) / 0.2)
+    assert e.shape == (20_000,) and d < crit
+
+
+def test_a_law_of_ones_own_is_drawn_with_numpy():
+    class Exponential(mc.Law):
+        shape = (1,)
+
+        def draw(self, rng, size):
+            return -rng.exponential(1.0, (size, 1))
+
+    s = mc.Impacts(v=Exponential(), normal=[1.0], mass=[1.0])
+    assert not s.fusable
+    r = mc.run(s, 10_000, progress=False)
+    assert r["v"].count == 10_000 and r["v"].mean == pytest.approx(1.0, abs=0.05)
+    assert_same_summary(r, mc.run(s, 10_000, progress=False))
 
 
 # -------------------------------------------------------------------------------------------

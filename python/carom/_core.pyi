@@ -6,6 +6,8 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "_after_fork",
     "default_threads",
+    "draw",
+    "fused",
     "impact_direct",
     "impact_map_direct",
     "impact_f32",
@@ -15,9 +17,11 @@ __all__ = [
     "impact_map_f32",
     "impact_map_f64",
     "overlapping",
+    "reduce",
     "release_buffers",
     "simd_config",
     "simulate",
+    "tally",
 ]
 
 _F64 = NDArray[np.float64]
@@ -137,3 +141,18 @@ def reduce(
     x: _F64, status: _U8 | None, edges: _F64 | None, threads: int
 ) -> dict[str, np.ndarray]: ...
 def tally(codes: _U8) -> np.ndarray: ...
+
+_Law = tuple[str, list[list[float]], list[list[int]]]
+_Sampler = tuple[
+    int, int, _Law, _Law, bool, _Law, _Law, list[float] | None, str, list[float] | None
+]
+
+def draw(spec: _Sampler, key: tuple[int, int], start: int, n: int) -> dict[str, np.ndarray]: ...
+def fused(
+    spec: _Sampler,
+    key: tuple[int, int],
+    start: int,
+    n: int,
+    edges: list[list[float] | None],
+    threads: int,
+) -> tuple[list[dict[str, np.ndarray]], np.ndarray]: ...

@@ -9,7 +9,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use super::enter;
-use crate::montecarlo;
+use crate::montecarlo::{self, Law, Projection, Sampler};
 
 fn slice<'a, T: numpy::Element>(a: &'a PyReadonlyArray1<'_, T>, name: &str) -> PyResult<&'a [T]> {
     a.as_slice()
@@ -45,6 +45,16 @@ pub(super) fn reduce<'py>(
     let st = status.as_ref().map(|s| slice(s, "status")).transpose()?;
     let ed = edges.as_ref().map(|e| slice(e, "edges")).transpose()?;
     let cols = enter(py, || montecarlo::reduce(xs, d, st, ed, threads))?;
+    columns(py, &cols, ed.is_some())
+}
+
+/// A reduction's columns as `reduce` returns them: per statistic an array over the columns.
+fn columns<'py>(
+    py: Python<'py>,
+    cols: &[montecarlo::Column],
+    hist: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = cols.len();
     let bins = cols.first().map_or(0, |c| c.counts.len());
     let pick = |f: &dyn Fn(&montecarlo::Moments) -> f64| {
         cols.iter().map(|c| f(&c.moments)).collect::<Vec<f64>>()
@@ -58,7 +68,7 @@ pub(super) fn reduce<'py>(
     out.set_item("m2", pick(&|m| m.m2).into_pyarray(py))?;
     out.set_item("min", pick(&|m| m.min).into_pyarray(py))?;
     out.set_item("max", pick(&|m| m.max).into_pyarray(py))?;
-    if ed.is_some() {
+    if hist {
         let mut h = Array2::<u64>::zeros((d, bins));
         for (j, c) in cols.iter().enumerate() {
             for (b, &k) in c.counts.iter().enumerate() {
@@ -72,4 +82,145 @@ pub(super) fn reduce<'py>(
         out.set_item("over", over.into_pyarray(py))?;
     }
     Ok(out)
+}
+
+/// A law as the Python layer describes it: its kind, its parameters (flat float64 vectors)
+/// and its integers (`[m]`, and for a pair its two index lists).
+type LawSpec = (String, Vec<Vec<f64>>, Vec<Vec<usize>>);
+
+/// A sampler: `(m, k, normal, mass, dense, restitution, v, bilateral, projection, P)`.
+type SamplerSpec = (
+    usize,
+    usize,
+    LawSpec,
+    LawSpec,
+    bool,
+    LawSpec,
+    LawSpec,
+    Option<Vec<f64>>,
+    String,
+    Option<Vec<f64>>,
+);
+
+fn law((kind, p, ints): LawSpec, name: &str) -> PyResult<Law> {
+    let mut p = p.into_iter();
+    let mut next = || p.next().unwrap_or_default();
+    let m = ints.first().and_then(|x| x.first()).copied().unwrap_or(0);
+    Ok(match kind.as_str() {
+        "fixed" => Law::Fixed(next()),
+        "normal" => Law::Normal {
+            mean: next(),
+            scale: next(),
+        },
+        "normal_cov" => Law::NormalCov {
+            mean: next(),
+            root: next(),
+        },
+        "uniform" => Law::Uniform {
+            low: next(),
+            high: next(),
+        },
+        "log_uniform" => Law::LogUniform {
+            a: next(),
+            b: next(),
+        },
+        "direction" => Law::Direction { m },
+        "pair" => Law::Pair {
+            m,
+            first: ints.get(1).cloned().unwrap_or_default(),
+            second: ints.get(2).cloned().unwrap_or_default(),
+        },
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "{name}: unknown law {kind:?}"
+            )))
+        }
+    })
+}
+
+fn sampler(spec: SamplerSpec) -> PyResult<Sampler> {
+    let (m, k, normal, mass, dense, restitution, v, bilateral, projection, p) = spec;
+    let s = Sampler {
+        m,
+        k,
+        normal: law(normal, "normal")?,
+        mass: law(mass, if dense { "mass_matrix" } else { "mass" })?,
+        dense,
+        restitution: law(restitution, "restitution")?,
+        v: law(v, "v")?,
+        bilateral,
+        projection: match (projection.as_str(), p) {
+            ("none", _) => Projection::None,
+            ("fixed", Some(p)) => Projection::Fixed(p),
+            ("per_sample", _) => Projection::PerSample,
+            _ => return Err(PyValueError::new_err("bilateral: unknown projection")),
+        },
+    };
+    s.check()?;
+    Ok(s)
+}
+
+/// Samples `start..start + n` of a sampler under `key`: the drawn operands (fixed ones are
+/// left out), as arrays of `n` rows.
+#[pyfunction]
+pub(super) fn draw<'py>(
+    py: Python<'py>,
+    spec: SamplerSpec,
+    key: (u64, u64),
+    start: u64,
+    n: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let s = sampler(spec)?;
+    let d = enter(py, || s.draw([key.0, key.1], start, n, 0))?;
+    let out = PyDict::new(py);
+    let (m, v) = (s.m, d.v);
+    out.set_item(
+        "v",
+        Array2::from_shape_vec((n, m), v)
+            .expect("n × m")
+            .into_pyarray(py),
+    )?;
+    for (name, x, w) in [
+        ("normal", d.normal, m),
+        ("mass", d.mass, m),
+        ("restitution", d.restitution, 1),
+    ] {
+        if !x.is_empty() {
+            if w == 1 {
+                out.set_item(name, x.into_pyarray(py))?;
+            } else {
+                let a = Array2::from_shape_vec((n, w), x).expect("n × w");
+                out.set_item(name, a.into_pyarray(py))?;
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Counts of each status code.
+type Counts<'py> = Bound<'py, numpy::PyArray1<u64>>;
+
+/// A fused chunk: samples `start..start + n` drawn, struck and reduced in the core; per
+/// observable (v, dv, mu, lam when k > 0, energy_error, cond) `reduce`'s dict, and the
+/// status counts.
+#[pyfunction]
+#[pyo3(signature = (spec, key, start, n, edges, threads))]
+pub(super) fn fused<'py>(
+    py: Python<'py>,
+    spec: SamplerSpec,
+    key: (u64, u64),
+    start: u64,
+    n: usize,
+    edges: Vec<Option<Vec<f64>>>,
+    threads: usize,
+) -> PyResult<(Vec<Bound<'py, PyDict>>, Counts<'py>)> {
+    let s = sampler(spec)?;
+    let f = enter(py, || s.fused([key.0, key.1], start, n, &edges, threads))?;
+    let cols = f
+        .columns
+        .iter()
+        .zip(&edges)
+        .map(|(c, e)| columns(py, c, e.is_some()))
+        .collect::<PyResult<Vec<_>>>()?;
+    Ok((cols, f.tally.to_vec().into_pyarray(py)))
 }

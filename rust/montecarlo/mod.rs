@@ -2,8 +2,14 @@
 //! outputs the impact map just wrote. Moments, extrema and histograms of a column merge
 //! exactly (counts) or by Chan's formulas (moments) in a fixed order — blocks of a chunk in
 //! row order here, chunks in chunk order above — so a run's statistics are the same bits on
-//! any number of threads or workers.
+//! any number of threads or workers. Impacts drawn in the core (`impacts`, from the `laws`
+//! under a counter-based generator, `philox`) are struck and reduced there too.
 
+mod impacts;
+mod laws;
+mod philox;
 mod reduce;
 
+pub use impacts::{Drawn, Fused, Projection, Sampler};
+pub use laws::Law;
 pub use reduce::{reduce, tally, Column, Moments};

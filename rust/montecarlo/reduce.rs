@@ -12,7 +12,7 @@ use crate::simd::isa::vectorize;
 use crate::simd::level::{self, Level};
 
 /// Rows per block: a block of a few columns stays in the L2 cache between its two uses.
-const BLOCK: usize = 2048;
+pub(crate) const BLOCK: usize = 2048;
 
 /// Count, mean, sum of squared deviations and extrema of the finite values seen; `missing`
 /// counts the non-finite ones (left out of everything else).
@@ -75,7 +75,7 @@ pub struct Column {
 }
 
 impl Column {
-    fn empty(bins: usize) -> Self {
+    pub(crate) fn empty(bins: usize) -> Self {
         Column {
             moments: Moments::default(),
             counts: vec![0; bins],
@@ -84,7 +84,7 @@ impl Column {
         }
     }
 
-    fn merge(&mut self, b: &Column) {
+    pub(crate) fn merge(&mut self, b: &Column) {
         self.moments.merge(&b.moments);
         for (c, d) in self.counts.iter_mut().zip(&b.counts) {
             *c += d;
@@ -96,7 +96,7 @@ impl Column {
 
 /// Histogram edges, with the arithmetic shortcut for evenly spaced ones (checked against the
 /// edges themselves, so a value's bin is the one the edges say).
-struct Edges<'a> {
+pub(crate) struct Edges<'a> {
     e: &'a [f64],
     lo: f64,
     inv: f64,
@@ -104,7 +104,7 @@ struct Edges<'a> {
 }
 
 impl<'a> Edges<'a> {
-    fn new(e: &'a [f64]) -> Result<Self, Error> {
+    pub(crate) fn new(e: &'a [f64]) -> Result<Self, Error> {
         if e.len() < 2 {
             return Err(Error::Value(
                 "bins: at least two edges are needed".to_string(),
@@ -131,7 +131,7 @@ impl<'a> Edges<'a> {
     }
 
     #[inline(always)]
-    fn bins(&self) -> usize {
+    pub(crate) fn bins(&self) -> usize {
         self.e.len() - 1
     }
 
@@ -206,43 +206,59 @@ pub fn reduce(
     }
     let edges = edges.map(Edges::new).transpose()?;
     let bins = edges.as_ref().map_or(0, |e| e.bins());
-    // Compiled for the widest registers this CPU has: the sums are position by position, so
-    // every level gives the same bits.
     let wide = level::active().map_err(Error::Unsupported)?;
-    let block = |b: usize| {
+    let one = |b: usize| {
         let r = b * BLOCK..((b + 1) * BLOCK).min(rows);
-        let (x, s, e) = (
+        block(
             &x[r.start * d..r.end * d],
+            d,
             status.map(|s| &s[r]),
             edges.as_ref(),
-        );
-        match wide {
-            Level::Avx512 => vectorize::<f64, 8, _>(
-                #[inline(always)]
-                || one_block(x, d, s, e),
-            ),
-            Level::Avx2 => vectorize::<f64, 4, _>(
-                #[inline(always)]
-                || one_block(x, d, s, e),
-            ),
-            Level::Portable => one_block(x, d, s, e),
-        }
+            wide,
+        )
     };
     let nblocks = rows.div_ceil(BLOCK);
     let parts: Vec<Vec<Column>> = with_threads(threads, |parallel| {
         if parallel && nblocks > 1 {
-            (0..nblocks).into_par_iter().map(block).collect()
+            (0..nblocks).into_par_iter().map(one).collect()
         } else {
-            (0..nblocks).map(block).collect()
+            (0..nblocks).map(one).collect()
         }
     })?;
     let mut out = vec![Column::empty(bins); d];
     for p in &parts {
-        for (o, c) in out.iter_mut().zip(p) {
-            o.merge(c);
-        }
+        merge_into(&mut out, p);
     }
     Ok(out)
+}
+
+/// Merge a block's columns after those merged so far.
+pub(crate) fn merge_into(out: &mut [Column], part: &[Column]) {
+    for (o, c) in out.iter_mut().zip(part) {
+        o.merge(c);
+    }
+}
+
+/// One block of rows (at most [`BLOCK`]), compiled for the widest registers this CPU has:
+/// the sums are position by position, so every level gives the same bits.
+pub(crate) fn block(
+    x: &[f64],
+    d: usize,
+    status: Option<&[u8]>,
+    edges: Option<&Edges>,
+    wide: Level,
+) -> Vec<Column> {
+    match wide {
+        Level::Avx512 => vectorize::<f64, 8, _>(
+            #[inline(always)]
+            || one_block(x, d, status, edges),
+        ),
+        Level::Avx2 => vectorize::<f64, 4, _>(
+            #[inline(always)]
+            || one_block(x, d, status, edges),
+        ),
+        Level::Portable => one_block(x, d, status, edges),
+    }
 }
 
 /// One block: the shift, then one pass for the shifted sums and extrema, and one for the
@@ -273,25 +289,31 @@ fn one_block(x: &[f64], d: usize, status: Option<&[u8]>, edges: Option<&Edges>) 
     let w = d * g;
     let sh: Vec<f64> = (0..w).map(|t| shift[t % d]).collect();
     let mut acc = Sums::new(w);
+    let mut mask = vec![true; w];
     let mut kept = 0u64;
     let groups = rows / g;
     for q in 0..groups {
         let vals = &x[q * w..(q + 1) * w];
         let s = status.map(|s| &s[q * g..(q + 1) * g]);
-        if s.is_none_or(|s| s.iter().all(|&c| c == 0)) {
-            acc.add(0, vals, &sh);
-            kept += g as u64;
-        } else if let Some(s) = s {
-            for (r, _) in s.iter().enumerate().filter(|(_, &c)| c == 0) {
-                acc.add(r * d, &vals[r * d..(r + 1) * d], &sh);
-                kept += 1;
+        match s {
+            Some(s) if s.iter().any(|&c| c != 0) => {
+                // A row left out is a row of values not counted, as a non-finite one is.
+                for (r, &c) in s.iter().enumerate() {
+                    mask[r * d..(r + 1) * d].fill(c == 0);
+                    kept += (c == 0) as u64;
+                }
+                acc.add(0, vals, &sh, Some(&mask));
+            }
+            _ => {
+                acc.add(0, vals, &sh, None);
+                kept += g as u64;
             }
         }
     }
     for r in groups * g..rows {
         if keep(r) {
             kept += 1;
-            acc.add(0, &x[r * d..(r + 1) * d], &sh);
+            acc.add(0, &x[r * d..(r + 1) * d], &sh, None);
         }
     }
     let bins = edges.map_or(0, |e| e.bins());
@@ -369,19 +391,21 @@ impl Sums {
         }
     }
 
-    /// Add the finite ones of `vals` at positions `at..`, shifted by `sh` there.
+    /// Add the finite ones of `vals` (where `mask` holds) at positions `at..`, shifted by
+    /// `sh` there.
     #[inline(always)]
-    fn add(&mut self, at: usize, vals: &[f64], sh: &[f64]) {
+    fn add(&mut self, at: usize, vals: &[f64], sh: &[f64], mask: Option<&[bool]>) {
         let r = at..at + vals.len();
-        let (n, s1, s2) = (
-            &mut self.n[r.clone()],
-            &mut self.s1[r.clone()],
+        let (n, s1) = (&mut self.n[r.clone()], &mut self.s1[r.clone()]);
+        let (s2, lo, hi) = (
             &mut self.s2[r.clone()],
+            &mut self.lo[r.clone()],
+            &mut self.hi[r.clone()],
         );
-        let (lo, hi, sh) = (&mut self.lo[r.clone()], &mut self.hi[r.clone()], &sh[r]);
+        let sh = &sh[r];
         for t in 0..vals.len() {
             let v = vals[t];
-            let ok = v.is_finite();
+            let ok = v.is_finite() & mask.is_none_or(|m| m[t]);
             let y = if ok { v - sh[t] } else { 0.0 };
             n[t] += if ok { 1.0 } else { 0.0 };
             s1[t] += y;

@@ -44,6 +44,7 @@ class Plan:
     bins: Any
     quantiles: Any
     keep: str | None
+    fused: bool | None = None
 
     @property
     def chunks(self) -> int:
@@ -173,13 +174,58 @@ def _quantiles_for(plan: Plan, name: str) -> bool:
     return bool(q) if isinstance(q, bool) else name in q
 
 
+def _fusable(plan: Plan, edges: dict) -> list | None:
+    """The edges of the fused path's observables, or None when the chunk cannot be fused:
+    something asks for the samples or outputs themselves, or edges wait for chunk 0."""
+    from .._impact import impact
+    from ._samplers import Impacts
+
+    s = plan.sample
+    if plan.fused is False or not isinstance(s, Impacts) or not s.fusable:
+        return None
+    if plan.evaluate is not impact or plan.observe is not None or plan.keep is not None:
+        return None
+    out = []
+    for name in s.observables():
+        if _quantiles_for(plan, name):
+            return None
+        e = _edges_for(plan, name, edges)
+        if isinstance(e, (int, np.integer)) and not isinstance(e, bool):
+            return None
+        out.append(None if e is None else np.asarray(e, dtype=float).tolist())
+    return out
+
+
+def _fused(plan: Plan, i: int, key, edges: list) -> Part:
+    rows = plan.rows(i)
+    s = plan.sample
+    cols, tally = s.fused(key, rows.start, len(rows), edges)
+    part = Part(i, len(rows), counted="status", tally=tally)
+    for (name, shape), r, e in zip(s.observables().items(), cols, edges, strict=True):
+        part.shapes[name] = shape
+        part.stats[name] = dict(r)
+        if e is not None:
+            part.edges[name] = np.asarray(e, dtype=float)
+    return part
+
+
 def compute(plan: Plan, i: int, edges: dict) -> Part:
     """Chunk ``i``: sample, evaluate, observe, reduce (and keep the per-sample outputs)."""
+    from ._samplers import Impacts
+
     rows = plan.rows(i)
     size = len(rows)
-    rng = generator(plan.seed, i)
     try:
-        kwargs = plan.sample(rng, size)
+        if isinstance(plan.sample, Impacts):
+            key = plan.sample.key(plan.seed)
+            fused_edges = _fusable(plan, edges)
+            if fused_edges is not None:
+                return _fused(plan, i, key, fused_edges)
+            kwargs = plan.sample.draw(key, rows.start, size)
+        else:
+            kwargs = plan.sample(generator(plan.seed, i), size)
+    except ChunkError:
+        raise
     except Exception as exc:
         _fail(plan, i, "sample raised", exc)
     if not isinstance(kwargs, dict):

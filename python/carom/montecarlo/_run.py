@@ -82,6 +82,7 @@ def run(
     progress=None,
     client=None,
     keep=None,
+    fused=None,
 ) -> Summary:
     """Monte Carlo run: ``n`` samples, drawn, evaluated and reduced to statistics chunk by
     chunk, in memory O(chunk) whatever ``n``.
@@ -91,7 +92,7 @@ def run(
     sample : callable or :class:`Impacts`
         ``sample(rng, size) -> dict`` of keyword arguments for ``evaluate`` (``size``
         samples; ``rng`` a ``numpy.random.Generator``), e.g. ``{"v": ..., "normal": ...}``
-        for :func:`carom.impact`; or a built-in sampler (:class:`Impacts`).
+        for :func:`carom.impact`; or a built-in sampler (:class:`Impacts`), drawn in the core.
     n : int
         Number of samples (> 0).
     evaluate : callable, default :func:`carom.impact`
@@ -106,9 +107,11 @@ def run(
         system (``summary.outcome_counts``). Non-finite values are left out and counted
         (``Statistic.missing``).
     seed : int or sequence of int
-        Chunk ``i`` draws from ``SeedSequence(seed).spawn(...)[i]``'s PCG64 stream, and the
-        chunks' statistics merge in chunk order: the same ``seed``, ``n`` and ``chunk`` give
-        the same bits on any number of threads, locally or on Dask.
+        A callable sampler's chunk ``i`` draws from ``SeedSequence(seed).spawn(...)[i]``'s
+        PCG64 stream (an :class:`Impacts` sampler draws impact ``j`` from a stream of its own,
+        keyed by ``seed`` and ``j``), and the chunks' statistics merge in chunk order: the
+        same ``seed``, ``n`` and ``chunk`` give the same bits on any number of threads,
+        locally or on Dask.
     chunk : int, default 65536
         Samples per chunk (the last may be shorter).
     bins : int, array or dict, optional
@@ -128,6 +131,10 @@ def run(
     keep : path, optional
         A directory to write every sample's observables into, one Parquet file per chunk
         (needs pyarrow), with the sample's index and status.
+    fused : bool, optional
+        With an :class:`Impacts` sampler, whether chunks may be drawn, struck and reduced in
+        one pass in the core (default: whenever nothing asks for the samples themselves).
+        ``False`` takes the general path; either gives the same bits.
 
     Returns
     -------
@@ -176,6 +183,7 @@ def run(
         bins=_check_bins(bins),
         quantiles=quantiles,
         keep=keep,
+        fused=None if fused is None else bool(fused),
     )
     return _drive(plan, client, progress)
 

@@ -12,12 +12,25 @@ import numpy as np
 
 
 class Law:
-    """A distribution of one operand: ``law.draw(rng, size)`` gives ``(size,) + law.shape``."""
+    """A distribution of one operand: ``law.draw(rng, size)`` gives ``(size,) + law.shape``.
+
+    A subclass of its own works in :class:`Impacts` too (drawn with NumPy); the built-in laws
+    are also drawn in the core (``_spec``), which is what makes the fused path possible.
+    """
 
     shape: tuple[int, ...] = ()
 
     def draw(self, rng: np.random.Generator, size: int) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
+
+    def _spec(self, shape: tuple[int, ...]):
+        """``(kind, parameters, integers)`` for the core, the parameters broadcast to
+        ``shape``; None for a law the core does not draw."""
+        return None
+
+
+def _flat(a, shape) -> list:
+    return np.broadcast_to(np.asarray(a, dtype=float), shape).ravel().tolist()
 
 
 def _finite(name: str, a) -> np.ndarray:
@@ -66,6 +79,13 @@ class Normal(Law):
             return self.mean + self.scale * z
         return self.mean + z @ self._chol.T
 
+    def _spec(self, shape):
+        if self._chol is None:
+            return ("normal", [_flat(self.mean, shape), _flat(self.scale, shape)], [])
+        if shape != self.shape:
+            return None
+        return ("normal_cov", [self.mean.tolist(), self._chol.ravel().tolist()], [])
+
     def __repr__(self):
         if self._chol is None:
             return f"Normal(mean={self.mean.tolist()}, scale={self.scale.tolist()})"
@@ -85,6 +105,9 @@ class Uniform(Law):
     def draw(self, rng, size):
         return self.low + (self.high - self.low) * rng.random((size,) + self.shape)
 
+    def _spec(self, shape):
+        return ("uniform", [_flat(self.low, shape), _flat(self.high, shape)], [])
+
     def __repr__(self):
         return f"Uniform({self.low.tolist()}, {self.high.tolist()})"
 
@@ -103,6 +126,9 @@ class LogUniform(Law):
 
     def draw(self, rng, size):
         return np.exp(self._a + (self._b - self._a) * rng.random((size,) + self.shape))
+
+    def _spec(self, shape):
+        return ("log_uniform", [_flat(self._a, shape), _flat(self._b, shape)], [])
 
     def __repr__(self):
         return f"LogUniform({self.low.tolist()}, {self.high.tolist()})"
@@ -144,6 +170,15 @@ class Direction(Law):
         out[:, self.pair[1]] = u
         return out
 
+    def _spec(self, shape):
+        if shape != self.shape:
+            return None
+        if self.pair is None:
+            return ("direction", [], [[self.m]])
+        if len(self.pair[0]) > 16:
+            return None
+        return ("pair", [], [[self.m], self.pair[0].tolist(), self.pair[1].tolist()])
+
     def __repr__(self):
         return f"Direction({self.m}" + (", pair=...)" if self.pair is not None else ")")
 
@@ -155,11 +190,20 @@ class Impacts:
     """A sampler of impacts for :func:`carom.impact`: pass it as ``sample`` to
     :func:`carom.montecarlo.run`.
 
-    Each keyword is a fixed array (shared by every impact of the run, broadcast by
-    :func:`carom.impact`) or a law (:class:`Normal`, :class:`Uniform`, :class:`LogUniform`,
-    :class:`Direction`, or any :class:`Law`), drawn afresh for each impact. ``bilateral``
-    rows are fixed (``(k, m)``); the velocities drawn are then projected onto ``G v = 0`` in
-    the kinetic metric, ``v ← v − M⁻¹Gᵀ(GM⁻¹Gᵀ)⁻¹G v``, so every impact is admissible.
+    Each keyword is a fixed array (shared by every impact of the run: ``v``, ``normal`` and
+    ``mass`` of shape ``(m,)``, ``mass_matrix`` ``(m, m)``, ``restitution`` a number) or a law
+    (:class:`Normal`, :class:`Uniform`, :class:`LogUniform`, :class:`Direction`, or a
+    :class:`Law` of your own), drawn afresh for each impact. ``bilateral`` rows are fixed
+    (``(k, m)``); the velocities drawn are then projected onto ``G v = 0`` in the kinetic
+    metric, ``v ← v − M⁻¹Gᵀ(GM⁻¹Gᵀ)⁻¹G v``, so every impact is admissible.
+
+    In a run, the built-in laws are drawn in the core: impact ``i`` of the run from its own
+    generator (xoshiro256++ started from the Philox4x64-10 block of ``i`` under a key made
+    from the seed), its operands in the order normal, mass, restitution, v — so the same seed
+    gives the same impacts whatever the chunks, threads or workers. Then the chunk is drawn,
+    struck and reduced in one pass in the core (the fused path) when nothing asks for the
+    samples themselves (``observe``, ``keep``, ``quantiles``, another ``evaluate``), with the
+    bits the general path gives the same impacts.
     """
 
     def __init__(
@@ -174,6 +218,8 @@ class Impacts:
     ):
         if (mass is None) == (mass_matrix is None):
             raise ValueError("Impacts: give exactly one of mass and mass_matrix")
+        if isinstance(mass_matrix, Law):
+            raise TypeError("Impacts: mass_matrix must be a fixed (m, m) array")
         self.operands = {
             "normal": normal,
             "mass": mass,
@@ -185,29 +231,127 @@ class Impacts:
             if a is not None and not isinstance(a, Law):
                 self.operands[k] = _finite(f"Impacts: {k}", a)
         sv = self._shape("v")
-        if len(sv) != 1:
+        if len(sv) != 1 or sv[0] < 1:
             raise ValueError(f"Impacts: v must have the shape (m,) per impact, got {sv}")
-        self.m = sv[0]
+        m = self.m = sv[0]
+        want = {"normal": (m,), "mass": (m,), "mass_matrix": (m, m), "restitution": ()}
+        for k, shape in want.items():
+            a = self.operands[k]
+            if a is None:
+                continue
+            got = self._shape(k)
+            if got != shape and not (isinstance(a, Law) and k == "restitution" and got == (1,)):
+                raise ValueError(
+                    f"Impacts: {k} must have the shape {shape} per impact (m = {m}), got {got}"
+                )
         self.bilateral = None if bilateral is None else _finite("Impacts: bilateral", bilateral)
         if self.bilateral is not None and (
-            self.bilateral.ndim != 2 or self.bilateral.shape[1] != self.m
+            self.bilateral.ndim != 2 or self.bilateral.shape[1] != m or self.bilateral.shape[0] >= m
         ):
             raise ValueError(
-                f"Impacts: bilateral must be fixed rows of shape (k, {self.m}), got "
+                f"Impacts: bilateral must be fixed rows of shape (k, {m}), k < {m}, got "
                 f"{self.bilateral.shape}"
             )
+        self.k = 0 if self.bilateral is None else self.bilateral.shape[0]
+        self._core_spec = self._make_spec()
 
     def _shape(self, key):
         a = self.operands[key]
         return a.shape if isinstance(a, Law) else np.shape(a)
 
+    # -------------------------------------------------------------------------------------
+    # drawn in the core
+
+    def _make_spec(self):
+        """The sampler as the core reads it, or None when a law is one only NumPy draws."""
+        m, k = self.m, self.k
+        laws = {}
+        for key, shape in (("normal", (m,)), ("restitution", ()), ("v", (m,))):
+            laws[key] = self._law_spec(key, shape)
+        dense = self.operands["mass"] is None
+        laws["mass"] = self._law_spec("mass_matrix" if dense else "mass", (m, m) if dense else (m,))
+        if any(x is None for x in laws.values()):
+            return None
+        projection, p = "none", None
+        if self.bilateral is not None:
+            if dense or not isinstance(self.operands["mass"], Law):
+                mm = self.operands["mass_matrix"] if dense else np.diag(self.operands["mass"])
+                p = _projector(mm, self.bilateral).ravel().tolist()
+                projection = "fixed"
+            else:
+                projection = "per_sample"
+        g = None if self.bilateral is None else self.bilateral.ravel().tolist()
+        return (
+            m, k, laws["normal"], laws["mass"], dense, laws["restitution"], laws["v"],
+            g, projection, p,
+        )  # fmt: skip
+
+    def _law_spec(self, key, shape):
+        a = self.operands[key]
+        if isinstance(a, Law):
+            return a._spec(shape if shape else (1,))
+        return ("fixed", [np.asarray(a, dtype=float).ravel().tolist()], [])
+
+    @property
+    def fusable(self) -> bool:
+        """Whether the core draws every operand (all laws built in)."""
+        return self._core_spec is not None
+
+    def key(self, seed) -> tuple[int, int]:
+        """The generator key of a run's ``seed``: two words of ``SeedSequence(seed)``."""
+        w = np.random.SeedSequence(seed).generate_state(2, np.uint64)
+        return int(w[0]), int(w[1])
+
+    def draw(self, key: tuple[int, int], start: int, size: int) -> dict:
+        """Impacts ``start .. start + size`` of the run keyed by ``key``: the keyword
+        arguments of :func:`carom.impact` (fixed operands as given)."""
+        if self._core_spec is None:
+            rng = np.random.Generator(np.random.PCG64([key[0], key[1], start]))
+            return self._numpy(rng, size)
+        from .. import _core
+
+        drawn = _core.draw(self._core_spec, key, start, size)
+        out = {}
+        for name in _ORDER:
+            a = self.operands[name]
+            if a is None:
+                continue
+            out[name] = drawn[name] if name in drawn else a
+        if self.bilateral is not None:
+            out["bilateral"] = self.bilateral
+        return out
+
+    def fused(self, key, start: int, size: int, edges: list) -> tuple[list, np.ndarray]:
+        """Impacts ``start .. start + size`` drawn, struck and reduced in the core."""
+        from .. import _core
+
+        return _core.fused(self._core_spec, key, start, size, edges, 0)
+
+    def observables(self) -> dict:
+        """The names and per-sample shapes of what the fused path reduces."""
+        obs = {"v": (self.m,), "dv": (self.m,), "mu": ()}
+        if self.k:
+            obs["lam"] = (self.k,)
+        obs.update({"energy_error": (), "cond": ()})
+        return obs
+
+    # -------------------------------------------------------------------------------------
+    # as a plain sampler
+
     def __call__(self, rng: np.random.Generator, size: int) -> dict:
+        """``size`` impacts for ``rng`` (a run draws from its seed instead: :meth:`draw`)."""
+        key = tuple(int(x) for x in rng.integers(0, 2**64, size=2, dtype=np.uint64))
+        return self.draw(key, 0, size)
+
+    def _numpy(self, rng, size) -> dict:
         out = {}
         for key in _ORDER:
             a = self.operands[key]
             if a is None:
                 continue
             out[key] = a.draw(rng, size) if isinstance(a, Law) else a
+        if isinstance(self.operands["restitution"], Law):
+            out["restitution"] = np.reshape(out["restitution"], (size,))
         if self.bilateral is not None:
             out["bilateral"] = self.bilateral
             out["v"] = _project(out["v"], self.bilateral, out.get("mass"), out.get("mass_matrix"))
@@ -220,6 +364,12 @@ class Impacts:
             if a is not None
         )
         return f"Impacts({parts})"
+
+
+def _projector(mm, g):
+    """``I − M⁻¹Gᵀ(GM⁻¹Gᵀ)⁻¹G``."""
+    minv_gt = np.linalg.solve(mm, g.T)
+    return np.eye(len(mm)) - minv_gt @ np.linalg.solve(g @ minv_gt, g)
 
 
 def _project(v, g, mass, mass_matrix):

@@ -79,13 +79,21 @@ class Statistic:
         nb = part["count"]
         na = self._count
         n = na + nb
-        with np.errstate(invalid="ignore", divide="ignore"):
-            fa, fb, ftot = na.astype(float), nb.astype(float), n.astype(float)
+        if not na.any():
+            self._mean, self._m2 = part["mean"].copy(), part["m2"].copy()
+        elif nb.all():
+            fa, fb = na.astype(float), nb.astype(float)
             delta = part["mean"] - self._mean
-            mean = self._mean + delta * (fb / ftot)
-            m2 = self._m2 + part["m2"] + delta * delta * (fa * fb / ftot)
-        self._mean = np.where(na == 0, part["mean"], np.where(nb == 0, self._mean, mean))
-        self._m2 = np.where(na == 0, part["m2"], np.where(nb == 0, self._m2, m2))
+            self._mean = self._mean + delta * (fb / (fa + fb))
+            self._m2 = self._m2 + part["m2"] + delta * delta * (fa * fb / (fa + fb))
+        else:  # some columns without values here (or before): Chan's formulas where both have
+            with np.errstate(invalid="ignore", divide="ignore"):
+                fa, fb = na.astype(float), nb.astype(float)
+                delta = part["mean"] - self._mean
+                mean = self._mean + delta * (fb / (fa + fb))
+                m2 = self._m2 + part["m2"] + delta * delta * (fa * fb / (fa + fb))
+            self._mean = np.where(na == 0, part["mean"], np.where(nb == 0, self._mean, mean))
+            self._m2 = np.where(na == 0, part["m2"], np.where(nb == 0, self._m2, m2))
         self._count = n
         self._missing = self._missing + part["missing"]
         self._min = np.minimum(self._min, part["min"])

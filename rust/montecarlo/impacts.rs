@@ -1,0 +1,416 @@
+//! Impacts drawn in the core: a sampler's operands drawn sample by sample from their laws,
+//! and the fused run — blocks of samples drawn, struck and reduced while they are in the
+//! caches, so a chunk's inputs and outputs never reach memory. A fused chunk gives the bits of
+//! the same samples drawn ([`Sampler::draw`]), struck by `carom.impact` and reduced
+//! ([`super::reduce`]): the same impacts, the same blocks of rows, merged in the same order.
+
+use rayon::prelude::*;
+
+use super::laws::{generator, Law};
+use super::reduce::{self, merge_into, tally, Column, Edges, BLOCK};
+use crate::api::{Batch, Error, Mass, Operand, Options, Outcome};
+use crate::driver::{solve_into, with_threads};
+use crate::simd::level;
+
+/// Where the velocities drawn are projected onto `G v = 0` in the kinetic metric.
+#[derive(Clone, Debug)]
+pub enum Projection {
+    None,
+    /// `v ← P v`, one `P = I − M⁻¹Gᵀ(GM⁻¹Gᵀ)⁻¹G` (row-major `m × m`) for the run.
+    Fixed(Vec<f64>),
+    /// Diagonal masses drawn per sample: `P` made for each.
+    PerSample,
+}
+
+/// What `carom.montecarlo.Impacts` draws: per operand a law (or a fixed value, shared).
+#[derive(Clone, Debug)]
+pub struct Sampler {
+    pub m: usize,
+    pub k: usize,
+    pub normal: Law,
+    pub mass: Law,
+    /// `mass` is a dense mass matrix (fixed), not diagonal masses.
+    pub dense: bool,
+    pub restitution: Law,
+    pub v: Law,
+    /// Fixed bilateral rows (row-major `k × m`).
+    pub bilateral: Option<Vec<f64>>,
+    pub projection: Projection,
+}
+
+/// One block's drawn operands (a drawn operand's rows; empty for a fixed one).
+#[derive(Clone, Debug, Default)]
+pub struct Drawn {
+    pub normal: Vec<f64>,
+    pub mass: Vec<f64>,
+    pub restitution: Vec<f64>,
+    pub v: Vec<f64>,
+}
+
+/// One block's reduction: per observable its columns, and the status counts.
+type Block = (Vec<Vec<Column>>, [u64; 256]);
+
+/// Mutable rows of a [`Drawn`] (an operand not drawn: empty).
+struct Rows<'a> {
+    normal: &'a mut [f64],
+    mass: &'a mut [f64],
+    restitution: &'a mut [f64],
+    v: &'a mut [f64],
+}
+
+impl<'a> Rows<'a> {
+    fn of(d: &'a mut Drawn) -> Self {
+        Rows {
+            normal: &mut d.normal,
+            mass: &mut d.mass,
+            restitution: &mut d.restitution,
+            v: &mut d.v,
+        }
+    }
+
+    /// The first `len` samples' rows, and the rest.
+    fn split(self, len: usize, m: usize) -> (Rows<'a>, Rows<'a>) {
+        fn cut(x: &mut [f64], at: usize) -> (&mut [f64], &mut [f64]) {
+            x.split_at_mut(at.min(x.len()))
+        }
+        let (n0, n1) = cut(self.normal, len * m);
+        let (m0, m1) = cut(self.mass, len * m);
+        let (r0, r1) = cut(self.restitution, len);
+        let (v0, v1) = cut(self.v, len * m);
+        (
+            Rows {
+                normal: n0,
+                mass: m0,
+                restitution: r0,
+                v: v0,
+            },
+            Rows {
+                normal: n1,
+                mass: m1,
+                restitution: r1,
+                v: v1,
+            },
+        )
+    }
+}
+
+/// A fused chunk: per observable (`v`, `dv`, `mu`, `lam` when `k > 0`, `energy_error`,
+/// `cond`) its columns' statistics over the OK impacts, and the status counts.
+#[derive(Clone, Debug)]
+pub struct Fused {
+    pub columns: Vec<Vec<Column>>,
+    pub tally: [u64; 256],
+}
+
+impl Sampler {
+    pub fn check(&self) -> Result<(), Error> {
+        let (m, k) = (self.m, self.k);
+        for (law, name, len) in [
+            (&self.normal, "normal", m),
+            (
+                &self.mass,
+                if self.dense { "mass_matrix" } else { "mass" },
+                if self.dense { m * m } else { m },
+            ),
+            (&self.restitution, "restitution", 1),
+            (&self.v, "v", m),
+        ] {
+            law.check(name)?;
+            if law.len() != len {
+                return Err(Error::Value(format!(
+                    "{name}: {} entries per sample, expected {len}",
+                    law.len()
+                )));
+            }
+        }
+        if self.dense && !self.mass.is_fixed() {
+            return Err(Error::Value("mass_matrix: must be fixed".into()));
+        }
+        match (&self.bilateral, &self.projection) {
+            (None, Projection::None) => {}
+            (Some(g), Projection::Fixed(p)) if g.len() == k * m && p.len() == m * m => {}
+            (Some(g), Projection::PerSample) if g.len() == k * m && !self.dense => {}
+            _ => {
+                return Err(Error::Value(
+                    "bilateral: rows and projection disagree".into(),
+                ))
+            }
+        }
+        Ok(())
+    }
+
+    /// The observables' widths, in order: v, dv, mu, (lam), energy_error, cond.
+    pub fn widths(&self) -> Vec<usize> {
+        let mut w = vec![self.m, self.m, 1];
+        if self.k > 0 {
+            w.push(self.k);
+        }
+        w.extend([1, 1]);
+        w
+    }
+
+    /// Samples `start..start + n` under `key`, into `out` (its vectors resized).
+    pub fn draw_into(&self, key: [u64; 2], start: u64, n: usize, out: &mut Drawn) {
+        self.resize(n, out);
+        let mut rows = Rows::of(out);
+        self.draw_rows(key, start, n, &mut rows);
+    }
+
+    /// As [`Sampler::draw_into`], the blocks of [`BLOCK`] samples on the pool's threads.
+    pub fn draw(
+        &self,
+        key: [u64; 2],
+        start: u64,
+        n: usize,
+        threads: usize,
+    ) -> Result<Drawn, Error> {
+        let mut out = Drawn::default();
+        self.resize(n, &mut out);
+        let mut blocks = Vec::with_capacity(n.div_ceil(BLOCK));
+        let mut rest = Rows::of(&mut out);
+        let mut at = 0;
+        while at < n {
+            let len = BLOCK.min(n - at);
+            let (head, tail) = rest.split(len, self.m);
+            blocks.push((at, len, head));
+            rest = tail;
+            at += len;
+        }
+        with_threads(threads, |parallel| {
+            let one = |(at, len, rows): &mut (usize, usize, Rows<'_>)| {
+                self.draw_rows(key, start + *at as u64, *len, rows)
+            };
+            if parallel && blocks.len() > 1 {
+                blocks.par_iter_mut().for_each(one);
+            } else {
+                blocks.iter_mut().for_each(one);
+            }
+        })?;
+        Ok(out)
+    }
+
+    fn resize(&self, n: usize, out: &mut Drawn) {
+        let m = self.m;
+        let size = |law: &Law, w: usize| if law.is_fixed() { 0 } else { n * w };
+        out.normal.resize(size(&self.normal, m), 0.0);
+        out.mass.resize(size(&self.mass, m), 0.0);
+        out.restitution.resize(size(&self.restitution, 1), 0.0);
+        out.v.resize(n * m, 0.0);
+    }
+
+    fn draw_rows(&self, key: [u64; 2], start: u64, n: usize, out: &mut Rows<'_>) {
+        let (m, k) = (self.m, self.k);
+        let mut scratch = vec![0.0; m + k * m + k * k + 2 * k];
+        for i in 0..n {
+            let mut g = generator(key, start + i as u64);
+            for (law, buf, w) in [
+                (&self.normal, &mut *out.normal, m),
+                (&self.mass, &mut *out.mass, m),
+                (&self.restitution, &mut *out.restitution, 1),
+            ] {
+                if !law.is_fixed() {
+                    law.draw(&mut g, &mut buf[i * w..(i + 1) * w]);
+                }
+            }
+            let v = &mut out.v[i * m..(i + 1) * m];
+            self.v.draw(&mut g, v);
+            match &self.projection {
+                Projection::None => {}
+                Projection::Fixed(p) => {
+                    let x = &mut scratch[..m];
+                    x.copy_from_slice(v);
+                    for r in 0..m {
+                        v[r] = (0..m).map(|c| p[r * m + c] * x[c]).sum();
+                    }
+                }
+                Projection::PerSample => {
+                    let mass = match &self.mass {
+                        Law::Fixed(x) => &x[..],
+                        _ => &out.mass[i * m..(i + 1) * m],
+                    };
+                    let g = self.bilateral.as_deref().unwrap_or(&[]);
+                    project(v, mass, g, k, &mut scratch);
+                }
+            }
+        }
+    }
+
+    /// The batch of a block's drawn operands (fixed ones shared).
+    fn batch<'a>(&'a self, d: &'a Drawn) -> Result<(Batch<'a, f64>, Operand<'a, f64>), Error> {
+        let (m, k) = (self.m, self.k);
+        let op = |law: &'a Law, drawn: &'a [f64], w: usize| -> Result<Operand<'a, f64>, Error> {
+            match law {
+                Law::Fixed(x) => Ok(Operand::shared(x)),
+                _ => Operand::new(drawn, w),
+            }
+        };
+        let mass = op(&self.mass, &d.mass, if self.dense { m * m } else { m })?;
+        let batch = Batch {
+            m,
+            k,
+            mass: if self.dense {
+                Mass::Dense(mass)
+            } else {
+                Mass::Diagonal(mass)
+            },
+            bilateral: self.bilateral.as_deref().map(Operand::shared),
+            normal: op(&self.normal, &d.normal, m)?,
+            restitution: op(&self.restitution, &d.restitution, 1)?,
+        };
+        Ok((batch, Operand::new(&d.v, m)?))
+    }
+
+    /// A fused chunk: samples `start..start + n`, in blocks of rows as [`super::reduce`]
+    /// cuts a chunk, drawn, struck (carom's default options) and reduced, merged in order.
+    pub fn fused(
+        &self,
+        key: [u64; 2],
+        start: u64,
+        n: usize,
+        edges: &[Option<Vec<f64>>],
+        threads: usize,
+    ) -> Result<Fused, Error> {
+        self.check()?;
+        let widths = self.widths();
+        if edges.len() != widths.len() {
+            return Err(Error::Value(format!(
+                "edges: {} entries for {} observables",
+                edges.len(),
+                widths.len()
+            )));
+        }
+        let edges: Vec<Option<Edges>> = edges
+            .iter()
+            .map(|e| e.as_deref().map(Edges::new).transpose())
+            .collect::<Result<_, _>>()?;
+        let wide = level::active().map_err(Error::Unsupported)?;
+        let opts = Options {
+            threads: 1,
+            ..Options::default()
+        };
+        let blocks = n.div_ceil(BLOCK);
+        let one = |s: &mut (Drawn, Outcome<f64>),
+                   b: usize|
+         -> Result<(Vec<Vec<Column>>, [u64; 256]), Error> {
+            let rows = b * BLOCK..((b + 1) * BLOCK).min(n);
+            let len = rows.len();
+            let (drawn, out) = s;
+            self.draw_into(key, start + rows.start as u64, len, drawn);
+            let (batch, v) = self.batch(drawn)?;
+            resize(out, len, self.m, self.k);
+            solve_into(&batch, &v, &opts, out.as_mut())?;
+            let st = &out.status[..];
+            let cols: [&[f64]; 6] = [
+                &out.v,
+                &out.dv,
+                &out.mu,
+                &out.lam,
+                &out.energy_error,
+                &out.cond,
+            ];
+            let mut res = Vec::with_capacity(widths.len());
+            let mut w = widths.iter().zip(&edges);
+            for x in cols {
+                if x.is_empty() {
+                    continue; // lam without bilateral rows
+                }
+                let (&d, e) = w.next().expect("an observable per output");
+                res.push(reduce::block(x, d, Some(st), e.as_ref(), wide));
+            }
+            Ok((res, tally(st)))
+        };
+        let parts: Vec<Result<Block, Error>> = with_threads(threads, |parallel| {
+            let init = || (Drawn::default(), Outcome::<f64>::default());
+            if parallel && blocks > 1 {
+                (0..blocks).into_par_iter().map_init(init, one).collect()
+            } else {
+                let mut s = init();
+                (0..blocks).map(|b| one(&mut s, b)).collect()
+            }
+        })?;
+        let mut columns: Vec<Vec<Column>> = widths
+            .iter()
+            .zip(&edges)
+            .map(|(&d, e)| vec![Column::empty(e.as_ref().map_or(0, |e| e.bins())); d])
+            .collect();
+        let mut counts = [0u64; 256];
+        for p in parts {
+            let (cols, t) = p?;
+            for (c, part) in columns.iter_mut().zip(&cols) {
+                merge_into(c, part);
+            }
+            for (a, b) in counts.iter_mut().zip(t) {
+                *a += b;
+            }
+        }
+        Ok(Fused {
+            columns,
+            tally: counts,
+        })
+    }
+}
+
+/// The outputs of a block of `n` impacts, every one asked for.
+fn resize(out: &mut Outcome<f64>, n: usize, m: usize, k: usize) {
+    if out.mu.len() != n || out.lam.len() != n * k {
+        *out = Outcome {
+            v: vec![0.0; n * m].into(),
+            dv: vec![0.0; n * m].into(),
+            mu: vec![0.0; n].into(),
+            lam: vec![0.0; n * k].into(),
+            status: vec![0u8; n].into(),
+            energy_error: vec![0.0; n].into(),
+            cond: vec![0.0; n].into(),
+        };
+    }
+}
+
+/// `v ← v − M⁻¹Gᵀ(GM⁻¹Gᵀ)⁻¹G v` for diagonal masses `mass` and rows `g` (`k × m`).
+fn project(v: &mut [f64], mass: &[f64], g: &[f64], k: usize, scratch: &mut [f64]) {
+    let m = v.len();
+    let (s, rest) = scratch.split_at_mut(k * k);
+    let (y, _) = rest.split_at_mut(k);
+    // S = G M⁻¹ Gᵀ and y = G v.
+    for a in 0..k {
+        y[a] = (0..m).map(|c| g[a * m + c] * v[c]).sum();
+        for b in 0..=a {
+            let x: f64 = (0..m).map(|c| g[a * m + c] * g[b * m + c] / mass[c]).sum();
+            s[a * k + b] = x;
+            s[b * k + a] = x;
+        }
+    }
+    // Cholesky S = L Lᵀ in place (lower), then y ← S⁻¹ y.
+    for j in 0..k {
+        let mut d = s[j * k + j];
+        for p in 0..j {
+            d -= s[j * k + p] * s[j * k + p];
+        }
+        let d = d.max(f64::MIN_POSITIVE).sqrt();
+        s[j * k + j] = d;
+        for i in j + 1..k {
+            let mut x = s[i * k + j];
+            for p in 0..j {
+                x -= s[i * k + p] * s[j * k + p];
+            }
+            s[i * k + j] = x / d;
+        }
+    }
+    for i in 0..k {
+        let mut x = y[i];
+        for p in 0..i {
+            x -= s[i * k + p] * y[p];
+        }
+        y[i] = x / s[i * k + i];
+    }
+    for i in (0..k).rev() {
+        let mut x = y[i];
+        for p in i + 1..k {
+            x -= s[p * k + i] * y[p];
+        }
+        y[i] = x / s[i * k + i];
+    }
+    for c in 0..m {
+        let gty: f64 = (0..k).map(|a| g[a * m + c] * y[a]).sum();
+        v[c] -= gty / mass[c];
+    }
+}
