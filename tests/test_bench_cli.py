@@ -370,5 +370,6 @@ def test_montecarlo_quick_reports_overhead_and_dask(tmp_path):
         r = recs[name]
         assert r["run_drawn_ns"] > 0 and r["impact_ns"] > 0
         assert r["overhead"] == pytest.approx(r["run_drawn_ns"] / r["impact_ns"] - 1)
+        assert r["fused_vs_numpy"] == pytest.approx(r["run_numpy_ns"] / r["fused_ns"])
     if importlib.util.find_spec("distributed") is not None:
         assert "of local" in res.stdout and recs["wall dask"]["dask_rate"] > 0

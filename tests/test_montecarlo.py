@@ -239,6 +239,28 @@ def test_threads_change_no_bit():
     assert_same_summary(*runs)
 
 
+_MEMORY = """
+import resource
+from carom.montecarlo import experiments, run
+ex = experiments.particles()
+run(ex.sample, 300_000, progress=False, fused=False)  # the chunk-sized buffers made once
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+s = run(ex.sample, 4_000_000, progress=False, fused=False)
+after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+assert sum(s.status_counts.values()) == 4_000_000
+print((after - before) / 1024)
+"""
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="ru_maxrss in KiB")
+def test_memory_is_a_few_chunks_whatever_n():
+    # 4·10⁶ impacts of m = 6 hold ~1 GB of operands and outputs; a run holds a few chunks
+    out = subprocess.run(
+        [sys.executable, "-c", _MEMORY], capture_output=True, text=True, timeout=300, check=True
+    )
+    assert float(out.stdout) < 100, out.stdout
+
+
 def test_chunk_i_draws_from_the_spawned_stream():
     ss = np.random.SeedSequence(11).spawn(3)[2]
     want = np.random.Generator(np.random.PCG64(ss)).random(5)

@@ -284,48 +284,18 @@ impl Sampler {
             .map(|e| e.as_deref().map(Edges::new).transpose())
             .collect::<Result<_, _>>()?;
         let wide = level::active().map_err(Error::Unsupported)?;
-        let opts = Options {
-            threads: 1,
-            ..Options::default()
-        };
         let blocks = n.div_ceil(BLOCK);
-        let one = |s: &mut (Drawn, Outcome<f64>),
-                   b: usize|
-         -> Result<(Vec<Vec<Column>>, [u64; 256]), Error> {
+        let one = |b: usize| -> Result<Block, Error> {
             let rows = b * BLOCK..((b + 1) * BLOCK).min(n);
-            let len = rows.len();
-            let (drawn, out) = s;
-            self.draw_into(key, start + rows.start as u64, len, drawn);
-            let (batch, v) = self.batch(drawn)?;
-            resize(out, len, self.m, self.k);
-            solve_into(&batch, &v, &opts, out.as_mut())?;
-            let st = &out.status[..];
-            let cols: [&[f64]; 6] = [
-                &out.v,
-                &out.dv,
-                &out.mu,
-                &out.lam,
-                &out.energy_error,
-                &out.cond,
-            ];
-            let mut res = Vec::with_capacity(widths.len());
-            let mut w = widths.iter().zip(&edges);
-            for x in cols {
-                if x.is_empty() {
-                    continue; // lam without bilateral rows
-                }
-                let (&d, e) = w.next().expect("an observable per output");
-                res.push(reduce::block(x, d, Some(st), e.as_ref(), wide));
-            }
-            Ok((res, tally(st)))
+            SCRATCH.with_borrow_mut(|s| {
+                self.block(s, key, start + rows.start as u64, rows.len(), &edges, wide)
+            })
         };
         let parts: Vec<Result<Block, Error>> = with_threads(threads, |parallel| {
-            let init = || (Drawn::default(), Outcome::<f64>::default());
             if parallel && blocks > 1 {
-                (0..blocks).into_par_iter().map_init(init, one).collect()
+                (0..blocks).into_par_iter().map(one).collect()
             } else {
-                let mut s = init();
-                (0..blocks).map(|b| one(&mut s, b)).collect()
+                (0..blocks).map(one).collect()
             }
         })?;
         let mut columns: Vec<Vec<Column>> = widths
@@ -348,11 +318,57 @@ impl Sampler {
             tally: counts,
         })
     }
+
+    /// Samples `first..first + len` drawn, struck and reduced in a thread's scratch.
+    fn block(
+        &self,
+        (drawn, out): &mut (Drawn, Outcome<f64>),
+        key: [u64; 2],
+        first: u64,
+        len: usize,
+        edges: &[Option<Edges>],
+        wide: level::Level,
+    ) -> Result<Block, Error> {
+        let opts = Options {
+            threads: 1,
+            ..Options::default()
+        };
+        self.draw_into(key, first, len, drawn);
+        let (batch, v) = self.batch(drawn)?;
+        resize(out, len, self.m, self.k);
+        solve_into(&batch, &v, &opts, out.as_mut())?;
+        let st = &out.status[..];
+        let outputs: [&[f64]; 6] = [
+            &out.v,
+            &out.dv,
+            &out.mu,
+            &out.lam,
+            &out.energy_error,
+            &out.cond,
+        ];
+        let widths = self.widths();
+        let mut w = widths.iter().zip(edges);
+        let mut res = Vec::with_capacity(widths.len());
+        for x in outputs {
+            if x.is_empty() {
+                continue; // lam without bilateral rows
+            }
+            let (&d, e) = w.next().expect("an observable per output");
+            res.push(reduce::block(x, d, Some(st), e.as_ref(), wide));
+        }
+        Ok((res, tally(st)))
+    }
+}
+
+thread_local! {
+    /// A thread's block of drawn operands and outputs, kept for its next block: fresh memory
+    /// each time would fault its pages in (a block's buffers pass malloc's mmap threshold).
+    static SCRATCH: std::cell::RefCell<(Drawn, Outcome<f64>)> = Default::default();
 }
 
 /// The outputs of a block of `n` impacts, every one asked for.
 fn resize(out: &mut Outcome<f64>, n: usize, m: usize, k: usize) {
-    if out.mu.len() != n || out.lam.len() != n * k {
+    if out.v.len() != n * m || out.mu.len() != n || out.lam.len() != n * k {
         *out = Outcome {
             v: vec![0.0; n * m].into(),
             dv: vec![0.0; n * m].into(),

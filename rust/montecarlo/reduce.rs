@@ -290,6 +290,7 @@ fn one_block(x: &[f64], d: usize, status: Option<&[u8]>, edges: Option<&Edges>) 
     let sh: Vec<f64> = (0..w).map(|t| shift[t % d]).collect();
     let mut acc = Sums::new(w);
     let mut mask = vec![true; w];
+    let row_of: Vec<usize> = (0..w).map(|t| t / d).collect();
     let mut kept = 0u64;
     let groups = rows / g;
     for q in 0..groups {
@@ -298,10 +299,10 @@ fn one_block(x: &[f64], d: usize, status: Option<&[u8]>, edges: Option<&Edges>) 
         match s {
             Some(s) if s.iter().any(|&c| c != 0) => {
                 // A row left out is a row of values not counted, as a non-finite one is.
-                for (r, &c) in s.iter().enumerate() {
-                    mask[r * d..(r + 1) * d].fill(c == 0);
-                    kept += (c == 0) as u64;
+                for (m, &r) in mask.iter_mut().zip(&row_of) {
+                    *m = s[r] == 0;
                 }
+                kept += s.iter().filter(|&&c| c == 0).count() as u64;
                 acc.add(0, vals, &sh, Some(&mask));
             }
             _ => {
@@ -395,6 +396,15 @@ impl Sums {
     /// `sh` there.
     #[inline(always)]
     fn add(&mut self, at: usize, vals: &[f64], sh: &[f64], mask: Option<&[bool]>) {
+        // Two loops, so that neither tests for the mask inside.
+        match mask {
+            Some(m) => self.add_where(at, vals, sh, |t| m[t]),
+            None => self.add_where(at, vals, sh, |_| true),
+        }
+    }
+
+    #[inline(always)]
+    fn add_where(&mut self, at: usize, vals: &[f64], sh: &[f64], keep: impl Fn(usize) -> bool) {
         let r = at..at + vals.len();
         let (n, s1) = (&mut self.n[r.clone()], &mut self.s1[r.clone()]);
         let (s2, lo, hi) = (
@@ -405,7 +415,7 @@ impl Sums {
         let sh = &sh[r];
         for t in 0..vals.len() {
             let v = vals[t];
-            let ok = v.is_finite() & mask.is_none_or(|m| m[t]);
+            let ok = v.is_finite() & keep(t);
             let y = if ok { v - sh[t] } else { 0.0 };
             n[t] += if ok { 1.0 } else { 0.0 };
             s1[t] += y;

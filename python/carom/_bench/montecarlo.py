@@ -2,9 +2,11 @@
 bare impacts, timed side by side in one process (round-robin rounds).
 
 For each experiment, on the same chunks: ``carom.impact`` alone on pre-drawn samples; the run's
-general path on those pre-drawn samples (its overhead: observing, reducing, merging); the
-whole run with its NumPy sampling; and, with dask.distributed installed, the whole run on a
-two-process ``LocalCluster`` against the same run locally."""
+general path on those pre-drawn samples (its overhead: observing, reducing, merging); the run
+with the same laws drawn by NumPy in a sampler of the user's (the general path as a user
+would write it); the fused path (drawn, struck and reduced in the core); and, with
+dask.distributed installed, the whole run on a two-process ``LocalCluster`` against the same
+run locally."""
 
 from __future__ import annotations
 
@@ -18,13 +20,8 @@ from .timing import interleaved
 
 
 def _presampled(ex, n, chunk):
-    from ..montecarlo._chunk import generator
-
-    chunks = []
-    for i in range(-(-n // chunk)):
-        size = min(chunk, n - i * chunk)
-        chunks.append(ex.sample(generator(0, i), size))
-    return chunks
+    key = ex.sample.key(0)
+    return [ex.sample.draw(key, i, min(chunk, n - i)) for i in range(0, n, chunk)]
 
 
 def montecarlo_table(args) -> list[dict]:
@@ -36,7 +33,7 @@ def montecarlo_table(args) -> list[dict]:
     print(f"\nMonte Carlo runs (carom.montecarlo): n = {n:,}, chunk = {chunk:,}")
     print(
         f"{'experiment':12s} {'impact alone':>13s} {'run, drawn':>11s} {'overhead':>9s} "
-        f"{'run, sampled':>13s} {'sampling share':>15s}"
+        f"{'NumPy sampler':>14s} {'fused':>9s} {'fused vs NumPy':>15s} {'vs impact':>10s}"
     )
     for name in ("particles", "broadcast", "wall"):
         ex = experiments.ALL[name]()
@@ -50,27 +47,36 @@ def montecarlo_table(args) -> list[dict]:
             it = iter(chunks)
             return run(lambda rng, size, it=it: next(it), n, chunk=chunk, progress=False)
 
-        def sampled(ex=ex):
+        def numpy_sampler(ex=ex):
+            return run(ex.sample._numpy, n, chunk=chunk, progress=False)
+
+        def fused(ex=ex):
             return run(ex.sample, n, chunk=chunk, progress=False)
 
-        t = interleaved({"bare": bare, "drawn": drawn, "sampled": sampled}, repeat, 60.0)
-        b, d, s = (min(t[k]) for k in ("bare", "drawn", "sampled"))
+        impls = {"bare": bare, "drawn": drawn, "numpy": numpy_sampler, "fused": fused}
+        t = {k: min(v) for k, v in interleaved(impls, repeat, 60.0).items()}
         row = {
             "experiment": name,
             "n": n,
-            "impact_ns": b / n * 1e9,
-            "run_drawn_ns": d / n * 1e9,
-            "overhead": d / b - 1,
-            "run_sampled_ns": s / n * 1e9,
-            "sampling_share": (s - d) / s,
+            "impact_ns": t["bare"] / n * 1e9,
+            "run_drawn_ns": t["drawn"] / n * 1e9,
+            "overhead": t["drawn"] / t["bare"] - 1,
+            "run_numpy_ns": t["numpy"] / n * 1e9,
+            "fused_ns": t["fused"] / n * 1e9,
+            "fused_vs_numpy": t["numpy"] / t["fused"],
+            "fused_vs_impact": t["fused"] / t["bare"],
         }
         rows.append(row)
         print(
             f"{name:12s} {row['impact_ns']:10.1f} ns {row['run_drawn_ns']:8.1f} ns "
-            f"{100 * row['overhead']:8.1f}% {row['run_sampled_ns']:10.1f} ns "
-            f"{100 * row['sampling_share']:14.0f}%"
+            f"{100 * row['overhead']:8.1f}% {row['run_numpy_ns']:11.1f} ns "
+            f"{row['fused_ns']:6.1f} ns {row['fused_vs_numpy']:14.2f}× "
+            f"{row['fused_vs_impact']:9.2f}×"
         )
-    print("target: the run's overhead over the bare impacts <= 10 % (sampling excluded)")
+    print(
+        "targets: the run's overhead over the bare impacts <= 10 % (sampling excluded); the "
+        "fused path >= 5× the run with a NumPy sampler, and within 2× of the bare impacts"
+    )
     off = {x.strip() for x in os.environ.get("CAROM_BENCH_DISABLE", "").split(",")}
     if "dask" not in off and importlib.util.find_spec("distributed") is not None:
         rows += _dask_rows(args, quick)
