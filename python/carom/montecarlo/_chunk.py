@@ -196,10 +196,10 @@ def _fusable(plan: Plan, edges: dict) -> list | None:
     return out
 
 
-def _fused(plan: Plan, i: int, key, edges: list) -> Part:
+def _fused(plan: Plan, i: int, key, edges: list, threads: int) -> Part:
     rows = plan.rows(i)
     s = plan.sample
-    cols, tally = s.fused(key, rows.start, len(rows), edges)
+    cols, tally = s.fused(key, rows.start, len(rows), edges, threads)
     part = Part(i, len(rows), counted="status", tally=tally)
     for (name, shape), r, e in zip(s.observables().items(), cols, edges, strict=True):
         part.shapes[name] = shape
@@ -209,8 +209,9 @@ def _fused(plan: Plan, i: int, key, edges: list) -> Part:
     return part
 
 
-def compute(plan: Plan, i: int, edges: dict) -> Part:
-    """Chunk ``i``: sample, evaluate, observe, reduce (and keep the per-sample outputs)."""
+def compute(plan: Plan, i: int, edges: dict, threads: int = 0) -> Part:
+    """Chunk ``i``: sample, evaluate, observe, reduce (and keep the per-sample outputs); the
+    core's own work (drawing, reducing) on ``threads`` threads (0: all)."""
     from ._samplers import Impacts
 
     rows = plan.rows(i)
@@ -220,7 +221,7 @@ def compute(plan: Plan, i: int, edges: dict) -> Part:
             key = plan.sample.key(plan.seed)
             fused_edges = _fusable(plan, edges)
             if fused_edges is not None:
-                return _fused(plan, i, key, fused_edges)
+                return _fused(plan, i, key, fused_edges, threads)
             kwargs = plan.sample.draw(key, rows.start, size)
         else:
             kwargs = plan.sample(generator(plan.seed, i), size)
@@ -255,7 +256,7 @@ def compute(plan: Plan, i: int, edges: dict) -> Part:
         if e is not None:
             e = np.ascontiguousarray(e, dtype=np.float64)
             part.edges[name] = e
-        r = dict(_core.reduce(x, where, e, 0))
+        r = dict(_core.reduce(x, where, e, threads))
         if _quantiles_for(plan, name):
             _subsample(x, where, r)
         part.shapes[name] = shape
@@ -266,6 +267,12 @@ def compute(plan: Plan, i: int, edges: dict) -> Part:
 
         write_part(plan.keep, i, rows.start, kept, status, counted)
     return part
+
+
+def compute_many(plan: Plan, first: int, stop: int, edges: dict) -> list[Part]:
+    """Chunks ``first .. stop - 1`` (a Dask task): one thread each, as the worker's threads
+    are Dask's to share out."""
+    return [compute(plan, i, edges, threads=1) for i in range(first, stop)]
 
 
 def _subsample(x: np.ndarray, where, r: dict) -> None:

@@ -321,11 +321,14 @@ class Impacts:
             out["bilateral"] = self.bilateral
         return out
 
-    def fused(self, key, start: int, size: int, edges: list) -> tuple[list, np.ndarray]:
-        """Impacts ``start .. start + size`` drawn, struck and reduced in the core."""
+    def fused(
+        self, key, start: int, size: int, edges: list, threads: int = 0
+    ) -> tuple[list, np.ndarray]:
+        """Impacts ``start .. start + size`` drawn, struck and reduced in the core (on
+        ``threads`` threads; 0: all)."""
         from .. import _core
 
-        return _core.fused(self._core_spec, key, start, size, edges, 0)
+        return _core.fused(self._core_spec, key, start, size, edges, threads)
 
     def observables(self) -> dict:
         """The names and per-sample shapes of what the fused path reduces."""
