@@ -385,17 +385,21 @@ def test_sampler_and_law_errors_name_the_argument():
 
 
 @pytest.mark.parametrize("name", sorted(experiments.ALL))
-@pytest.mark.parametrize("chunk", [3000, 65536])
-def test_the_fused_path_gives_the_general_paths_bits(name, chunk):
+@pytest.mark.parametrize(("n", "chunk"), [(20_000, 3000), (20_000, 65536), (6148, 2049)])
+@pytest.mark.parametrize("sampler", ["core", "numpy"])
+def test_reduced_in_the_core_gives_the_general_paths_bits(name, n, chunk, sampler):
+    # Drawn by the core and fused, or drawn by NumPy and struck in the core: the bits of
+    # carom.impact's outputs reduced (chunks of 2049 end in blocks of one impact).
     ex = experiments.ALL[name]()
     assert ex.sample.fusable
+    sample = ex.sample if sampler == "core" else ex.sample._numpy
     kw = dict(seed=9, chunk=chunk, bins=12, progress=False)
-    fused = mc.run(ex.sample, 20_000, **kw)
-    general = mc.run(ex.sample, 20_000, fused=False, **kw)
-    assert_same_summary(fused, general)
-    for k in fused:
-        assert np.array_equal(fused[k].histogram.counts, general[k].histogram.counts)
-        assert np.array_equal(fused[k].histogram.edges, general[k].histogram.edges)
+    fast = mc.run(sample, n, **kw)
+    general = mc.run(sample, n, fused=False, **kw)
+    assert_same_summary(fast, general)
+    for k in fast:
+        assert np.array_equal(fast[k].histogram.counts, general[k].histogram.counts)
+        assert np.array_equal(fast[k].histogram.edges, general[k].histogram.edges)
 
 
 def test_an_impact_is_drawn_by_its_index_alone():
@@ -443,6 +447,31 @@ def test_the_core_draws_the_stated_laws():
     e = s.draw((3, 4), 0, 20_000)["restitution"]
     d, crit = _ks(e, lambda t: (t - 0.2) / 0.2)
     assert e.shape == (20_000,) and d < crit
+
+
+def test_an_elementwise_law_widens_to_its_operand():
+    s = mc.Impacts(v=mc.Normal(np.zeros(3), 1.0), normal=[0.0, 0.0, 1.0], mass=mc.LogUniform(1, 4))
+    mass = s.draw((5, 6), 0, 20_000)["mass"]
+    assert mass.shape == (20_000, 3)
+    assert abs(np.corrcoef(mass[:, 0], mass[:, 1])[0, 1]) < 0.03  # independent entries
+    d, crit = _ks(mass[:, 2], lambda t: np.log(t) / np.log(4.0))
+    assert d < crit
+    with pytest.raises(ValueError, match=r"mass must have the shape \(3,\)"):
+        mc.Impacts(v=mc.Normal(np.zeros(3)), normal=[0.0, 0.0, 1.0], mass=mc.Uniform([1, 2], 3))
+    with pytest.raises(ValueError, match="normal must have the shape"):
+        mc.Impacts(v=mc.Normal(np.zeros(3)), normal=mc.Direction(2), mass=[1.0, 1.0, 1.0])
+
+
+def test_bad_impacts_in_a_run_are_counted_not_raised():
+    degenerate = mc.Impacts(v=mc.Normal([0.0, 0.0]), normal=[0.0, 0.0], mass=[1.0, 1.0])
+    s = mc.run(degenerate, 100, progress=False)
+    assert s.status_counts[carom.Status.DEGENERATE] == 100 and s["v"].count.tolist() == [0, 0]
+    assert np.isnan(s["v"].mean).all()
+    negative = mc.Impacts(v=mc.Normal([-1.0]), normal=[1.0], mass=mc.Uniform(-1.0, 1.0))
+    s = mc.run(negative, 10_000, progress=False)
+    bad = s.status_counts[carom.Status.BAD_MASS]
+    separating = s.status_counts[carom.Status.SEPARATING]
+    assert 4500 < bad < 5500 and s["v"].count + bad + separating == 10_000
 
 
 def test_a_law_of_ones_own_is_drawn_with_numpy():

@@ -16,6 +16,7 @@ __all__ = [
     "impact_into_f64",
     "impact_map_f32",
     "impact_map_f64",
+    "impact_reduce",
     "overlapping",
     "reduce",
     "release_buffers",
@@ -148,6 +149,19 @@ _Sampler = tuple[
 ]
 
 def draw(spec: _Sampler, key: tuple[int, int], start: int, n: int) -> dict[str, np.ndarray]: ...
+def impact_reduce(
+    v: _F64,
+    normal: _F64,
+    mass: _F64,
+    dense: bool,
+    bilateral: _F64 | None,
+    restitution: _F64,
+    method: str,
+    precision: str,
+    admissible_tol: float,
+    threads: int,
+    edges: list[list[float] | None],
+) -> tuple[list[dict[str, np.ndarray]], np.ndarray]: ...
 def fused(
     spec: _Sampler,
     key: tuple[int, int],

@@ -82,6 +82,28 @@ impl<'a, T> Operand<'a, T> {
     pub(crate) fn stride(&self) -> usize {
         self.stride
     }
+    /// Rows `r` of a per-impact operand (a shared one as it is).
+    pub fn rows_in(&self, r: std::ops::Range<usize>) -> Self {
+        if self.is_shared() {
+            // SAFETY: the operand's own parts.
+            return unsafe { Self::from_raw_parts(self.first, 1, self.len, self.stride) };
+        }
+        assert!(
+            r.start <= r.end && r.end <= self.rows,
+            "rows {r:?} of {}",
+            self.rows
+        );
+        // SAFETY: rows r.start..r.end lie within the operand's rows (asserted), at its stride.
+        unsafe {
+            Self::from_raw_parts(
+                self.first.add(r.start * self.stride),
+                r.end - r.start,
+                self.len,
+                self.stride,
+            )
+        }
+    }
+
     /// The row of impact `i`.
     #[inline(always)]
     pub fn row(&self, i: usize) -> &'a [T] {
@@ -124,6 +146,23 @@ pub struct Batch<'a, T> {
     pub normal: Operand<'a, T>,
     /// Restitution `e ∈ [0, 1]`, rows of 1.
     pub restitution: Operand<'a, T>,
+}
+
+impl<'a, T> Batch<'a, T> {
+    /// Impacts `r` of the batch (shared operands as they are).
+    pub fn rows_in(&self, r: std::ops::Range<usize>) -> Batch<'a, T> {
+        Batch {
+            m: self.m,
+            k: self.k,
+            mass: match &self.mass {
+                Mass::Diagonal(o) => Mass::Diagonal(o.rows_in(r.clone())),
+                Mass::Dense(o) => Mass::Dense(o.rows_in(r.clone())),
+            },
+            bilateral: self.bilateral.as_ref().map(|g| g.rows_in(r.clone())),
+            normal: self.normal.rows_in(r.clone()),
+            restitution: self.restitution.rows_in(r),
+        }
+    }
 }
 
 impl<T> Batch<'_, T> {

@@ -224,3 +224,42 @@ pub(super) fn fused<'py>(
         .collect::<PyResult<Vec<_>>>()?;
     Ok((cols, f.tally.to_vec().into_pyarray(py)))
 }
+
+/// A flattened batch (as `impact_f64` takes it) struck and reduced block by block in the core:
+/// per observable `reduce`'s dict, and the status counts — the bits of `impact_f64` and then
+/// `reduce` over its outputs, without the outputs.
+#[pyfunction]
+#[pyo3(signature = (v, normal, mass, dense, bilateral, restitution, method, precision, admissible_tol, threads, edges))]
+#[allow(clippy::too_many_arguments)]
+pub(super) fn impact_reduce<'py>(
+    py: Python<'py>,
+    v: PyReadonlyArray2<'py, f64>,
+    normal: PyReadonlyArray2<'py, f64>,
+    mass: PyReadonlyArray2<'py, f64>,
+    dense: bool,
+    bilateral: Option<PyReadonlyArray2<'py, f64>>,
+    restitution: PyReadonlyArray2<'py, f64>,
+    method: &str,
+    precision: &str,
+    admissible_tol: f64,
+    threads: usize,
+    edges: Vec<Option<Vec<f64>>>,
+) -> PyResult<(Vec<Bound<'py, PyDict>>, Counts<'py>)> {
+    let opts = super::options(
+        method,
+        precision,
+        admissible_tol,
+        threads,
+        crate::api::Outputs::default(),
+    )?;
+    let batch = super::batch(&normal, &mass, dense, bilateral.as_ref(), &restitution)?;
+    let v = super::operand(&v, "v")?;
+    let f = enter(py, || montecarlo::struck(&batch, &v, &opts, &edges))?;
+    let cols = f
+        .columns
+        .iter()
+        .zip(&edges)
+        .map(|(c, e)| columns(py, c, e.is_some()))
+        .collect::<PyResult<Vec<_>>>()?;
+    Ok((cols, f.tally.to_vec().into_pyarray(py)))
+}

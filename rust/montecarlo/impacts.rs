@@ -141,12 +141,7 @@ impl Sampler {
 
     /// The observables' widths, in order: v, dv, mu, (lam), energy_error, cond.
     pub fn widths(&self) -> Vec<usize> {
-        let mut w = vec![self.m, self.m, 1];
-        if self.k > 0 {
-            w.push(self.k);
-        }
-        w.extend([1, 1]);
-        w
+        widths(self.m, self.k)
     }
 
     /// Samples `start..start + n` under `key`, into `out` (its vectors resized).
@@ -271,51 +266,14 @@ impl Sampler {
         threads: usize,
     ) -> Result<Fused, Error> {
         self.check()?;
-        let widths = self.widths();
-        if edges.len() != widths.len() {
-            return Err(Error::Value(format!(
-                "edges: {} entries for {} observables",
-                edges.len(),
-                widths.len()
-            )));
-        }
-        let edges: Vec<Option<Edges>> = edges
-            .iter()
-            .map(|e| e.as_deref().map(Edges::new).transpose())
-            .collect::<Result<_, _>>()?;
+        let w = self.widths();
+        let edges = edges_of(edges, w.len())?;
         let wide = level::active().map_err(Error::Unsupported)?;
-        let blocks = n.div_ceil(BLOCK);
-        let one = |b: usize| -> Result<Block, Error> {
+        merged(n.div_ceil(BLOCK), &w, &edges, threads, |b| {
             let rows = b * BLOCK..((b + 1) * BLOCK).min(n);
             SCRATCH.with_borrow_mut(|s| {
                 self.block(s, key, start + rows.start as u64, rows.len(), &edges, wide)
             })
-        };
-        let parts: Vec<Result<Block, Error>> = with_threads(threads, |parallel| {
-            if parallel && blocks > 1 {
-                (0..blocks).into_par_iter().map(one).collect()
-            } else {
-                (0..blocks).map(one).collect()
-            }
-        })?;
-        let mut columns: Vec<Vec<Column>> = widths
-            .iter()
-            .zip(&edges)
-            .map(|(&d, e)| vec![Column::empty(e.as_ref().map_or(0, |e| e.bins())); d])
-            .collect();
-        let mut counts = [0u64; 256];
-        for p in parts {
-            let (cols, t) = p?;
-            for (c, part) in columns.iter_mut().zip(&cols) {
-                merge_into(c, part);
-            }
-            for (a, b) in counts.iter_mut().zip(t) {
-                *a += b;
-            }
-        }
-        Ok(Fused {
-            columns,
-            tally: counts,
         })
     }
 
@@ -335,29 +293,128 @@ impl Sampler {
         };
         self.draw_into(key, first, len, drawn);
         let (batch, v) = self.batch(drawn)?;
-        resize(out, len, self.m, self.k);
-        solve_into(&batch, &v, &opts, out.as_mut())?;
-        let st = &out.status[..];
-        let outputs: [&[f64]; 6] = [
-            &out.v,
-            &out.dv,
-            &out.mu,
-            &out.lam,
-            &out.energy_error,
-            &out.cond,
-        ];
-        let widths = self.widths();
-        let mut w = widths.iter().zip(edges);
-        let mut res = Vec::with_capacity(widths.len());
-        for x in outputs {
-            if x.is_empty() {
-                continue; // lam without bilateral rows
-            }
-            let (&d, e) = w.next().expect("an observable per output");
-            res.push(reduce::block(x, d, Some(st), e.as_ref(), wide));
-        }
-        Ok((res, tally(st)))
+        strike(&batch, &v, &opts, out, edges, wide)
     }
+}
+
+/// A batch's impacts struck into `out` and reduced: per observable (v, dv, mu, lam when
+/// `k > 0`, energy_error, cond) its columns over the OK impacts, and the status counts.
+fn strike(
+    batch: &Batch<'_, f64>,
+    v: &Operand<'_, f64>,
+    opts: &Options,
+    out: &mut Outcome<f64>,
+    edges: &[Option<Edges>],
+    wide: level::Level,
+) -> Result<Block, Error> {
+    let (m, k) = (batch.m, batch.k);
+    let len = batch.count(v)?;
+    resize(out, len, m, k);
+    solve_into(batch, v, opts, out.as_mut())?;
+    let st = &out.status[..];
+    let outputs: [(&[f64], usize); 6] = [
+        (&out.v, m),
+        (&out.dv, m),
+        (&out.mu, 1),
+        (&out.lam, k),
+        (&out.energy_error, 1),
+        (&out.cond, 1),
+    ];
+    let mut e = edges.iter();
+    let mut res = Vec::with_capacity(edges.len());
+    for (x, d) in outputs {
+        if d == 0 {
+            continue; // lam without bilateral rows
+        }
+        let e = e.next().expect("edges for every observable");
+        res.push(reduce::block(x, d, Some(st), e.as_ref(), wide));
+    }
+    Ok((res, tally(st)))
+}
+
+/// The observables' widths for `m` coordinates and `k` rows: v, dv, mu, (lam), energy_error,
+/// cond.
+fn widths(m: usize, k: usize) -> Vec<usize> {
+    let mut w = vec![m, m, 1];
+    if k > 0 {
+        w.push(k);
+    }
+    w.extend([1, 1]);
+    w
+}
+
+/// `edges` (one entry per observable) checked.
+fn edges_of(edges: &[Option<Vec<f64>>], n: usize) -> Result<Vec<Option<Edges<'_>>>, Error> {
+    if edges.len() != n {
+        return Err(Error::Value(format!(
+            "edges: {} entries for {n} observables",
+            edges.len()
+        )));
+    }
+    edges
+        .iter()
+        .map(|e| e.as_deref().map(Edges::new).transpose())
+        .collect()
+}
+
+/// Blocks `0..blocks` reduced by `one`, on the pool's threads, merged in order.
+fn merged(
+    blocks: usize,
+    widths: &[usize],
+    edges: &[Option<Edges>],
+    threads: usize,
+    one: impl Fn(usize) -> Result<Block, Error> + Sync,
+) -> Result<Fused, Error> {
+    let parts: Vec<Result<Block, Error>> = with_threads(threads, |parallel| {
+        if parallel && blocks > 1 {
+            (0..blocks).into_par_iter().map(&one).collect()
+        } else {
+            (0..blocks).map(&one).collect()
+        }
+    })?;
+    let mut columns: Vec<Vec<Column>> = widths
+        .iter()
+        .zip(edges)
+        .map(|(&d, e)| vec![Column::empty(e.as_ref().map_or(0, |e| e.bins())); d])
+        .collect();
+    let mut counts = [0u64; 256];
+    for p in parts {
+        let (cols, t) = p?;
+        for (c, part) in columns.iter_mut().zip(&cols) {
+            merge_into(c, part);
+        }
+        for (a, b) in counts.iter_mut().zip(t) {
+            *a += b;
+        }
+    }
+    Ok(Fused {
+        columns,
+        tally: counts,
+    })
+}
+
+/// A batch of impacts given as arrays, struck and reduced block by block (the blocks of rows
+/// [`super::reduce`] cuts) while each block is in the caches: the bits of `solve` and then
+/// `reduce` over its outputs, without the outputs in memory.
+pub fn struck(
+    batch: &Batch<'_, f64>,
+    v: &Operand<'_, f64>,
+    opts: &Options,
+    edges: &[Option<Vec<f64>>],
+) -> Result<Fused, Error> {
+    let n = batch.count(v)?;
+    let w = widths(batch.m, batch.k);
+    let edges = edges_of(edges, w.len())?;
+    let wide = level::active().map_err(Error::Unsupported)?;
+    let one_thread = Options {
+        threads: 1,
+        ..*opts
+    };
+    merged(n.div_ceil(BLOCK), &w, &edges, opts.threads, |b| {
+        let r = b * BLOCK..((b + 1) * BLOCK).min(n);
+        let (part, v) = (batch.rows_in(r.clone()), v.rows_in(r));
+        SCRATCH.with_borrow_mut(|(_, out)| strike(&part, &v, &one_thread, out, &edges, wide))
+    })
 }
 
 thread_local! {
@@ -428,5 +485,62 @@ fn project(v: &mut [f64], mass: &[f64], g: &[f64], k: usize, scratch: &mut [f64]
     for c in 0..m {
         let gty: f64 = (0..k).map(|a| g[a * m + c] * y[a]).sum();
         v[c] -= gty / mass[c];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::driver::solve;
+
+    #[test]
+    fn struck_gives_solve_then_reduce() {
+        // 5000 impacts of m = 3 point masses with one bilateral row: 2048-row blocks and a tail.
+        let n = 5000;
+        let (m, k) = (3, 1);
+        let x = |i: usize, j: usize| ((i * 7919 + j * 104_729) % 1000) as f64 / 500.0 - 1.0;
+        let v: Vec<f64> = (0..n * m).map(|t| x(t / m, t % m)).collect();
+        let sign = |i: usize| if i % 2 == 0 { 1.0 } else { -1.0 };
+        let normal: Vec<f64> = (0..n * m)
+            .map(|t| sign(t / m) * x(t / m + 3, t % m + 1))
+            .collect();
+        let mass: Vec<f64> = (0..n * m).map(|t| 1.5 + x(t / m, t % m + 2)).collect();
+        let g = vec![0.0, 0.0, 1.0];
+        let e = [0.8];
+        let batch = Batch {
+            m,
+            k,
+            mass: Mass::Diagonal(Operand::new(&mass, m).unwrap()),
+            bilateral: Some(Operand::shared(&g)),
+            normal: Operand::new(&normal, m).unwrap(),
+            restitution: Operand::shared(&e),
+        };
+        let mut vv = v.clone();
+        for r in vv.chunks_exact_mut(m) {
+            r[2] = 0.0; // G v = 0
+        }
+        let v = Operand::new(&vv, m).unwrap();
+        let opts = Options::default();
+        let edges = vec![Some(vec![-2.0, 0.0, 2.0]), None, None, None, None, None];
+        let got = struck(&batch, &v, &opts, &edges).unwrap();
+        let out = solve(&batch, &v, &opts).unwrap();
+        let want: Vec<Vec<Column>> = [
+            (&out.v[..], m, edges[0].as_deref()),
+            (&out.dv[..], m, None),
+            (&out.mu[..], 1, None),
+            (&out.lam[..], k, None),
+            (&out.energy_error[..], 1, None),
+            (&out.cond[..], 1, None),
+        ]
+        .into_iter()
+        .map(|(x, d, e)| reduce::reduce(x, d, Some(&out.status), e, 1).unwrap())
+        .collect();
+        assert_eq!(got.columns, want);
+        assert_eq!(got.tally, tally(&out.status));
+        assert!(
+            got.tally[0] > 1000 && got.tally[1] > 1000,
+            "impacts and separations: {:?}",
+            &got.tally[..8]
+        );
     }
 }

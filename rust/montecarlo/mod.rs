@@ -10,6 +10,6 @@ mod laws;
 mod philox;
 mod reduce;
 
-pub use impacts::{Drawn, Fused, Projection, Sampler};
+pub use impacts::{struck, Drawn, Fused, Projection, Sampler};
 pub use laws::Law;
 pub use reduce::{reduce, tally, Column, Moments};

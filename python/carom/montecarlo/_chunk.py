@@ -174,19 +174,18 @@ def _quantiles_for(plan: Plan, name: str) -> bool:
     return bool(q) if isinstance(q, bool) else name in q
 
 
-def _fusable(plan: Plan, edges: dict) -> list | None:
-    """The edges of the fused path's observables, or None when the chunk cannot be fused:
-    something asks for the samples or outputs themselves, or edges wait for chunk 0."""
+def _impact_edges(plan: Plan, edges: dict, names) -> list | None:
+    """The edges of the default impact observables ``names`` when a chunk may be struck and
+    reduced in the core, or None: something asks for the outputs themselves, or edges wait for
+    chunk 0's data."""
     from .._impact import impact
-    from ._samplers import Impacts
 
-    s = plan.sample
-    if plan.fused is False or not isinstance(s, Impacts) or not s.fusable:
+    if plan.fused is False or plan.evaluate is not impact:
         return None
-    if plan.evaluate is not impact or plan.observe is not None or plan.keep is not None:
+    if plan.observe is not None or plan.keep is not None:
         return None
     out = []
-    for name in s.observables():
+    for name in names:
         if _quantiles_for(plan, name):
             return None
         e = _edges_for(plan, name, edges)
@@ -196,17 +195,72 @@ def _fusable(plan: Plan, edges: dict) -> list | None:
     return out
 
 
-def _fused(plan: Plan, i: int, key, edges: list, threads: int) -> Part:
-    rows = plan.rows(i)
+def _fusable(plan: Plan, edges: dict) -> list | None:
+    """As :func:`_impact_edges`, for a sampler the core draws (the fused path)."""
+    from ._samplers import Impacts
+
     s = plan.sample
-    cols, tally = s.fused(key, rows.start, len(rows), edges, threads)
-    part = Part(i, len(rows), counted="status", tally=tally)
-    for (name, shape), r, e in zip(s.observables().items(), cols, edges, strict=True):
+    if not isinstance(s, Impacts) or not s.fusable:
+        return None
+    return _impact_edges(plan, edges, s.observables())
+
+
+#: What :func:`carom.impact`'s checks take; a sample with other keywords is evaluated whole.
+_STRUCK_KEYS = {"v", "normal", "mass", "mass_matrix", "bilateral", "restitution", "admissible_tol"}
+
+
+def _struck(plan: Plan, i: int, kwargs: dict, edges: dict, threads: int) -> Part | None:
+    """The chunk's impacts struck and reduced in the core without their outputs in memory
+    (the bits of ``carom.impact`` and then the reduction), or None where that cannot be."""
+    from .. import _core
+    from .._impact import _mass_of
+    from .._inputs import prepare
+
+    if not set(kwargs) <= _STRUCK_KEYS or "v" not in kwargs or "normal" not in kwargs:
+        return None
+    size = len(plan.rows(i))
+    p = prepare(**kwargs)
+    if p.dtype != np.float64 or p.batch_shape != (size,):
+        return None
+    names = {"v": (p.m,), "dv": (p.m,), "mu": ()}
+    if p.k:
+        names["lam"] = (p.k,)
+    names.update({"energy_error": (), "cond": ()})
+    e = _impact_edges(plan, edges, names)
+    if e is None:
+        return None
+    mass, dense = _mass_of(p)
+    cols, tally = _core.impact_reduce(
+        p.v,
+        p.normal,
+        mass,
+        dense,
+        p.bilateral,
+        p.restitution.reshape(-1, 1),
+        "auto",
+        "working",
+        p.admissible_tol,
+        threads,
+        e,
+    )
+    return _part(i, size, names, cols, tally, e)
+
+
+def _part(i, size, names: dict, cols, tally, edges) -> Part:
+    part = Part(i, size, counted="status", tally=tally)
+    for (name, shape), r, e in zip(names.items(), cols, edges, strict=True):
         part.shapes[name] = shape
         part.stats[name] = dict(r)
         if e is not None:
             part.edges[name] = np.asarray(e, dtype=float)
     return part
+
+
+def _fused(plan: Plan, i: int, key, edges: list, threads: int) -> Part:
+    rows = plan.rows(i)
+    s = plan.sample
+    cols, tally = s.fused(key, rows.start, len(rows), edges, threads)
+    return _part(i, len(rows), s.observables(), cols, tally, edges)
 
 
 def compute(plan: Plan, i: int, edges: dict, threads: int = 0) -> Part:
@@ -232,6 +286,9 @@ def compute(plan: Plan, i: int, edges: dict, threads: int = 0) -> Part:
     if not isinstance(kwargs, dict):
         _fail(plan, i, f"sample returned a {type(kwargs).__name__}, not a dict of keywords")
     try:
+        part = _struck(plan, i, kwargs, edges, threads)
+        if part is not None:
+            return part
         result = plan.evaluate(**kwargs)
     except Exception as exc:
         _fail(plan, i, f"{getattr(plan.evaluate, '__name__', 'evaluate')} raised", exc)

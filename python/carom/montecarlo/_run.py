@@ -132,9 +132,11 @@ def run(
         A directory to write every sample's observables into, one Parquet file per chunk
         (needs pyarrow), with the sample's index and status.
     fused : bool, optional
-        With an :class:`Impacts` sampler, whether chunks may be drawn, struck and reduced in
-        one pass in the core (default: whenever nothing asks for the samples themselves).
-        ``False`` takes the general path; either gives the same bits.
+        Whether a chunk of impacts may be struck and reduced in the core block by block,
+        without its outputs in memory — and, with an :class:`Impacts` sampler, drawn there
+        too — whenever nothing asks for the outputs themselves (``observe``, ``keep``,
+        ``quantiles``, another ``evaluate``; the default). ``False`` calls ``evaluate`` and
+        reduces its result; either gives the same bits.
 
     Returns
     -------

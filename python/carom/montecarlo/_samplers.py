@@ -29,6 +29,26 @@ class Law:
         return None
 
 
+def _widened(law: Law, shape: tuple[int, ...]) -> Law | None:
+    """A copy of an elementwise built-in law with its parameters broadcast to ``shape`` (each
+    entry drawn independently), or None when the law cannot take that shape."""
+    import copy
+
+    try:
+        if np.broadcast_shapes(law.shape, shape) != shape:
+            return None
+    except ValueError:
+        return None
+    names = {Normal: ("mean", "scale"), Uniform: ("low", "high"), LogUniform: ("low", "high")}
+    if type(law) not in names or (isinstance(law, Normal) and law._chol is not None):
+        return None
+    out = copy.copy(law)
+    for name in names[type(law)] + (("_a", "_b") if isinstance(law, LogUniform) else ()):
+        setattr(out, name, np.broadcast_to(getattr(law, name), shape).copy())
+    out.shape = shape
+    return out
+
+
 def _flat(a, shape) -> list:
     return np.broadcast_to(np.asarray(a, dtype=float), shape).ravel().tolist()
 
@@ -193,7 +213,9 @@ class Impacts:
     Each keyword is a fixed array (shared by every impact of the run: ``v``, ``normal`` and
     ``mass`` of shape ``(m,)``, ``mass_matrix`` ``(m, m)``, ``restitution`` a number) or a law
     (:class:`Normal`, :class:`Uniform`, :class:`LogUniform`, :class:`Direction`, or a
-    :class:`Law` of your own), drawn afresh for each impact. ``bilateral`` rows are fixed
+    :class:`Law` of your own), drawn afresh for each impact; ``v`` sets ``m``, and an
+    elementwise law of a smaller shape (``mass=LogUniform(0.1, 10)``) draws every entry
+    independently from it. ``bilateral`` rows are fixed
     (``(k, m)``); the velocities drawn are then projected onto ``G v = 0`` in the kinetic
     metric, ``v ← v − M⁻¹Gᵀ(GM⁻¹Gᵀ)⁻¹G v``, so every impact is admissible.
 
@@ -240,10 +262,14 @@ class Impacts:
             if a is None:
                 continue
             got = self._shape(k)
-            if got != shape and not (isinstance(a, Law) and k == "restitution" and got == (1,)):
+            if got == shape or (isinstance(a, Law) and k == "restitution" and got == (1,)):
+                continue
+            wide = _widened(a, shape) if isinstance(a, Law) else None
+            if wide is None:
                 raise ValueError(
                     f"Impacts: {k} must have the shape {shape} per impact (m = {m}), got {got}"
                 )
+            self.operands[k] = wide
         self.bilateral = None if bilateral is None else _finite("Impacts: bilateral", bilateral)
         if self.bilateral is not None and (
             self.bilateral.ndim != 2 or self.bilateral.shape[1] != m or self.bilateral.shape[0] >= m

@@ -99,7 +99,7 @@ def particles(restitution: float = 1.0):
     sample = Impacts(
         v=Normal(np.zeros(6), 1.0),
         normal=Direction(6, pair=([0, 1, 2], [3, 4, 5])),
-        mass=LogUniform(0.1, 10.0 * np.ones(6)),
+        mass=LogUniform(0.1, 10.0),
         restitution=restitution,
     )
     return Experiment(
