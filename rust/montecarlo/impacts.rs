@@ -500,7 +500,7 @@ mod tests {
         let (m, k) = (3, 1);
         let x = |i: usize, j: usize| ((i * 7919 + j * 104_729) % 1000) as f64 / 500.0 - 1.0;
         let v: Vec<f64> = (0..n * m).map(|t| x(t / m, t % m)).collect();
-        let sign = |i: usize| if i % 2 == 0 { 1.0 } else { -1.0 };
+        let sign = |i: usize| if i.is_multiple_of(2) { 1.0 } else { -1.0 };
         let normal: Vec<f64> = (0..n * m)
             .map(|t| sign(t / m) * x(t / m + 3, t % m + 1))
             .collect();
