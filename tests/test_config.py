@@ -129,3 +129,39 @@ def test_every_level_gives_the_same_bits():
         digests[level] = r.stdout.strip()
     assert len(set(digests.values())) == 1, digests
     assert len(digests[levels[0]]) == len(hashlib.sha256().hexdigest())
+
+
+# Event-driven runs of every kind of table, with and without gravity, elastic and not: the
+# loop compiled for each small m and for any m, with FMA and without.
+_EVENTS = """
+import hashlib, numpy as np
+from carom.events import Plane, simulate, systems
+h = hashlib.sha256()
+runs = [
+    systems.stadium(40, seed=1).simulate(max_events=300, log="states"),
+    systems.sinai(40, seed=2).simulate(max_events=300, log="states"),
+    systems.ellipse(40, seed=3).simulate(max_events=300, log="states"),
+    systems.disks_in_box(4, 8, radius=0.1, seed=4).simulate(max_events=200, log="states"),
+    systems.disks_in_box(2, 8, radius=0.1, seed=5).simulate(max_events=200, log="states"),
+    systems.galperin(4).simulate(max_events=10**6, log="states"),
+    systems.bouncing_ball(restitution=0.8).simulate(max_events=10**4, log="states"),
+    simulate([[0.3, 0.5, 0.2]], [[0.7, -0.2, 0.4]], acceleration=[-9.81, 0.0, 0.0],
+             constraints=[Plane(np.eye(3)[j] * s, o, restitution=0.9 if j == 0 else 1.0)
+                          for j in range(3) for s, o in ((1.0, 0.0), (-1.0, -1.0))],
+             t_final=5.0, log="states"),
+]
+for r in runs:
+    for x in (r.q, r.v, r.t, r.events, r.outcome, r.energy_error, r.log.time, r.log.mu,
+              r.log.constraint, r.log.q, r.log.v):
+        h.update(np.ascontiguousarray(x).tobytes())
+print(h.hexdigest())
+"""
+
+
+def test_every_level_gives_the_same_event_runs():
+    digests = {}
+    for level in _runnable():
+        r = _run(level, _EVENTS)
+        assert r.returncode == 0, r.stderr
+        digests[level] = r.stdout.strip()
+    assert len(set(digests.values())) == 1, digests

@@ -10,7 +10,7 @@ use crate::simd::isa::vectorize;
 use crate::simd::level::{self, Level};
 
 use super::constraint::{Constraint, Table};
-use super::run::{run, Scratch};
+use super::run::{accelerated, run, Coords, Fixed, Scratch};
 
 /// How a system's run ended.
 #[repr(u8)]
@@ -292,17 +292,21 @@ fn chunk_size(n: usize) -> usize {
 
 /// Run systems `range` to their ends.
 #[inline(always)]
-fn run_chunk(
+fn run_chunk<V: Coords>(
     sys: &Systems<'_>,
     tables: &[Table],
     masks: &[u64],
     opts: &Options,
-    s: &mut Scratch,
+    s: &mut Scratch<V>,
     range: std::ops::Range<usize>,
 ) -> Finals {
     let mut f = Finals::with_capacity(range.len(), sys.m, opts);
     for i in range {
-        let end = run(sys, tables, masks, i, s, &mut f.log);
+        let end = if accelerated(sys, i) {
+            run::<V, true>(sys, tables, masks, i, s, &mut f.log)
+        } else {
+            run::<V, false>(sys, tables, masks, i, s, &mut f.log)
+        };
         f.q.extend_from_slice(s.q());
         f.v.extend_from_slice(s.v());
         f.t.push(end.t);
@@ -324,26 +328,51 @@ pub fn simulate(sys: &Systems<'_>, opts: &Options) -> Result<Finals, Error> {
         .map(|c| c.coordinates(sys.m))
         .collect();
     sys.check_starts(&tables, n, opts.start_tol)?;
+    // The loop compiled for each small number of coordinates, its state in arrays.
+    let parts = match sys.m {
+        1 => run_all::<Fixed<1>>(sys, &tables, &masks, opts, n),
+        2 => run_all::<Fixed<2>>(sys, &tables, &masks, opts, n),
+        3 => run_all::<Fixed<3>>(sys, &tables, &masks, opts, n),
+        4 => run_all::<Fixed<4>>(sys, &tables, &masks, opts, n),
+        6 => run_all::<Fixed<6>>(sys, &tables, &masks, opts, n),
+        8 => run_all::<Fixed<8>>(sys, &tables, &masks, opts, n),
+        _ => run_all::<Vec<f64>>(sys, &tables, &masks, opts, n),
+    }?;
+    let mut out = Finals::with_capacity(n, sys.m, opts);
+    for p in parts {
+        out.append(p);
+    }
+    Ok(out)
+}
+
+/// Every system's run, in chunks on the pool's threads, each chunk's state in `V`.
+fn run_all<V: Coords>(
+    sys: &Systems<'_>,
+    tables: &[Table],
+    masks: &[u64],
+    opts: &Options,
+    n: usize,
+) -> Result<Vec<Finals>, Error> {
     let (m, k, dense) = (sys.m, sys.k, sys.dense());
     let size = chunk_size(n);
     // The loop compiled with FMA where the CPU has it: the fused multiply-adds of the
     // impact's compensated arithmetic are then instructions, not library calls (the same
     // correctly rounded results, so the same bits at every level).
     let fused = level::active().map_err(Error::Unsupported)? >= Level::Avx2;
-    let chunk = |s: &mut Scratch, c: usize| {
+    let chunk = |s: &mut Scratch<V>, c: usize| {
         let range = c * size..((c + 1) * size).min(n);
         if fused {
             vectorize::<f64, 4, _>(
                 #[inline(always)]
-                || run_chunk(sys, &tables, &masks, opts, s, range),
+                || run_chunk(sys, tables, masks, opts, s, range),
             )
         } else {
-            run_chunk(sys, &tables, &masks, opts, s, range)
+            run_chunk(sys, tables, masks, opts, s, range)
         }
     };
     let chunks = n.div_ceil(size);
-    let parts: Vec<Finals> = with_threads(opts.threads, |parallel| {
-        let init = || Scratch::new(m, k, dense);
+    with_threads(opts.threads, |parallel| {
+        let init = || Scratch::<V>::new(m, k, dense);
         if parallel && chunks > 1 {
             (0..chunks)
                 .into_par_iter()
@@ -353,10 +382,126 @@ pub fn simulate(sys: &Systems<'_>, opts: &Options) -> Result<Finals, Error> {
             let mut s = init();
             (0..chunks).map(|c| chunk(&mut s, c)).collect()
         }
-    })?;
-    let mut out = Finals::with_capacity(n, m, opts);
-    for p in parts {
-        out.append(p);
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::events::Kind;
+
+    /// Points in the unit box about a ball (a `Distance` from a centre) and inside an
+    /// ellipsoid, some under gravity with dissipative walls: every run's results, log and
+    /// states, with the state in arrays of `M` and in vectors.
+    fn same_bits<const M: usize>() {
+        let n = 24;
+        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+        let mut uniform = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let d = M.min(3);
+        let (mut q, mut v) = (Vec::new(), Vec::new());
+        while q.len() < n * M {
+            let p: Vec<f64> = (0..M).map(|_| 0.05 + 0.9 * uniform()).collect();
+            if (0..d).map(|j| (p[j] - 0.5).powi(2)).sum::<f64>() > 0.04 {
+                q.extend(&p);
+                v.extend((0..M).map(|_| 4.0 * (uniform() - 0.5)));
+            }
+        }
+        let mut planes = Vec::new();
+        for j in 0..M {
+            for (sign, offset) in [(1.0, 0.0), (-1.0, -1.0)] {
+                let mut p = vec![0.0; M + 1];
+                p[j] = sign;
+                p[M] = offset;
+                planes.push(p);
+            }
+        }
+        let ball: Vec<f64> = vec![0.5; d].into_iter().chain([0.2]).collect();
+        let ellipsoid: Vec<f64> = vec![0.5; d].into_iter().chain(vec![0.9; d]).collect();
+        let (elastic, lossy) = ([1.0], [0.9]);
+        let masses: Vec<f64> = (0..M).map(|j| 1.0 + j as f64).collect();
+        let gravity: Vec<f64> = (0..M).map(|j| if j == 0 { -9.81 } else { 0.0 }).collect();
+        let t_final = [30.0];
+        for accelerated in [false, true] {
+            let mut constraints: Vec<Constraint> = planes
+                .iter()
+                .enumerate()
+                .map(|(j, p)| Constraint {
+                    kind: Kind::Plane,
+                    first: vec![],
+                    second: vec![],
+                    params: Operand::shared(p),
+                    restitution: Operand::shared(if j == 0 && accelerated {
+                        &lossy
+                    } else {
+                        &elastic
+                    }),
+                })
+                .collect();
+            for (kind, params) in [(Kind::Distance, &ball), (Kind::Inside, &ellipsoid)] {
+                constraints.push(Constraint {
+                    kind,
+                    first: (0..d).collect(),
+                    second: vec![],
+                    params: Operand::shared(params),
+                    restitution: Operand::shared(&elastic),
+                });
+            }
+            let sys = Systems {
+                m: M,
+                k: 0,
+                q: Operand::new(&q, M).unwrap(),
+                v: Operand::new(&v, M).unwrap(),
+                mass: Mass::Diagonal(Operand::shared(&masses)),
+                bilateral: None,
+                acceleration: accelerated.then(|| Operand::shared(&gravity)),
+                constraints,
+                t_final: Some(Operand::shared(&t_final)),
+                max_events: Some(400),
+            };
+            let opts = Options {
+                log: true,
+                states: true,
+                threads: 1,
+                ..Options::default()
+            };
+            let tables: Vec<Table> = sys.constraints.iter().map(Constraint::table).collect();
+            let masks: Vec<u64> = sys.constraints.iter().map(|c| c.coordinates(M)).collect();
+            sys.check_starts(&tables, n, opts.start_tol).unwrap();
+            let fixed = run_all::<Fixed<M>>(&sys, &tables, &masks, &opts, n).unwrap();
+            let any = run_all::<Vec<f64>>(&sys, &tables, &masks, &opts, n).unwrap();
+            let bits = |f: &[Finals]| {
+                let mut out = Vec::new();
+                for p in f {
+                    for x in [&p.q, &p.v, &p.t, &p.energy_error, &p.log.time, &p.log.mu] {
+                        out.extend(x.iter().map(|x| x.to_bits()));
+                    }
+                    out.extend(p.log.q.iter().chain(&p.log.v).map(|x| x.to_bits()));
+                    out.extend(p.events.iter().copied());
+                    out.extend(p.outcome.iter().map(|&o| o as u64));
+                    out.extend(p.log.constraint.iter().map(|&c| c as u64));
+                }
+                out
+            };
+            let events: u64 = fixed.iter().flat_map(|p| &p.events).sum();
+            assert!(events > 1000, "m = {M}: {events} events");
+            assert_eq!(
+                bits(&fixed),
+                bits(&any),
+                "m = {M}, accelerated: {accelerated}"
+            );
+        }
     }
-    Ok(out)
+
+    #[test]
+    fn arrays_of_m_give_the_bits_of_vectors() {
+        same_bits::<1>();
+        same_bits::<2>();
+        same_bits::<3>();
+        same_bits::<4>();
+    }
 }

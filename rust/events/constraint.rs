@@ -57,14 +57,15 @@ pub struct Constraint<'a> {
 pub(super) struct Table {
     data: Vec<f64>,
     width: usize,
-    shared: bool,
+    /// `width`, or 0 for one row shared by every system.
+    stride: usize,
 }
 
 impl Table {
     #[inline(always)]
     pub(super) fn row(&self, i: usize) -> &[f64] {
-        let i = if self.shared { 0 } else { i };
-        &self.data[i * self.width..(i + 1) * self.width]
+        let start = i * self.stride;
+        &self.data[start..start + self.width]
     }
 }
 
@@ -187,7 +188,7 @@ impl Constraint<'_> {
         Table {
             data,
             width,
-            shared: rows == 1,
+            stride: if rows == 1 { 0 } else { width },
         }
     }
 
@@ -303,8 +304,22 @@ impl Constraint<'_> {
                         bits &= bits - 1;
                     }
                 }
+                let c0 = c[0] - p[m];
+                if !f.accelerated {
+                    // A line: struck now, at its root, or never (the boundary rule below
+                    // moves a start only when the line leaves, which has no root).
+                    return if !(c[1] < 0.0) {
+                        Next::Never
+                    } else if c0 <= 0.0 {
+                        Next::Now
+                    } else if c0 > 0.0 {
+                        Next::At(c0 / -c[1])
+                    } else {
+                        Next::Never
+                    };
+                }
                 Poly {
-                    c: [c[0] - p[m], c[1], c[2], 0.0, 0.0],
+                    c: [c0, c[1], c[2], 0.0, 0.0],
                 }
             }
             Kind::Distance => {
@@ -359,6 +374,7 @@ impl Constraint<'_> {
     /// along the flight; a crossing of a piece counts where the point's projection on the
     /// segment's line is within that piece's part (a hair of overlap at the joins, where the
     /// pieces meet tangentially, so that rounding cannot let a point slip between them).
+    #[inline(always)]
     fn capsule_entry(&self, p: &[f64], f: &Flight<'_>) -> Option<f64> {
         let d = self.first.len();
         let (a, b, r) = (&p[..d], &p[d..2 * d], p[2 * d]);
@@ -392,19 +408,19 @@ impl Constraint<'_> {
             let scale = r * r + (r * r - piece.c[0]).abs();
             on_boundary(piece, scale);
         }
-        let mut consider = |poly: &Poly, ok: &dyn Fn(f64) -> bool| {
+        let mut consider = |poly: &Poly, ok: fn(f64, f64, f64) -> bool| {
             for t in poly.entries().into_iter().flatten() {
-                if ok(at(t)) {
+                if ok(at(t), uu, slack) {
                     best = Some(best.map_or(t, |b| b.min(t)));
                     break;
                 }
             }
         };
         if uu > 0.0 {
-            consider(&side, &|s| s >= -slack && s <= uu + slack);
-            consider(&cap_b, &|s| s >= uu - slack);
+            consider(&side, |s, uu, slack| s >= -slack && s <= uu + slack);
+            consider(&cap_b, |s, uu, slack| s >= uu - slack);
         }
-        consider(&cap_a, &|s| s <= slack || uu == 0.0);
+        consider(&cap_a, |s, uu, slack| s <= slack || uu == 0.0);
         best
     }
 }

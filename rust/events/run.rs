@@ -10,6 +10,8 @@
 //! impulse down the line one contact at a time: the last ball leaves with the first's
 //! velocity and the others stop.
 
+use std::ops::{Deref, DerefMut};
+
 use crate::api::Status;
 use crate::driver::{safe_range, Single};
 use crate::scalar::dd::DoubleDouble;
@@ -40,44 +42,85 @@ const GRAZING: f64 = 1e-6;
 /// touch) before the run is flagged.
 const GRAZES: u32 = 1_000;
 
-/// A worker's scratch space for runs of one shape.
-pub(super) struct Scratch {
-    single: Single<f64>,
-    q: Vec<f64>,
-    /// The velocity in twice the precision, `v + lo` (see [`run`]).
-    v: Vec<f64>,
-    lo: Vec<f64>,
-    half_a: Vec<f64>,
-    n: Vec<f64>,
-    n2: Vec<f64>,
-    dv: Vec<f64>,
-    /// Each constraint's next crossing, an absolute time (NaN: to be timed; ∞: never).
-    cache: Vec<f64>,
-    /// `1/mᵢ` of a system of point masses without bilateral rows, in the safe range.
-    inv_mass: Option<Vec<f64>>,
-    /// The last impact's jump (as applied): along W n, which the Zeno steps read it for.
-    jump: Vec<f64>,
-    p0v: Vec<f64>,
-    p0a: Vec<f64>,
+/// A system's coordinates as the run keeps them: a `Vec` for any m, or an array for the
+/// small m the loop is compiled for ([`Fixed`]: its loops unrolled, its bounds known).
+pub(super) trait Coords: Deref<Target = [f64]> + DerefMut + Send {
+    fn zeros(m: usize) -> Self;
 }
 
-impl Scratch {
+impl Coords for Vec<f64> {
+    fn zeros(m: usize) -> Self {
+        vec![0.0; m]
+    }
+}
+
+/// `M` coordinates in an array.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Fixed<const M: usize>([f64; M]);
+
+impl<const M: usize> Deref for Fixed<M> {
+    type Target = [f64];
+    #[inline(always)]
+    fn deref(&self) -> &[f64] {
+        &self.0
+    }
+}
+
+impl<const M: usize> DerefMut for Fixed<M> {
+    #[inline(always)]
+    fn deref_mut(&mut self) -> &mut [f64] {
+        &mut self.0
+    }
+}
+
+impl<const M: usize> Coords for Fixed<M> {
+    fn zeros(m: usize) -> Self {
+        assert_eq!(m, M, "a run of {m} coordinates in storage for {M}");
+        Fixed([0.0; M])
+    }
+}
+
+/// A worker's scratch space for runs of one shape.
+pub(super) struct Scratch<V: Coords = Vec<f64>> {
+    single: Single<f64>,
+    q: V,
+    /// The velocity in twice the precision, `v + lo` (see [`run`]).
+    v: V,
+    lo: V,
+    half_a: V,
+    n: V,
+    n2: V,
+    dv: V,
+    /// Each constraint's next crossing, an absolute time (NaN: to be timed; ∞: never).
+    cache: Vec<f64>,
+    /// Each constraint's restitution in this system.
+    restitution: Vec<f64>,
+    /// `1/mᵢ` of a system of point masses without bilateral rows, in the safe range.
+    inv_mass: Option<V>,
+    /// The last impact's jump (as applied): along W n, which the Zeno steps read it for.
+    jump: V,
+    p0v: V,
+    p0a: V,
+}
+
+impl<V: Coords> Scratch<V> {
     pub(super) fn new(m: usize, k: usize, dense: bool) -> Self {
-        let z = vec![0.0; m];
+        let z = || V::zeros(m);
         Self {
             single: Single::new(m, k, dense),
-            q: z.clone(),
-            v: z.clone(),
-            lo: z.clone(),
-            half_a: z.clone(),
-            n: z.clone(),
-            n2: z.clone(),
-            dv: z.clone(),
+            q: z(),
+            v: z(),
+            lo: z(),
+            half_a: z(),
+            n: z(),
+            n2: z(),
+            dv: z(),
             cache: Vec::new(),
+            restitution: Vec::new(),
             inv_mass: None,
-            jump: z.clone(),
-            p0v: z.clone(),
-            p0a: z,
+            jump: z(),
+            p0v: z(),
+            p0a: z(),
         }
     }
 
@@ -116,10 +159,15 @@ fn energy(dense: bool, mass: &[f64], q: &[f64], v: &[f64], half_a: &[f64]) -> (f
     (0.5 * t, pot)
 }
 
-/// `q ← q + v τ + a τ²/2`, `v ← v + a τ` (`v + lo` in twice the precision).
+/// `q ← q + v τ + a τ²/2`, `v ← v + a τ` (`v + lo` in twice the precision); `ACCEL`:
+/// whether `a` has a nonzero entry.
 #[inline(always)]
-fn fly(q: &mut [f64], v: &mut [f64], lo: &mut [f64], half_a: &[f64], tau: f64) {
+fn fly<const ACCEL: bool>(q: &mut [f64], v: &mut [f64], lo: &mut [f64], half_a: &[f64], tau: f64) {
     for i in 0..q.len() {
+        if !ACCEL {
+            q[i] += tau * (v[i] + lo[i]);
+            continue;
+        }
         q[i] += tau * ((half_a[i] * tau + v[i]) + lo[i]);
         if half_a[i] != 0.0 {
             (v[i], lo[i]) = add_twice(v[i], lo[i], 2.0 * half_a[i] * tau);
@@ -157,13 +205,14 @@ fn elastic_correction(dense: bool, mass: &[f64], v: &[f64], lo: &[f64], jump: &[
         num = acc.hi;
     } else {
         // Σ (m_i J_i)(2 v_i + J_i): each factor exact as a pair, each product's error
-        // kept, summed with the errors carried (Dekker's products: no fused multiply-add,
-        // which is a library call where the baseline lacks it).
+        // kept (by a fused multiply-add: an instruction where the loop is compiled with FMA,
+        // the C library's correctly rounded `fma` at the baseline), summed with the errors
+        // carried.
         for i in 0..m {
-            let (p, pe) = two_prod(mass[i], jump[i]);
+            let (p, pe) = f64::two_prod(mass[i], jump[i]);
             let (s, se) = f64::two_sum(2.0 * v[i], jump[i]);
             let se = se + 2.0 * lo[i];
-            let (t, te) = two_prod(p, s);
+            let (t, te) = f64::two_prod(p, s);
             let (sum, c) = f64::two_sum(num, t);
             num = sum;
             tail += c + te + (p * se + pe * s);
@@ -177,21 +226,6 @@ fn elastic_correction(dense: bool, mass: &[f64], v: &[f64], lo: &[f64], jump: &[
     } else {
         0.0
     }
-}
-
-/// `a·b = p + e` exactly (Dekker), for `|a|, |b|` well inside the range; else `e` is not
-/// finite, and the caller's correction is dropped.
-#[inline(always)]
-fn two_prod(a: f64, b: f64) -> (f64, f64) {
-    const SPLIT: f64 = 134_217_729.0; // 2^27 + 1
-    let split = |x: f64| {
-        let c = SPLIT * x;
-        let hi = c - (c - x);
-        (hi, x - hi)
-    };
-    let p = a * b;
-    let ((ah, al), (bh, bl)) = (split(a), split(b));
-    (p, ((ah * bh - p) + ah * bl + al * bh) + al * bl)
 }
 
 /// `v + Δv` and `Δv` finite.
@@ -209,15 +243,24 @@ fn add_twice(hi: f64, lo: f64, x: f64) -> (f64, f64) {
     f64::two_sum(s, e + lo)
 }
 
-/// Run system `i` to its end, logging its impacts into `log` if it is on. Inlined into the
-/// batch's loop (compiled with FMA where the CPU has it).
+/// Whether system `i` flies under an acceleration (a nonzero entry of `a`): the loop is
+/// compiled for each answer ([`run`]'s `ACCEL`).
+pub(super) fn accelerated(sys: &Systems<'_>, i: usize) -> bool {
+    sys.acceleration
+        .as_ref()
+        .is_some_and(|a| a.row(i).iter().any(|&x| x != 0.0))
+}
+
+/// Run system `i` to its end, logging its impacts into `log` if it is on; `ACCEL` is
+/// [`accelerated`]`(sys, i)`. Inlined into the batch's loop (compiled with FMA where the
+/// CPU has it).
 #[inline(always)]
-pub(super) fn run(
+pub(super) fn run<V: Coords, const ACCEL: bool>(
     sys: &Systems<'_>,
     tables: &[Table],
     masks: &[u64],
     i: usize,
-    s: &mut Scratch,
+    s: &mut Scratch<V>,
     log: &mut Log,
 ) -> End {
     let dense = sys.dense();
@@ -234,13 +277,21 @@ pub(super) fn run(
         }
         None => s.half_a.fill(0.0),
     }
-    let accelerated = s.half_a.iter().any(|&x| x != 0.0);
+    let accelerated = ACCEL;
+    debug_assert_eq!(ACCEL, s.half_a.iter().any(|&x| x != 0.0));
     s.cache.clear();
     s.cache.resize(sys.constraints.len(), f64::NAN);
+    s.restitution.clear();
+    s.restitution
+        .extend(sys.constraints.iter().map(|c| c.restitution.row(i)[0]));
     let lean = !dense && g.is_empty() && safe_range(mass) && mass.iter().all(|&x| x > 0.0);
     match (&mut s.inv_mass, lean) {
         (Some(inv), true) => inv.iter_mut().zip(mass).for_each(|(r, &x)| *r = 1.0 / x),
-        (slot, true) => *slot = Some(mass.iter().map(|&x| 1.0 / x).collect()),
+        (slot, true) => {
+            let mut inv = V::zeros(mass.len());
+            inv.iter_mut().zip(mass).for_each(|(r, &x)| *r = 1.0 / x);
+            *slot = Some(inv);
+        }
         (slot, false) => *slot = None,
     }
     let t_final = sys.t_final.as_ref().map_or(f64::INFINITY, |t| t.row(i)[0]);
@@ -318,7 +369,7 @@ pub(super) fn run(
             None if resting(sys, tables, i, s) => break Outcome::Zeno,
             None => {
                 if remaining.is_finite() {
-                    fly(&mut s.q, &mut s.v, &mut s.lo, &s.half_a, remaining);
+                    fly::<ACCEL>(&mut s.q, &mut s.v, &mut s.lo, &s.half_a, remaining);
                     t = t_final;
                 }
                 break Outcome::Free;
@@ -327,7 +378,7 @@ pub(super) fn run(
                 // A crossing timed in this pass flies its own τ; a kept one, to its time.
                 let tau = fresh.unwrap_or_else(|| (at - t).max(0.0));
                 if tau > remaining {
-                    fly(&mut s.q, &mut s.v, &mut s.lo, &s.half_a, remaining);
+                    fly::<ACCEL>(&mut s.q, &mut s.v, &mut s.lo, &s.half_a, remaining);
                     t = t_final;
                     break Outcome::TFinal;
                 }
@@ -335,7 +386,7 @@ pub(super) fn run(
             }
         };
         if tau > 0.0 {
-            fly(&mut s.q, &mut s.v, &mut s.lo, &s.half_a, tau);
+            fly::<ACCEL>(&mut s.q, &mut s.v, &mut s.lo, &s.half_a, tau);
             t += tau;
             flown += tau;
             last = None;
@@ -343,14 +394,14 @@ pub(super) fn run(
         let con = &sys.constraints[c];
         let p = tables[c].row(i);
         let phi = con.value_and_normal(p, &s.q, &mut s.n);
-        let e = con.restitution.row(i)[0];
+        let e = s.restitution[c];
         let nv = dot2(&s.n, &s.v);
         // Point masses without bilateral rows in the safe range: the particle path's
         // arithmetic straight (`point_free_jump`, the same bits); anything else, and results
         // that do not fit, through the batch's per-impact paths.
         let lean = match s.inv_mass.as_deref() {
             Some(inv) if e.is_finite() && safe_range(&s.v) && safe_range(&s.n) => {
-                match point_free_jump(&s.n, inv, &s.v, e, &mut s.dv) {
+                match point_free_jump(&s.n, inv, nv, e, &mut s.dv) {
                     Some(Ok(mu)) if mu.is_finite() && fits(&s.v, &s.dv) => Some((Status::Ok, mu)),
                     Some(Err(st)) => Some((st, 0.0)),
                     _ => None,
@@ -386,7 +437,9 @@ pub(super) fn run(
                     }
                 }
                 // ΔT = −(1 − e) μ (n·v) / 2 (eq. 2.2 with restitution).
-                taken += 0.5 * (1.0 - e) * mu * nv;
+                if e != 1.0 {
+                    taken += 0.5 * (1.0 - e) * mu * nv;
+                }
                 events += 1;
                 log.push(i, t, c, mu, status, &s.q, &s.v);
                 last = Some(c);
@@ -422,12 +475,12 @@ pub(super) fn run(
                 // Chattering: dissipative impacts under an acceleration at grazing incidence
                 // (the approach's cosine below `GRAZING`), as a ball rolling in a bowl makes
                 // ever more of — a sliding contact, which a run of impacts only approximates.
-                let grazing = {
+                let grazing = || {
                     let nn = dot(&s.n, &s.n).sqrt();
                     let vv = dot(&s.v, &s.v).sqrt();
                     nv.abs() <= GRAZING * nn * vv
                 };
-                tiny = if e < 1.0 && (flown <= ZENO_TAIL * t || accelerated && grazing) {
+                tiny = if e < 1.0 && (flown <= ZENO_TAIL * t || accelerated && grazing()) {
                     tiny + 1
                 } else {
                     0
@@ -461,7 +514,7 @@ pub(super) fn run(
             }
         }
     };
-    for (v, lo) in s.v.iter_mut().zip(&mut s.lo) {
+    for (v, lo) in s.v.iter_mut().zip(s.lo.iter_mut()) {
         *v += *lo;
         *lo = 0.0;
     }
@@ -481,12 +534,12 @@ pub(super) fn run(
 /// long, and no other constraint is reached on the way (checked along the next flight and
 /// along the plane, where the bounces shrink to).
 #[allow(clippy::too_many_arguments)]
-fn zeno_tail(
+fn zeno_tail<V: Coords>(
     sys: &Systems<'_>,
     tables: &[Table],
     masks: &[u64],
     i: usize,
-    s: &mut Scratch,
+    s: &mut Scratch<V>,
     c: usize,
     e: f64,
     t: f64,
@@ -546,7 +599,7 @@ fn zeno_tail(
 /// terms) and its flight leaves through it at once — pulled across, or sliding along a
 /// curved one — though no crossing was found (the polynomials' start lost to rounding): a
 /// sliding contact the run ends at, rather than let the point leave its table.
-fn resting(sys: &Systems<'_>, tables: &[Table], i: usize, s: &mut Scratch) -> bool {
+fn resting<V: Coords>(sys: &Systems<'_>, tables: &[Table], i: usize, s: &mut Scratch<V>) -> bool {
     let probe = 1e-6;
     for j in 0..s.q.len() {
         s.p0v[j] = s.q[j] + probe * (s.v[j] + probe * s.half_a[j]);
@@ -562,12 +615,12 @@ fn resting(sys: &Systems<'_>, tables: &[Table], i: usize, s: &mut Scratch) -> bo
 
 /// `f` applied to the state, the energy it takes counted to restitution (a Zeno end: the
 /// tail of infinitely many dissipative impacts).
-fn settle(
-    s: &mut Scratch,
+fn settle<V: Coords>(
+    s: &mut Scratch<V>,
     dense: bool,
     mass: &[f64],
     taken: &mut f64,
-    f: impl FnOnce(&mut Scratch),
+    f: impl FnOnce(&mut Scratch<V>),
 ) {
     let before = energy(dense, mass, &s.q, &s.v, &s.half_a);
     f(s);
@@ -577,7 +630,7 @@ fn settle(
 
 /// At rest on the constraint last struck (its normal in `s.n`, its jump in `s.jump`): the
 /// velocity along W n (the jump's direction) taken off, as an impact of e = 0 would.
-fn rest_on(s: &mut Scratch) {
+fn rest_on<V: Coords>(s: &mut Scratch<V>) {
     let w = dot(&s.n, &s.jump);
     if w > 0.0 {
         let f = dot(&s.n, &s.v) / w;
@@ -590,7 +643,7 @@ fn rest_on(s: &mut Scratch) {
 
 /// Take the bounces' tail of length `tail` in one step: along the plane the free motion,
 /// across it rest on the plane (`φ = 0`).
-fn accumulate(s: &mut Scratch, tail: f64, phi: f64) {
+fn accumulate<V: Coords>(s: &mut Scratch<V>, tail: f64, phi: f64) {
     let w = dot(&s.n, &s.jump);
     for j in 0..s.q.len() {
         s.q[j] = tail.mul_add(s.p0a[j].mul_add(tail, s.p0v[j]), s.q[j]) - phi / w * s.jump[j];

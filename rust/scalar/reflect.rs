@@ -136,14 +136,14 @@ pub(crate) fn in_range<C: Real>(x: C) -> bool {
 /// one at a time (the event loop): [`Reflect::point_geometry`] then [`Reflect::apply`] for
 /// such an impact, step for step — the same bits — without the scratch space or the energy
 /// measure. `inv_mass` holds `1/mᵢ` (as `point_masses_free` computes them, masses positive);
-/// every entry in the safe range, `e` finite. The jump goes into `dv` (length m) and `μ` is
-/// returned; `None` where that path hands the impact to the general one (`nᵀWn` out of
+/// every entry in the safe range, `e` finite; `nv` is `dot2(n, v)`, which the caller has
+/// at hand. The jump goes into `dv` (length m) and `μ` is returned; `None` where that path hands the impact to the general one (`nᵀWn` out of
 /// range). The caller checks the results are finite (else the batch path flags Overflow).
 #[inline(always)]
 pub fn point_free_jump<C: Real>(
     n: &[C],
     inv_mass: &[C],
-    v: &[C],
+    nv: C,
     e: C,
     dv: &mut [C],
 ) -> Option<Result<C, Status>> {
@@ -156,7 +156,6 @@ pub fn point_free_jump<C: Real>(
     if !in_range(r2) {
         return None;
     }
-    let nv = dot2(n, v);
     if !(nv < C::ZERO) {
         return Some(Err(Status::Separating));
     }
@@ -749,7 +748,7 @@ mod tests {
                     Some(Err(s)) => Some(s),
                     None => None,
                 };
-                let got = point_free_jump(&n, &inv, &v, e, &mut dv);
+                let got = point_free_jump(&n, &inv, dot2(&n, &v), e, &mut dv);
                 match (want, got) {
                     (Some(Status::Ok), Some(Ok(mu))) => {
                         assert_eq!(mu.to_bits(), out.mu.to_bits(), "m = {m}, trial {trial}");
