@@ -28,6 +28,26 @@ def _mass_of(p: Problem) -> tuple[np.ndarray, bool]:
     return (p.mass, False) if p.mass is not None else (p.mass_matrix, True)
 
 
+def core_args(p: Problem, method: str = "auto", precision: str = "working", threads: int = 0):
+    """The core's arguments for a checked problem, in the order of ``_core.impact_f64`` and
+    its kin: ``(v, normal, mass or mass matrix, dense, bilateral, restitution as a column,
+    method, precision, admissible_tol, threads)``."""
+    mass, dense = _mass_of(p)
+    restitution = p.restitution.reshape(-1, 1)
+    return (
+        p.v,
+        p.normal,
+        mass,
+        dense,
+        p.bilateral,
+        restitution,
+        method,
+        precision,
+        p.admissible_tol,
+        threads,
+    )
+
+
 def impact(
     v: ArrayLike,
     normal: ArrayLike,
@@ -158,19 +178,7 @@ def impact(
         admissible_tol=admissible_tol,
     )
     check_extended(method, precision, p.dtype)
-    mass_arr, dense = _mass_of(p)
-    args = (
-        p.v,
-        p.normal,
-        mass_arr,
-        dense,
-        p.bilateral,
-        p.restitution.reshape(-1, 1),
-        method,
-        precision,
-        p.admissible_tol,
-        nthreads,
-    )
+    args = core_args(p, method, precision, nthreads)
     if out is not None:
         return _into(p, args, out, want)
     run = _core.impact_f32 if p.dtype == np.float32 else _core.impact_f64

@@ -299,6 +299,33 @@ fn batch<'a, T: numpy::Element>(
     })
 }
 
+/// One impact call's options, batch and velocities from the Python layer's arguments (their
+/// errors in that order).
+#[allow(clippy::too_many_arguments)]
+fn prepared<'a, T: numpy::Element>(
+    v: &'a PyReadonlyArray2<'_, T>,
+    normal: &'a PyReadonlyArray2<'_, T>,
+    mass: &'a PyReadonlyArray2<'_, T>,
+    dense: bool,
+    bilateral: Option<&'a PyReadonlyArray2<'_, T>>,
+    restitution: &'a PyReadonlyArray2<'_, T>,
+    method_name: &str,
+    precision_name: &str,
+    admissible_tol: f64,
+    threads: usize,
+    outputs: Outputs,
+) -> PyResult<(Options, Batch<'a, T>, Operand<'a, T>)> {
+    let opts = options(
+        method_name,
+        precision_name,
+        admissible_tol,
+        threads,
+        outputs,
+    )?;
+    let batch = batch(normal, mass, dense, bilateral, restitution)?;
+    Ok((opts, batch, operand(v, "v")?))
+}
+
 #[allow(clippy::too_many_arguments)]
 fn impact_generic<'py, T: Recyclable + Real + Storage>(
     py: Python<'py>,
@@ -320,9 +347,19 @@ fn impact_generic<'py, T: Recyclable + Real + Storage>(
         energy_error: outputs.2,
         cond: outputs.3,
     };
-    let opts = options(method_name, precision_name, admissible_tol, threads, want)?;
-    let batch = batch(&normal, &mass, dense, bilateral.as_ref(), &restitution)?;
-    let v = operand(&v, "v")?;
+    let (opts, batch, v) = prepared(
+        &v,
+        &normal,
+        &mass,
+        dense,
+        bilateral.as_ref(),
+        &restitution,
+        method_name,
+        precision_name,
+        admissible_tol,
+        threads,
+        want,
+    )?;
     let out = enter(py, || crate::driver::solve(&batch, &v, &opts))?;
     to_numpy(py, out)
 }
@@ -371,9 +408,19 @@ fn impact_into_generic<'py, T: numpy::Element + Real + Storage>(
         energy_error: oen.is_some(),
         cond: oco.is_some(),
     };
-    let opts = options(method_name, precision_name, admissible_tol, threads, want)?;
-    let batch = batch(&normal, &mass, dense, bilateral.as_ref(), &restitution)?;
-    let v = operand(&v, "v")?;
+    let (opts, batch, v) = prepared(
+        &v,
+        &normal,
+        &mass,
+        dense,
+        bilateral.as_ref(),
+        &restitution,
+        method_name,
+        precision_name,
+        admissible_tol,
+        threads,
+        want,
+    )?;
     let contiguous = |name: &str| PyValueError::new_err(format!("out.{name} must be C-contiguous"));
     let bufs = OutcomeMut {
         v: ov.as_slice_mut().map_err(|_| contiguous("v"))?,

@@ -245,15 +245,19 @@ pub(super) fn impact_reduce<'py>(
     threads: usize,
     edges: Vec<Option<Vec<f64>>>,
 ) -> PyResult<(Vec<Bound<'py, PyDict>>, Counts<'py>)> {
-    let opts = super::options(
+    let (opts, batch, v) = super::prepared(
+        &v,
+        &normal,
+        &mass,
+        dense,
+        bilateral.as_ref(),
+        &restitution,
         method,
         precision,
         admissible_tol,
         threads,
         crate::api::Outputs::default(),
     )?;
-    let batch = super::batch(&normal, &mass, dense, bilateral.as_ref(), &restitution)?;
-    let v = super::operand(&v, "v")?;
     let f = enter(py, || montecarlo::struck(&batch, &v, &opts, &edges))?;
     let cols = f
         .columns

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import _core
+from .._impact import core_args
 from .._inputs import prepare
 
 #: Every optional output (dv, lam, energy_error, cond), as ``carom.impact`` asks by default.
@@ -39,20 +40,7 @@ def core_call(
     p = prepare(
         v, normal, mass=mass, mass_matrix=mass_matrix, bilateral=bilateral, restitution=restitution
     )
-    dense = p.mass is None
-    args = (
-        p.v,
-        p.normal,
-        p.mass_matrix if dense else p.mass,
-        dense,
-        p.bilateral,
-        p.restitution.reshape(-1, 1),
-        "auto",
-        "working",
-        p.admissible_tol,
-        threads or 0,
-        _ALL_OUTPUTS,
-    )
+    args = (*core_args(p, threads=threads or 0), _ALL_OUTPUTS)
     run = _core.impact_f32 if p.dtype == np.float32 else _core.impact_f64
     return lambda: run(*args)
 

@@ -213,7 +213,7 @@ def _struck(plan: Plan, i: int, kwargs: dict, edges: dict, threads: int) -> Part
     """The chunk's impacts struck and reduced in the core without their outputs in memory
     (the bits of ``carom.impact`` and then the reduction), or None where that cannot be."""
     from .. import _core
-    from .._impact import _mass_of
+    from .._impact import core_args
     from .._inputs import prepare
 
     if not set(kwargs) <= _STRUCK_KEYS or "v" not in kwargs or "normal" not in kwargs:
@@ -229,20 +229,7 @@ def _struck(plan: Plan, i: int, kwargs: dict, edges: dict, threads: int) -> Part
     e = _impact_edges(plan, edges, names)
     if e is None:
         return None
-    mass, dense = _mass_of(p)
-    cols, tally = _core.impact_reduce(
-        p.v,
-        p.normal,
-        mass,
-        dense,
-        p.bilateral,
-        p.restitution.reshape(-1, 1),
-        "auto",
-        "working",
-        p.admissible_tol,
-        threads,
-        e,
-    )
+    cols, tally = _core.impact_reduce(*core_args(p, threads=threads), e)
     return _part(i, size, names, cols, tally, e)
 
 

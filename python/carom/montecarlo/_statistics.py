@@ -110,9 +110,14 @@ class Statistic:
     # ---------------------------------------------------------------------------------------
     # what a user reads
 
-    def _shaped(self, a):
+    def _shaped(self, a, tail=()):
+        """Rows of the observable's components (each row ``tail``-shaped) in its shape."""
         a = np.asarray(a)
-        return a.reshape(self.shape)[()] if self.shape else a[0][()]
+        return a.reshape(self.shape + tail)[()] if self.shape else a[0][()]
+
+    def _columns(self, f):
+        """``f(j)`` of each component ``j``, stacked on a last axis."""
+        return np.stack([f(j) for j in range(self._d)], axis=-1)
 
     @property
     def count(self):
@@ -174,7 +179,7 @@ class Statistic:
             raise ValueError(f"{self.name!r} has no histogram: pass bins= to carom.montecarlo.run")
         return Histogram(
             self._edges.copy(),
-            self._hist.reshape(self.shape + (-1,)) if self.shape else self._hist[0],
+            self._shaped(self._hist, (-1,)),
             self._shaped(self._under),
             self._shaped(self._over),
         )
@@ -193,19 +198,12 @@ class Statistic:
         qa = np.asarray(q, dtype=float)
         if np.any(~(qa >= 0) | ~(qa <= 1)):
             raise ValueError(f"q must be within [0, 1], got {q!r}")
-        if self._digests is not None:
-            out = np.stack(
-                [dg.quantile(qa, self._min[j], self._max[j]) for j, dg in enumerate(self._digests)],
-                axis=-1,
-            )
-        elif self._edges is not None:
-            out = np.stack(
-                [
-                    _hist_quantile(self._edges, self._hist[j], self._under[j], self._over[j], qa)
-                    for j in range(self._d)
-                ],
-                axis=-1,
-            )
+        digests, edges = self._digests, self._edges
+        if digests is not None:
+            out = self._columns(lambda j: digests[j].quantile(qa, self._min[j], self._max[j]))
+        elif edges is not None:
+            h, under, over = self._hist, self._under, self._over
+            out = self._columns(lambda j: _hist_quantile(edges, h[j], under[j], over[j], qa))
         else:
             raise ValueError(
                 f"{self.name!r} has no quantiles: pass quantiles=True (or bins=) to "
