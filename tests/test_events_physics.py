@@ -110,9 +110,10 @@ def test_newtons_cradle(balls, moving):
     assert np.all(run.log.status == Status.OK)
 
 
-def test_circle_matches_its_closed_form():
-    s = systems.circle(seed=3)
-    n = 100_000
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_circle_matches_its_closed_form(seed):
+    s = systems.circle(seed=seed)
+    n = 1_000_000
     run = s.simulate(max_events=n, log="states")
     q0, v0 = s.q, s.v
     ang_mom = q0[0] * v0[1] - q0[1] * v0[0]
@@ -122,8 +123,9 @@ def test_circle_matches_its_closed_form():
     want = first + math.copysign(1.0, ang_mom) * k * step
     got = run.log.q
     err = np.hypot(got[:, 0] - np.cos(want), got[:, 1] - np.sin(want))
-    # the phase error of float64 grows like k^1.5 ε: ~3e-9 after 1e5 bounces
-    assert err.max() < 3e-8
+    # the phase error of float64 grows like k^1.5 ε: ~3e-9 after 1e5 bounces, ~1e-7 after 1e6
+    assert err[:100_000].max() < 3e-8
+    assert err.max() < 1e-6
     assert abs(float(run.energy_error)) < 1e-12
     # angular momentum about the centre is kept
     L = got[:, 0] * run.log.v[:, 1] - got[:, 1] * run.log.v[:, 0]
@@ -182,6 +184,17 @@ def test_disks_in_a_box_keep_energy_and_stay_apart():
     for i in range(4):
         for j in range(i + 1, 4):
             assert np.all(np.linalg.norm(q[:, i] - q[:, j], axis=1) >= 0.2 - 1e-12)
+
+
+@pytest.mark.parametrize("table", ["stadium", "sinai", "ellipse", "disks"])
+def test_a_million_elastic_impacts_keep_energy(table):
+    if table == "disks":
+        s = systems.disks_in_box(4, 1, radius=0.1, seed=7)
+    else:
+        s = getattr(systems, table)(1, seed=7)
+    run = s.simulate(max_events=10**6)
+    assert int(np.sum(run.events)) == 10**6
+    assert np.abs(run.energy_error).max() <= 1e-12
 
 
 @pytest.mark.parametrize("e", [0.0, 0.5, 0.9])
