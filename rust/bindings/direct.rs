@@ -13,8 +13,8 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use numpy::ndarray::IxDyn;
 use numpy::{
-    Element, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArray,
-    PyUntypedArrayMethods,
+    Element, PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn,
+    PyUntypedArray, PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 use pyo3::types::{PyString, PyTuple};
@@ -547,14 +547,10 @@ fn into_new<'py, T: Recyclable + Real + Storage>(
     let Some((problems, Some(vo))) = p.problems() else {
         return Ok(None);
     };
-    let run = || crate::driver::solve(&problems, &vo, opts);
-    // One impact (~1 µs) keeps the GIL: releasing and taking it back would cost a tenth of
-    // the call.
-    let o = if batch.is_empty() {
-        caught(catch_unwind(AssertUnwindSafe(run)))?
-    } else {
-        enter(py, run)?
-    };
+    if batch.is_empty() {
+        return one(py, &problems, &vo, opts, m, k).map(Some);
+    }
+    let o = enter(py, || crate::driver::solve(&problems, &vo, opts))?;
     let w = opts.outputs;
     // The arrays over the batch: `row(c)` the shape of `c` entries per impact, `one` of one.
     macro_rules! arrays {
@@ -574,19 +570,6 @@ fn into_new<'py, T: Recyclable + Real + Storage>(
         };
     }
     let out = match *batch.as_slice() {
-        // One impact: NumPy scalars of the dtype, a `Status` code.
-        [] => (
-            recycled(py, o.v, [m])?,
-            w.dv.then(|| recycled(py, o.dv, [m])).transpose()?,
-            numbers::scalar(py, o.mu[0])?,
-            w.lam.then(|| recycled(py, o.lam, [k])).transpose()?,
-            o.status[0],
-            w.energy_error
-                .then(|| numbers::scalar(py, o.energy_error[0]))
-                .transpose()?,
-            w.cond.then(|| numbers::scalar(py, o.cond[0])).transpose()?,
-        )
-            .into_pyobject(py)?,
         // The common batch, its shapes fixed (cheaper to make than dynamic ones).
         [n] => arrays!(|c| [n, c], [n]),
         _ => {
@@ -595,6 +578,61 @@ fn into_new<'py, T: Recyclable + Real + Storage>(
         }
     };
     Ok(Some(out))
+}
+
+/// One impact: solved into arrays NumPy makes (no recycled buffers, no capsules) and
+/// scalars here, the results NumPy scalars of the dtype and a `Status` code. It keeps the
+/// GIL (~1 µs of work: releasing and taking it back would cost a tenth of the call).
+fn one<'py, T: Recyclable + Real + Storage>(
+    py: Python<'py>,
+    problems: &Batch<'_, T>,
+    v: &Operand<'_, T>,
+    opts: &Options,
+    m: usize,
+    k: usize,
+) -> PyResult<Bound<'py, PyTuple>> {
+    let w = opts.outputs;
+    let new = |len: usize| PyArray1::<T>::zeros(py, len, false);
+    let (vo, dvo, lamo) = (new(m), w.dv.then(|| new(m)), w.lam.then(|| new(k)));
+    let (mut mu, mut status, mut energy, mut cond) = ([T::ZERO], [0u8], [T::ZERO], [T::ZERO]);
+    #[allow(clippy::mut_from_ref)] // NumPy's arrays are shared handles; see SAFETY
+    fn slice<'a, T: Element>(a: &'a Bound<'_, PyArray1<T>>) -> Option<&'a mut [T]> {
+        // SAFETY: the arrays were made in `one`, C-contiguous, and no one else holds them
+        // until it returns them.
+        unsafe { a.as_slice_mut() }.ok()
+    }
+    fn fresh<'a, T: Element>(a: &'a Option<Bound<'_, PyArray1<T>>>) -> Option<&'a mut [T]> {
+        a.as_ref().map_or(Some(&mut []), slice)
+    }
+    let (Some(vs), Some(dvs), Some(lams)) = (slice(&vo), fresh(&dvo), fresh(&lamo)) else {
+        return Err(pyo3::exceptions::PyRuntimeError::new_err(
+            "carom internal error (please report): a new array is not contiguous",
+        ));
+    };
+    let bufs = OutcomeMut {
+        v: vs,
+        dv: dvs,
+        mu: &mut mu,
+        lam: lams,
+        status: &mut status,
+        energy_error: if w.energy_error { &mut energy } else { &mut [] },
+        cond: if w.cond { &mut cond } else { &mut [] },
+    };
+    caught(catch_unwind(AssertUnwindSafe(|| {
+        crate::driver::solve_into(problems, v, opts, bufs)
+    })))?;
+    (
+        vo,
+        dvo,
+        numbers::scalar(py, mu[0])?,
+        lamo,
+        status[0],
+        w.energy_error
+            .then(|| numbers::scalar(py, energy[0]))
+            .transpose()?,
+        w.cond.then(|| numbers::scalar(py, cond[0])).transpose()?,
+    )
+        .into_pyobject(py)
 }
 
 /// The direct path of `carom.impact` (see the module docs): the results as

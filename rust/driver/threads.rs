@@ -181,7 +181,9 @@ pub(super) fn drive<S: Send + Copy + Default, W: 'static>(
                 .for_each_init(init, |w, ch| work(ch, w));
         } else {
             let key = (n <= FEW).then(|| (TypeId::of::<W>(), worker));
-            let mut w = key.and_then(spare_take).unwrap_or_else(init);
+            // Boxed, so that a spare worker is not moved in and out of its box (kilobytes of
+            // scratch copied twice a call, a malloc and a free).
+            let mut w = key.and_then(spare_take).unwrap_or_else(|| Box::new(init()));
             for ch in list {
                 work(ch, &mut w);
             }
@@ -203,24 +205,24 @@ thread_local! {
     static SPARE: RefCell<Vec<(SpareKey, Box<dyn Any>)>> = const { RefCell::new(Vec::new()) };
 }
 
-pub(super) fn spare_take<W: 'static>(key: SpareKey) -> Option<W> {
+pub(super) fn spare_take<W: 'static>(key: SpareKey) -> Option<Box<W>> {
     SPARE
         .try_with(|s| {
             let mut s = s.try_borrow_mut().ok()?;
             let i = s.iter().position(|(k, _)| *k == key)?;
-            s.swap_remove(i).1.downcast::<W>().ok().map(|b| *b)
+            s.swap_remove(i).1.downcast::<W>().ok()
         })
         .ok()
         .flatten()
 }
 
-pub(super) fn spare_give<W: 'static>(key: SpareKey, w: W) {
+pub(super) fn spare_give<W: 'static>(key: SpareKey, w: Box<W>) {
     let _ = SPARE.try_with(|s| {
         if let Ok(mut s) = s.try_borrow_mut() {
             if s.len() >= 4 {
                 s.remove(0);
             }
-            s.push((key, Box::new(w)));
+            s.push((key, w));
         }
     });
 }
