@@ -216,13 +216,7 @@ pub(super) fn fused<'py>(
 ) -> PyResult<(Vec<Bound<'py, PyDict>>, Counts<'py>)> {
     let s = sampler(spec)?;
     let f = enter(py, || s.fused([key.0, key.1], start, n, &edges, threads))?;
-    let cols = f
-        .columns
-        .iter()
-        .zip(&edges)
-        .map(|(c, e)| columns(py, c, e.is_some()))
-        .collect::<PyResult<Vec<_>>>()?;
-    Ok((cols, f.tally.to_vec().into_pyarray(py)))
+    reduced(py, &f, &edges)
 }
 
 /// A flattened batch (as `impact_f64` takes it) struck and reduced block by block in the core:
@@ -259,10 +253,20 @@ pub(super) fn impact_reduce<'py>(
         crate::api::Outputs::default(),
     )?;
     let f = enter(py, || montecarlo::struck(&batch, &v, &opts, &edges))?;
+    reduced(py, &f, &edges)
+}
+
+/// A chunk reduced in the core, for Python: per observable `reduce`'s dict, and the status
+/// counts.
+fn reduced<'py>(
+    py: Python<'py>,
+    f: &montecarlo::Fused,
+    edges: &[Option<Vec<f64>>],
+) -> PyResult<(Vec<Bound<'py, PyDict>>, Counts<'py>)> {
     let cols = f
         .columns
         .iter()
-        .zip(&edges)
+        .zip(edges)
         .map(|(c, e)| columns(py, c, e.is_some()))
         .collect::<PyResult<Vec<_>>>()?;
     Ok((cols, f.tally.to_vec().into_pyarray(py)))
