@@ -74,6 +74,44 @@ def test_threads_give_the_same_bits():
         np.testing.assert_array_equal(getattr(one.log, name), getattr(many.log, name))
 
 
+def _bits(run):
+    return [
+        np.ascontiguousarray(getattr(run, k)).tobytes()
+        for k in ("q", "v", "t", "events", "outcome", "energy_error")
+    ]
+
+
+def test_the_log_changes_no_bit_of_the_ends():
+    # Without the log, systems run side by side in SIMD lanes; with it, one at a time.
+    rng = np.random.default_rng(3)
+    q, v = rng.uniform(0.1, 0.9, (64, 3)), rng.normal(size=(64, 3))
+    walls = [
+        Plane(np.eye(3)[j] * s, o, restitution=0.7 if j == 1 else 1.0)
+        for j in range(3)
+        for s, o in ((1.0, 0.0), (-1.0, -1.0))
+    ]
+    ball = Distance([0, 1, 2], radius=0.1, center=[0.5, 0.5, 0.5])
+    runs = [
+        (systems.stadium(101, seed=1), dict(max_events=400)),
+        (systems.sinai(99, seed=2), dict(max_events=400)),
+        (systems.ellipse(103, seed=3), dict(max_events=400)),
+        (
+            systems.polygon([(0, 0), (2, 0), (2.5, 1), (1, 2), (-0.5, 1)], 97, seed=4),
+            dict(max_events=400),
+        ),
+        (systems.disks_in_box(4, 37, radius=0.1, seed=4), dict(max_events=200)),
+        (systems.stadium(50, seed=7), dict(t_final=np.linspace(0.5, 30, 50))),
+        (systems.newtons_cradle(), dict(max_events=100)),
+    ]
+    for s, kw in runs:
+        quiet, logged = s.simulate(**kw), s.simulate(**kw, log=True)
+        assert _bits(quiet) == _bits(logged), s.name
+        assert int(np.sum(quiet.events)) > 0
+    kw = dict(q=q, v=v, mass=[1.0, 2.0, 3.0], constraints=[*walls, ball])
+    for ends in (dict(max_events=400), dict(t_final=3.0)):
+        assert _bits(simulate(**kw, **ends)) == _bits(simulate(**kw, **ends, log=True))
+
+
 def test_batch_broadcasts_with_per_system_parameters():
     # five walls at different places, one start: broadcast (5,) against ()
     offsets = -np.arange(1.0, 6.0)

@@ -9,8 +9,9 @@ use crate::driver::with_threads;
 use crate::simd::isa::vectorize;
 use crate::simd::level::{self, Level};
 
+use super::abreast::{eligible, Abreast};
 use super::constraint::{Constraint, Table};
-use super::run::{accelerated, run, Coords, Fixed, Scratch};
+use super::run::{accelerated, run, Coords, End, Fixed, Scratch};
 
 /// How a system's run ended.
 #[repr(u8)]
@@ -273,6 +274,30 @@ impl Finals {
         }
     }
 
+    /// Room for `n` systems' ends, set by system ([`Finals::set`]), in any order.
+    pub(super) fn slots(n: usize, m: usize, opts: &Options) -> Self {
+        Self {
+            q: vec![0.0; n * m],
+            v: vec![0.0; n * m],
+            t: vec![0.0; n],
+            events: vec![0; n],
+            outcome: vec![0; n],
+            energy_error: vec![0.0; n],
+            log: Log::new(opts),
+        }
+    }
+
+    /// The end of the `j`-th system of [`Finals::slots`].
+    pub(super) fn set(&mut self, j: usize, q: &[f64], v: &[f64], end: &End) {
+        let m = q.len();
+        self.q[j * m..(j + 1) * m].copy_from_slice(q);
+        self.v[j * m..(j + 1) * m].copy_from_slice(v);
+        self.t[j] = end.t;
+        self.events[j] = end.events;
+        self.outcome[j] = end.outcome as u8;
+        self.energy_error[j] = end.energy_error;
+    }
+
     fn append(&mut self, other: Finals) {
         self.q.extend(other.q);
         self.v.extend(other.v);
@@ -290,7 +315,7 @@ fn chunk_size(n: usize) -> usize {
     (n / (16 * threads)).clamp(1, 4096)
 }
 
-/// Run systems `range` to their ends.
+/// Run systems `range` to their ends, one after another.
 #[inline(always)]
 fn run_chunk<V: Coords>(
     sys: &Systems<'_>,
@@ -300,19 +325,14 @@ fn run_chunk<V: Coords>(
     s: &mut Scratch<V>,
     range: std::ops::Range<usize>,
 ) -> Finals {
-    let mut f = Finals::with_capacity(range.len(), sys.m, opts);
-    for i in range {
+    let mut f = Finals::slots(range.len(), sys.m, opts);
+    for i in range.clone() {
         let end = if accelerated(sys, i) {
             run::<V, true>(sys, tables, masks, i, s, &mut f.log)
         } else {
             run::<V, false>(sys, tables, masks, i, s, &mut f.log)
         };
-        f.q.extend_from_slice(s.q());
-        f.v.extend_from_slice(s.v());
-        f.t.push(end.t);
-        f.events.push(end.events);
-        f.outcome.push(end.outcome as u8);
-        f.energy_error.push(end.energy_error);
+        f.set(i - range.start, s.q(), s.v(), &end);
     }
     f
 }
@@ -328,15 +348,18 @@ pub fn simulate(sys: &Systems<'_>, opts: &Options) -> Result<Finals, Error> {
         .map(|c| c.coordinates(sys.m))
         .collect();
     sys.check_starts(&tables, n, opts.start_tol)?;
-    // The loop compiled for each small number of coordinates, its state in arrays.
+    let level = level::active().map_err(Error::Unsupported)?;
+    let (t, k) = (&tables[..], &masks[..]);
+    // The loop compiled for each small number of coordinates, its state in arrays, the
+    // systems abreast in lanes where they can go so.
     let parts = match sys.m {
-        1 => run_all::<Fixed<1>>(sys, &tables, &masks, opts, n),
-        2 => run_all::<Fixed<2>>(sys, &tables, &masks, opts, n),
-        3 => run_all::<Fixed<3>>(sys, &tables, &masks, opts, n),
-        4 => run_all::<Fixed<4>>(sys, &tables, &masks, opts, n),
-        6 => run_all::<Fixed<6>>(sys, &tables, &masks, opts, n),
-        8 => run_all::<Fixed<8>>(sys, &tables, &masks, opts, n),
-        _ => run_all::<Vec<f64>>(sys, &tables, &masks, opts, n),
+        1 => run_fixed::<1>(sys, t, k, opts, n, level),
+        2 => run_fixed::<2>(sys, t, k, opts, n, level),
+        3 => run_fixed::<3>(sys, t, k, opts, n, level),
+        4 => run_fixed::<4>(sys, t, k, opts, n, level),
+        6 => run_fixed::<6>(sys, t, k, opts, n, level),
+        8 => run_fixed::<8>(sys, t, k, opts, n, level),
+        _ => run_all::<Vec<f64>>(sys, t, k, opts, n, level, false),
     }?;
     let mut out = Finals::with_capacity(n, sys.m, opts);
     for p in parts {
@@ -345,30 +368,61 @@ pub fn simulate(sys: &Systems<'_>, opts: &Options) -> Result<Finals, Error> {
     Ok(out)
 }
 
-/// Every system's run, in chunks on the pool's threads, each chunk's state in `V`.
-fn run_all<V: Coords>(
+/// Every system's run, `M` coordinates each.
+fn run_fixed<const M: usize>(
     sys: &Systems<'_>,
     tables: &[Table],
     masks: &[u64],
     opts: &Options,
     n: usize,
+    level: Level,
+) -> Result<Vec<Finals>, Error> {
+    run_all::<Fixed<M>>(sys, tables, masks, opts, n, level, eligible(sys, opts.log))
+}
+
+/// Every system's run, in chunks on the pool's threads, each chunk's state in `V`; in lanes
+/// ([`run_abreast`]) if `lanes` (`V` is then `Fixed<M>`).
+fn run_all<V: Coords + Abreast>(
+    sys: &Systems<'_>,
+    tables: &[Table],
+    masks: &[u64],
+    opts: &Options,
+    n: usize,
+    level: Level,
+    lanes: bool,
 ) -> Result<Vec<Finals>, Error> {
     let (m, k, dense) = (sys.m, sys.k, sys.dense());
     let size = chunk_size(n);
-    // The loop compiled with FMA where the CPU has it: the fused multiply-adds of the
-    // impact's compensated arithmetic are then instructions, not library calls (the same
-    // correctly rounded results, so the same bits at every level).
-    let fused = level::active().map_err(Error::Unsupported)? >= Level::Avx2;
+    // Compiled with FMA where the CPU has it: the fused multiply-adds of the impact's
+    // compensated arithmetic are then instructions, not library calls (the same correctly
+    // rounded results, so the same bits at every level); the lanes as wide as the level's.
     let chunk = |s: &mut Scratch<V>, c: usize| {
         let range = c * size..((c + 1) * size).min(n);
-        if fused {
-            vectorize::<f64, 4, _>(
-                #[inline(always)]
-                || run_chunk(sys, tables, masks, opts, s, range),
-            )
+        let lanes = if lanes {
+            match level {
+                Level::Avx512 => vectorize::<f64, 8, _>(
+                    #[inline(always)]
+                    || V::abreast::<8>(sys, tables, masks, s, range.clone()),
+                ),
+                Level::Avx2 => vectorize::<f64, 4, _>(
+                    #[inline(always)]
+                    || V::abreast::<4>(sys, tables, masks, s, range.clone()),
+                ),
+                Level::Portable => V::abreast::<2>(sys, tables, masks, s, range.clone()),
+            }
         } else {
-            run_chunk(sys, tables, masks, opts, s, range)
-        }
+            None
+        };
+        lanes.unwrap_or_else(|| {
+            if level >= Level::Avx2 {
+                vectorize::<f64, 4, _>(
+                    #[inline(always)]
+                    || run_chunk(sys, tables, masks, opts, s, range.clone()),
+                )
+            } else {
+                run_chunk(sys, tables, masks, opts, s, range.clone())
+            }
+        })
     };
     let chunks = n.div_ceil(size);
     with_threads(opts.threads, |parallel| {
@@ -422,6 +476,9 @@ mod tests {
         }
         let ball: Vec<f64> = vec![0.5; d].into_iter().chain([0.2]).collect();
         let ellipsoid: Vec<f64> = vec![0.5; d].into_iter().chain(vec![0.9; d]).collect();
+        let mut capsule: Vec<f64> = vec![0.5; 2 * d];
+        (capsule[0], capsule[d]) = (0.2, 0.8);
+        capsule.push(0.8);
         let (elastic, lossy) = ([1.0], [0.9]);
         let masses: Vec<f64> = (0..M).map(|j| 1.0 + j as f64).collect();
         let gravity: Vec<f64> = (0..M).map(|j| if j == 0 { -9.81 } else { 0.0 }).collect();
@@ -435,14 +492,14 @@ mod tests {
                     first: vec![],
                     second: vec![],
                     params: Operand::shared(p),
-                    restitution: Operand::shared(if j == 0 && accelerated {
-                        &lossy
-                    } else {
-                        &elastic
-                    }),
+                    restitution: Operand::shared(if j == 0 { &lossy } else { &elastic }),
                 })
                 .collect();
-            for (kind, params) in [(Kind::Distance, &ball), (Kind::Inside, &ellipsoid)] {
+            for (kind, params) in [
+                (Kind::Distance, &ball),
+                (Kind::Inside, &ellipsoid),
+                (Kind::Capsule, &capsule),
+            ] {
                 constraints.push(Constraint {
                     kind,
                     first: (0..d).collect(),
@@ -472,8 +529,10 @@ mod tests {
             let tables: Vec<Table> = sys.constraints.iter().map(Constraint::table).collect();
             let masks: Vec<u64> = sys.constraints.iter().map(|c| c.coordinates(M)).collect();
             sys.check_starts(&tables, n, opts.start_tol).unwrap();
-            let fixed = run_all::<Fixed<M>>(&sys, &tables, &masks, &opts, n).unwrap();
-            let any = run_all::<Vec<f64>>(&sys, &tables, &masks, &opts, n).unwrap();
+            let level = Level::Portable;
+            let fixed = run_all::<Fixed<M>>(&sys, &tables, &masks, &opts, n, level, false);
+            let any = run_all::<Vec<f64>>(&sys, &tables, &masks, &opts, n, level, false);
+            let (fixed, any) = (fixed.unwrap(), any.unwrap());
             let bits = |f: &[Finals]| {
                 let mut out = Vec::new();
                 for p in f {
@@ -494,11 +553,31 @@ mod tests {
                 bits(&any),
                 "m = {M}, accelerated: {accelerated}"
             );
+            // Abreast in lanes (no log), at every level this CPU runs, against one system at a
+            // time: the same ends.
+            let quiet = Options {
+                threads: 1,
+                ..Options::default()
+            };
+            let ends = |lanes: bool, level: Level| {
+                let f = run_all::<Fixed<M>>(&sys, &tables, &masks, &quiet, n, level, lanes);
+                bits(&f.unwrap())
+            };
+            let alone = ends(false, Level::Portable);
+            for level in [Level::Portable, Level::Avx2, Level::Avx512] {
+                if level <= crate::simd::isa::cpu_level() {
+                    assert_eq!(
+                        ends(true, level),
+                        alone,
+                        "m = {M}, {level:?}, {accelerated}"
+                    );
+                }
+            }
         }
     }
 
     #[test]
-    fn arrays_of_m_give_the_bits_of_vectors() {
+    fn arrays_and_lanes_give_the_bits_of_vectors() {
         same_bits::<1>();
         same_bits::<2>();
         same_bits::<3>();

@@ -6,8 +6,10 @@
 //! the pool's threads (`batch`). Event times are roots of low-degree polynomials (`roots`),
 //! of the constraints' values along a flight (`constraint`).
 
+mod abreast;
 mod batch;
 mod constraint;
+mod packed;
 mod roots;
 mod run;
 

@@ -26,7 +26,7 @@ use super::constraint::{Flight, Kind, Next, Table};
 /// closed form (the normal motion is a bouncing ball whose flights shrink by `e`; the
 /// motion along the plane never sees the impacts), and is taken in one step once it lasts
 /// less than this fraction of the time run so far …
-const ZENO_TAIL: f64 = 1e-9;
+pub(super) const ZENO_TAIL: f64 = 1e-9;
 /// … or after this many bounces on the plane in a row.
 const ZENO_STREAK: u64 = 10_000;
 /// Any other accumulation of impacts (in a bowl, in a corner, or on a plane whose tail
@@ -236,6 +236,47 @@ fn fits(v: &[f64], dv: &[f64]) -> bool {
         .all(|(&a, &d)| d.is_finite() && (a + d).is_finite())
 }
 
+/// Whether a system's impacts can take the particle path's arithmetic straight
+/// (`point_free_jump`): point masses, positive and in the safe range, without bilateral rows.
+pub(super) fn point_masses(dense: bool, g: &[f64], mass: &[f64]) -> bool {
+    !dense && g.is_empty() && safe_range(mass) && mass.iter().all(|&x| x > 0.0)
+}
+
+/// The energy a run starts with, which its drift is measured against.
+pub(super) struct Start {
+    total: f64,
+    scale: f64,
+}
+
+impl Start {
+    pub(super) fn new(dense: bool, mass: &[f64], q: &[f64], v: &[f64], half_a: &[f64]) -> Self {
+        let (t, pot) = energy(dense, mass, q, v, half_a);
+        Self {
+            total: t + pot,
+            scale: (t + pot).abs().max(t),
+        }
+    }
+
+    /// The relative drift of `T + V` at the end state, beyond the energy restitution took.
+    pub(super) fn error(
+        &self,
+        dense: bool,
+        mass: &[f64],
+        q: &[f64],
+        v: &[f64],
+        half_a: &[f64],
+        taken: f64,
+    ) -> f64 {
+        let (t, pot) = energy(dense, mass, q, v, half_a);
+        let drift = (t + pot) - self.total + taken;
+        if self.scale > 0.0 {
+            drift / self.scale
+        } else {
+            drift
+        }
+    }
+}
+
 /// `(hi + lo) + x` as a normalised pair (Knuth's two-sum).
 #[inline(always)]
 fn add_twice(hi: f64, lo: f64, x: f64) -> (f64, f64) {
@@ -284,8 +325,7 @@ pub(super) fn run<V: Coords, const ACCEL: bool>(
     s.restitution.clear();
     s.restitution
         .extend(sys.constraints.iter().map(|c| c.restitution.row(i)[0]));
-    let lean = !dense && g.is_empty() && safe_range(mass) && mass.iter().all(|&x| x > 0.0);
-    match (&mut s.inv_mass, lean) {
+    match (&mut s.inv_mass, point_masses(dense, g, mass)) {
         (Some(inv), true) => inv.iter_mut().zip(mass).for_each(|(r, &x)| *r = 1.0 / x),
         (slot, true) => {
             let mut inv = V::zeros(mass.len());
@@ -296,8 +336,7 @@ pub(super) fn run<V: Coords, const ACCEL: bool>(
     }
     let t_final = sys.t_final.as_ref().map_or(f64::INFINITY, |t| t.row(i)[0]);
     let max_events = sys.max_events.unwrap_or(u64::MAX);
-    let (t0, v0) = energy(dense, mass, &s.q, &s.v, &s.half_a);
-    let scale = (t0 + v0).abs().max(t0);
+    let start = Start::new(dense, mass, &s.q, &s.v, &s.half_a);
     // The energy restitution takes, by the impacts' own account.
     let mut taken = 0.0;
     let mut t = 0.0;
@@ -518,13 +557,11 @@ pub(super) fn run<V: Coords, const ACCEL: bool>(
         *v += *lo;
         *lo = 0.0;
     }
-    let (t1, v1) = energy(dense, mass, &s.q, &s.v, &s.half_a);
-    let drift = (t1 + v1) - (t0 + v0) + taken;
     End {
         outcome,
         events,
         t,
-        energy_error: if scale > 0.0 { drift / scale } else { drift },
+        energy_error: start.error(dense, mass, &s.q, &s.v, &s.half_a, taken),
     }
 }
 

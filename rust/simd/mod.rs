@@ -7,6 +7,7 @@ pub(crate) mod hints;
 pub(crate) mod isa;
 pub(crate) mod lanes;
 pub(crate) mod level;
+pub(crate) mod pack;
 pub(crate) mod scaling;
 pub(crate) mod transpose;
 pub(crate) mod wide;

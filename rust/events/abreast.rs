@@ -1,0 +1,411 @@
+//! Systems abreast: `L` systems of a batch in the lanes of a [`Pack`], each run by [`run`]'s
+//! loop step for step — the same operations in the same order, so each system ends with
+//! the bits it gets alone — while one instruction serves all `L`. For flights without an
+//! acceleration, point masses without bilateral rows, and no log (which keeps a system's
+//! impacts together). The common event runs in lanes: the crossings timed (or kept), the
+//! flight to the earliest, an impact resolved at once by the particle path's arithmetic
+//! with the elastic correction. A system that meets anything else — a strike at once, a
+//! grazing touch, a flagged impact, dissipative impacts after flights too short to see, no
+//! crossing ahead, a case [`super::packed`] leaves to the scalar code — is run again from
+//! its start by [`run`], which retraces the lanes' steps to the bit and goes on from there.
+
+use crate::scalar::real::Real;
+use crate::simd::pack::{Lanes, Pack};
+
+use super::batch::{Finals, Outcome, Systems};
+use super::constraint::Table;
+use super::packed::{dot, dot2};
+use super::run::{accelerated, point_masses, run, Coords, End, Fixed, Scratch, Start, ZENO_TAIL};
+
+/// No constraint: a lane's `last` after a flight.
+const NONE: usize = usize::MAX;
+
+/// The state of `L` runs, one per lane, each a system of `M` coordinates.
+struct Runs<const M: usize, const L: usize> {
+    /// The system in each lane, and whether the lane holds one.
+    system: [usize; L],
+    live: [bool; L],
+    q: [Pack<L>; M],
+    /// The velocity in twice the precision, `v + lo`, as [`run`] carries it.
+    v: [Pack<L>; M],
+    lo: [Pack<L>; M],
+    mass: [Pack<L>; M],
+    inv_mass: [Pack<L>; M],
+    t: Pack<L>,
+    t_final: Pack<L>,
+    flown: Pack<L>,
+    taken: Pack<L>,
+    events: [u64; L],
+    last: [usize; L],
+    start: [Option<Start>; L],
+    /// Per constraint: its table row in each lane, its next crossing (an absolute time;
+    /// NaN: to be timed), its restitution.
+    params: Vec<Vec<Pack<L>>>,
+    cache: Vec<Pack<L>>,
+    restitution: Vec<Pack<L>>,
+}
+
+/// Whether a batch's runs can go abreast: without the log, masses diagonal, no bilateral
+/// rows (each system is checked for the rest as it is loaded).
+pub(super) fn eligible(sys: &Systems<'_>, log: bool) -> bool {
+    !log && !sys.dense() && sys.bilateral.is_none()
+}
+
+/// The state storage whose runs go abreast: arrays of a fixed `M`.
+pub(super) trait Abreast: Coords + Sized {
+    /// Systems `range` run `L` abreast (`None`: not for this storage).
+    fn abreast<const L: usize>(
+        sys: &Systems<'_>,
+        tables: &[Table],
+        masks: &[u64],
+        s: &mut Scratch<Self>,
+        range: std::ops::Range<usize>,
+    ) -> Option<Finals>;
+}
+
+impl Abreast for Vec<f64> {
+    fn abreast<const L: usize>(
+        _: &Systems<'_>,
+        _: &[Table],
+        _: &[u64],
+        _: &mut Scratch<Self>,
+        _: std::ops::Range<usize>,
+    ) -> Option<Finals> {
+        None
+    }
+}
+
+impl<const M: usize> Abreast for Fixed<M> {
+    #[inline(always)]
+    fn abreast<const L: usize>(
+        sys: &Systems<'_>,
+        tables: &[Table],
+        masks: &[u64],
+        s: &mut Scratch<Self>,
+        range: std::ops::Range<usize>,
+    ) -> Option<Finals> {
+        let mut f = Finals::slots(range.len(), M, &Default::default());
+        run_abreast::<M, L>(sys, tables, masks, s, range, &mut f);
+        Some(f)
+    }
+}
+
+/// Run systems `range` to their ends, `L` at a time, into `f` (slots by system).
+#[inline(always)]
+fn run_abreast<const M: usize, const L: usize>(
+    sys: &Systems<'_>,
+    tables: &[Table],
+    masks: &[u64],
+    s: &mut Scratch<Fixed<M>>,
+    range: std::ops::Range<usize>,
+    f: &mut Finals,
+) {
+    let nc = sys.constraints.len();
+    let zero = Pack::splat(0.0);
+    let mut a = Runs::<M, L> {
+        system: [0; L],
+        live: [false; L],
+        q: [zero; M],
+        v: [zero; M],
+        lo: [zero; M],
+        mass: [zero; M],
+        inv_mass: [zero; M],
+        t: zero,
+        t_final: zero,
+        flown: zero,
+        taken: zero,
+        events: [0; L],
+        last: [NONE; L],
+        start: [const { None }; L],
+        params: tables.iter().map(|t| vec![zero; t.row(0).len()]).collect(),
+        cache: vec![zero; nc],
+        restitution: vec![zero; nc],
+    };
+    let first = range.start;
+    let mut next = range.start;
+    // Scalar runs, for the systems the lanes do not take or hand back.
+    let alone = |i: usize, s: &mut Scratch<Fixed<M>>, f: &mut Finals| {
+        let mut log = Default::default();
+        let end = if accelerated(sys, i) {
+            run::<Fixed<M>, true>(sys, tables, masks, i, s, &mut log)
+        } else {
+            run::<Fixed<M>, false>(sys, tables, masks, i, s, &mut log)
+        };
+        f.set(i - first, s.q(), s.v(), &end);
+    };
+    let (safe_lo, safe_hi) = (
+        f64::ONE.ldexp(-f64::SAFE_EXP),
+        f64::ONE.ldexp(f64::SAFE_EXP),
+    );
+    let (range_lo, range_hi) = (
+        f64::ONE.ldexp(-f64::MAX_EXP / 2),
+        f64::ONE.ldexp(f64::MAX_EXP / 2),
+    );
+    let in_safe = |x: &[Pack<L>]| {
+        let mut ok = Lanes::splat(true);
+        for &xi in x {
+            let a = xi.abs();
+            ok = ok & ((a.ge(Pack::splat(safe_lo)) & a.le(Pack::splat(safe_hi))) | a.eq(zero));
+        }
+        ok
+    };
+    let mut n = [zero; M];
+    let mut scratch = [zero; M];
+    loop {
+        // Fill the empty lanes with the next systems the lanes can run.
+        for l in 0..L {
+            while !a.live[l] && next < range.end {
+                let i = next;
+                next += 1;
+                if a.load(sys, tables, l, i) {
+                    a.live[l] = true;
+                } else {
+                    alone(i, s, f);
+                }
+            }
+        }
+        let live = Lanes(a.live);
+        if !live.any() {
+            break;
+        }
+        let mut hand = [false; L];
+        // The earliest crossing (ties: the first in order), each timed anew or kept.
+        let inf = Pack::splat(f64::INFINITY);
+        let mut best_at = inf;
+        let mut best_fresh = Pack::splat(f64::NAN);
+        let mut best_c = [NONE; L];
+        for (c, con) in sys.constraints.iter().enumerate() {
+            let mut fresh = Pack::splat(f64::NAN);
+            let stale = live & a.cache[c].is_nan();
+            if stale.any() {
+                let x = con.next_lanes(&a.params[c], masks[c], &a.q, &a.v, &mut scratch);
+                for l in 0..L {
+                    if !stale.0[l] {
+                        continue;
+                    }
+                    if x.odd.0[l] || (x.now.0[l] && a.last[l] != c) {
+                        hand[l] = true;
+                    } else if !x.now.0[l] {
+                        a.cache[c][l] = a.t[l] + x.tau[l];
+                        fresh[l] = x.tau[l];
+                    }
+                }
+            }
+            let at = a.cache[c];
+            let better = at.lt(best_at);
+            best_at = better.select(at, best_at);
+            best_fresh = better.select(fresh, best_fresh);
+            for l in 0..L {
+                if better.0[l] {
+                    best_c[l] = c;
+                }
+            }
+        }
+        // No crossing ahead: free, or at rest on a boundary — the scalar loop tells which.
+        let none = best_at.eq(inf);
+        let kept = (best_at - a.t).max(zero);
+        let tau = best_fresh.is_nan().select(kept, best_fresh);
+        let remaining = a.t_final - a.t;
+        let ending = tau.gt(remaining);
+        let mut going = live;
+        for l in 0..L {
+            hand[l] |= live.0[l] && none.0[l];
+            going.0[l] &= !hand[l];
+        }
+        let over = going & ending;
+        let flying = going & (over | tau.gt(zero));
+        let step = over.select(remaining, tau);
+        for j in 0..M {
+            a.q[j] = flying.select(a.q[j] + step * (a.v[j] + a.lo[j]), a.q[j]);
+        }
+        a.t = over.select(a.t_final, flying.select(a.t + tau, a.t));
+        a.flown = (flying & !over).select(a.flown + tau, a.flown);
+        let striking = going & !over;
+        for l in 0..L {
+            if flying.0[l] && !over.0[l] {
+                a.last[l] = NONE;
+            }
+        }
+        // Each lane's struck constraint: its normal and restitution.
+        let mut e = zero;
+        for (c, con) in sys.constraints.iter().enumerate() {
+            let here = Lanes(std::array::from_fn(|l| striking.0[l] && best_c[l] == c));
+            if !here.any() {
+                continue;
+            }
+            con.normal_lanes(&a.params[c], &a.q, &mut scratch);
+            for j in 0..M {
+                n[j] = here.select(scratch[j], n[j]);
+            }
+            e = here.select(a.restitution[c], e);
+        }
+        // The impact, as `point_free_jump` makes it, in the lanes that strike.
+        let nv = dot2(&n, &a.v);
+        let mut ok = striking & e.is_finite() & in_safe(&a.v) & in_safe(&n);
+        let mut dv = [zero; M];
+        for j in 0..M {
+            dv[j] = n[j] * a.inv_mass[j];
+        }
+        let r2 = dot(&n, &dv);
+        let r2a = r2.abs();
+        ok = ok & r2a.gt(Pack::splat(range_lo)) & r2a.lt(Pack::splat(range_hi)) & nv.lt(zero);
+        let mu = (Pack::splat(1.0) + e) * nv / r2;
+        ok = ok & mu.is_finite();
+        for j in 0..M {
+            dv[j] = dv[j] * -mu;
+            ok = ok & dv[j].is_finite() & (a.v[j] + dv[j]).is_finite();
+        }
+        // Applied with the low part's share and the elastic correction (see `run`).
+        let ratio = dot(&n, &a.lo) / nv;
+        let ratio = ratio.is_finite().select(ratio, zero);
+        let mut jump = [zero; M];
+        for j in 0..M {
+            jump[j] = dv[j] * ratio + dv[j];
+        }
+        let elastic = e.eq(Pack::splat(1.0));
+        let sigma = if (ok & elastic).any() {
+            elastic.select(correction(&a.mass, &a.v, &a.lo, &jump), zero)
+        } else {
+            zero
+        };
+        for j in 0..M {
+            let d = jump[j];
+            let apply = ok & d.ne(zero);
+            let (s1, e1) = a.v[j].two_sum(d);
+            let (hi, lo) = s1.two_sum(e1 + (sigma * d + a.lo[j]));
+            a.v[j] = apply.select(hi, a.v[j]);
+            a.lo[j] = apply.select(lo, a.lo[j]);
+        }
+        let lossy = ok & !elastic;
+        let half = Pack::splat(0.5);
+        a.taken = lossy.select(a.taken + half * (Pack::splat(1.0) - e) * mu * nv, a.taken);
+        let short = a.flown.le(Pack::splat(ZENO_TAIL) * a.t);
+        let max_events = sys.max_events.unwrap_or(u64::MAX);
+        for l in 0..L {
+            if !striking.0[l] || hand[l] {
+                continue;
+            }
+            if !ok.0[l] {
+                hand[l] = true;
+                continue;
+            }
+            let c = best_c[l];
+            a.events[l] += 1;
+            a.last[l] = c;
+            let mut moved = 0u64;
+            for (j, d) in jump.iter().enumerate() {
+                moved |= u64::from(d[l] != 0.0) << (j & 63);
+            }
+            for (k, &mask) in masks.iter().enumerate() {
+                if mask & moved != 0 {
+                    a.cache[k][l] = f64::NAN;
+                }
+            }
+            if a.events[l] >= max_events {
+                a.retire(sys, l, Outcome::MaxEvents, first, f);
+                continue;
+            }
+            // Dissipative impacts after flights too short to see: the scalar loop counts them
+            // towards an accumulation.
+            if e[l] < 1.0 && short.0[l] {
+                hand[l] = true;
+                continue;
+            }
+            a.flown[l] = 0.0;
+        }
+        for l in 0..L {
+            if live.0[l] && over.0[l] {
+                a.retire(sys, l, Outcome::TFinal, first, f);
+            }
+            if hand[l] {
+                a.live[l] = false;
+                alone(a.system[l], s, f);
+            }
+        }
+    }
+}
+
+/// `σ` of `run`'s elastic correction for point masses, in every lane.
+#[inline(always)]
+fn correction<const L: usize>(
+    mass: &[Pack<L>],
+    v: &[Pack<L>],
+    lo: &[Pack<L>],
+    jump: &[Pack<L>],
+) -> Pack<L> {
+    let zero = Pack::splat(0.0);
+    let two = Pack::splat(2.0);
+    let (mut num, mut tail, mut den) = (zero, zero, zero);
+    for i in 0..v.len() {
+        let (p, pe) = mass[i].two_prod(jump[i]);
+        let (s, se) = (two * v[i]).two_sum(jump[i]);
+        let se = se + two * lo[i];
+        let (t, te) = p.two_prod(s);
+        let (sum, c) = num.two_sum(t);
+        num = sum;
+        tail += c + te + (p * se + pe * s);
+        den += p * jump[i];
+    }
+    num += tail;
+    let sigma = -num / den;
+    (den.gt(zero) & sigma.is_finite()).select(sigma, zero)
+}
+
+impl<const M: usize, const L: usize> Runs<M, L> {
+    /// Put system `i` in lane `l`, if the lanes can run it.
+    fn load(&mut self, sys: &Systems<'_>, tables: &[Table], l: usize, i: usize) -> bool {
+        let mass = sys.mass.operand().row(i);
+        let (q, v) = (sys.q.row(i), sys.v.row(i));
+        let finite = q.iter().chain(v).all(|x| x.is_finite());
+        if accelerated(sys, i) || !point_masses(false, &[], mass) || !finite {
+            return false;
+        }
+        self.system[l] = i;
+        for j in 0..M {
+            self.q[j][l] = q[j];
+            self.v[j][l] = v[j];
+            self.lo[j][l] = 0.0;
+            self.mass[j][l] = mass[j];
+            self.inv_mass[j][l] = 1.0 / mass[j];
+        }
+        self.t[l] = 0.0;
+        self.t_final[l] = sys.t_final.as_ref().map_or(f64::INFINITY, |t| t.row(i)[0]);
+        self.flown[l] = 0.0;
+        self.taken[l] = 0.0;
+        self.events[l] = 0;
+        self.last[l] = NONE;
+        self.start[l] = Some(Start::new(false, mass, q, v, &[0.0; M]));
+        for (c, con) in sys.constraints.iter().enumerate() {
+            for (k, &x) in tables[c].row(i).iter().enumerate() {
+                self.params[c][k][l] = x;
+            }
+            self.cache[c][l] = f64::NAN;
+            self.restitution[c][l] = con.restitution.row(i)[0];
+        }
+        true
+    }
+
+    /// End lane `l`'s run with `outcome`, into its system's slot.
+    fn retire(
+        &mut self,
+        sys: &Systems<'_>,
+        l: usize,
+        outcome: Outcome,
+        first: usize,
+        f: &mut Finals,
+    ) {
+        let i = self.system[l];
+        let q: [f64; M] = std::array::from_fn(|j| self.q[j][l]);
+        let v: [f64; M] = std::array::from_fn(|j| self.v[j][l] + self.lo[j][l]);
+        let mass = sys.mass.operand().row(i);
+        let start = self.start[l].take().expect("a live lane has a start");
+        let end = End {
+            outcome,
+            events: self.events[l],
+            t: self.t[l],
+            energy_error: start.error(false, mass, &q, &v, &[0.0; M], self.taken[l]),
+        };
+        f.set(i - first, &q, &v, &end);
+        self.live[l] = false;
+    }
+}
