@@ -84,6 +84,11 @@ impl<const M: usize> Abreast for Fixed<M> {
         s: &mut Scratch<Self>,
         range: std::ops::Range<usize>,
     ) -> Option<Finals> {
+        // Fewer systems than lanes: one at a time is faster (a lane's step costs the step of
+        // all L).
+        if range.len() < L {
+            return None;
+        }
         let mut f = Finals::slots(range.len(), M, &Default::default());
         run_abreast::<M, L>(sys, tables, masks, s, range, &mut f);
         Some(f)
@@ -164,7 +169,7 @@ fn run_abreast<const M: usize, const L: usize>(
                 }
             }
         }
-        let live = Lanes(a.live);
+        let live = Lanes::from_bools(a.live);
         if !live.any() {
             break;
         }
@@ -180,12 +185,12 @@ fn run_abreast<const M: usize, const L: usize>(
             if stale.any() {
                 let x = con.next_lanes(&a.params[c], masks[c], &a.q, &a.v, &mut scratch);
                 for l in 0..L {
-                    if !stale.0[l] {
+                    if !stale.get(l) {
                         continue;
                     }
-                    if x.odd.0[l] || (x.now.0[l] && a.last[l] != c) {
+                    if x.odd.get(l) || (x.now.get(l) && a.last[l] != c) {
                         hand[l] = true;
-                    } else if !x.now.0[l] {
+                    } else if !x.now.get(l) {
                         a.cache[c][l] = a.t[l] + x.tau[l];
                         fresh[l] = x.tau[l];
                     }
@@ -196,7 +201,7 @@ fn run_abreast<const M: usize, const L: usize>(
             best_at = better.select(at, best_at);
             best_fresh = better.select(fresh, best_fresh);
             for l in 0..L {
-                if better.0[l] {
+                if better.get(l) {
                     best_c[l] = c;
                 }
             }
@@ -209,8 +214,8 @@ fn run_abreast<const M: usize, const L: usize>(
         let ending = tau.gt(remaining);
         let mut going = live;
         for l in 0..L {
-            hand[l] |= live.0[l] && none.0[l];
-            going.0[l] &= !hand[l];
+            hand[l] |= live.get(l) && none.get(l);
+            going.set(l, going.get(l) && !hand[l]);
         }
         let over = going & ending;
         let flying = going & (over | tau.gt(zero));
@@ -222,14 +227,15 @@ fn run_abreast<const M: usize, const L: usize>(
         a.flown = (flying & !over).select(a.flown + tau, a.flown);
         let striking = going & !over;
         for l in 0..L {
-            if flying.0[l] && !over.0[l] {
+            if flying.get(l) && !over.get(l) {
                 a.last[l] = NONE;
             }
         }
         // Each lane's struck constraint: its normal and restitution.
         let mut e = zero;
         for (c, con) in sys.constraints.iter().enumerate() {
-            let here = Lanes(std::array::from_fn(|l| striking.0[l] && best_c[l] == c));
+            let here =
+                Lanes::from_bools(std::array::from_fn(|l| striking.get(l) && best_c[l] == c));
             if !here.any() {
                 continue;
             }
@@ -282,10 +288,10 @@ fn run_abreast<const M: usize, const L: usize>(
         let short = a.flown.le(Pack::splat(ZENO_TAIL) * a.t);
         let max_events = sys.max_events.unwrap_or(u64::MAX);
         for l in 0..L {
-            if !striking.0[l] || hand[l] {
+            if !striking.get(l) || hand[l] {
                 continue;
             }
-            if !ok.0[l] {
+            if !ok.get(l) {
                 hand[l] = true;
                 continue;
             }
@@ -307,14 +313,14 @@ fn run_abreast<const M: usize, const L: usize>(
             }
             // Dissipative impacts after flights too short to see: the scalar loop counts them
             // towards an accumulation.
-            if e[l] < 1.0 && short.0[l] {
+            if e[l] < 1.0 && short.get(l) {
                 hand[l] = true;
                 continue;
             }
             a.flown[l] = 0.0;
         }
         for l in 0..L {
-            if live.0[l] && over.0[l] {
+            if live.get(l) && over.get(l) {
                 a.retire(sys, l, Outcome::TFinal, first, f);
             }
             if hand[l] {

@@ -309,10 +309,11 @@ impl Finals {
     }
 }
 
-/// Systems per chunk: at least a few, at most a sixteenth of each thread's share.
+/// Systems per chunk: a sixteenth of each thread's share, at least enough to fill the lanes
+/// twice ([`Abreast`]), at most 4096.
 fn chunk_size(n: usize) -> usize {
     let threads = rayon::current_num_threads().max(1);
-    (n / (16 * threads)).clamp(1, 4096)
+    (n / (16 * threads)).clamp(16, 4096)
 }
 
 /// Run systems `range` to their ends, one after another.

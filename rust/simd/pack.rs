@@ -10,9 +10,9 @@ use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Index, IndexMut, Mul, Neg, No
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pack<const L: usize>(pub [f64; L]);
 
-/// One condition per lane.
+/// One condition per lane, as a comparison's vector makes it: all bits set or none.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Lanes<const L: usize>(pub [bool; L]);
+pub struct Lanes<const L: usize>([u64; L]);
 
 macro_rules! each {
     (|$l:ident| $e:expr) => {{
@@ -75,7 +75,7 @@ macro_rules! compare {
         $(
             #[inline(always)]
             pub fn $f(self, o: Self) -> Lanes<L> {
-                Lanes(each!(|l| self.0[l] $op o.0[l]))
+                Lanes(each!(|l| bits(self.0[l] $op o.0[l])))
             }
         )*
     };
@@ -128,28 +128,48 @@ impl<const L: usize> Pack<L> {
     }
     #[inline(always)]
     pub fn is_finite(self) -> Lanes<L> {
-        Lanes(each!(|l| self.0[l].is_finite()))
+        Lanes(each!(|l| bits(self.0[l].is_finite())))
     }
     #[inline(always)]
     pub fn is_nan(self) -> Lanes<L> {
-        Lanes(each!(|l| self.0[l].is_nan()))
+        Lanes(each!(|l| bits(self.0[l].is_nan())))
     }
     compare!(lt <, le <=, gt >, ge >=, eq ==, ne !=);
+}
+
+/// A condition's lane: all bits set for true.
+#[inline(always)]
+fn bits(x: bool) -> u64 {
+    (x as u64).wrapping_neg()
 }
 
 impl<const L: usize> Lanes<L> {
     #[inline(always)]
     pub fn splat(x: bool) -> Self {
-        Lanes([x; L])
+        Lanes([bits(x); L])
+    }
+    #[inline(always)]
+    pub fn from_bools(x: [bool; L]) -> Self {
+        Lanes(each!(|l| bits(x[l])))
+    }
+    #[inline(always)]
+    pub fn get(self, l: usize) -> bool {
+        self.0[l] != 0
+    }
+    #[inline(always)]
+    pub fn set(&mut self, l: usize, x: bool) {
+        self.0[l] = bits(x);
     }
     #[inline(always)]
     pub fn any(self) -> bool {
-        self.0.iter().any(|&x| x)
+        self.0.iter().fold(0, |acc, &x| acc | x) != 0
     }
     /// `a` where the condition holds, else `b`, lane by lane.
     #[inline(always)]
     pub fn select(self, a: Pack<L>, b: Pack<L>) -> Pack<L> {
-        Pack(each!(|l| if self.0[l] { a.0[l] } else { b.0[l] }))
+        Pack(each!(|l| f64::from_bits(
+            (a.0[l].to_bits() & self.0[l]) | (b.0[l].to_bits() & !self.0[l])
+        )))
     }
 }
 
@@ -205,7 +225,7 @@ mod tests {
             assert_eq!(pa.sqrt()[l].to_bits(), a[l].sqrt().to_bits());
         }
         let m = pa.lt(pb);
-        assert_eq!(m.0, [true, true, false, true]);
+        assert_eq!(std::array::from_fn(|l| m.get(l)), [true, true, false, true]);
         assert_eq!(m.select(pa, pb).0[2].to_bits(), 1e10f64.to_bits());
         assert!(!(!(m | !m)).any() && !(m & !m).any());
     }
