@@ -18,13 +18,13 @@ use super::packed::{dot, dot2};
 use super::run::{accelerated, point_masses, run, Coords, End, Fixed, Scratch, Start, ZENO_TAIL};
 
 /// No constraint: a lane's `last` after a flight.
-const NONE: usize = usize::MAX;
+const NONE: f64 = -1.0;
 
 /// The state of `L` runs, one per lane, each a system of `M` coordinates.
 struct Runs<const M: usize, const L: usize> {
     /// The system in each lane, and whether the lane holds one.
     system: [usize; L],
-    live: [bool; L],
+    live: Lanes<L>,
     q: [Pack<L>; M],
     /// The velocity in twice the precision, `v + lo`, as [`run`] carries it.
     v: [Pack<L>; M],
@@ -36,7 +36,8 @@ struct Runs<const M: usize, const L: usize> {
     flown: Pack<L>,
     taken: Pack<L>,
     events: [u64; L],
-    last: [usize; L],
+    /// The constraint just struck (its index, a float), `NONE` after a flight.
+    last: Pack<L>,
     start: [Option<Start>; L],
     /// Per constraint: its table row in each lane, its next crossing (an absolute time;
     /// NaN: to be timed), its restitution.
@@ -109,7 +110,7 @@ fn run_abreast<const M: usize, const L: usize>(
     let zero = Pack::splat(0.0);
     let mut a = Runs::<M, L> {
         system: [0; L],
-        live: [false; L],
+        live: Lanes::splat(false),
         q: [zero; M],
         v: [zero; M],
         lo: [zero; M],
@@ -120,7 +121,7 @@ fn run_abreast<const M: usize, const L: usize>(
         flown: zero,
         taken: zero,
         events: [0; L],
-        last: [NONE; L],
+        last: Pack::splat(NONE),
         start: [const { None }; L],
         params: tables.iter().map(|t| vec![zero; t.row(0).len()]).collect(),
         cache: vec![zero; nc],
@@ -156,86 +157,76 @@ fn run_abreast<const M: usize, const L: usize>(
     };
     let mut n = [zero; M];
     let mut scratch = [zero; M];
+    let (inf, nan, one) = (
+        Pack::splat(f64::INFINITY),
+        Pack::splat(f64::NAN),
+        Pack::splat(1.0),
+    );
+    let max_events = sys.max_events.unwrap_or(u64::MAX);
     loop {
         // Fill the empty lanes with the next systems the lanes can run.
-        for l in 0..L {
-            while !a.live[l] && next < range.end {
-                let i = next;
-                next += 1;
-                if a.load(sys, tables, l, i) {
-                    a.live[l] = true;
-                } else {
-                    alone(i, s, f);
+        if !a.live.all() {
+            for l in 0..L {
+                while !a.live.get(l) && next < range.end {
+                    let i = next;
+                    next += 1;
+                    if a.load(sys, tables, l, i) {
+                        a.live.set(l, true);
+                    } else {
+                        alone(i, s, f);
+                    }
                 }
             }
+            if !a.live.any() {
+                break;
+            }
         }
-        let live = Lanes::from_bools(a.live);
-        if !live.any() {
-            break;
-        }
-        let mut hand = [false; L];
-        // The earliest crossing (ties: the first in order), each timed anew or kept.
-        let inf = Pack::splat(f64::INFINITY);
+        let live = a.live;
+        let mut hand = Lanes::splat(false);
+        // The earliest crossing (ties: the first in order), each timed anew or kept; a
+        // constraint's index in a lane as a float (exact).
         let mut best_at = inf;
-        let mut best_fresh = Pack::splat(f64::NAN);
-        let mut best_c = [NONE; L];
+        let mut best_fresh = nan;
+        let mut best_c = Pack::splat(NONE);
         for (c, con) in sys.constraints.iter().enumerate() {
-            let mut fresh = Pack::splat(f64::NAN);
+            let index = Pack::splat(c as f64);
+            let mut fresh = nan;
             let stale = live & a.cache[c].is_nan();
             if stale.any() {
                 let x = con.next_lanes(&a.params[c], masks[c], &a.q, &a.v, &mut scratch);
-                for l in 0..L {
-                    if !stale.get(l) {
-                        continue;
-                    }
-                    if x.odd.get(l) || (x.now.get(l) && a.last[l] != c) {
-                        hand[l] = true;
-                    } else if !x.now.get(l) {
-                        a.cache[c][l] = a.t[l] + x.tau[l];
-                        fresh[l] = x.tau[l];
-                    }
-                }
+                // Struck at once is for the scalar loop, unless just struck (then left out).
+                hand = hand | (stale & (x.odd | (x.now & a.last.ne(index))));
+                let timed = stale & !x.odd & !x.now;
+                a.cache[c] = timed.select(a.t + x.tau, a.cache[c]);
+                fresh = timed.select(x.tau, nan);
             }
             let at = a.cache[c];
             let better = at.lt(best_at);
             best_at = better.select(at, best_at);
             best_fresh = better.select(fresh, best_fresh);
-            for l in 0..L {
-                if better.get(l) {
-                    best_c[l] = c;
-                }
-            }
+            best_c = better.select(index, best_c);
         }
         // No crossing ahead: free, or at rest on a boundary — the scalar loop tells which.
-        let none = best_at.eq(inf);
+        hand = hand | (live & best_at.eq(inf));
         let kept = (best_at - a.t).max(zero);
         let tau = best_fresh.is_nan().select(kept, best_fresh);
         let remaining = a.t_final - a.t;
-        let ending = tau.gt(remaining);
-        let mut going = live;
-        for l in 0..L {
-            hand[l] |= live.get(l) && none.get(l);
-            going.set(l, going.get(l) && !hand[l]);
-        }
-        let over = going & ending;
+        let going = live & !hand;
+        let over = going & tau.gt(remaining);
         let flying = going & (over | tau.gt(zero));
         let step = over.select(remaining, tau);
         for j in 0..M {
             a.q[j] = flying.select(a.q[j] + step * (a.v[j] + a.lo[j]), a.q[j]);
         }
         a.t = over.select(a.t_final, flying.select(a.t + tau, a.t));
-        a.flown = (flying & !over).select(a.flown + tau, a.flown);
+        let flown = flying & !over;
+        a.flown = flown.select(a.flown + tau, a.flown);
+        a.last = flown.select(Pack::splat(NONE), a.last);
         let striking = going & !over;
-        for l in 0..L {
-            if flying.get(l) && !over.get(l) {
-                a.last[l] = NONE;
-            }
-        }
         // Each lane's struck constraint: its normal and restitution.
         let mut e = zero;
         for (c, con) in sys.constraints.iter().enumerate() {
-            let here =
-                Lanes::from_bools(std::array::from_fn(|l| striking.get(l) && best_c[l] == c));
+            let here = striking & best_c.eq(Pack::splat(c as f64));
             if !here.any() {
                 continue;
             }
@@ -255,12 +246,13 @@ fn run_abreast<const M: usize, const L: usize>(
         let r2 = dot(&n, &dv);
         let r2a = r2.abs();
         ok = ok & r2a.gt(Pack::splat(range_lo)) & r2a.lt(Pack::splat(range_hi)) & nv.lt(zero);
-        let mu = (Pack::splat(1.0) + e) * nv / r2;
+        let mu = (one + e) * nv / r2;
         ok = ok & mu.is_finite();
         for j in 0..M {
             dv[j] = dv[j] * -mu;
             ok = ok & dv[j].is_finite() & (a.v[j] + dv[j]).is_finite();
         }
+        hand = hand | (striking & !ok);
         // Applied with the low part's share and the elastic correction (see `run`).
         let ratio = dot(&n, &a.lo) / nv;
         let ratio = ratio.is_finite().select(ratio, zero);
@@ -268,7 +260,7 @@ fn run_abreast<const M: usize, const L: usize>(
         for j in 0..M {
             jump[j] = dv[j] * ratio + dv[j];
         }
-        let elastic = e.eq(Pack::splat(1.0));
+        let elastic = e.eq(one);
         let sigma = if (ok & elastic).any() {
             elastic.select(correction(&a.mass, &a.v, &a.lo, &jump), zero)
         } else {
@@ -284,48 +276,37 @@ fn run_abreast<const M: usize, const L: usize>(
         }
         let lossy = ok & !elastic;
         let half = Pack::splat(0.5);
-        a.taken = lossy.select(a.taken + half * (Pack::splat(1.0) - e) * mu * nv, a.taken);
-        let short = a.flown.le(Pack::splat(ZENO_TAIL) * a.t);
-        let max_events = sys.max_events.unwrap_or(u64::MAX);
-        for l in 0..L {
-            if !striking.get(l) || hand[l] {
-                continue;
-            }
-            if !ok.get(l) {
-                hand[l] = true;
-                continue;
-            }
-            let c = best_c[l];
-            a.events[l] += 1;
-            a.last[l] = c;
-            let mut moved = 0u64;
+        a.taken = lossy.select(a.taken + half * (one - e) * mu * nv, a.taken);
+        a.last = ok.select(best_c, a.last);
+        // The crossings of the constraints whose coordinates the jump moved, to be timed anew.
+        for (k, &mask) in masks.iter().enumerate() {
+            let mut moved = Lanes::splat(false);
             for (j, d) in jump.iter().enumerate() {
-                moved |= u64::from(d[l] != 0.0) << (j & 63);
-            }
-            for (k, &mask) in masks.iter().enumerate() {
-                if mask & moved != 0 {
-                    a.cache[k][l] = f64::NAN;
+                if mask >> (j & 63) & 1 != 0 {
+                    moved = moved | (*d).ne(zero);
                 }
             }
-            if a.events[l] >= max_events {
-                a.retire(sys, l, Outcome::MaxEvents, first, f);
-                continue;
-            }
-            // Dissipative impacts after flights too short to see: the scalar loop counts them
-            // towards an accumulation.
-            if e[l] < 1.0 && short.get(l) {
-                hand[l] = true;
-                continue;
-            }
-            a.flown[l] = 0.0;
+            a.cache[k] = (ok & moved).select(nan, a.cache[k]);
         }
         for l in 0..L {
-            if live.get(l) && over.get(l) {
-                a.retire(sys, l, Outcome::TFinal, first, f);
-            }
-            if hand[l] {
-                a.live[l] = false;
-                alone(a.system[l], s, f);
+            a.events[l] += u64::from(ok.get(l));
+        }
+        let reached = ok & Lanes::from_bools(std::array::from_fn(|l| a.events[l] >= max_events));
+        // Dissipative impacts after flights too short to see: the scalar loop counts them
+        // towards an accumulation.
+        let short = a.flown.le(Pack::splat(ZENO_TAIL) * a.t);
+        hand = hand | (ok & !reached & e.lt(one) & short);
+        a.flown = ok.select(zero, a.flown);
+        if (reached | over | hand).any() {
+            for l in 0..L {
+                if reached.get(l) {
+                    a.retire(sys, l, Outcome::MaxEvents, first, f);
+                } else if over.get(l) {
+                    a.retire(sys, l, Outcome::TFinal, first, f);
+                } else if hand.get(l) {
+                    a.live.set(l, false);
+                    alone(a.system[l], s, f);
+                }
             }
         }
     }
@@ -412,6 +393,6 @@ impl<const M: usize, const L: usize> Runs<M, L> {
             energy_error: start.error(false, mass, &q, &v, &[0.0; M], self.taken[l]),
         };
         f.set(i - first, &q, &v, &end);
-        self.live[l] = false;
+        self.live.set(l, false);
     }
 }

@@ -161,6 +161,10 @@ impl<const L: usize> Lanes<L> {
         self.0[l] = bits(x);
     }
     #[inline(always)]
+    pub fn all(self) -> bool {
+        self.0.iter().fold(!0, |acc, &x| acc & x) != 0
+    }
+    #[inline(always)]
     pub fn any(self) -> bool {
         self.0.iter().fold(0, |acc, &x| acc | x) != 0
     }
