@@ -165,7 +165,24 @@ impl Constraint<'_> {
         v: &[Pack<L>],
         n: &mut [Pack<L>],
     ) -> Crossing<L> {
-        let d = self.first.len();
+        // Compiled for each size of a point (a plane has none), its loops unrolled.
+        match self.first.len() {
+            2 => self.next_d::<L, 2>(p, coords, q, v, n),
+            3 => self.next_d::<L, 3>(p, coords, q, v, n),
+            _ => self.next_d::<L, 1>(p, coords, q, v, n),
+        }
+    }
+
+    #[inline(always)]
+    fn next_d<const L: usize, const D: usize>(
+        &self,
+        p: &[Pack<L>],
+        coords: u64,
+        q: &[Pack<L>],
+        v: &[Pack<L>],
+        n: &mut [Pack<L>],
+    ) -> Crossing<L> {
+        let d = D;
         let (zero, one, inf) = (
             Pack::splat(0.0),
             Pack::splat(1.0),
@@ -221,9 +238,9 @@ impl Constraint<'_> {
                 poly.crossing(scale)
             }
             Kind::Capsule => {
-                let phi = self.normal_lanes(p, q, n);
+                let phi = self.normal_d::<L, D>(p, q, n);
                 let now = phi.le(zero) & dot(n, v).lt(zero);
-                let (tau, odd) = self.capsule_entry_lanes(p, q, v);
+                let (tau, odd) = self.capsule_entry_lanes::<L, D>(p, q, v);
                 Crossing { now, tau, odd }
             }
         }
@@ -231,13 +248,13 @@ impl Constraint<'_> {
 
     /// `Constraint::capsule_entry` in every lane, without an acceleration.
     #[inline(always)]
-    fn capsule_entry_lanes<const L: usize>(
+    fn capsule_entry_lanes<const L: usize, const D: usize>(
         &self,
         p: &[Pack<L>],
         q: &[Pack<L>],
         v: &[Pack<L>],
     ) -> (Pack<L>, Lanes<L>) {
-        let d = self.first.len();
+        let d = D;
         let (zero, inf) = (Pack::splat(0.0), Pack::splat(f64::INFINITY));
         let minus = Pack::splat(-1.0);
         let (a, b, r) = (&p[..d], &p[d..2 * d], p[2 * d]);
@@ -301,7 +318,21 @@ impl Constraint<'_> {
         q: &[Pack<L>],
         n: &mut [Pack<L>],
     ) -> Pack<L> {
-        let d = self.first.len();
+        match self.first.len() {
+            2 => self.normal_d::<L, 2>(p, q, n),
+            3 => self.normal_d::<L, 3>(p, q, n),
+            _ => self.normal_d::<L, 1>(p, q, n),
+        }
+    }
+
+    #[inline(always)]
+    fn normal_d<const L: usize, const D: usize>(
+        &self,
+        p: &[Pack<L>],
+        q: &[Pack<L>],
+        n: &mut [Pack<L>],
+    ) -> Pack<L> {
+        let d = D;
         let zero = Pack::splat(0.0);
         match self.kind {
             Kind::Plane => {

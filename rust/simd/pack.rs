@@ -171,9 +171,7 @@ impl<const L: usize> Lanes<L> {
     /// `a` where the condition holds, else `b`, lane by lane.
     #[inline(always)]
     pub fn select(self, a: Pack<L>, b: Pack<L>) -> Pack<L> {
-        Pack(each!(|l| f64::from_bits(
-            (a.0[l].to_bits() & self.0[l]) | (b.0[l].to_bits() & !self.0[l])
-        )))
+        Pack(each!(|l| if self.0[l] != 0 { a.0[l] } else { b.0[l] }))
     }
 }
 
