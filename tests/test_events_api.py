@@ -112,6 +112,39 @@ def test_the_log_changes_no_bit_of_the_ends():
         assert _bits(simulate(**kw, **ends)) == _bits(simulate(**kw, **ends, log=True))
 
 
+def test_rare_cases_in_a_batch_of_lanes_match_one_at_a_time():
+    # Systems the lanes hand back to the one-at-a-time loop, among ordinary ones: at rest,
+    # moving along one axis only, starting on the boundary, into a corner, and tables at the
+    # ends of the float range (polynomials the loop scales first).
+    rng = np.random.default_rng(11)
+    n = 48
+    q = rng.uniform(-0.5, 0.5, (n, 2))
+    v = rng.normal(size=(n, 2))
+    v[0] = 0.0  # at rest: no crossing, free
+    v[1, 1] = 0.0  # along x only
+    q[2], v[2] = (0.5, 1.0), (0.3, 1.0)  # on the boundary, leaving the table: struck at once
+    q[3], v[3] = (0.0, 0.7), (0.0, 1.0)  # straight at a side (and the plane on it)
+    q[4], v[4] = (0.0, 0.0), (1.0, 1e-9)  # all but along the axis
+    for scale in (1.0, 1e-120, 1e120):
+        table = Capsule([0, 1], [-scale, 0.0], [scale, 0.0], radius=scale)
+        box = [Plane([-1.0, 0.0], -1.5 * scale), Plane([0.0, -1.0], -scale)]
+        for cons in ([table], [table, *box]):
+            kw = dict(q=q * scale, v=v * scale, constraints=cons, max_events=300)
+            quiet, logged = simulate(**kw), simulate(**kw, log=True)
+            assert _bits(quiet) == _bits(logged), scale
+            assert set(quiet.outcome.tolist()) >= {int(Outcome.FREE), int(Outcome.MAX_EVENTS)}
+    # An ellipse whose points start on its boundary, and a square whose points head for a corner.
+    angle = rng.uniform(0, 2 * np.pi, n)
+    on = np.stack([2 * np.cos(angle), np.sin(angle)], axis=1)
+    ellipse = Inside([0, 1], center=[0.0, 0.0], semi_axes=[2.0, 1.0])
+    kw = dict(q=on, v=-on + rng.normal(scale=0.1, size=(n, 2)), constraints=[ellipse])
+    assert _bits(simulate(**kw, max_events=200)) == _bits(simulate(**kw, max_events=200, log=True))
+    square = [Plane(d, -1.0) for d in ([1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0])]
+    corner = rng.uniform(0.2, 0.9, (n, 1))
+    kw = dict(q=np.hstack([corner, corner]), v=np.ones((n, 2)), constraints=square)
+    assert _bits(simulate(**kw, max_events=50)) == _bits(simulate(**kw, max_events=50, log=True))
+
+
 def test_batch_broadcasts_with_per_system_parameters():
     # five walls at different places, one start: broadcast (5,) against ()
     offsets = -np.arange(1.0, 6.0)

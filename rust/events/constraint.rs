@@ -115,6 +115,18 @@ fn add_square(p: &mut Poly, sign: f64, x0: f64, x1: f64, x2: f64) {
     c[4] += sign * (x2 * x2);
 }
 
+/// `(x0 + x1 τ + x2 τ²)(y0 + y1 τ + y2 τ²)` added into `p`, for `x` a multiple of `y`
+/// (the cross terms doubled).
+#[inline(always)]
+fn add_product(p: &mut Poly, x: [f64; 3], y: [f64; 3]) {
+    let c = &mut p.c;
+    c[0] += x[0] * y[0];
+    c[1] += 2.0 * x[0] * y[1];
+    c[2] += x[1] * y[1] + 2.0 * x[0] * y[2];
+    c[3] += 2.0 * x[1] * y[2];
+    c[4] += x[2] * y[2];
+}
+
 impl Constraint<'_> {
     /// Check the coordinates and the parameters' shape against `m` coordinates.
     pub fn check(&self, index: usize, m: usize, n: usize) -> Result<(), Error> {
@@ -399,7 +411,10 @@ impl Constraint<'_> {
             add_square(&mut cap_b, -1.0, f.q[i] - b[j], w1, w2);
         }
         if uu > 0.0 {
-            add_square(&mut side, 1.0 / uu, sigma[0], sigma[1], sigma[2]);
+            // ((p − a)·u)²/uu as the product of the projection's parameter `σ/uu` and `σ`:
+            // each factor of the size of the table, no fourth powers to over- or underflow.
+            let rho = sigma.map(|x| x / uu);
+            add_product(&mut side, rho, sigma);
         }
         let at = |t: f64| (sigma[2] * t + sigma[1]) * t + sigma[0];
         let slack = 1e-12 * uu;

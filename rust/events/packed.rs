@@ -41,6 +41,16 @@ impl<const L: usize> Quadratic<L> {
         c[2] += sign * (x1 * x1);
     }
 
+    /// `(x0 + x1 τ)(y0 + y1 τ)` added, for `x` a multiple of `y`: the scalar `add_product`
+    /// with `x2 = y2 = 0` (its terms in them change no bit of a finite polynomial).
+    #[inline(always)]
+    fn add_product(&mut self, x0: Pack<L>, x1: Pack<L>, y0: Pack<L>, y1: Pack<L>) {
+        let c = &mut self.c;
+        c[0] += x0 * y0;
+        c[1] += Pack::splat(2.0) * x0 * y1;
+        c[2] += x1 * y1;
+    }
+
     /// The boundary rule of `on_boundary`: a start within rounding of the boundary
     /// (`scale`), leaving it inwards, counts as on it.
     #[inline(always)]
@@ -278,16 +288,14 @@ impl Constraint<'_> {
             cap_b.add_square(minus, q[i] - b[j], w1);
         }
         let long = uu.gt(zero);
-        let inv_uu = Pack::splat(1.0) / uu;
         let mut with_axis = side;
-        with_axis.add_square(inv_uu, s0, s1);
+        with_axis.add_product(s0 / uu, s1 / uu, s0, s1);
         for k in 0..3 {
             side.c[k] = long.select(with_axis.c[k], side.c[k]);
         }
         let at = |t: Pack<L>| (s2 * t + s1) * t + s0;
         let slack = Pack::splat(1e-12) * uu;
-        // A reciprocal that overflows makes the scalar side a quartic (∞ · 0 in its τ³ term).
-        let mut odd = long & !inv_uu.is_finite();
+        let mut odd = Lanes::splat(false);
         let mut best = inf;
         let all = Lanes::splat(true);
         for (k, (mut piece, take)) in [(side, long), (cap_b, long), (cap_a, all)]
