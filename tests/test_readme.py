@@ -93,7 +93,7 @@ def test_tour_runs_as_written(i, tmp_path, monkeypatch):
         first = ns["mc"].run(ns["wall"], 1_000_000, seed=1)
         lo, hi = first["v"].ci(0.999)
         assert lo[0] < experiments.wall().truth["v[0]"] < hi[0]
-        assert first.status_counts[ns["carom"].Status.SEPARATING] == 420
+        assert first.status_counts[ns["carom"].Status.SEPARATING] == 404
         assert (tmp_path / "wall.png").stat().st_size > 10_000
         assert ns["s"]["speed"].count == 10**7
     if "P" in ns:  # the tour's last steps ran: the map and the Monte Carlo-sized batch

@@ -6,11 +6,15 @@
 
 use rayon::prelude::*;
 
-use super::laws::{generator, Law};
-use super::reduce::{self, merge_into, tally, Column, Edges, BLOCK};
+use super::laws::Law;
+use super::reduce::{self, merge_into, tally, Column, Edges, Kept, BLOCK};
+use super::stream::Stream;
 use crate::api::{Batch, Error, Mass, Operand, Options, Outcome};
 use crate::driver::{solve_into, with_threads};
-use crate::simd::level;
+use crate::simd::isa::vectorize;
+use crate::simd::level::{self, Level};
+use crate::simd::pack::Pack;
+use crate::simd::transpose::lanes_to_rows;
 
 /// Where the velocities drawn are projected onto `G v = 0` in the kinetic metric.
 #[derive(Clone, Debug)]
@@ -145,10 +149,10 @@ impl Sampler {
     }
 
     /// Samples `start..start + n` under `key`, into `out` (its vectors resized).
-    pub fn draw_into(&self, key: [u64; 2], start: u64, n: usize, out: &mut Drawn) {
+    pub fn draw_into(&self, key: [u64; 2], start: u64, n: usize, out: &mut Drawn, wide: Level) {
         self.resize(n, out);
         let mut rows = Rows::of(out);
-        self.draw_rows(key, start, n, &mut rows);
+        self.draw_rows(key, start, n, &mut rows, wide);
     }
 
     /// As [`Sampler::draw_into`], the blocks of [`BLOCK`] samples on the pool's threads.
@@ -159,6 +163,7 @@ impl Sampler {
         n: usize,
         threads: usize,
     ) -> Result<Drawn, Error> {
+        let wide = level::active().map_err(Error::Unsupported)?;
         let mut out = Drawn::default();
         self.resize(n, &mut out);
         let mut blocks = Vec::with_capacity(n.div_ceil(BLOCK));
@@ -173,7 +178,7 @@ impl Sampler {
         }
         with_threads(threads, |parallel| {
             let one = |(at, len, rows): &mut (usize, usize, Rows<'_>)| {
-                self.draw_rows(key, start + *at as u64, *len, rows)
+                self.draw_rows(key, start + *at as u64, *len, rows, wide)
             };
             if parallel && blocks.len() > 1 {
                 blocks.par_iter_mut().for_each(one);
@@ -193,38 +198,74 @@ impl Sampler {
         out.v.resize(n * m, 0.0);
     }
 
-    fn draw_rows(&self, key: [u64; 2], start: u64, n: usize, out: &mut Rows<'_>) {
+    /// Words of the stream a sample takes.
+    fn words(&self) -> u64 {
+        [&self.normal, &self.mass, &self.restitution, &self.v]
+            .iter()
+            .map(|law| law.words())
+            .sum()
+    }
+
+    /// Samples `start..start + n` into `out`, `L` at a time in lanes at level `wide`.
+    fn draw_rows(&self, key: [u64; 2], start: u64, n: usize, out: &mut Rows<'_>, wide: Level) {
+        match wide {
+            Level::Avx512 => vectorize::<f64, 8, _>(
+                #[inline(always)]
+                || self.draw_lanes::<8>(key, start, n, out),
+            ),
+            Level::Avx2 => vectorize::<f64, 4, _>(
+                #[inline(always)]
+                || self.draw_lanes::<4>(key, start, n, out),
+            ),
+            Level::Portable => self.draw_lanes::<2>(key, start, n, out),
+        }
+    }
+
+    #[inline(always)]
+    fn draw_lanes<const L: usize>(&self, key: [u64; 2], start: u64, n: usize, out: &mut Rows<'_>) {
         let (m, k) = (self.m, self.k);
+        let stride = self.words();
         let mut scratch = vec![0.0; m + k * m + k * k + 2 * k];
-        for i in 0..n {
-            let mut g = generator(key, start + i as u64);
+        let mut lanes = vec![Pack::<L>::splat(0.0); 2 * m];
+        let (x, y) = lanes.split_at_mut(m);
+        for at in (0..n).step_by(L) {
+            // A last group's lanes past `n` are drawn and dropped.
+            let len = L.min(n - at);
+            let index = std::array::from_fn(|l| start + (at + l) as u64);
+            let mut g = Stream::<L>::new(key, index, stride);
             for (law, buf, w) in [
                 (&self.normal, &mut *out.normal, m),
                 (&self.mass, &mut *out.mass, m),
                 (&self.restitution, &mut *out.restitution, 1),
             ] {
                 if !law.is_fixed() {
-                    law.draw(&mut g, &mut buf[i * w..(i + 1) * w]);
+                    law.draw(&mut g, &mut x[..w]);
+                    put(x, buf, at, len, w);
                 }
             }
-            let v = &mut out.v[i * m..(i + 1) * m];
-            self.v.draw(&mut g, v);
+            self.v.draw(&mut g, x);
             match &self.projection {
-                Projection::None => {}
+                Projection::None => put(x, out.v, at, len, m),
                 Projection::Fixed(p) => {
-                    let x = &mut scratch[..m];
-                    x.copy_from_slice(v);
-                    for r in 0..m {
-                        v[r] = (0..m).map(|c| p[r * m + c] * x[c]).sum();
+                    for (r, yr) in y.iter_mut().enumerate() {
+                        let mut s = Pack::splat(p[r * m]) * x[0];
+                        for c in 1..m {
+                            s += Pack::splat(p[r * m + c]) * x[c];
+                        }
+                        *yr = s;
                     }
+                    put(y, out.v, at, len, m);
                 }
                 Projection::PerSample => {
-                    let mass = match &self.mass {
-                        Law::Fixed(x) => &x[..],
-                        _ => &out.mass[i * m..(i + 1) * m],
-                    };
-                    let g = self.bilateral.as_deref().unwrap_or(&[]);
-                    project(v, mass, g, k, &mut scratch);
+                    put(x, out.v, at, len, m);
+                    for i in at..at + len {
+                        let mass = match &self.mass {
+                            Law::Fixed(x) => &x[..],
+                            _ => &out.mass[i * m..(i + 1) * m],
+                        };
+                        let g = self.bilateral.as_deref().unwrap_or(&[]);
+                        project(&mut out.v[i * m..(i + 1) * m], mass, g, k, &mut scratch);
+                    }
                 }
             }
         }
@@ -291,9 +332,23 @@ impl Sampler {
             threads: 1,
             ..Options::default()
         };
-        self.draw_into(key, first, len, drawn);
+        self.draw_into(key, first, len, drawn, wide);
         let (batch, v) = self.batch(drawn)?;
         strike(&batch, &v, &opts, out, edges, wide)
+    }
+}
+
+/// Rows `at..at + len` of `buf` (`w` wide) from the lanes of `x`.
+#[inline(always)]
+fn put<const L: usize>(x: &[Pack<L>], buf: &mut [f64], at: usize, len: usize, w: usize) {
+    if len == L {
+        lanes_to_rows(w, Pack::arrays(x), &mut buf[at * w..]);
+        return;
+    }
+    for (j, xj) in x.iter().enumerate().take(w) {
+        for l in 0..len {
+            buf[(at + l) * w + j] = xj[l];
+        }
     }
 }
 
@@ -311,7 +366,27 @@ fn strike(
     let len = batch.count(v)?;
     resize(out, len, m, k);
     solve_into(batch, v, opts, out.as_mut())?;
-    let st = &out.status[..];
+    // The statistics are over the OK impacts: the others' outputs blanked (NaN) in one pass,
+    // so that no observable's reduction tests a status.
+    let tally = tally(&out.status);
+    let kept = tally[0];
+    if kept < len as u64 {
+        let nan = f64::NAN;
+        for (r, &c) in out.status.iter().enumerate() {
+            if c != 0 {
+                for j in 0..m {
+                    out.v[r * m + j] = nan;
+                    out.dv[r * m + j] = nan;
+                }
+                for j in 0..k {
+                    out.lam[r * k + j] = nan;
+                }
+                out.mu[r] = nan;
+                out.energy_error[r] = nan;
+                out.cond[r] = nan;
+            }
+        }
+    }
     let outputs: [(&[f64], usize); 6] = [
         (&out.v, m),
         (&out.dv, m),
@@ -327,9 +402,9 @@ fn strike(
             continue; // lam without bilateral rows
         }
         let e = e.next().expect("edges for every observable");
-        res.push(reduce::block(x, d, Some(st), e.as_ref(), wide));
+        res.push(reduce::block(x, d, Kept::Blanked(kept), e.as_ref(), wide));
     }
-    Ok((res, tally(st)))
+    Ok((res, tally))
 }
 
 /// The observables' widths for `m` coordinates and `k` rows: v, dv, mu, (lam), energy_error,

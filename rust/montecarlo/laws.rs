@@ -1,40 +1,22 @@
-//! The laws an operand is drawn from, and each sample's generator: xoshiro256++ started from
-//! the Philox block of the sample's index under the run's key, so a sample's draws depend on
-//! the seed and its index alone.
+//! The laws an operand is drawn from, `L` samples at a time (one per lane) from their
+//! [`Stream`]: each law takes a fixed number of words a sample ([`Law::words`]), so a sample's
+//! draws depend on the run's key and its index alone.
 
-use rand_core::{RngCore, SeedableRng};
-use rand_distr::{Distribution, StandardNormal};
-use rand_xoshiro::Xoshiro256PlusPlus;
-
-use super::philox;
+use super::stream::Stream;
 use crate::api::Error;
-
-/// Sample `index`'s generator under `key`.
-pub fn generator(key: [u64; 2], index: u64) -> Xoshiro256PlusPlus {
-    let w = philox::block([index, 0, 0, 0], key);
-    let mut seed = [0u8; 32];
-    for (c, x) in seed.chunks_exact_mut(8).zip(w) {
-        c.copy_from_slice(&x.to_le_bytes());
-    }
-    Xoshiro256PlusPlus::from_seed(seed)
-}
-
-/// A uniform double in `[0, 1)`: the top 53 bits.
-#[inline]
-pub fn uniform(g: &mut impl RngCore) -> f64 {
-    (g.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-}
+use crate::simd::elementary::exp;
+use crate::simd::pack::Pack;
 
 /// The law of one operand's entries (`len` of them per sample).
 #[derive(Clone, Debug)]
 pub enum Law {
     /// Not drawn: one value shared by every sample.
     Fixed(Vec<f64>),
-    /// `mean + scale · z` entry by entry, `z` standard normal (ziggurat).
+    /// `mean + scale · z` entry by entry, `z` standard normal (Box–Muller).
     Normal { mean: Vec<f64>, scale: Vec<f64> },
     /// `mean + L z`: `L` (row-major `d × d`) a square root of the covariance.
     NormalCov { mean: Vec<f64>, root: Vec<f64> },
-    /// `low + (high − low) u`, `u` uniform in `[0, 1)`.
+    /// `low + (high − low) u`, `u` uniform on the 2⁵² points `k · 2⁻⁵²` of `[0, 1)`.
     Uniform { low: Vec<f64>, high: Vec<f64> },
     /// `exp(a + (b − a) u)`: log-uniform on `[e^a, e^b)`.
     LogUniform { a: Vec<f64>, b: Vec<f64> },
@@ -92,52 +74,70 @@ impl Law {
         }
     }
 
-    /// Draw one sample's entries into `out` (`len()` of them).
-    #[inline]
-    pub fn draw(&self, g: &mut Xoshiro256PlusPlus, out: &mut [f64]) {
+    /// Words of the stream a sample's draw takes (normals come in pairs).
+    pub fn words(&self) -> u64 {
+        let pairs = |d: usize| 2 * d.div_ceil(2) as u64;
         match self {
-            Law::Fixed(x) => out.copy_from_slice(x),
+            Law::Fixed(_) => 0,
+            Law::Normal { mean, .. } | Law::NormalCov { mean, .. } => pairs(mean.len()),
+            Law::Uniform { low, .. } => low.len() as u64,
+            Law::LogUniform { a, .. } => a.len() as u64,
+            Law::Direction { m } => pairs(*m),
+            Law::Pair { first, .. } => pairs(first.len()),
+        }
+    }
+
+    /// Draw the entries of `L` samples (`len()` of them, one sample per lane) into `out`.
+    #[inline(always)]
+    pub fn draw<const L: usize>(&self, g: &mut Stream<L>, out: &mut [Pack<L>]) {
+        match self {
+            Law::Fixed(x) => {
+                for (o, &x) in out.iter_mut().zip(x) {
+                    *o = Pack::splat(x);
+                }
+            }
             Law::Normal { mean, scale } => {
+                normals(g, out);
                 for j in 0..out.len() {
-                    let z: f64 = StandardNormal.sample(g);
-                    out[j] = mean[j] + scale[j] * z;
+                    out[j] = Pack::splat(mean[j]) + Pack::splat(scale[j]) * out[j];
                 }
             }
             Law::NormalCov { mean, root } => {
                 let d = mean.len();
-                let mut z = [0.0f64; 64];
-                let z = if d <= 64 {
-                    &mut z[..d]
+                let (mut small, mut large) = ([Pack::splat(0.0); 16], vec![]);
+                let z = if d <= 16 {
+                    &mut small[..d]
                 } else {
-                    return self.draw_wide(g, out);
+                    large.resize(d, Pack::splat(0.0));
+                    &mut large[..]
                 };
-                for zj in z.iter_mut() {
-                    *zj = StandardNormal.sample(g);
-                }
+                normals(g, z);
                 for i in 0..d {
-                    let mut s = mean[i];
+                    let mut s = Pack::splat(mean[i]);
                     for j in 0..d {
-                        s += root[i * d + j] * z[j];
+                        s += Pack::splat(root[i * d + j]) * z[j];
                     }
                     out[i] = s;
                 }
             }
             Law::Uniform { low, high } => {
                 for j in 0..out.len() {
-                    out[j] = low[j] + (high[j] - low[j]) * uniform(g);
+                    let (lo, hi) = (Pack::splat(low[j]), Pack::splat(high[j]));
+                    out[j] = lo + (hi - lo) * g.uniform();
                 }
             }
             Law::LogUniform { a, b } => {
                 for j in 0..out.len() {
-                    out[j] = (a[j] + (b[j] - a[j]) * uniform(g)).exp();
+                    let (a, b) = (Pack::splat(a[j]), Pack::splat(b[j]));
+                    out[j] = exp(a + (b - a) * g.uniform());
                 }
             }
             Law::Direction { .. } => unit(g, out),
             Law::Pair { first, second, .. } => {
-                let mut d = [0.0f64; 16];
+                let mut d = [Pack::splat(0.0); 16];
                 let d = &mut d[..first.len().min(16)];
                 unit(g, d);
-                out.fill(0.0);
+                out.fill(Pack::splat(0.0));
                 for (j, &dj) in d.iter().enumerate() {
                     out[first[j]] = -dj;
                     out[second[j]] = dj;
@@ -145,33 +145,32 @@ impl Law {
             }
         }
     }
+}
 
-    fn draw_wide(&self, g: &mut Xoshiro256PlusPlus, out: &mut [f64]) {
-        if let Law::NormalCov { mean, root } = self {
-            let d = mean.len();
-            let z: Vec<f64> = (0..d).map(|_| StandardNormal.sample(g)).collect();
-            for i in 0..d {
-                out[i] = mean[i] + (0..d).map(|j| root[i * d + j] * z[j]).sum::<f64>();
-            }
-        }
+/// Standard normals into `out`, two from each pair of words (an odd one's partner unused).
+#[inline(always)]
+fn normals<const L: usize>(g: &mut Stream<L>, out: &mut [Pack<L>]) {
+    let mut pairs = out.chunks_exact_mut(2);
+    for p in &mut pairs {
+        (p[0], p[1]) = g.normals();
+    }
+    if let [last] = pairs.into_remainder() {
+        *last = g.normals().0;
     }
 }
 
-/// A uniform point of the unit sphere (a zero normal vector, of probability 0, drawn again).
-#[inline]
-fn unit(g: &mut Xoshiro256PlusPlus, out: &mut [f64]) {
-    loop {
-        let mut r2 = 0.0;
-        for x in out.iter_mut() {
-            *x = StandardNormal.sample(g);
-            r2 += *x * *x;
-        }
-        if r2 > 0.0 {
-            let inv = 1.0 / r2.sqrt();
-            for x in out.iter_mut() {
-                *x *= inv;
-            }
-            return;
-        }
+/// A uniform point of the unit sphere: a standard normal vector, normalised. (Box–Muller's
+/// pairs are never both 0; a single normal is 0 with probability 2⁻⁵¹, and is then taken as 1.)
+#[inline(always)]
+fn unit<const L: usize>(g: &mut Stream<L>, out: &mut [Pack<L>]) {
+    normals(g, out);
+    let mut r2 = Pack::splat(0.0);
+    for x in out.iter() {
+        r2 += *x * *x;
+    }
+    let zero = r2.eq(Pack::splat(0.0));
+    let inv = Pack::splat(1.0) / r2.sqrt();
+    for x in out.iter_mut() {
+        *x = zero.select(Pack::splat(1.0), *x * inv);
     }
 }

@@ -209,13 +209,8 @@ pub fn reduce(
     let wide = level::active().map_err(Error::Unsupported)?;
     let one = |b: usize| {
         let r = b * BLOCK..((b + 1) * BLOCK).min(rows);
-        block(
-            &x[r.start * d..r.end * d],
-            d,
-            status.map(|s| &s[r]),
-            edges.as_ref(),
-            wide,
-        )
+        let which = status.map_or(Kept::All, |s| Kept::Ok(&s[r.clone()]));
+        block(&x[r.start * d..r.end * d], d, which, edges.as_ref(), wide)
     };
     let nblocks = rows.div_ceil(BLOCK);
     let parts: Vec<Vec<Column>> = with_threads(threads, |parallel| {
@@ -239,33 +234,48 @@ pub(crate) fn merge_into(out: &mut [Column], part: &[Column]) {
     }
 }
 
+/// The rows of a block its statistics take.
+#[derive(Clone, Copy)]
+pub(crate) enum Kept<'a> {
+    All,
+    /// Those whose status is 0.
+    Ok(&'a [u8]),
+    /// Those whose values are finite: the others' values are non-finite (blanked by the
+    /// caller, who counted the rows kept), so they count neither as values nor as missing.
+    Blanked(u64),
+}
+
 /// One block of rows (at most [`BLOCK`]), compiled for the widest registers this CPU has:
 /// the sums are position by position, so every level gives the same bits.
 pub(crate) fn block(
     x: &[f64],
     d: usize,
-    status: Option<&[u8]>,
+    rows: Kept<'_>,
     edges: Option<&Edges>,
     wide: Level,
 ) -> Vec<Column> {
     match wide {
         Level::Avx512 => vectorize::<f64, 8, _>(
             #[inline(always)]
-            || one_block(x, d, status, edges),
+            || one_block(x, d, rows, edges),
         ),
         Level::Avx2 => vectorize::<f64, 4, _>(
             #[inline(always)]
-            || one_block(x, d, status, edges),
+            || one_block(x, d, rows, edges),
         ),
-        Level::Portable => one_block(x, d, status, edges),
+        Level::Portable => one_block(x, d, rows, edges),
     }
 }
 
 /// One block: the shift, then one pass for the shifted sums and extrema, and one for the
 /// histogram when asked.
 #[inline(always)]
-fn one_block(x: &[f64], d: usize, status: Option<&[u8]>, edges: Option<&Edges>) -> Vec<Column> {
+fn one_block(x: &[f64], d: usize, which: Kept<'_>, edges: Option<&Edges>) -> Vec<Column> {
     let rows = x.len() / d;
+    let status = match which {
+        Kept::Ok(s) => Some(s),
+        _ => None,
+    };
     let keep = |r: usize| status.is_none_or(|s| s[r] == 0);
     let mut shift = vec![0.0; d];
     let mut found = vec![false; d];
@@ -316,6 +326,9 @@ fn one_block(x: &[f64], d: usize, status: Option<&[u8]>, edges: Option<&Edges>) 
             kept += 1;
             acc.add(0, &x[r * d..(r + 1) * d], &sh, None);
         }
+    }
+    if let Kept::Blanked(k) = which {
+        kept = k;
     }
     let bins = edges.map_or(0, |e| e.bins());
     let mut out: Vec<Column> = (0..d)

@@ -8,7 +8,12 @@ use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Index, IndexMut, Mul, Neg, No
 
 /// One `f64` per lane.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(transparent)]
 pub struct Pack<const L: usize>(pub [f64; L]);
+
+/// One `u64` per lane (wrapping arithmetic).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Bits<const L: usize>(pub [u64; L]);
 
 /// One condition per lane, as a comparison's vector makes it: all bits set or none.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -86,6 +91,12 @@ impl<const L: usize> Pack<L> {
     pub fn splat(x: f64) -> Self {
         Pack([x; L])
     }
+    /// Packs as the arrays of their lanes.
+    #[inline(always)]
+    pub fn arrays(x: &[Self]) -> &[[f64; L]] {
+        // SAFETY: `Pack<L>` is `[f64; L]` (`repr(transparent)`).
+        unsafe { std::slice::from_raw_parts(x.as_ptr().cast(), x.len()) }
+    }
     /// `self · a + b` with one rounding ([`f64::mul_add`]).
     #[inline(always)]
     pub fn mul_add(self, a: Self, b: Self) -> Self {
@@ -134,7 +145,57 @@ impl<const L: usize> Pack<L> {
     pub fn is_nan(self) -> Lanes<L> {
         Lanes(each!(|l| bits(self.0[l].is_nan())))
     }
+    /// The bits of these floats.
+    #[inline(always)]
+    pub fn to_bits(self) -> Bits<L> {
+        Bits(each!(|l| self.0[l].to_bits()))
+    }
     compare!(lt <, le <=, gt >, ge >=, eq ==, ne !=);
+}
+
+impl<const L: usize> Bits<L> {
+    #[inline(always)]
+    pub fn splat(x: u64) -> Self {
+        Bits([x; L])
+    }
+    #[inline(always)]
+    pub fn add(self, o: Self) -> Self {
+        Bits(each!(|l| self.0[l].wrapping_add(o.0[l])))
+    }
+    #[inline(always)]
+    pub fn mul(self, o: Self) -> Self {
+        Bits(each!(|l| self.0[l].wrapping_mul(o.0[l])))
+    }
+    #[inline(always)]
+    pub fn xor(self, o: Self) -> Self {
+        Bits(each!(|l| self.0[l] ^ o.0[l]))
+    }
+    #[inline(always)]
+    pub fn and(self, o: Self) -> Self {
+        Bits(each!(|l| self.0[l] & o.0[l]))
+    }
+    #[inline(always)]
+    pub fn or(self, o: Self) -> Self {
+        Bits(each!(|l| self.0[l] | o.0[l]))
+    }
+    #[inline(always)]
+    pub fn shr(self, n: u32) -> Self {
+        Bits(each!(|l| self.0[l] >> n))
+    }
+    #[inline(always)]
+    pub fn shl(self, n: u32) -> Self {
+        Bits(each!(|l| self.0[l] << n))
+    }
+    /// The floats these bits are.
+    #[inline(always)]
+    pub fn to_float(self) -> Pack<L> {
+        Pack(each!(|l| f64::from_bits(self.0[l])))
+    }
+    /// Lanes whose word is not zero.
+    #[inline(always)]
+    pub fn nonzero(self) -> Lanes<L> {
+        Lanes(each!(|l| bits(self.0[l] != 0)))
+    }
 }
 
 /// A condition's lane: all bits set for true.

@@ -220,9 +220,15 @@ class Impacts:
     metric, ``v ← v − M⁻¹Gᵀ(GM⁻¹Gᵀ)⁻¹G v``, so every impact is admissible.
 
     In a run, the built-in laws are drawn in the core: impact ``i`` of the run from its own
-    generator (xoshiro256++ started from the Philox4x64-10 block of ``i`` under a key made
-    from the seed), its operands in the order normal, mass, restitution, v — so the same seed
-    gives the same impacts whatever the chunks, threads or workers. Then the chunk is drawn,
+    words of one SplitMix64 stream (words ``i·s .. i·s + s − 1``, ``s`` the words an impact
+    takes, from a start and a mask made from the seed), its operands in the order normal,
+    mass, restitution, v — so the same seed gives the same impacts whatever the chunks,
+    threads or workers, and no two impacts of a run share a word. Uniforms are the words' top
+    52 bits (``k · 2⁻⁵²``); normals are Box–Muller pairs (``√(−2 ln u₁)`` times the cosine and
+    sine of ``2πu₂``, ``u₁ = (k + ½) · 2⁻⁵²``: exact in law up to that grid, so they stop at
+    8.57 standard deviations); a direction is a normal vector normalised; log-uniforms are
+    ``exp`` of a uniform. The elementary functions are fdlibm's, within an ulp, and give the
+    same bits at every SIMD level. Then the chunk is drawn,
     struck and reduced in one pass in the core (the fused path) when nothing asks for the
     samples themselves (``observe``, ``keep``, ``quantiles``, another ``evaluate``), with the
     bits the general path gives the same impacts.
