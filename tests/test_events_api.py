@@ -102,6 +102,9 @@ def test_the_log_changes_no_bit_of_the_ends():
         (systems.disks_in_box(4, 37, radius=0.1, seed=4), dict(max_events=200)),
         (systems.stadium(50, seed=7), dict(t_final=np.linspace(0.5, 30, 50))),
         (systems.newtons_cradle(), dict(max_events=100)),
+        # runs that end free in their lanes, with and without a final time
+        (systems.galperin(3, 41, seed=5), dict(max_events=10**6)),
+        (systems.galperin(2, 40, seed=6), dict(t_final=np.linspace(1.0, 40.0, 40))),
     ]
     for s, kw in runs:
         quiet, logged = s.simulate(**kw), s.simulate(**kw, log=True)
@@ -110,6 +113,17 @@ def test_the_log_changes_no_bit_of_the_ends():
     kw = dict(q=q, v=v, mass=[1.0, 2.0, 3.0], constraints=[*walls, ball])
     for ends in (dict(max_events=400), dict(t_final=3.0)):
         assert _bits(simulate(**kw, **ends)) == _bits(simulate(**kw, **ends, log=True))
+
+
+def test_a_batch_of_galperin_blocks_ends_free_with_the_digits_of_pi():
+    s = systems.galperin(4, 33, seed=2)
+    run = s.simulate(max_events=10**6)
+    assert np.all(run.outcome == Outcome.FREE)
+    assert np.all(run.events == s.facts["collisions"]) and s.facts["collisions"] == 3141
+    # free at the end: the blocks fly on to each system's t_final
+    late = s.simulate(t_final=np.full(33, 1e4))
+    assert np.all(late.outcome == Outcome.FREE) and np.all(late.t == 1e4)
+    assert np.allclose(late.q, run.q + (1e4 - run.t)[:, None] * run.v, rtol=1e-12)
 
 
 def test_rare_cases_in_a_batch_of_lanes_match_one_at_a_time():

@@ -4,10 +4,11 @@
 //! acceleration, point masses without bilateral rows, and no log (which keeps a system's
 //! impacts together). The common event runs in lanes: the crossings timed (or kept), the
 //! flight to the earliest, an impact resolved at once by the particle path's arithmetic
-//! with the elastic correction. A system that meets anything else — a strike at once, a
-//! grazing touch, a flagged impact, dissipative impacts after flights too short to see, no
-//! crossing ahead, a case [`super::packed`] leaves to the scalar code — is run again from
-//! its start by [`run`], which retraces the lanes' steps to the bit and goes on from there.
+//! with the elastic correction; a lane with no crossing ahead ends free there. A system that
+//! meets anything else — a strike at once, a grazing touch, a flagged impact, dissipative
+//! impacts after flights too short to see, at rest on a boundary with no crossing ahead, a
+//! case [`super::packed`] leaves to the scalar code — is run again from its start by
+//! [`run`], which retraces the lanes' steps to the bit and goes on from there.
 
 use crate::scalar::real::Real;
 use crate::simd::pack::{Lanes, Pack};
@@ -206,12 +207,12 @@ fn run_abreast<const M: usize, const L: usize>(
             best_fresh = better.select(fresh, best_fresh);
             best_c = better.select(index, best_c);
         }
-        // No crossing ahead: free, or at rest on a boundary — the scalar loop tells which.
-        hand = hand | (live & best_at.eq(inf));
+        // No crossing ahead: free (or, rarely, at rest on a boundary), settled below.
+        let free = live & !hand & best_at.eq(inf);
         let kept = (best_at - a.t).max(zero);
         let tau = best_fresh.is_nan().select(kept, best_fresh);
         let remaining = a.t_final - a.t;
-        let going = live & !hand;
+        let going = live & !hand & !free;
         let over = going & tau.gt(remaining);
         let flying = going & (over | tau.gt(zero));
         let step = over.select(remaining, tau);
@@ -297,13 +298,16 @@ fn run_abreast<const M: usize, const L: usize>(
         let short = a.flown.le(Pack::splat(ZENO_TAIL) * a.t);
         hand = hand | (ok & !reached & e.lt(one) & short);
         a.flown = ok.select(zero, a.flown);
-        if (reached | over | hand).any() {
+        if (reached | over | hand | free).any() {
             for l in 0..L {
                 if reached.get(l) {
                     a.retire(sys, l, Outcome::MaxEvents, first, f);
                 } else if over.get(l) {
                     a.retire(sys, l, Outcome::TFinal, first, f);
-                } else if hand.get(l) {
+                } else if free.get(l) && !a.resting(sys, tables, s, l) {
+                    a.fly_free(l);
+                    a.retire(sys, l, Outcome::Free, first, f);
+                } else if hand.get(l) || free.get(l) {
                     a.live.set(l, false);
                     alone(a.system[l], s, f);
                 }
@@ -370,6 +374,30 @@ impl<const M: usize, const L: usize> Runs<M, L> {
             self.restitution[c][l] = con.restitution.row(i)[0];
         }
         true
+    }
+
+    /// Whether lane `l`'s system, no crossing ahead, is at rest on a boundary.
+    fn resting(
+        &self,
+        sys: &Systems<'_>,
+        tables: &[Table],
+        s: &mut Scratch<Fixed<M>>,
+        l: usize,
+    ) -> bool {
+        let q: [f64; M] = std::array::from_fn(|j| self.q[j][l]);
+        let v: [f64; M] = std::array::from_fn(|j| self.v[j][l]);
+        s.resting_at(sys, tables, self.system[l], &q, &v)
+    }
+
+    /// Lane `l` flown free to its `t_final`, if it has one (as [`run`] ends a free run).
+    fn fly_free(&mut self, l: usize) {
+        let remaining = self.t_final[l] - self.t[l];
+        if remaining.is_finite() {
+            for j in 0..M {
+                self.q[j][l] += remaining * (self.v[j][l] + self.lo[j][l]);
+            }
+            self.t[l] = self.t_final[l];
+        }
     }
 
     /// End lane `l`'s run with `outcome`, into its system's slot.

@@ -130,6 +130,22 @@ impl<V: Coords> Scratch<V> {
     pub(super) fn v(&self) -> &[f64] {
         &self.v
     }
+
+    /// Whether system `i` at `q` moving at `v`, without an acceleration and no crossing
+    /// ahead, is at rest on a constraint (as [`run`] asks before it calls a run free).
+    pub(super) fn resting_at(
+        &mut self,
+        sys: &Systems<'_>,
+        tables: &[Table],
+        i: usize,
+        q: &[f64],
+        v: &[f64],
+    ) -> bool {
+        self.q.copy_from_slice(q);
+        self.v.copy_from_slice(v);
+        self.half_a.fill(0.0);
+        resting(sys, tables, i, self)
+    }
 }
 
 /// How one run ended; its final `q` and `v` are in the scratch space.

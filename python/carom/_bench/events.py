@@ -118,6 +118,17 @@ def events_table(args) -> list[dict]:
         peers["billiards (PyPI)"] = (tb / count) / (t / int(run.events))
     record(f"Galperin, {digits} digits (1 system)", int(run.events), t, peers, used=1)
 
+    few = 4
+    s = systems.galperin(few, n, seed=1)
+    t, run = best(lambda: s.simulate(max_events=10**12, threads=args.threads), repeat)
+    peers = {}
+    if have_numba:
+        nb.galperin_batch(s.q[:2, 0].copy(), 100.0)
+        x1 = s.q[:, 0].copy()
+        tn, _ = best(lambda: nb.galperin_batch(x1, 100.0 ** (few - 1)), repeat)
+        peers["numba"] = tn / t
+    record(f"Galperin, {few} digits, {n} systems", int(run.events.sum()), t, peers)
+
     s = systems.disks_in_box(4, n // 4, radius=0.1, seed=1)
     t, run = best(lambda: s.simulate(max_events=bounces // 2, threads=args.threads), repeat)
     peers = {}

@@ -36,37 +36,41 @@ class System:
         return simulate(self.q, self.v, **self.kwargs, **options)
 
 
-def galperin(digits: int, *, split: bool = False) -> System:
-    """Galperin's blocks: a small block (mass 1) between a wall and a big one (mass
-    ``100**(digits − 1)``) moving towards it. The blocks collide with each other and the small
-    one with the wall ``⌈π/θ⌉ − 1`` times, θ = arctan √(m/M): the first ``digits`` digits of π
-    (G. Galperin, *Playing pool with π*, Regular and Chaotic Dynamics 8, 2003). In the
-    kinetic metric the point reflects in a wedge of angle θ.
+def galperin(digits: int, n: int | None = None, *, split: bool = False, seed: int = 0) -> System:
+    """Galperin's blocks: a small block (mass 1) at rest between a wall and a big one (mass
+    ``100**(digits − 1)``) at ``x = 2`` moving towards it at unit speed. The blocks collide
+    with each other and the small one with the wall ``⌈π/θ⌉ − 1`` times, θ = arctan √(m/M):
+    the first ``digits`` digits of π (G. Galperin, *Playing pool with π*, Regular and Chaotic
+    Dynamics 8, 2003). In the kinetic metric the point reflects in a wedge of angle θ.
 
-    Coordinates ``(x₁, x₂)`` on a line, constraints ``x₁ ≥ 0`` (the wall) and ``x₂ ≥ x₁``.
-    ``split``: the big block as two halves ``(x₂, x₃)`` welded by the bilateral row
-    ``v₂ = v₃`` (the same count).
+    Coordinates ``(x₁, x₂)`` on a line, constraints ``x₁ ≥ 0`` (the wall) and ``x₂ ≥ x₁``;
+    the small block at ``x₁ = 1``, or with ``n``, a batch of ``n`` starts with ``x₁`` uniform
+    in ``(0.1, 1.9)`` (the same count for each). ``split``: the big block as two halves
+    ``(x₂, x₃)`` welded by the bilateral row ``v₂ = v₃`` (the same count).
     """
     if digits < 1:
         raise ValueError(f"digits must be at least 1, got {digits}")
     big = 100.0 ** (digits - 1)
     theta = math.atan(math.sqrt(1.0 / big))
     facts = {"collisions": math.ceil(math.pi / theta) - 1, "theta": theta}
+    x1 = 1.0 if n is None else np.random.default_rng(seed).uniform(0.1, 1.9, n)
     if not split:
+        q = np.stack(np.broadcast_arrays(x1, 2.0), axis=-1)
         return System(
             "galperin",
-            np.array([1.0, 2.0]),
-            np.array([0.0, -1.0]),
+            q,
+            np.broadcast_to([0.0, -1.0], q.shape).copy(),
             {
                 "mass": np.array([1.0, big]),
                 "constraints": (Plane([1.0, 0.0]), Plane([-1.0, 1.0])),
             },
             facts,
         )
+    q = np.stack(np.broadcast_arrays(x1, 2.0, 2.0), axis=-1)
     return System(
         "galperin (split)",
-        np.array([1.0, 2.0, 2.0]),
-        np.array([0.0, -1.0, -1.0]),
+        q,
+        np.broadcast_to([0.0, -1.0, -1.0], q.shape).copy(),
         {
             "mass": np.array([1.0, big / 2, big / 2]),
             "bilateral": np.array([[0.0, 1.0, -1.0]]),

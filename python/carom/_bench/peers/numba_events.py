@@ -77,11 +77,11 @@ def stadium(q, v, half, radius, events):
     return out
 
 
-@njit(fastmath=False)
-def galperin(big):
-    """Galperin's blocks (small one of mass 1 at x = 1, big one at x = 2 moving at −1): the
-    number of collisions."""
-    x1, x2, v1, v2 = 1.0, 2.0, 0.0, -1.0
+@njit(fastmath=False, inline="always")
+def _galperin(x1, big):
+    """The collisions of Galperin's blocks: the small one (mass 1) at rest at ``x1``, the big
+    one at x = 2 moving at −1."""
+    x2, v1, v2 = 2.0, 0.0, -1.0
     m1, m2 = 1.0, big
     count = 0
     while True:
@@ -100,6 +100,21 @@ def galperin(big):
             v1 = ((m1 - m2) * a + 2.0 * m2 * b) / s
             v2 = ((m2 - m1) * b + 2.0 * m1 * a) / s
         count += 1
+
+
+@njit(fastmath=False)
+def galperin(big):
+    """Galperin's blocks, the small one at x = 1: the number of collisions."""
+    return _galperin(1.0, big)
+
+
+@njit(parallel=True, fastmath=False)
+def galperin_batch(x1, big):
+    """Galperin's blocks from each start ``x1`` of the small one: the collisions of each."""
+    out = np.empty(x1.shape[0], dtype=np.int64)
+    for i in prange(x1.shape[0]):
+        out[i] = _galperin(x1[i], big)
+    return out
 
 
 @njit(parallel=True, fastmath=False)
