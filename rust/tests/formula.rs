@@ -21,8 +21,16 @@ fn check_against_oracle(out: &Outcome<f64>, i: usize, p: &Problem, tol: f64) -> 
     if e_dv > bound {
         return Err(format!("dv error {e_dv:e}"));
     }
+    // v⁺ = v + Δv may cancel to zero (e = 0 with one free direction): its error is
+    // relative to the larger of ‖v⁺‖ and ‖v‖
     let vp: Vec<f64> = p.v.iter().zip(o.dv.iter()).map(|(a, b)| a + b).collect();
-    let e_v = rel(&out.v[i * m..(i + 1) * m], &vp);
+    let norm = |x: &[f64]| x.iter().map(|y| y * y).sum::<f64>().sqrt();
+    let miss: Vec<f64> = out.v[i * m..(i + 1) * m]
+        .iter()
+        .zip(&vp)
+        .map(|(a, b)| a - b)
+        .collect();
+    let e_v = norm(&miss) / norm(&vp).max(norm(&p.v));
     if e_v > bound {
         return Err(format!("v error {e_v:e}"));
     }
@@ -176,6 +184,24 @@ proptest! {
             }
         }
     }
+}
+
+#[test]
+fn a_plastic_stop_in_the_last_free_direction_leaves_the_system_at_rest() {
+    // k = m − 1 and e = 0: the impact takes the one velocity G leaves free, v⁺ = 0
+    let p = Problem {
+        m: 2,
+        k: 1,
+        dense: false,
+        mass: vec![1.0, 1.0],
+        g: vec![0.34447638656019, -0.2858185840220321],
+        n: vec![0.19330361005966257, -0.7001923752427442],
+        v: vec![0.4518628468401152, 0.544597480366374],
+        e: 0.0,
+    };
+    let out = Owned::of(std::slice::from_ref(&p)).solve(&Options::default());
+    check_against_oracle(&out, 0, &p, 1e-11).unwrap();
+    assert!(out.v.iter().all(|x| x.abs() <= 1e-15), "{:?}", out.v);
 }
 
 #[test]
