@@ -9,7 +9,7 @@ use rayon::prelude::*;
 use super::laws::Law;
 use super::reduce::{self, merge_into, tally, Column, Edges, Kept, BLOCK};
 use super::stream::Stream;
-use crate::api::{Batch, Error, Mass, Operand, Options, Outcome};
+use crate::api::{Batch, Error, Mass, Operand, Options, Outcome, OutcomeMut};
 use crate::driver::{solve_into, with_threads};
 use crate::simd::isa::vectorize;
 use crate::simd::level::{self, Level};
@@ -371,21 +371,7 @@ fn strike(
     let tally = tally(&out.status);
     let kept = tally[0];
     if kept < len as u64 {
-        let nan = f64::NAN;
-        for (r, &c) in out.status.iter().enumerate() {
-            if c != 0 {
-                for j in 0..m {
-                    out.v[r * m + j] = nan;
-                    out.dv[r * m + j] = nan;
-                }
-                for j in 0..k {
-                    out.lam[r * k + j] = nan;
-                }
-                out.mu[r] = nan;
-                out.energy_error[r] = nan;
-                out.cond[r] = nan;
-            }
-        }
+        blank_flagged(out.as_mut(), m, k);
     }
     let outputs: [(&[f64], usize); 6] = [
         (&out.v, m),
@@ -405,6 +391,26 @@ fn strike(
         res.push(reduce::block(x, d, Kept::Blanked(kept), e.as_ref(), wide));
     }
     Ok((res, tally))
+}
+
+/// The outputs of the impacts whose status is not OK set to NaN: without a branch (half a
+/// batch's impacts may be flagged, at random).
+fn blank_flagged(out: OutcomeMut<'_, f64>, m: usize, k: usize) {
+    let nan_of = |c: u8| 0u64.wrapping_sub(u64::from(c != 0)) & f64::NAN.to_bits();
+    let blank = |x: &mut f64, bits: u64| *x = f64::from_bits(x.to_bits() | bits);
+    for (d, x) in [(m, out.v), (m, out.dv), (k, out.lam)] {
+        if d > 0 {
+            for (row, &c) in x.chunks_exact_mut(d).zip(out.status.iter()) {
+                let bits = nan_of(c);
+                row.iter_mut().for_each(|x| blank(x, bits));
+            }
+        }
+    }
+    for x in [out.mu, out.energy_error, out.cond] {
+        for (x, &c) in x.iter_mut().zip(out.status.iter()) {
+            blank(x, nan_of(c));
+        }
+    }
 }
 
 /// The observables' widths for `m` coordinates and `k` rows: v, dv, mu, (lam), energy_error,

@@ -10,6 +10,7 @@ use crate::api::Error;
 use crate::driver::with_threads;
 use crate::simd::isa::vectorize;
 use crate::simd::level::{self, Level};
+use crate::simd::pack::Pack;
 
 /// Rows per block: a block of a few columns stays in the L2 cache between its two uses.
 pub(crate) const BLOCK: usize = 2048;
@@ -254,81 +255,93 @@ pub(crate) fn block(
     edges: Option<&Edges>,
     wide: Level,
 ) -> Vec<Column> {
+    let blanked;
+    let (x, kept) = match rows {
+        Kept::All => (x, (x.len() / d) as u64),
+        Kept::Blanked(k) => (x, k),
+        Kept::Ok(s) => {
+            let kept = s.iter().filter(|&&c| c == 0).count();
+            if kept == s.len() {
+                (x, kept as u64)
+            } else {
+                blanked = blank(x, d, s);
+                (&blanked[..], kept as u64)
+            }
+        }
+    };
     match wide {
         Level::Avx512 => vectorize::<f64, 8, _>(
             #[inline(always)]
-            || one_block(x, d, rows, edges),
+            || one_block::<8>(x, d, kept, edges),
         ),
         Level::Avx2 => vectorize::<f64, 4, _>(
             #[inline(always)]
-            || one_block(x, d, rows, edges),
+            || one_block::<4>(x, d, kept, edges),
         ),
-        Level::Portable => one_block(x, d, rows, edges),
+        Level::Portable => one_block::<2>(x, d, kept, edges),
     }
 }
 
-/// One block: the shift, then one pass for the shifted sums and extrema, and one for the
-/// histogram when asked.
+/// `x`'s rows whose status is not 0 set to NaN.
+fn blank(x: &[f64], d: usize, status: &[u8]) -> Vec<f64> {
+    let mut y = x.to_vec();
+    for (row, &c) in y.chunks_exact_mut(d).zip(status) {
+        if c != 0 {
+            row.fill(f64::NAN);
+        }
+    }
+    y
+}
+
+/// The positions' period: a block's `w` positions are a multiple of it whatever the level, so
+/// that every level sums the same values at each position.
+const SPAN: usize = 8;
+/// Values the tiles of a block go down together (16 kB).
+const SUB: usize = 2048;
+
+/// One block, its left-out rows non-finite and `kept` rows kept: the shift, then one pass for
+/// the shifted sums and extrema, and one for the histogram when asked.
 #[inline(always)]
-fn one_block(x: &[f64], d: usize, which: Kept<'_>, edges: Option<&Edges>) -> Vec<Column> {
+fn one_block<const L: usize>(x: &[f64], d: usize, kept: u64, edges: Option<&Edges>) -> Vec<Column> {
     let rows = x.len() / d;
-    let status = match which {
-        Kept::Ok(s) => Some(s),
-        _ => None,
-    };
-    let keep = |r: usize| status.is_none_or(|s| s[r] == 0);
     let mut shift = vec![0.0; d];
     let mut found = vec![false; d];
     let mut left = d;
-    'rows: for r in 0..rows {
-        if keep(r) {
-            for j in 0..d {
-                let v = x[r * d + j];
-                if !found[j] && v.is_finite() {
-                    (shift[j], found[j]) = (v, true);
-                    left -= 1;
-                    if left == 0 {
-                        break 'rows;
-                    }
+    'rows: for row in x.chunks_exact(d) {
+        for j in 0..d {
+            if !found[j] && row[j].is_finite() {
+                (shift[j], found[j]) = (row[j], true);
+                left -= 1;
+                if left == 0 {
+                    break 'rows;
                 }
             }
         }
     }
-    // `g` rows side by side: the loop over their `d·g` values vectorises whatever `d` is.
-    let g = 32usize.div_ceil(d);
+    // `g` rows side by side, `w = d·g` positions, a whole number of `L`-lane tiles whatever
+    // `d` is; a tile's sums stay in registers down the block's groups of rows.
+    let g = SPAN / gcd(d, SPAN);
     let w = d * g;
-    let sh: Vec<f64> = (0..w).map(|t| shift[t % d]).collect();
-    let mut acc = Sums::new(w);
-    let mut mask = vec![true; w];
-    let row_of: Vec<usize> = (0..w).map(|t| t / d).collect();
-    let mut kept = 0u64;
     let groups = rows / g;
-    for q in 0..groups {
-        let vals = &x[q * w..(q + 1) * w];
-        let s = status.map(|s| &s[q * g..(q + 1) * g]);
-        match s {
-            Some(s) if s.iter().any(|&c| c != 0) => {
-                // A row left out is a row of values not counted, as a non-finite one is.
-                for (m, &r) in mask.iter_mut().zip(&row_of) {
-                    *m = s[r] == 0;
-                }
-                kept += s.iter().filter(|&&c| c == 0).count() as u64;
-                acc.add(0, vals, &sh, Some(&mask));
+    // Groups of rows a tile goes down at a time: a few kilobytes, read from L1 by the others.
+    let span = (SUB / w).max(1);
+    let mut acc = Sums::new(w);
+    for first in (0..groups).step_by(span) {
+        for p in (0..w).step_by(L) {
+            let sh = Pack(std::array::from_fn(|l| shift[(p + l) % d]));
+            let mut t = acc.get::<L>(p);
+            for q in first..groups.min(first + span) {
+                let at = q * w + p;
+                t.take(Pack(x[at..at + L].try_into().expect("a tile")), sh);
             }
-            _ => {
-                acc.add(0, vals, &sh, None);
-                kept += g as u64;
-            }
+            acc.put(p, &t);
         }
     }
-    for r in groups * g..rows {
-        if keep(r) {
-            kept += 1;
-            acc.add(0, &x[r * d..(r + 1) * d], &sh, None);
+    // The rows after the last whole group, at positions 0..d.
+    for row in x[groups * w..].chunks_exact(d) {
+        for j in 0..d {
+            acc.take(j, row[j], shift[j]);
         }
-    }
-    if let Kept::Blanked(k) = which {
-        kept = k;
     }
     let bins = edges.map_or(0, |e| e.bins());
     let mut out: Vec<Column> = (0..d)
@@ -362,13 +375,8 @@ fn one_block(x: &[f64], d: usize, which: Kept<'_>, edges: Option<&Edges>) -> Vec
         .collect();
     if let Some(e) = edges {
         let (first, last) = (e.e[0], e.e[e.bins()]);
-        for r in 0..rows {
-            if !keep(r) {
-                continue;
-            }
-            for j in 0..d {
-                let v = x[r * d + j];
-                let c = &mut out[j];
+        for row in x.chunks_exact(d) {
+            for (c, &v) in out.iter_mut().zip(row) {
                 if !v.is_finite() {
                 } else if v < first {
                     c.under += 1;
@@ -383,8 +391,42 @@ fn one_block(x: &[f64], d: usize, which: Kept<'_>, edges: Option<&Edges>) -> Vec
     out
 }
 
-/// Per-position running sums of a block: count, shifted first and second powers, extrema
-/// (counts in f64: exact far beyond a block's size).
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
+    }
+}
+
+/// A tile's running sums, position by position: count, shifted first and second powers,
+/// extrema of the finite values (counts in f64: exact far beyond a block's size).
+struct Tile<const L: usize> {
+    n: Pack<L>,
+    s1: Pack<L>,
+    s2: Pack<L>,
+    lo: Pack<L>,
+    hi: Pack<L>,
+}
+
+impl<const L: usize> Tile<L> {
+    /// The finite ones of `v` added, shifted by `sh`.
+    #[inline(always)]
+    fn take(&mut self, v: Pack<L>, sh: Pack<L>) {
+        let ok = v.is_finite();
+        let zero = Pack::splat(0.0);
+        let y = ok.select(v - sh, zero);
+        self.n += ok.select(Pack::splat(1.0), zero);
+        self.s1 += y;
+        self.s2 += y * y;
+        let a = ok.select(v, Pack::splat(f64::INFINITY));
+        let b = ok.select(v, Pack::splat(f64::NEG_INFINITY));
+        self.lo = a.lt(self.lo).select(a, self.lo);
+        self.hi = b.gt(self.hi).select(b, self.hi);
+    }
+}
+
+/// A block's sums at each of its `w` positions.
 struct Sums {
     n: Vec<f64>,
     s1: Vec<f64>,
@@ -394,7 +436,6 @@ struct Sums {
 }
 
 impl Sums {
-    #[inline(always)]
     fn new(w: usize) -> Self {
         Sums {
             n: vec![0.0; w],
@@ -405,36 +446,43 @@ impl Sums {
         }
     }
 
-    /// Add the finite ones of `vals` (where `mask` holds) at positions `at..`, shifted by
-    /// `sh` there.
+    /// The sums at positions `p..p + L` as a tile.
     #[inline(always)]
-    fn add(&mut self, at: usize, vals: &[f64], sh: &[f64], mask: Option<&[bool]>) {
-        // Two loops, so that neither tests for the mask inside.
-        match mask {
-            Some(m) => self.add_where(at, vals, sh, |t| m[t]),
-            None => self.add_where(at, vals, sh, |_| true),
+    fn get<const L: usize>(&self, p: usize) -> Tile<L> {
+        let at = |v: &[f64]| Pack(v[p..p + L].try_into().expect("a tile"));
+        Tile {
+            n: at(&self.n),
+            s1: at(&self.s1),
+            s2: at(&self.s2),
+            lo: at(&self.lo),
+            hi: at(&self.hi),
         }
     }
 
+    /// A tile's sums at positions `p..p + L`.
     #[inline(always)]
-    fn add_where(&mut self, at: usize, vals: &[f64], sh: &[f64], keep: impl Fn(usize) -> bool) {
-        let r = at..at + vals.len();
-        let (n, s1) = (&mut self.n[r.clone()], &mut self.s1[r.clone()]);
-        let (s2, lo, hi) = (
-            &mut self.s2[r.clone()],
-            &mut self.lo[r.clone()],
-            &mut self.hi[r.clone()],
-        );
-        let sh = &sh[r];
-        for t in 0..vals.len() {
-            let v = vals[t];
-            let ok = v.is_finite() & keep(t);
-            let y = if ok { v - sh[t] } else { 0.0 };
-            n[t] += if ok { 1.0 } else { 0.0 };
-            s1[t] += y;
-            s2[t] += y * y;
-            lo[t] = lo[t].min(if ok { v } else { f64::INFINITY });
-            hi[t] = hi[t].max(if ok { v } else { f64::NEG_INFINITY });
+    fn put<const L: usize>(&mut self, p: usize, t: &Tile<L>) {
+        let r = p..p + L;
+        self.n[r.clone()].copy_from_slice(&t.n.0);
+        self.s1[r.clone()].copy_from_slice(&t.s1.0);
+        self.s2[r.clone()].copy_from_slice(&t.s2.0);
+        self.lo[r.clone()].copy_from_slice(&t.lo.0);
+        self.hi[r].copy_from_slice(&t.hi.0);
+    }
+
+    /// `v` added at position `t` if finite, shifted by `sh`: a tile's lane's arithmetic.
+    #[inline(always)]
+    fn take(&mut self, t: usize, v: f64, sh: f64) {
+        let ok = v.is_finite();
+        let y = if ok { v - sh } else { 0.0 };
+        self.n[t] += if ok { 1.0 } else { 0.0 };
+        self.s1[t] += y;
+        self.s2[t] += y * y;
+        if ok && v < self.lo[t] {
+            self.lo[t] = v;
+        }
+        if ok && v > self.hi[t] {
+            self.hi[t] = v;
         }
     }
 }
@@ -472,6 +520,85 @@ mod tests {
         assert_eq!(c.moments.missing, 2);
         assert_eq!(c.moments.mean, 3.0);
         assert_eq!((c.moments.min, c.moments.max), (1.0, 5.0));
+    }
+
+    /// Rows of `d` columns with NaN, ±∞ and statuses scattered through them.
+    fn awkward(rows: usize, d: usize) -> (Vec<f64>, Vec<u8>) {
+        let x = (0..rows * d)
+            .map(|i| match i % 101 {
+                7 => f64::NAN,
+                13 => f64::INFINITY,
+                29 => f64::NEG_INFINITY,
+                _ => ((i * 7919) % 1013) as f64 * 0.37 - 150.0 + (i % d) as f64 * 1e3,
+            })
+            .collect();
+        let s = (0..rows).map(|r| u8::from(r % 5 == 0) * 3).collect();
+        (x, s)
+    }
+
+    #[test]
+    fn columns_match_two_pass_over_the_kept_finite_values() {
+        for d in [1, 2, 3, 6, 7, 13] {
+            let rows = 3 * BLOCK + 17 * d + 5;
+            let (x, s) = awkward(rows, d);
+            let cols = reduce(&x, d, Some(&s), None, 1).unwrap();
+            for (j, c) in cols.iter().enumerate() {
+                let kept: Vec<f64> = (0..rows)
+                    .filter(|&r| s[r] == 0)
+                    .map(|r| x[r * d + j])
+                    .collect();
+                let fin: Vec<f64> = kept.iter().copied().filter(|v| v.is_finite()).collect();
+                let (mean, m2) = naive(&fin);
+                let m = &c.moments;
+                assert_eq!(m.count, fin.len() as u64, "d {d} column {j}");
+                assert_eq!(m.missing, (kept.len() - fin.len()) as u64);
+                assert!(
+                    (m.mean - mean).abs() <= 1e-12 * mean.abs().max(1.0),
+                    "{} {mean}",
+                    m.mean
+                );
+                assert!((m.m2 - m2).abs() <= 1e-12 * m2);
+                let lo = fin.iter().copied().fold(f64::INFINITY, f64::min);
+                let hi = fin.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                assert_eq!((m.min, m.max), (lo, hi));
+            }
+        }
+    }
+
+    #[test]
+    fn every_level_gives_the_bits_of_the_portable_level() {
+        let top = level::Config::here().cpu_level();
+        let edges: Vec<f64> = (0..=20).map(|i| -200.0 + 700.0 * i as f64).collect();
+        let edges = Edges::new(&edges).unwrap();
+        for d in [1, 3, 6, 7, 16] {
+            let (x, s) = awkward(BLOCK - 3, d);
+            let bits = |c: &[Column]| -> Vec<u64> {
+                c.iter()
+                    .flat_map(|c| {
+                        let m = &c.moments;
+                        [m.mean, m.m2, m.min, m.max]
+                            .map(f64::to_bits)
+                            .into_iter()
+                            .chain(
+                                [m.count, m.missing, c.under, c.over]
+                                    .into_iter()
+                                    .chain(c.counts.clone()),
+                            )
+                    })
+                    .collect()
+            };
+            for kept in [Kept::All, Kept::Ok(&s)] {
+                let base = bits(&block(&x, d, kept, Some(&edges), Level::Portable));
+                for &l in Level::built().iter().filter(|&&l| l <= top) {
+                    assert_eq!(
+                        bits(&block(&x, d, kept, Some(&edges), l)),
+                        base,
+                        "d {d} at {}",
+                        l.name()
+                    );
+                }
+            }
+        }
     }
 
     #[test]
