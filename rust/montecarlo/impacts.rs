@@ -371,7 +371,18 @@ fn strike(
     let tally = tally(&out.status);
     let kept = tally[0];
     if kept < len as u64 {
-        blank_flagged(out.as_mut(), m, k);
+        let o = out.as_mut();
+        match wide {
+            Level::Avx512 => vectorize::<f64, 8, _>(
+                #[inline(always)]
+                || blank_flagged(o, m, k),
+            ),
+            Level::Avx2 => vectorize::<f64, 4, _>(
+                #[inline(always)]
+                || blank_flagged(o, m, k),
+            ),
+            Level::Portable => blank_flagged(o, m, k),
+        }
     }
     let outputs: [(&[f64], usize); 6] = [
         (&out.v, m),
@@ -395,6 +406,7 @@ fn strike(
 
 /// The outputs of the impacts whose status is not OK set to NaN: without a branch (half a
 /// batch's impacts may be flagged, at random).
+#[inline(always)]
 fn blank_flagged(out: OutcomeMut<'_, f64>, m: usize, k: usize) {
     let nan_of = |c: u8| 0u64.wrapping_sub(u64::from(c != 0)) & f64::NAN.to_bits();
     let blank = |x: &mut f64, bits: u64| *x = f64::from_bits(x.to_bits() | bits);
