@@ -17,6 +17,7 @@ __all__ = [
     "impact_map_f32",
     "impact_map_f64",
     "impact_reduce",
+    "merge_moments",
     "overlapping",
     "reduce",
     "release_buffers",
@@ -28,6 +29,7 @@ __all__ = [
 _F64 = NDArray[np.float64]
 _F32 = NDArray[np.float32]
 _U8 = NDArray[np.uint8]
+_U64 = NDArray[np.uint64]
 
 def impact_f64(
     v: _F64,
@@ -142,6 +144,9 @@ def reduce(
     x: _F64, status: _U8 | None, edges: _F64 | None, threads: int
 ) -> dict[str, np.ndarray]: ...
 def tally(codes: _U8) -> np.ndarray: ...
+def merge_moments(
+    run: tuple[_U64, _U64, _F64, _F64, _F64, _F64], part: dict[str, np.ndarray]
+) -> None: ...
 
 _Law = tuple[str, list[list[float]], list[list[int]]]
 _Sampler = tuple[

@@ -565,7 +565,7 @@ mod _core {
     #[pymodule_export]
     use super::events::simulate;
     #[pymodule_export]
-    use super::montecarlo::{draw, fused, impact_reduce, reduce, tally};
+    use super::montecarlo::{draw, fused, impact_reduce, merge_moments, reduce, tally};
     #[pymodule_export]
     use super::{
         _after_fork, default_threads, impact_f32, impact_f64, impact_into_f32, impact_into_f64,

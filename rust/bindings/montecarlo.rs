@@ -3,7 +3,9 @@
 //! statistics returned as NumPy arrays, one entry per column.
 
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{
+    IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadwriteArray1, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -25,6 +27,89 @@ pub(super) fn tally<'py>(
     let c = slice(&codes, "codes")?;
     let t = enter(py, || Ok(montecarlo::tally(c)))?;
     Ok(t.to_vec().into_pyarray(py))
+}
+
+/// A run's moments so far, column by column (the arrays a statistic keeps).
+type Running<'py> = (
+    PyReadwriteArray1<'py, u64>,
+    PyReadwriteArray1<'py, u64>,
+    PyReadwriteArray1<'py, f64>,
+    PyReadwriteArray1<'py, f64>,
+    PyReadwriteArray1<'py, f64>,
+    PyReadwriteArray1<'py, f64>,
+);
+
+/// A chunk's moments (`reduce`'s dict) merged in place after the run's so far, column by
+/// column, by [`montecarlo::Moments::merge`].
+#[pyfunction]
+pub(super) fn merge_moments(run: Running<'_>, part: &Bound<'_, PyDict>) -> PyResult<()> {
+    let (mut count, mut missing, mut mean, mut m2, mut min, mut max) = run;
+    let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
+        part.get_item(k)?
+            .ok_or_else(|| PyValueError::new_err(format!("part: no {k:?}")))
+    };
+    let (pc, pmiss) = (get("count")?, get("missing")?);
+    let (pc, pmiss): (PyReadonlyArray1<u64>, PyReadonlyArray1<u64>) =
+        (pc.extract()?, pmiss.extract()?);
+    let f = |k: &str| -> PyResult<Vec<f64>> {
+        let a: PyReadonlyArray1<f64> = get(k)?.extract()?;
+        Ok(slice(&a, k)?.to_vec())
+    };
+    let (pmean, pm2, pmin, pmax) = (f("mean")?, f("m2")?, f("min")?, f("max")?);
+    let (pc, pmiss) = (slice(&pc, "count")?, slice(&pmiss, "missing")?);
+    let mut_slice = |name: &str, n: usize| {
+        PyValueError::new_err(format!("{name}: {n} columns expected, contiguous"))
+    };
+    let d = pc.len();
+    let (c, ms, me, mm, lo, hi) = (
+        count.as_slice_mut().map_err(|_| mut_slice("count", d))?,
+        missing
+            .as_slice_mut()
+            .map_err(|_| mut_slice("missing", d))?,
+        mean.as_slice_mut().map_err(|_| mut_slice("mean", d))?,
+        m2.as_slice_mut().map_err(|_| mut_slice("m2", d))?,
+        min.as_slice_mut().map_err(|_| mut_slice("min", d))?,
+        max.as_slice_mut().map_err(|_| mut_slice("max", d))?,
+    );
+    let lens = [
+        c.len(),
+        ms.len(),
+        me.len(),
+        mm.len(),
+        lo.len(),
+        hi.len(),
+        pmiss.len(),
+        pmean.len(),
+        pm2.len(),
+        pmin.len(),
+        pmax.len(),
+    ];
+    if lens.iter().any(|&l| l != d) {
+        return Err(PyValueError::new_err(format!(
+            "merge_moments: columns of lengths {lens:?}, not all {d}"
+        )));
+    }
+    for j in 0..d {
+        let mut a = montecarlo::Moments {
+            count: c[j],
+            missing: ms[j],
+            mean: me[j],
+            m2: mm[j],
+            min: lo[j],
+            max: hi[j],
+        };
+        a.merge(&montecarlo::Moments {
+            count: pc[j],
+            missing: pmiss[j],
+            mean: pmean[j],
+            m2: pm2[j],
+            min: pmin[j],
+            max: pmax[j],
+        });
+        (c[j], ms[j], me[j], mm[j], lo[j], hi[j]) =
+            (a.count, a.missing, a.mean, a.m2, a.min, a.max);
+    }
+    Ok(())
 }
 
 /// Moments, extrema and histogram counts of each column of `x`, over the rows whose

@@ -14,6 +14,8 @@ from statistics import NormalDist
 
 import numpy as np
 
+from .. import _core
+
 #: Values of one column a chunk contributes to the quantile digest (a strided subsample of
 #: the chunk's values: the samples are independent, so a stride is a random subsample).
 SUBSAMPLE = 4096
@@ -76,28 +78,11 @@ class Statistic:
     def merge(self, part: dict) -> None:
         """Merge one chunk's reduction (``_core.reduce``'s dict, and its subsample) after the
         chunks merged so far."""
-        nb = part["count"]
-        na = self._count
-        n = na + nb
-        if not na.any():
-            self._mean, self._m2 = part["mean"].copy(), part["m2"].copy()
-        elif nb.all():
-            fa, fb = na.astype(float), nb.astype(float)
-            delta = part["mean"] - self._mean
-            self._mean = self._mean + delta * (fb / (fa + fb))
-            self._m2 = self._m2 + part["m2"] + delta * delta * (fa * fb / (fa + fb))
-        else:  # some columns without values here (or before): Chan's formulas where both have
-            with np.errstate(invalid="ignore", divide="ignore"):
-                fa, fb = na.astype(float), nb.astype(float)
-                delta = part["mean"] - self._mean
-                mean = self._mean + delta * (fb / (fa + fb))
-                m2 = self._m2 + part["m2"] + delta * delta * (fa * fb / (fa + fb))
-            self._mean = np.where(na == 0, part["mean"], np.where(nb == 0, self._mean, mean))
-            self._m2 = np.where(na == 0, part["m2"], np.where(nb == 0, self._m2, m2))
-        self._count = n
-        self._missing = self._missing + part["missing"]
-        self._min = np.minimum(self._min, part["min"])
-        self._max = np.maximum(self._max, part["max"])
+        # Chan's formulas column by column, in place (a few microseconds, not a NumPy call
+        # per step)
+        _core.merge_moments(
+            (self._count, self._missing, self._mean, self._m2, self._min, self._max), part
+        )
         if self._edges is not None:
             self._hist += part["counts"]
             self._under += part["under"]
