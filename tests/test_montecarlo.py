@@ -402,6 +402,42 @@ def test_reduced_in_the_core_gives_the_general_paths_bits(name, n, chunk, sample
         assert np.array_equal(fast[k].histogram.edges, general[k].histogram.edges)
 
 
+@pytest.mark.parametrize("name", sorted(experiments.ALL))
+def test_a_chunk_read_in_place_or_checked_first_gives_the_same_bits(name, monkeypatch):
+    # Arrays the core reads as they are go straight to it; others (here rows with a stride
+    # between their entries) are checked and copied in Python first: the same bits.
+    from carom import _core
+
+    taken = []
+    direct = _core.impact_reduce_direct
+
+    def counted(*a):
+        r = direct(*a)
+        taken.append(r is not None)
+        return r
+
+    monkeypatch.setattr(_core, "impact_reduce_direct", counted)
+    ex = experiments.ALL[name]()
+
+    def strided(rng, size):
+        out = {}
+        for key, a in ex.sample._numpy(rng, size).items():
+            if isinstance(a, np.ndarray) and a.ndim == 2:
+                b = np.empty((a.shape[0], 2 * a.shape[1]))[:, ::2]
+                b[...] = a
+                a = b
+            out[key] = a
+        return out
+
+    kw = dict(seed=4, chunk=3000, bins=8, progress=False)
+    in_place = mc.run(ex.sample._numpy, 9000, **kw)
+    assert taken and all(taken)
+    taken.clear()
+    checked = mc.run(strided, 9000, **kw)
+    assert taken and not any(taken)
+    assert_same_summary(in_place, checked)
+
+
 def test_an_impact_is_drawn_by_its_index_alone():
     s = experiments.particles().sample
     key = s.key(5)

@@ -10,6 +10,7 @@ __all__ = [
     "fused",
     "impact_direct",
     "impact_map_direct",
+    "impact_reduce_direct",
     "impact_f32",
     "impact_f64",
     "impact_into_f32",
@@ -167,6 +168,18 @@ def impact_reduce(
     threads: int,
     edges: list[list[float] | None],
 ) -> tuple[list[dict[str, np.ndarray]], np.ndarray]: ...
+def impact_reduce_direct(
+    v: ArrayLike,
+    normal: ArrayLike,
+    mass: ArrayLike | None,
+    mass_matrix: ArrayLike | None,
+    bilateral: ArrayLike | None,
+    restitution: ArrayLike,
+    admissible_tol: float | None,
+    size: int,
+    threads: int,
+    edges: list[list[float] | None],
+) -> tuple[list[dict[str, np.ndarray]], np.ndarray] | None: ...
 def fused(
     spec: _Sampler,
     key: tuple[int, int],

@@ -710,6 +710,59 @@ pub(super) fn impact_direct<'py>(
     }
 }
 
+/// The direct path of a Monte Carlo chunk struck and reduced (`impact_reduce`): the
+/// arguments of `carom.impact` as the sampler returned them, float64 and readable as they
+/// are, over a batch of `size` impacts; `None` otherwise (the Python layer checks them and
+/// calls `impact_reduce`). The core gets the same arrays either way: the same bits.
+#[pyfunction]
+#[pyo3(signature = (v, normal, mass, mass_matrix, bilateral, restitution, admissible_tol, size, threads, edges))]
+#[allow(clippy::too_many_arguments)]
+pub(super) fn impact_reduce_direct<'py>(
+    py: Python<'py>,
+    v: &Bound<'py, PyAny>,
+    normal: &Bound<'py, PyAny>,
+    mass: &Bound<'py, PyAny>,
+    mass_matrix: &Bound<'py, PyAny>,
+    bilateral: &Bound<'py, PyAny>,
+    restitution: &Bound<'py, PyAny>,
+    admissible_tol: &Bound<'py, PyAny>,
+    size: usize,
+    threads: usize,
+    edges: Vec<Option<Vec<f64>>>,
+) -> PyResult<Option<super::montecarlo::Reduced<'py>>> {
+    let tol = if admissible_tol.is_none() {
+        f64::NAN
+    } else {
+        match numbers::real(admissible_tol) {
+            Some(t) if t >= 0.0 && t.is_finite() => t,
+            _ => return Ok(None),
+        }
+    };
+    if !matches!(
+        dtype_of(&[v, normal, mass, mass_matrix, bilateral]),
+        Some(Dtype::F64)
+    ) {
+        return Ok(None);
+    }
+    let Some(p) = Problem::<f64>::new(Some(v), normal, mass, mass_matrix, bilateral, restitution)
+    else {
+        return Ok(None);
+    };
+    if p.batch.as_slice() != [size] {
+        return Ok(None);
+    }
+    let Some((batch, Some(vo))) = p.problems() else {
+        return Ok(None);
+    };
+    let opts = Options {
+        threads,
+        admissible_tol: tol,
+        ..Options::default()
+    };
+    let f = enter(py, || crate::montecarlo::struck(&batch, &vo, &opts, &edges))?;
+    super::montecarlo::reduced(py, &f, &edges).map(Some)
+}
+
 /// The dtypes the direct path takes.
 enum Dtype {
     F64,

@@ -561,7 +561,7 @@ fn default_threads() -> usize {
 #[pymodule]
 mod _core {
     #[pymodule_export]
-    use super::direct::{impact_direct, impact_map_direct};
+    use super::direct::{impact_direct, impact_map_direct, impact_reduce_direct};
     #[pymodule_export]
     use super::events::simulate;
     #[pymodule_export]

@@ -285,6 +285,9 @@ pub(super) fn draw<'py>(
 /// Counts of each status code.
 type Counts<'py> = Bound<'py, numpy::PyArray1<u64>>;
 
+/// A chunk's statistics for Python: per observable `reduce`'s dict, and the status counts.
+pub(super) type Reduced<'py> = (Vec<Bound<'py, PyDict>>, Counts<'py>);
+
 /// A fused chunk: samples `start..start + n` drawn, struck and reduced in the core; per
 /// observable (v, dv, mu, lam when k > 0, energy_error, cond) `reduce`'s dict, and the
 /// status counts.
@@ -298,7 +301,7 @@ pub(super) fn fused<'py>(
     n: usize,
     edges: Vec<Option<Vec<f64>>>,
     threads: usize,
-) -> PyResult<(Vec<Bound<'py, PyDict>>, Counts<'py>)> {
+) -> PyResult<Reduced<'py>> {
     let s = sampler(spec)?;
     let f = enter(py, || s.fused([key.0, key.1], start, n, &edges, threads))?;
     reduced(py, &f, &edges)
@@ -323,7 +326,7 @@ pub(super) fn impact_reduce<'py>(
     admissible_tol: f64,
     threads: usize,
     edges: Vec<Option<Vec<f64>>>,
-) -> PyResult<(Vec<Bound<'py, PyDict>>, Counts<'py>)> {
+) -> PyResult<Reduced<'py>> {
     let (opts, batch, v) = super::prepared(
         &v,
         &normal,
@@ -343,11 +346,11 @@ pub(super) fn impact_reduce<'py>(
 
 /// A chunk reduced in the core, for Python: per observable `reduce`'s dict, and the status
 /// counts.
-fn reduced<'py>(
+pub(super) fn reduced<'py>(
     py: Python<'py>,
     f: &montecarlo::Fused,
     edges: &[Option<Vec<f64>>],
-) -> PyResult<(Vec<Bound<'py, PyDict>>, Counts<'py>)> {
+) -> PyResult<Reduced<'py>> {
     let cols = f
         .columns
         .iter()

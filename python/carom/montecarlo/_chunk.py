@@ -209,6 +209,15 @@ def _fusable(plan: Plan, edges: dict) -> list | None:
 _STRUCK_KEYS = {"v", "normal", "mass", "mass_matrix", "bilateral", "restitution", "admissible_tol"}
 
 
+def _impact_names(m: int, k: int) -> dict:
+    """The default impact observables and their shapes for ``m`` coordinates, ``k`` rows."""
+    names = {"v": (m,), "dv": (m,), "mu": ()}
+    if k:
+        names["lam"] = (k,)
+    names.update({"energy_error": (), "cond": ()})
+    return names
+
+
 def _struck(plan: Plan, i: int, kwargs: dict, edges: dict, threads: int) -> Part | None:
     """The chunk's impacts struck and reduced in the core without their outputs in memory
     (the bits of ``carom.impact`` and then the reduction), or None where that cannot be."""
@@ -219,18 +228,52 @@ def _struck(plan: Plan, i: int, kwargs: dict, edges: dict, threads: int) -> Part
     if not set(kwargs) <= _STRUCK_KEYS or "v" not in kwargs or "normal" not in kwargs:
         return None
     size = len(plan.rows(i))
+    part = _struck_direct(plan, i, kwargs, edges, size, threads)
+    if part is not None:
+        return part
     p = prepare(**kwargs)
     if p.dtype != np.float64 or p.batch_shape != (size,):
         return None
-    names = {"v": (p.m,), "dv": (p.m,), "mu": ()}
-    if p.k:
-        names["lam"] = (p.k,)
-    names.update({"energy_error": (), "cond": ()})
+    names = _impact_names(p.m, p.k)
     e = _impact_edges(plan, edges, names)
     if e is None:
         return None
     cols, tally = _core.impact_reduce(*core_args(p, threads=threads), e)
     return _part(i, size, names, cols, tally, e)
+
+
+def _struck_direct(plan: Plan, i: int, kwargs: dict, edges: dict, size: int, threads: int):
+    """As :func:`_struck` for arrays the core reads as they are (float64, C-contiguous, per
+    impact or shared), checked there: a Python check of the chunk's arrays costs more than
+    striking a few thousand impacts. None for anything else (the checked path decides)."""
+    from .. import _core
+
+    normal, g = kwargs["normal"], kwargs.get("bilateral")
+    if not isinstance(normal, np.ndarray) or normal.ndim < 1:
+        return None
+    if g is None:
+        k = 0
+    elif isinstance(g, np.ndarray) and g.ndim >= 2:
+        k = g.shape[-2]
+    else:
+        return None
+    names = _impact_names(normal.shape[-1], k)
+    e = _impact_edges(plan, edges, names)
+    if e is None:
+        return None
+    r = _core.impact_reduce_direct(
+        kwargs["v"],
+        normal,
+        kwargs.get("mass"),
+        kwargs.get("mass_matrix"),
+        g,
+        kwargs.get("restitution", 1.0),
+        kwargs.get("admissible_tol"),
+        size,
+        threads,
+        e,
+    )
+    return None if r is None else _part(i, size, names, *r, e)
 
 
 def _part(i, size, names: dict, cols, tally, edges) -> Part:
