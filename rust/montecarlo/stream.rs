@@ -14,9 +14,9 @@ const GAMMA: u64 = 0x9e37_79b9_7f4a_7c15;
 /// SplitMix64's output function (Stafford's mix 13): a bijection of the 64-bit words.
 #[inline(always)]
 fn mix<const L: usize>(z: Bits<L>) -> Bits<L> {
-    let z = z.xor(z.shr(30)).mul(Bits::splat(0xbf58_476d_1ce4_e5b9));
-    let z = z.xor(z.shr(27)).mul(Bits::splat(0x94d0_49bb_1331_11eb));
-    z.xor(z.shr(31))
+    let z = (z ^ (z >> 30)).wrapping_mul(Bits::splat(0xbf58_476d_1ce4_e5b9));
+    let z = (z ^ (z >> 27)).wrapping_mul(Bits::splat(0x94d0_49bb_1331_11eb));
+    z ^ (z >> 31)
 }
 
 /// The words of `L` samples, one per lane.
@@ -30,9 +30,9 @@ impl<const L: usize> Stream<L> {
     /// `stride` words long.
     #[inline(always)]
     pub fn new(key: [u64; 2], index: [u64; L], stride: u64) -> Self {
-        let at = Bits(index).mul(Bits::splat(stride.wrapping_mul(GAMMA)));
+        let at = Bits(index).wrapping_mul(Bits::splat(stride.wrapping_mul(GAMMA)));
         Stream {
-            state: Bits::splat(key[0]).add(at),
+            state: Bits::splat(key[0]).wrapping_add(at),
             key: Bits::splat(key[1]),
         }
     }
@@ -40,15 +40,15 @@ impl<const L: usize> Stream<L> {
     /// The next word of each lane's sample.
     #[inline(always)]
     pub fn word(&mut self) -> Bits<L> {
-        self.state = self.state.add(Bits::splat(GAMMA));
-        mix(self.state).xor(self.key)
+        self.state = self.state.wrapping_add(Bits::splat(GAMMA));
+        mix(self.state) ^ self.key
     }
 
     /// Uniform on `{0, 1, …, 2⁵² − 1} · 2⁻⁵²` (the word's top 52 bits).
     #[inline(always)]
     pub fn uniform(&mut self) -> Pack<L> {
         let one = Bits::splat(1f64.to_bits());
-        self.word().shr(12).or(one).to_float() - Pack::splat(1.0)
+        ((self.word() >> 12) | one).to_float() - Pack::splat(1.0)
     }
 
     /// Two independent standard normals (Box–Muller, two words): `√(−2 ln u₁)` times the

@@ -28,7 +28,7 @@ fn round<const L: usize>(x: Pack<L>) -> Pack<L> {
 fn pow2<const L: usize>(k: Pack<L>) -> Pack<L> {
     // k + 1023 + 2⁵² holds the biased exponent in its low bits.
     let biased = (k + Pack::splat(1023.0 + 4_503_599_627_370_496.0)).to_bits();
-    biased.and(Bits::splat(MANTISSA)).shl(52).to_float()
+    ((biased & Bits::splat(MANTISSA)) << 52).to_float()
 }
 
 /// The natural logarithm of positive normal `x` (fdlibm's `e_log.c`).
@@ -46,11 +46,8 @@ pub fn ln<const L: usize>(x: Pack<L>) -> Pack<L> {
     let s = Pack::splat;
     let b = x.to_bits();
     // x = 2^e · m, m in [1, 2); m above √2 halved, e raised.
-    let m = b
-        .and(Bits::splat(MANTISSA))
-        .or(Bits::splat(0x3ff0 << 48))
-        .to_float();
-    let biased = b.shr(52).or(Bits::splat(0x4330 << 48)).to_float() - s(4_503_599_627_370_496.0);
+    let m = ((b & Bits::splat(MANTISSA)) | Bits::splat(0x3ff0 << 48)).to_float();
+    let biased = ((b >> 52) | Bits::splat(0x4330 << 48)).to_float() - s(4_503_599_627_370_496.0);
     let high = m.gt(s(std::f64::consts::SQRT_2));
     let m = high.select(m * s(0.5), m);
     let k = biased - s(1023.0) + high.select(s(1.0), s(0.0));
@@ -123,13 +120,13 @@ pub fn cos_sin_2pi<const L: usize>(u: Pack<L>) -> (Pack<L>, Pack<L>) {
     let w = s(1.0) - hz;
     let cos = w + (((s(1.0) - w) - hz) + z * r);
     // Quarter turns q: (cos, sin) of qπ/2 + a.
-    let odd = q.and(Bits::splat(1)).nonzero();
+    let odd = (q & Bits::splat(1)).nonzero();
     let (c, sn) = (odd.select(sin, cos), odd.select(cos, sin));
-    let cos_sign = q.add(Bits::splat(1)).and(Bits::splat(2)).shl(62);
-    let sin_sign = q.and(Bits::splat(2)).shl(62);
+    let cos_sign = (q.wrapping_add(Bits::splat(1)) & Bits::splat(2)) << 62;
+    let sin_sign = (q & Bits::splat(2)) << 62;
     (
-        c.to_bits().xor(cos_sign).to_float(),
-        sn.to_bits().xor(sin_sign).to_float(),
+        (c.to_bits() ^ cos_sign).to_float(),
+        (sn.to_bits() ^ sin_sign).to_float(),
     )
 }
 
@@ -157,6 +154,8 @@ mod tests {
         x
     }
 
+    /// `f` over `x`, `L` points at a time; inlined, with `f`, into the caller's level.
+    #[inline(always)]
     fn each<const L: usize>(x: &[f64], f: impl Fn(Pack<L>) -> Pack<L>) -> Vec<f64> {
         x.chunks(L)
             .flat_map(|c| {
@@ -165,6 +164,31 @@ mod tests {
                 f(p).0[..c.len()].to_vec()
             })
             .collect()
+    }
+
+    #[inline(always)]
+    fn cos<const L: usize>(u: Pack<L>) -> Pack<L> {
+        cos_sin_2pi(u).0
+    }
+
+    #[inline(always)]
+    fn sin<const L: usize>(u: Pack<L>) -> Pack<L> {
+        cos_sin_2pi(u).1
+    }
+
+    /// The bits of `ln`, `exp`, and the cosine and sine of `2πx`, at `L` lanes.
+    #[inline(always)]
+    fn all_at<const L: usize>(x: &[f64]) -> Vec<u64> {
+        [
+            each::<L>(x, ln),
+            each::<L>(x, exp),
+            each::<L>(x, cos),
+            each::<L>(x, sin),
+        ]
+        .concat()
+        .into_iter()
+        .map(f64::to_bits)
+        .collect()
     }
 
     #[test]
@@ -220,30 +244,14 @@ mod tests {
     #[test]
     fn every_level_gives_the_bits_of_two_lanes() {
         let x = points();
-        let two = [
-            each::<2>(&x, ln),
-            each::<2>(&x, exp),
-            each::<2>(&x, |u| cos_sin_2pi(u).1),
-        ];
-        at::<f64, 4>(|| {
-            let four = [
-                each::<4>(&x, ln),
-                each::<4>(&x, exp),
-                each::<4>(&x, |u| cos_sin_2pi(u).1),
-            ];
-            for (a, b) in two.iter().zip(&four) {
-                assert!(a.iter().zip(b).all(|(p, q)| p.to_bits() == q.to_bits()));
-            }
-        });
-        at::<f64, 8>(|| {
-            let eight = [
-                each::<8>(&x, ln),
-                each::<8>(&x, exp),
-                each::<8>(&x, |u| cos_sin_2pi(u).1),
-            ];
-            for (a, b) in two.iter().zip(&eight) {
-                assert!(a.iter().zip(b).all(|(p, q)| p.to_bits() == q.to_bits()));
-            }
-        });
+        let two = all_at::<2>(&x);
+        at::<f64, 4>(
+            #[inline(always)]
+            || assert_eq!(all_at::<4>(&x), two),
+        );
+        at::<f64, 8>(
+            #[inline(always)]
+            || assert_eq!(all_at::<8>(&x), two),
+        );
     }
 }

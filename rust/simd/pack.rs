@@ -4,7 +4,9 @@
 //! it is compiled for ([`crate::simd::isa::vectorize`]), and every lane gets the scalar bits
 //! (the same IEEE operations, fused multiply-adds where the scalar code has them).
 
-use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Index, IndexMut, Mul, Neg, Not, Sub};
+use std::ops::{
+    Add, AddAssign, BitAnd, BitOr, BitXor, Div, Index, IndexMut, Mul, Neg, Not, Shl, Shr, Sub,
+};
 
 /// One `f64` per lane.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -159,32 +161,12 @@ impl<const L: usize> Bits<L> {
         Bits([x; L])
     }
     #[inline(always)]
-    pub fn add(self, o: Self) -> Self {
+    pub fn wrapping_add(self, o: Self) -> Self {
         Bits(each!(|l| self.0[l].wrapping_add(o.0[l])))
     }
     #[inline(always)]
-    pub fn mul(self, o: Self) -> Self {
+    pub fn wrapping_mul(self, o: Self) -> Self {
         Bits(each!(|l| self.0[l].wrapping_mul(o.0[l])))
-    }
-    #[inline(always)]
-    pub fn xor(self, o: Self) -> Self {
-        Bits(each!(|l| self.0[l] ^ o.0[l]))
-    }
-    #[inline(always)]
-    pub fn and(self, o: Self) -> Self {
-        Bits(each!(|l| self.0[l] & o.0[l]))
-    }
-    #[inline(always)]
-    pub fn or(self, o: Self) -> Self {
-        Bits(each!(|l| self.0[l] | o.0[l]))
-    }
-    #[inline(always)]
-    pub fn shr(self, n: u32) -> Self {
-        Bits(each!(|l| self.0[l] >> n))
-    }
-    #[inline(always)]
-    pub fn shl(self, n: u32) -> Self {
-        Bits(each!(|l| self.0[l] << n))
     }
     /// The floats these bits are.
     #[inline(always)]
@@ -197,6 +179,35 @@ impl<const L: usize> Bits<L> {
         Lanes(each!(|l| bits(self.0[l] != 0)))
     }
 }
+
+macro_rules! bitwise {
+    ($trait:ident, $f:ident, $op:tt) => {
+        impl<const L: usize> $trait for Bits<L> {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(self, o: Self) -> Self {
+                Bits(each!(|l| self.0[l] $op o.0[l]))
+            }
+        }
+    };
+}
+bitwise!(BitXor, bitxor, ^);
+bitwise!(BitAnd, bitand, &);
+bitwise!(BitOr, bitor, |);
+
+macro_rules! shift {
+    ($trait:ident, $f:ident, $op:tt) => {
+        impl<const L: usize> $trait<u32> for Bits<L> {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(self, n: u32) -> Self {
+                Bits(each!(|l| self.0[l] $op n))
+            }
+        }
+    };
+}
+shift!(Shr, shr, >>);
+shift!(Shl, shl, <<);
 
 /// A condition's lane: all bits set for true.
 #[inline(always)]
