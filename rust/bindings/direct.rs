@@ -676,13 +676,8 @@ pub(super) fn impact_direct<'py>(
     let Some(threads) = threads_of(threads) else {
         return Ok(None);
     };
-    let admissible_tol = if admissible_tol.is_none() {
-        f64::NAN
-    } else {
-        match numbers::real(admissible_tol) {
-            Some(t) if t >= 0.0 && t.is_finite() => t,
-            _ => return Ok(None),
-        }
+    let Some(admissible_tol) = tol_of(admissible_tol) else {
+        return Ok(None);
     };
     let call = Call {
         v,
@@ -730,13 +725,8 @@ pub(super) fn impact_reduce_direct<'py>(
     threads: usize,
     edges: Vec<Option<Vec<f64>>>,
 ) -> PyResult<Option<super::montecarlo::Reduced<'py>>> {
-    let tol = if admissible_tol.is_none() {
-        f64::NAN
-    } else {
-        match numbers::real(admissible_tol) {
-            Some(t) if t >= 0.0 && t.is_finite() => t,
-            _ => return Ok(None),
-        }
+    let Some(tol) = tol_of(admissible_tol) else {
+        return Ok(None);
     };
     if !matches!(
         dtype_of(&[v, normal, mass, mass_matrix, bilateral]),
@@ -789,6 +779,15 @@ fn dtype_of(operands: &[&Bound<'_, PyAny>]) -> Option<Dtype> {
 /// Whether `T` is float64.
 fn is_f64<T: Real>() -> bool {
     T::EPSILON.to_f64() == f64::EPSILON
+}
+
+/// `admissible_tol` as the general path takes it — None (NaN: the dtype's default) or a
+/// finite real `≥ 0` — else `None`.
+fn tol_of(admissible_tol: &Bound<'_, PyAny>) -> Option<f64> {
+    if admissible_tol.is_none() {
+        return Some(f64::NAN);
+    }
+    numbers::real(admissible_tol).filter(|t| *t >= 0.0 && t.is_finite())
 }
 
 /// `threads` as the general path takes it — None (0: all cores) or a positive integer —
