@@ -9,7 +9,7 @@ use rayon::prelude::*;
 use super::laws::Law;
 use super::reduce::{self, merge_into, tally, Column, Edges, Kept, BLOCK};
 use super::stream::Stream;
-use crate::api::{Batch, Error, Mass, Operand, Options, Outcome, OutcomeMut};
+use crate::api::{Batch, Error, Mass, Operand, Options, Outcome};
 use crate::driver::{solve_into, with_threads};
 use crate::simd::isa::vectorize;
 use crate::simd::level::{self, Level};
@@ -366,31 +366,18 @@ fn strike(
     let len = batch.count(v)?;
     resize(out, len, m, k);
     solve_into(batch, v, opts, out.as_mut())?;
-    // The statistics are over the OK impacts: the others' outputs blanked (NaN) in one pass,
-    // so that no observable's reduction tests a status.
+    // The statistics are over the OK impacts: each observable's reduction moves their rows
+    // to the front of its outputs first.
     let tally = tally(&out.status);
-    let kept = tally[0];
-    if kept < len as u64 {
-        let o = out.as_mut();
-        match wide {
-            Level::Avx512 => vectorize::<f64, 8, _>(
-                #[inline(always)]
-                || blank_flagged(o, m, k),
-            ),
-            Level::Avx2 => vectorize::<f64, 4, _>(
-                #[inline(always)]
-                || blank_flagged(o, m, k),
-            ),
-            Level::Portable => blank_flagged(o, m, k),
-        }
-    }
-    let outputs: [(&[f64], usize); 6] = [
-        (&out.v, m),
-        (&out.dv, m),
-        (&out.mu, 1),
-        (&out.lam, k),
-        (&out.energy_error, 1),
-        (&out.cond, 1),
+    let left = len as u64 - tally[0];
+    let o = out.as_mut();
+    let outputs: [(&mut [f64], usize); 6] = [
+        (o.v, m),
+        (o.dv, m),
+        (o.mu, 1),
+        (o.lam, k),
+        (o.energy_error, 1),
+        (o.cond, 1),
     ];
     let mut e = edges.iter();
     let mut res = Vec::with_capacity(edges.len());
@@ -398,31 +385,14 @@ fn strike(
         if d == 0 {
             continue; // lam without bilateral rows
         }
-        let e = e.next().expect("edges for every observable");
-        res.push(reduce::block(x, d, Kept::Blanked(kept), e.as_ref(), wide));
+        let e = e.next().expect("edges for every observable").as_ref();
+        res.push(if left > 0 {
+            reduce::block_mut(x, d, o.status, e, wide)
+        } else {
+            reduce::block(x, d, Kept::All, e, wide)
+        });
     }
     Ok((res, tally))
-}
-
-/// The outputs of the impacts whose status is not OK set to NaN: without a branch (half a
-/// batch's impacts may be flagged, at random).
-#[inline(always)]
-fn blank_flagged(out: OutcomeMut<'_, f64>, m: usize, k: usize) {
-    let nan_of = |c: u8| 0u64.wrapping_sub(u64::from(c != 0)) & f64::NAN.to_bits();
-    let blank = |x: &mut f64, bits: u64| *x = f64::from_bits(x.to_bits() | bits);
-    for (d, x) in [(m, out.v), (m, out.dv), (k, out.lam)] {
-        if d > 0 {
-            for (row, &c) in x.chunks_exact_mut(d).zip(out.status.iter()) {
-                let bits = nan_of(c);
-                row.iter_mut().for_each(|x| blank(x, bits));
-            }
-        }
-    }
-    for x in [out.mu, out.energy_error, out.cond] {
-        for (x, &c) in x.iter_mut().zip(out.status.iter()) {
-            blank(x, nan_of(c));
-        }
-    }
 }
 
 /// The observables' widths for `m` coordinates and `k` rows: v, dv, mu, (lam), energy_error,

@@ -85,6 +85,20 @@ impl Column {
         }
     }
 
+    /// The count a finite `x` falls in: a bin, `under` or `over`.
+    #[inline(always)]
+    fn slot(&mut self, e: &Edges, x: f64) -> Option<&mut u64> {
+        if !x.is_finite() {
+            None
+        } else if x < e.e[0] {
+            Some(&mut self.under)
+        } else if x > e.e[e.bins()] {
+            Some(&mut self.over)
+        } else {
+            Some(&mut self.counts[e.bin(x)])
+        }
+    }
+
     pub(crate) fn merge(&mut self, b: &Column) {
         self.moments.merge(&b.moments);
         for (c, d) in self.counts.iter_mut().zip(&b.counts) {
@@ -241,9 +255,6 @@ pub(crate) enum Kept<'a> {
     All,
     /// Those whose status is 0.
     Ok(&'a [u8]),
-    /// Those whose values are finite: the others' values are non-finite (blanked by the
-    /// caller, who counted the rows kept), so they count neither as values nor as missing.
-    Blanked(u64),
 }
 
 /// One block of rows (at most [`BLOCK`]), compiled for the widest registers this CPU has:
@@ -255,42 +266,92 @@ pub(crate) fn block(
     edges: Option<&Edges>,
     wide: Level,
 ) -> Vec<Column> {
-    let blanked;
-    let (x, kept) = match rows {
-        Kept::All => (x, (x.len() / d) as u64),
-        Kept::Blanked(k) => (x, k),
-        Kept::Ok(s) => {
-            let kept = s.iter().filter(|&&c| c == 0).count();
-            if kept == s.len() {
-                (x, kept as u64)
-            } else {
-                blanked = blank(x, d, s);
-                (&blanked[..], kept as u64)
-            }
-        }
-    };
-    match wide {
-        Level::Avx512 => vectorize::<f64, 8, _>(
-            #[inline(always)]
-            || one_block::<8>(x, d, kept, edges),
-        ),
-        Level::Avx2 => vectorize::<f64, 4, _>(
-            #[inline(always)]
-            || one_block::<4>(x, d, kept, edges),
-        ),
-        Level::Portable => one_block::<2>(x, d, kept, edges),
+    match rows {
+        Kept::Ok(s) if s.iter().any(|&c| c != 0) => block_mut(&mut x.to_vec(), d, s, edges, wide),
+        _ => kept_block(x, d, edges, wide),
     }
 }
 
-/// `x`'s rows whose status is not 0 set to NaN.
-fn blank(x: &[f64], d: usize, status: &[u8]) -> Vec<f64> {
-    let mut y = x.to_vec();
-    for (row, &c) in y.chunks_exact_mut(d).zip(status) {
-        if c != 0 {
-            row.fill(f64::NAN);
+/// As [`block`] over the rows whose `status` is 0, moved to the front of `x` first: the
+/// same bits as those rows alone.
+pub(crate) fn block_mut(
+    x: &mut [f64],
+    d: usize,
+    status: &[u8],
+    edges: Option<&Edges>,
+    wide: Level,
+) -> Vec<Column> {
+    let kept = compact(x, d, status);
+    kept_block(&x[..kept * d], d, edges, wide)
+}
+
+/// Every row of `x` kept.
+fn kept_block(x: &[f64], d: usize, edges: Option<&Edges>, wide: Level) -> Vec<Column> {
+    let shift = shift_of(x, d);
+    let sh = &shift[..];
+    match wide {
+        Level::Avx512 => vectorize::<f64, 8, _>(
+            #[inline(always)]
+            || one_block::<8>(x, d, sh, edges),
+        ),
+        Level::Avx2 => vectorize::<f64, 4, _>(
+            #[inline(always)]
+            || one_block::<4>(x, d, sh, edges),
+        ),
+        Level::Portable => one_block::<2>(x, d, sh, edges),
+    }
+}
+
+/// The rows whose status is 0 moved, in order, to the front of `x`: their number. Every row
+/// is copied to the next free place, which moves on past it only if it is kept: no branch
+/// on the status (half a block's impacts may be left out, at random).
+fn compact(x: &mut [f64], d: usize, status: &[u8]) -> usize {
+    match d {
+        1 => compact_rows::<1>(x, status),
+        2 => compact_rows::<2>(x, status),
+        3 => compact_rows::<3>(x, status),
+        4 => compact_rows::<4>(x, status),
+        6 => compact_rows::<6>(x, status),
+        8 => compact_rows::<8>(x, status),
+        _ => {
+            let mut j = 0;
+            for (r, &c) in status.iter().enumerate() {
+                x.copy_within(r * d..(r + 1) * d, j * d);
+                j += usize::from(c == 0);
+            }
+            j
         }
     }
-    y
+}
+
+#[inline(always)]
+fn compact_rows<const D: usize>(x: &mut [f64], status: &[u8]) -> usize {
+    let mut j = 0;
+    for (r, &c) in status.iter().enumerate() {
+        let row: [f64; D] = x[r * D..(r + 1) * D].try_into().expect("a row");
+        x[j * D..(j + 1) * D].copy_from_slice(&row);
+        j += usize::from(c == 0);
+    }
+    j
+}
+
+/// Each column's shift: its first finite value (0 if it has none).
+fn shift_of(x: &[f64], d: usize) -> Vec<f64> {
+    let mut shift = vec![0.0; d];
+    let mut found = vec![false; d];
+    let mut left = d;
+    for row in x.chunks_exact(d) {
+        for j in 0..d {
+            if !found[j] && row[j].is_finite() {
+                (shift[j], found[j]) = (row[j], true);
+                left -= 1;
+            }
+        }
+        if left == 0 {
+            break;
+        }
+    }
+    shift
 }
 
 /// The positions' period: a block's `w` positions are a multiple of it whatever the level, so
@@ -299,49 +360,29 @@ const SPAN: usize = 8;
 /// Values the tiles of a block go down together (16 kB).
 const SUB: usize = 2048;
 
-/// One block, its left-out rows non-finite and `kept` rows kept: the shift, then one pass for
-/// the shifted sums and extrema, and one for the histogram when asked.
+/// One block, every row kept: one pass for the shifted sums and extrema, and one for the
+/// histogram when asked. The first pass assumes every value finite, which leaves each
+/// position's first sum finite exactly when they were (or it overflowed); where one is not,
+/// the pass is taken again with every value tested, which gives the same bits where they
+/// are finite.
 #[inline(always)]
-fn one_block<const L: usize>(x: &[f64], d: usize, kept: u64, edges: Option<&Edges>) -> Vec<Column> {
-    let rows = x.len() / d;
-    let mut shift = vec![0.0; d];
-    let mut found = vec![false; d];
-    let mut left = d;
-    'rows: for row in x.chunks_exact(d) {
-        for j in 0..d {
-            if !found[j] && row[j].is_finite() {
-                (shift[j], found[j]) = (row[j], true);
-                left -= 1;
-                if left == 0 {
-                    break 'rows;
-                }
-            }
-        }
-    }
+fn one_block<const L: usize>(
+    x: &[f64],
+    d: usize,
+    shift: &[f64],
+    edges: Option<&Edges>,
+) -> Vec<Column> {
+    let kept = (x.len() / d) as u64;
     // `g` rows side by side, `w = d·g` positions, a whole number of `L`-lane tiles whatever
-    // `d` is; a tile's sums stay in registers down the block's groups of rows.
+    // `d` is.
     let g = SPAN / gcd(d, SPAN);
     let w = d * g;
-    let groups = rows / g;
-    // Groups of rows a tile goes down at a time: a few kilobytes, read from L1 by the others.
-    let span = (SUB / w).max(1);
     let mut acc = Sums::new(w);
-    for first in (0..groups).step_by(span) {
-        for p in (0..w).step_by(L) {
-            let sh = Pack(std::array::from_fn(|l| shift[(p + l) % d]));
-            let mut t = acc.get::<L>(p);
-            for q in first..groups.min(first + span) {
-                let at = q * w + p;
-                t.take(Pack(x[at..at + L].try_into().expect("a tile")), sh);
-            }
-            acc.put(p, &t);
-        }
-    }
-    // The rows after the last whole group, at positions 0..d.
-    for row in x[groups * w..].chunks_exact(d) {
-        for j in 0..d {
-            acc.take(j, row[j], shift[j]);
-        }
+    sums::<L, false>(x, d, w, shift, &mut acc);
+    let finite = acc.s1.iter().all(|s| s.is_finite());
+    if !finite {
+        acc = Sums::new(w);
+        sums::<L, true>(x, d, w, shift, &mut acc);
     }
     let bins = edges.map_or(0, |e| e.bins());
     let mut out: Vec<Column> = (0..d)
@@ -355,14 +396,15 @@ fn one_block<const L: usize>(x: &[f64], d: usize, kept: u64, edges: Option<&Edge
                 lo = lo.min(acc.lo[t]);
                 hi = hi.max(acc.hi[t]);
             }
-            let n = s[0] as u64;
+            let n = if finite { kept } else { s[0] as u64 };
             let mut m = Moments {
                 count: n,
                 missing: kept - n,
                 ..Moments::default()
             };
             if n > 0 {
-                let dm = s[1] / s[0];
+                let n = n as f64;
+                let dm = s[1] / n;
                 m.mean = shift[j] + dm;
                 m.m2 = (s[2] - s[1] * dm).max(0.0);
                 (m.min, m.max) = (lo, hi);
@@ -374,21 +416,46 @@ fn one_block<const L: usize>(x: &[f64], d: usize, kept: u64, edges: Option<&Edge
         })
         .collect();
     if let Some(e) = edges {
-        let (first, last) = (e.e[0], e.e[e.bins()]);
         for row in x.chunks_exact(d) {
             for (c, &v) in out.iter_mut().zip(row) {
-                if !v.is_finite() {
-                } else if v < first {
-                    c.under += 1;
-                } else if v > last {
-                    c.over += 1;
-                } else {
-                    c.counts[e.bin(v)] += 1;
+                if let Some(k) = c.slot(e, v) {
+                    *k += 1;
                 }
             }
         }
     }
     out
+}
+
+/// Every position's sums (`CAREFUL`: the finite values only, counted) down a block's groups
+/// of `g` rows, a tile of `L` positions kept in registers down a run of [`SUB`] values.
+#[inline(always)]
+fn sums<const L: usize, const CAREFUL: bool>(
+    x: &[f64],
+    d: usize,
+    w: usize,
+    shift: &[f64],
+    acc: &mut Sums,
+) {
+    let groups = x.len() / w;
+    let span = (SUB / w).max(1);
+    for first in (0..groups).step_by(span) {
+        for p in (0..w).step_by(L) {
+            let sh = Pack(std::array::from_fn(|l| shift[(p + l) % d]));
+            let mut t = acc.get::<L>(p);
+            for q in first..groups.min(first + span) {
+                let at = q * w + p;
+                t.take::<CAREFUL>(Pack(x[at..at + L].try_into().expect("a tile")), sh);
+            }
+            acc.put(p, &t);
+        }
+    }
+    // The rows after the last whole group, at positions 0..d.
+    for row in x[groups * w..].chunks_exact(d) {
+        for j in 0..d {
+            acc.take::<CAREFUL>(j, row[j], shift[j]);
+        }
+    }
 }
 
 fn gcd(a: usize, b: usize) -> usize {
@@ -410,9 +477,17 @@ struct Tile<const L: usize> {
 }
 
 impl<const L: usize> Tile<L> {
-    /// The finite ones of `v` added, shifted by `sh`.
+    /// `v` added, shifted by `sh` (`CAREFUL`: its finite lanes only, counted).
     #[inline(always)]
-    fn take(&mut self, v: Pack<L>, sh: Pack<L>) {
+    fn take<const CAREFUL: bool>(&mut self, v: Pack<L>, sh: Pack<L>) {
+        if !CAREFUL {
+            let y = v - sh;
+            self.s1 += y;
+            self.s2 += y * y;
+            self.lo = v.lt(self.lo).select(v, self.lo);
+            self.hi = v.gt(self.hi).select(v, self.hi);
+            return;
+        }
         let ok = v.is_finite();
         let zero = Pack::splat(0.0);
         let y = ok.select(v - sh, zero);
@@ -470,12 +545,14 @@ impl Sums {
         self.hi[r].copy_from_slice(&t.hi.0);
     }
 
-    /// `v` added at position `t` if finite, shifted by `sh`: a tile's lane's arithmetic.
+    /// `v` added at position `t`, shifted by `sh`: a tile's lane's arithmetic.
     #[inline(always)]
-    fn take(&mut self, t: usize, v: f64, sh: f64) {
-        let ok = v.is_finite();
+    fn take<const CAREFUL: bool>(&mut self, t: usize, v: f64, sh: f64) {
+        let ok = !CAREFUL || v.is_finite();
         let y = if ok { v - sh } else { 0.0 };
-        self.n[t] += if ok { 1.0 } else { 0.0 };
+        if CAREFUL {
+            self.n[t] += if ok { 1.0 } else { 0.0 };
+        }
         self.s1[t] += y;
         self.s2[t] += y * y;
         if ok && v < self.lo[t] {
@@ -572,21 +649,6 @@ mod tests {
         let edges = Edges::new(&edges).unwrap();
         for d in [1, 3, 6, 7, 16] {
             let (x, s) = awkward(BLOCK - 3, d);
-            let bits = |c: &[Column]| -> Vec<u64> {
-                c.iter()
-                    .flat_map(|c| {
-                        let m = &c.moments;
-                        [m.mean, m.m2, m.min, m.max]
-                            .map(f64::to_bits)
-                            .into_iter()
-                            .chain(
-                                [m.count, m.missing, c.under, c.over]
-                                    .into_iter()
-                                    .chain(c.counts.clone()),
-                            )
-                    })
-                    .collect()
-            };
             for kept in [Kept::All, Kept::Ok(&s)] {
                 let base = bits(&block(&x, d, kept, Some(&edges), Level::Portable));
                 for &l in Level::built().iter().filter(|&&l| l <= top) {
@@ -599,6 +661,95 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Finite rows of `d` columns, every third row left out.
+    fn finite(rows: usize, d: usize) -> (Vec<f64>, Vec<u8>) {
+        let x = (0..rows * d)
+            .map(|i| ((i * 7919) % 1013) as f64 * 0.37 - 150.0 + (i % d) as f64 * 1e3)
+            .collect();
+        let s = (0..rows).map(|r| u8::from(r % 3 == 1) * 5).collect();
+        (x, s)
+    }
+
+    fn bits(c: &[Column]) -> Vec<u64> {
+        c.iter()
+            .flat_map(|c| {
+                let m = &c.moments;
+                [m.mean, m.m2, m.min, m.max]
+                    .map(f64::to_bits)
+                    .into_iter()
+                    .chain(
+                        [m.count, m.missing, c.under, c.over]
+                            .into_iter()
+                            .chain(c.counts.clone()),
+                    )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_block_with_rows_left_out_gives_the_bits_of_its_kept_rows_alone() {
+        let edges: Vec<f64> = (0..=20).map(|i| -200.0 + 700.0 * i as f64).collect();
+        let e = Edges::new(&edges).unwrap();
+        let top = level::Config::here().cpu_level();
+        for d in [1, 3, 5, 6, 7] {
+            for (x, s) in [finite(BLOCK - 5, d), awkward(BLOCK - 5, d)] {
+                let kept: Vec<f64> = x
+                    .chunks_exact(d)
+                    .zip(&s)
+                    .filter(|(_, &c)| c == 0)
+                    .flat_map(|(r, _)| r.to_vec())
+                    .collect();
+                for &l in Level::built().iter().filter(|&&l| l <= top) {
+                    let got = block(&x, d, Kept::Ok(&s), Some(&e), l);
+                    let alone = block(&kept, d, Kept::All, Some(&e), l);
+                    assert_eq!(bits(&got), bits(&alone), "d {d} at {}", l.name());
+                    assert!(got.iter().all(|c| c.moments.count > 0));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_careful_pass_gives_the_bits_of_the_fast_pass() {
+        let edges: Vec<f64> = (0..=20).map(|i| -200.0 + 700.0 * i as f64).collect();
+        let e = Edges::new(&edges).unwrap();
+        let top = level::Config::here().cpu_level();
+        for d in [2, 3, 6] {
+            let (x, s) = finite(BLOCK - 7, d);
+            // One kept value of column 0 made NaN sends the whole block down the careful
+            // pass; the other columns' statistics are unchanged, to the bit.
+            let mut y = x.clone();
+            y[3 * d] = f64::NAN;
+            for &l in Level::built().iter().filter(|&&l| l <= top) {
+                for kept in [Kept::All, Kept::Ok(&s)] {
+                    let fast = block(&x, d, kept, Some(&e), l);
+                    let careful = block(&y, d, kept, Some(&e), l);
+                    assert_eq!(
+                        bits(&fast[1..]),
+                        bits(&careful[1..]),
+                        "d {d} at {}",
+                        l.name()
+                    );
+                    assert_eq!(careful[0].moments.missing, 1);
+                    assert_eq!(careful[0].moments.count + 1, fast[0].moments.count);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn no_kept_row_and_no_finite_kept_value_give_empty_columns() {
+        let x = [1.0, f64::NAN, 2.0, f64::INFINITY, 3.0, f64::NAN];
+        let none = block(&x, 2, Kept::Ok(&[1, 2, 3]), None, Level::Portable);
+        for c in &none {
+            assert_eq!((c.moments.count, c.moments.missing), (0, 0));
+        }
+        let c = block(&x, 2, Kept::Ok(&[0, 0, 7]), None, Level::Portable);
+        assert_eq!((c[0].moments.count, c[0].moments.missing), (2, 0));
+        assert_eq!((c[0].moments.mean, c[0].moments.max), (1.5, 2.0));
+        assert_eq!((c[1].moments.count, c[1].moments.missing), (0, 2));
     }
 
     #[test]
