@@ -104,6 +104,40 @@ fn on_boundary(poly: &mut Poly, scale: f64) {
     }
 }
 
+/// Whether a straight flight `p(τ) = a + w0 + w1 τ` (`w`: `d` pairs) leaves the capsule's
+/// side beyond the segment's midpoint (`σ(τ) = (p − a)·u = uu/2`, `σ = s0 + s1 τ`), so
+/// through the cap about the segment's end, not its start: the midpoint is not ahead, or the
+/// point is still within `r` of the segment's line where it passes it — there, times `s1²`,
+/// `|s1 w0 + n w1|² < s1² (r² + uu/4)`, `n = uu/2 − s0` (no division, and nothing of the
+/// side's root to wait for). Rounding can tip it only where the flight leaves the side near
+/// the midpoint, far from either cap, where the choice of a cap changes nothing.
+#[inline(always)]
+fn toward_b(w: &[(f64, f64)], s0: f64, s1: f64, uu: f64, rr: f64) -> bool {
+    let n = 0.5 * uu - s0;
+    if s1 == 0.0 {
+        return n < 0.0;
+    }
+    let ahead = n * s1 > 0.0;
+    let z2: f64 = w
+        .iter()
+        .map(|&(w0, w1)| (s1 * w0 + n * w1) * (s1 * w0 + n * w1))
+        .sum();
+    let inside = s1 * s1 * (rr + 0.25 * uu) > z2;
+    (s1 > 0.0) == (!ahead || inside)
+}
+
+/// A capsule piece's first crossing (on the boundary rule) where the point's projection on
+/// the segment's line, `σ(τ) = (p − a)·u`, is within `[lo, hi]`.
+#[inline(always)]
+fn piece_entry(mut piece: Poly, rr: f64, sigma: &[f64; 3], lo: f64, hi: f64) -> Option<f64> {
+    let scale = rr + (rr - piece.c[0]).abs();
+    on_boundary(&mut piece, scale);
+    piece.entries().into_iter().flatten().find(|&t| {
+        let s = (sigma[2] * t + sigma[1]) * t + sigma[0];
+        s >= lo && s <= hi
+    })
+}
+
 /// `(x0 + x1 τ + x2 τ²)²` added into `p` with `sign`.
 #[inline(always)]
 fn add_square(p: &mut Poly, sign: f64, x0: f64, x1: f64, x2: f64) {
@@ -386,6 +420,10 @@ impl Constraint<'_> {
     /// along the flight; a crossing of a piece counts where the point's projection on the
     /// segment's line is within that piece's part (a hair of overlap at the joins, where the
     /// pieces meet tangentially, so that rounding cannot let a point slip between them).
+    /// A straight flight leaves the capsule, which is convex, once, through the cap on the
+    /// side where it leaves the cylinder (or, never leaving it, the cap it flies towards:
+    /// [`toward_b`]), so only that cap is timed; a curved one may leave and come back, so
+    /// both are.
     #[inline(always)]
     fn capsule_entry(&self, p: &[f64], f: &Flight<'_>) -> Option<f64> {
         let d = self.first.len();
@@ -393,11 +431,7 @@ impl Constraint<'_> {
         let mut uu = 0.0;
         let mut sigma = [0.0; 3]; // (p(τ) − a)·u, by powers of τ
         let mut side = Poly::default();
-        let mut cap_a = Poly::default();
-        let mut cap_b = Poly::default();
         side.c[0] = r * r;
-        cap_a.c[0] = r * r;
-        cap_b.c[0] = r * r;
         for j in 0..d {
             let i = self.first[j];
             let u = b[j] - a[j];
@@ -407,8 +441,6 @@ impl Constraint<'_> {
             sigma[1] += w1 * u;
             sigma[2] += w2 * u;
             add_square(&mut side, -1.0, w0, w1, w2);
-            add_square(&mut cap_a, -1.0, w0, w1, w2);
-            add_square(&mut cap_b, -1.0, f.q[i] - b[j], w1, w2);
         }
         if uu > 0.0 {
             // ((p − a)·u)²/uu as the product of the projection's parameter `σ/uu` and `σ`:
@@ -416,26 +448,43 @@ impl Constraint<'_> {
             let rho = sigma.map(|x| x / uu);
             add_product(&mut side, rho, sigma);
         }
-        let at = |t: f64| (sigma[2] * t + sigma[1]) * t + sigma[0];
         let slack = 1e-12 * uu;
-        let mut best: Option<f64> = None;
-        for piece in [&mut side, &mut cap_a, &mut cap_b] {
-            let scale = r * r + (r * r - piece.c[0]).abs();
-            on_boundary(piece, scale);
+        let rr = r * r;
+        let inf = f64::INFINITY;
+        if uu == 0.0 {
+            return piece_entry(self.cap(a, rr, f), rr, &sigma, -inf, inf);
         }
-        let mut consider = |poly: &Poly, ok: fn(f64, f64, f64) -> bool| {
-            for t in poly.entries().into_iter().flatten() {
-                if ok(at(t), uu, slack) {
-                    best = Some(best.map_or(t, |b| b.min(t)));
-                    break;
-                }
+        let by_side = piece_entry(side, rr, &sigma, -slack, uu + slack);
+        // Which caps: both for a curved flight, one for a straight one.
+        let (time_a, time_b) = if f.accelerated {
+            (true, true)
+        } else {
+            let mut w = [(0.0, 0.0); 3];
+            for (j, w) in w.iter_mut().enumerate().take(d) {
+                *w = (f.q[self.first[j]] - a[j], f.v[self.first[j]]);
             }
+            let b_side = toward_b(&w[..d], sigma[0], sigma[1], uu, rr);
+            (!b_side, b_side)
         };
-        if uu > 0.0 {
-            consider(&side, |s, uu, slack| s >= -slack && s <= uu + slack);
-            consider(&cap_b, |s, uu, slack| s >= uu - slack);
+        let by_b = match time_b {
+            true => piece_entry(self.cap(b, rr, f), rr, &sigma, uu - slack, inf),
+            false => None,
+        };
+        let by_a = match time_a {
+            true => piece_entry(self.cap(a, rr, f), rr, &sigma, -inf, slack),
+            false => None,
+        };
+        [by_side, by_b, by_a].into_iter().flatten().reduce(f64::min)
+    }
+
+    /// A cap's value along the flight: `r² − |p(τ) − c|²`.
+    #[inline(always)]
+    fn cap(&self, c: &[f64], rr: f64, f: &Flight<'_>) -> Poly {
+        let mut p = Poly::default();
+        p.c[0] = rr;
+        for (j, &i) in self.first.iter().enumerate() {
+            add_square(&mut p, -1.0, f.q[i] - c[j], f.v[i], f.half_a[i]);
         }
-        consider(&cap_a, |s, uu, slack| s <= slack || uu == 0.0);
-        best
+        p
     }
 }

@@ -95,6 +95,16 @@ impl<const L: usize> Quadratic<L> {
         (tau, scaled)
     }
 
+    /// [`Self::first_entry`] after the boundary rule, and the lanes the scalar code would
+    /// take otherwise (a coefficient not finite, or scaled first).
+    #[inline(always)]
+    fn boundary_entry(mut self, scale: Pack<L>) -> (Pack<L>, Lanes<L>) {
+        let odd = !self.finite();
+        self.on_boundary(scale);
+        let (t, scaled) = self.first_entry();
+        (t, odd | scaled)
+    }
+
     /// The crossing of a constraint whose value along the flight this is.
     #[inline(always)]
     fn crossing(mut self, scale: Pack<L>) -> Crossing<L> {
@@ -256,7 +266,8 @@ impl Constraint<'_> {
         }
     }
 
-    /// `Constraint::capsule_entry` in every lane, without an acceleration.
+    /// `Constraint::capsule_entry` in every lane, without an acceleration: the side, and the
+    /// one cap its crossing (or the flight's direction) points to.
     #[inline(always)]
     fn capsule_entry_lanes<const L: usize, const D: usize>(
         &self,
@@ -271,10 +282,9 @@ impl Constraint<'_> {
         let mut uu = zero;
         let (mut s0, mut s1, mut s2) = (zero, zero, zero); // (p(τ) − a)·u, by powers of τ
         let rr = r * r;
-        let start = Quadratic {
+        let mut side = Quadratic {
             c: [rr, zero, zero],
         };
-        let (mut side, mut cap_a, mut cap_b) = (start, start, start);
         for j in 0..d {
             let i = self.first[j];
             let u = b[j] - a[j];
@@ -284,8 +294,6 @@ impl Constraint<'_> {
             s1 += w1 * u;
             s2 += zero * u;
             side.add_square(minus, w0, w1);
-            cap_a.add_square(minus, w0, w1);
-            cap_b.add_square(minus, q[i] - b[j], w1);
         }
         let long = uu.gt(zero);
         let mut with_axis = side;
@@ -295,27 +303,39 @@ impl Constraint<'_> {
         }
         let at = |t: Pack<L>| (s2 * t + s1) * t + s0;
         let slack = Pack::splat(1e-12) * uu;
-        let mut odd = Lanes::splat(false);
-        let mut best = inf;
-        let all = Lanes::splat(true);
-        for (k, (mut piece, take)) in [(side, long), (cap_b, long), (cap_a, all)]
-            .into_iter()
-            .enumerate()
-        {
-            let scale = rr + (rr - piece.c[0]).abs();
-            odd = odd | (take & !piece.finite());
-            piece.on_boundary(scale);
-            let (t, scaled) = piece.first_entry();
-            odd = odd | (take & scaled);
-            let s = at(t);
-            let within = match k {
-                0 => s.ge(-slack) & s.le(uu + slack),
-                1 => s.ge(uu - slack),
-                _ => s.le(slack) | uu.eq(zero),
-            };
-            best = (take & within & t.lt(inf)).select(best.min(t), best);
+        // `constraint::toward_b`, in every lane.
+        let toward_b = {
+            let n = Pack::splat(0.5) * uu - s0;
+            let ahead = (n * s1).gt(zero);
+            let mut z2 = zero;
+            for j in 0..d {
+                let i = self.first[j];
+                let z = s1 * (q[i] - a[j]) + n * v[i];
+                z2 += z * z;
+            }
+            let inside = (s1 * s1 * (rr + Pack::splat(0.25) * uu)).gt(z2);
+            let beyond = !ahead | inside;
+            let (pos, still) = (s1.gt(zero), s1.eq(zero));
+            long & ((still & n.lt(zero)) | (!still & ((pos & beyond) | (!pos & !beyond))))
+        };
+        let (t_side, odd_side) = side.boundary_entry(rr + (rr - side.c[0]).abs());
+        let s_side = at(t_side);
+        let mut cap = Quadratic {
+            c: [rr, zero, zero],
+        };
+        for j in 0..d {
+            let i = self.first[j];
+            cap.add_square(minus, q[i] - toward_b.select(b[j], a[j]), v[i]);
         }
-        (best, odd)
+        let (t_cap, odd_cap) = cap.boundary_entry(rr + (rr - cap.c[0]).abs());
+        let s_cap = at(t_cap);
+        let side_ok = long & s_side.ge(-slack) & s_side.le(uu + slack) & t_side.lt(inf);
+        let cap_ok = ((toward_b & s_cap.ge(uu - slack))
+            | (!toward_b & (s_cap.le(slack) | uu.eq(zero))))
+            & t_cap.lt(inf);
+        let best = side_ok.select(t_side, inf);
+        let best = cap_ok.select(best.min(t_cap), best);
+        (best, (long & odd_side) | odd_cap)
     }
 
     /// [`Constraint::value_and_normal`] in every lane: `φ`, and its gradient into `n`.
