@@ -432,11 +432,13 @@ impl Constraint<'_> {
         let mut sigma = [0.0; 3]; // (p(τ) − a)·u, by powers of τ
         let mut side = Poly::default();
         side.c[0] = r * r;
+        let mut w = [(0.0, 0.0); 3]; // (p − a, v) by coordinate, for `toward_b`
         for j in 0..d {
             let i = self.first[j];
             let u = b[j] - a[j];
             uu += u * u;
             let (w0, w1, w2) = (f.q[i] - a[j], f.v[i], f.half_a[i]);
+            w[j] = (w0, w1);
             sigma[0] += w0 * u;
             sigma[1] += w1 * u;
             sigma[2] += w2 * u;
@@ -459,10 +461,6 @@ impl Constraint<'_> {
         let (time_a, time_b) = if f.accelerated {
             (true, true)
         } else {
-            let mut w = [(0.0, 0.0); 3];
-            for (j, w) in w.iter_mut().enumerate().take(d) {
-                *w = (f.q[self.first[j]] - a[j], f.v[self.first[j]]);
-            }
             let b_side = toward_b(&w[..d], sigma[0], sigma[1], uu, rr);
             (!b_side, b_side)
         };

@@ -85,20 +85,6 @@ impl Column {
         }
     }
 
-    /// The count a finite `x` falls in: a bin, `under` or `over`.
-    #[inline(always)]
-    fn slot(&mut self, e: &Edges, x: f64) -> Option<&mut u64> {
-        if !x.is_finite() {
-            None
-        } else if x < e.e[0] {
-            Some(&mut self.under)
-        } else if x > e.e[e.bins()] {
-            Some(&mut self.over)
-        } else {
-            Some(&mut self.counts[e.bin(x)])
-        }
-    }
-
     pub(crate) fn merge(&mut self, b: &Column) {
         self.moments.merge(&b.moments);
         for (c, d) in self.counts.iter_mut().zip(&b.counts) {
@@ -416,10 +402,16 @@ fn one_block<const L: usize>(
         })
         .collect();
     if let Some(e) = edges {
+        let (first, last) = (e.e[0], e.e[e.bins()]);
         for row in x.chunks_exact(d) {
             for (c, &v) in out.iter_mut().zip(row) {
-                if let Some(k) = c.slot(e, v) {
-                    *k += 1;
+                if !v.is_finite() {
+                } else if v < first {
+                    c.under += 1;
+                } else if v > last {
+                    c.over += 1;
+                } else {
+                    c.counts[e.bin(v)] += 1;
                 }
             }
         }
