@@ -36,7 +36,8 @@ struct Runs<const M: usize, const L: usize> {
     t_final: Pack<L>,
     flown: Pack<L>,
     taken: Pack<L>,
-    events: [u64; L],
+    /// Impacts so far, as floats (exact to 2⁵³).
+    events: Pack<L>,
     /// The constraint just struck (its index, a float), `NONE` after a flight.
     last: Pack<L>,
     start: [Option<Start>; L],
@@ -121,7 +122,7 @@ fn run_abreast<const M: usize, const L: usize>(
         t_final: zero,
         flown: zero,
         taken: zero,
-        events: [0; L],
+        events: zero,
         last: Pack::splat(NONE),
         start: [const { None }; L],
         params: tables.iter().map(|t| vec![zero; t.row(0).len()]).collect(),
@@ -140,22 +141,10 @@ fn run_abreast<const M: usize, const L: usize>(
         };
         f.set(i - first, s.q(), s.v(), &end);
     };
-    let (safe_lo, safe_hi) = (
-        f64::ONE.ldexp(-f64::SAFE_EXP),
-        f64::ONE.ldexp(f64::SAFE_EXP),
-    );
     let (range_lo, range_hi) = (
         f64::ONE.ldexp(-f64::MAX_EXP / 2),
         f64::ONE.ldexp(f64::MAX_EXP / 2),
     );
-    let in_safe = |x: &[Pack<L>]| {
-        let mut ok = Lanes::splat(true);
-        for &xi in x {
-            let a = xi.abs();
-            ok = ok & ((a.ge(Pack::splat(safe_lo)) & a.le(Pack::splat(safe_hi))) | a.eq(zero));
-        }
-        ok
-    };
     let mut n = [zero; M];
     let mut scratch = [zero; M];
     let (inf, nan, one) = (
@@ -163,7 +152,8 @@ fn run_abreast<const M: usize, const L: usize>(
         Pack::splat(f64::NAN),
         Pack::splat(1.0),
     );
-    let max_events = sys.max_events.unwrap_or(u64::MAX);
+    // Counted in floats, exact below 2⁵³ impacts (years of a run).
+    let max_events = Pack::splat(sys.max_events.map_or(f64::INFINITY, |k| k as f64));
     loop {
         // Fill the empty lanes with the next systems the lanes can run.
         if !a.live.all() {
@@ -192,16 +182,19 @@ fn run_abreast<const M: usize, const L: usize>(
         for (c, con) in sys.constraints.iter().enumerate() {
             let index = Pack::splat(c as f64);
             let mut fresh = nan;
-            let stale = live & a.cache[c].is_nan();
+            // Kept in a register: a load after the masked store of the update would wait
+            // for the store to land.
+            let mut at = a.cache[c];
+            let stale = live & at.is_nan();
             if stale.any() {
                 let x = con.next_lanes(&a.params[c], masks[c], &a.q, &a.v, &mut scratch);
                 // Struck at once is for the scalar loop, unless just struck (then left out).
                 hand = hand | (stale & (x.odd | (x.now & a.last.ne(index))));
                 let timed = stale & !x.odd & !x.now;
-                a.cache[c] = timed.select(a.t + x.tau, a.cache[c]);
+                at = timed.select(a.t + x.tau, at);
+                a.cache[c] = at;
                 fresh = timed.select(x.tau, nan);
             }
-            let at = a.cache[c];
             let better = at.lt(best_at);
             best_at = better.select(at, best_at);
             best_fresh = better.select(fresh, best_fresh);
@@ -289,10 +282,8 @@ fn run_abreast<const M: usize, const L: usize>(
             }
             a.cache[k] = (ok & moved).select(nan, a.cache[k]);
         }
-        for l in 0..L {
-            a.events[l] += u64::from(ok.get(l));
-        }
-        let reached = ok & Lanes::from_bools(std::array::from_fn(|l| a.events[l] >= max_events));
+        a.events = ok.select(a.events + one, a.events);
+        let reached = ok & a.events.ge(max_events);
         // Dissipative impacts after flights too short to see: the scalar loop counts them
         // towards an accumulation.
         let short = a.flown.le(Pack::splat(ZENO_TAIL) * a.t);
@@ -314,6 +305,21 @@ fn run_abreast<const M: usize, const L: usize>(
             }
         }
     }
+}
+
+/// Whether each of `x` is zero or of a magnitude in the safe range of `point_free_jump`.
+#[inline(always)]
+fn in_safe<const L: usize>(x: &[Pack<L>]) -> Lanes<L> {
+    let (lo, hi) = (
+        Pack::splat(f64::ONE.ldexp(-f64::SAFE_EXP)),
+        Pack::splat(f64::ONE.ldexp(f64::SAFE_EXP)),
+    );
+    let mut ok = Lanes::splat(true);
+    for &xi in x {
+        let a = xi.abs();
+        ok = ok & ((a.ge(lo) & a.le(hi)) | a.eq(Pack::splat(0.0)));
+    }
+    ok
 }
 
 /// `σ` of `run`'s elastic correction for point masses, in every lane.
@@ -363,7 +369,7 @@ impl<const M: usize, const L: usize> Runs<M, L> {
         self.t_final[l] = sys.t_final.as_ref().map_or(f64::INFINITY, |t| t.row(i)[0]);
         self.flown[l] = 0.0;
         self.taken[l] = 0.0;
-        self.events[l] = 0;
+        self.events[l] = 0.0;
         self.last[l] = NONE;
         self.start[l] = Some(Start::new(false, mass, q, v, &[0.0; M]));
         for (c, con) in sys.constraints.iter().enumerate() {
@@ -416,7 +422,7 @@ impl<const M: usize, const L: usize> Runs<M, L> {
         let start = self.start[l].take().expect("a live lane has a start");
         let end = End {
             outcome,
-            events: self.events[l],
+            events: self.events[l] as u64,
             t: self.t[l],
             energy_error: start.error(false, mass, &q, &v, &[0.0; M], self.taken[l]),
         };

@@ -25,6 +25,7 @@ struct Quadratic<const L: usize> {
 }
 
 impl<const L: usize> Quadratic<L> {
+    #[inline(always)]
     fn new(c0: f64) -> Self {
         Self {
             c: [Pack::splat(c0), Pack::splat(0.0), Pack::splat(0.0)],
@@ -70,6 +71,7 @@ impl<const L: usize> Quadratic<L> {
         c0.le(zero) & (c1.lt(zero) | (c1.eq(zero) & c2.lt(zero)))
     }
 
+    #[inline(always)]
     fn finite(&self) -> Lanes<L> {
         self.c[0].is_finite() & self.c[1].is_finite() & self.c[2].is_finite()
     }
@@ -142,14 +144,16 @@ pub(super) fn dot<const L: usize>(a: &[Pack<L>], b: &[Pack<L>]) -> Pack<L> {
 pub(super) fn dot2<const L: usize>(a: &[Pack<L>], b: &[Pack<L>]) -> Pack<L> {
     let n = a.len().min(b.len());
     let zero = Pack::splat(0.0);
-    let first = |i: usize| {
-        if i < n {
-            a[i].two_prod(b[i])
-        } else {
-            (zero, zero)
-        }
+    let (mut s0, mut c0) = if n > 0 {
+        a[0].two_prod(b[0])
+    } else {
+        (zero, zero)
     };
-    let ((mut s0, mut c0), (mut s1, mut c1)) = (first(0), first(1));
+    let (mut s1, mut c1) = if n > 1 {
+        a[1].two_prod(b[1])
+    } else {
+        (zero, zero)
+    };
     let mut i = 2;
     while i + 1 < n {
         let (p, ep) = a[i].two_prod(b[i]);
@@ -301,7 +305,6 @@ impl Constraint<'_> {
         for k in 0..3 {
             side.c[k] = long.select(with_axis.c[k], side.c[k]);
         }
-        let at = |t: Pack<L>| (s2 * t + s1) * t + s0;
         let slack = Pack::splat(1e-12) * uu;
         // `constraint::toward_b`, in every lane.
         let toward_b = {
@@ -319,7 +322,7 @@ impl Constraint<'_> {
             long & ((still & n.lt(zero)) | (!still & ((pos & beyond) | (!pos & !beyond))))
         };
         let (t_side, odd_side) = side.boundary_entry(rr + (rr - side.c[0]).abs());
-        let s_side = at(t_side);
+        let s_side = (s2 * t_side + s1) * t_side + s0;
         let mut cap = Quadratic {
             c: [rr, zero, zero],
         };
@@ -328,7 +331,7 @@ impl Constraint<'_> {
             cap.add_square(minus, q[i] - toward_b.select(b[j], a[j]), v[i]);
         }
         let (t_cap, odd_cap) = cap.boundary_entry(rr + (rr - cap.c[0]).abs());
-        let s_cap = at(t_cap);
+        let s_cap = (s2 * t_cap + s1) * t_cap + s0;
         let side_ok = long & s_side.ge(-slack) & s_side.le(uu + slack) & t_side.lt(inf);
         let cap_ok = ((toward_b & s_cap.ge(uu - slack))
             | (!toward_b & (s_cap.le(slack) | uu.eq(zero))))
