@@ -42,9 +42,12 @@ struct Runs<const M: usize, const L: usize> {
     last: Pack<L>,
     start: [Option<Start>; L],
     /// Per constraint: its table row in each lane, its next crossing (an absolute time;
-    /// NaN: to be timed), its restitution.
+    /// NaN: to be timed), whether the last step's jump moved it (to be timed anew: a mask
+    /// stored whole, where a blend of NaN into `cache` would be a masked store that the next
+    /// step's load waits for), its restitution.
     params: Vec<Vec<Pack<L>>>,
     cache: Vec<Pack<L>>,
+    moved: Vec<Lanes<L>>,
     restitution: Vec<Pack<L>>,
 }
 
@@ -127,6 +130,7 @@ fn run_abreast<const M: usize, const L: usize>(
         start: [const { None }; L],
         params: tables.iter().map(|t| vec![zero; t.row(0).len()]).collect(),
         cache: vec![zero; nc],
+        moved: vec![Lanes::splat(false); nc],
         restitution: vec![zero; nc],
     };
     let first = range.start;
@@ -185,13 +189,14 @@ fn run_abreast<const M: usize, const L: usize>(
             // Kept in a register: a load after the masked store of the update would wait
             // for the store to land.
             let mut at = a.cache[c];
-            let stale = live & at.is_nan();
+            let stale = live & (at.is_nan() | a.moved[c]);
             if stale.any() {
                 let x = con.next_lanes(&a.params[c], masks[c], &a.q, &a.v, &mut scratch);
                 // Struck at once is for the scalar loop, unless just struck (then left out).
                 hand = hand | (stale & (x.odd | (x.now & a.last.ne(index))));
                 let timed = stale & !x.odd & !x.now;
-                at = timed.select(a.t + x.tau, at);
+                // Not timed (left out, or for the scalar loop): no crossing kept.
+                at = timed.select(a.t + x.tau, stale.select(nan, at));
                 a.cache[c] = at;
                 fresh = timed.select(x.tau, nan);
             }
@@ -280,7 +285,7 @@ fn run_abreast<const M: usize, const L: usize>(
                     moved = moved | (*d).ne(zero);
                 }
             }
-            a.cache[k] = (ok & moved).select(nan, a.cache[k]);
+            a.moved[k] = ok & moved;
         }
         a.events = ok.select(a.events + one, a.events);
         let reached = ok & a.events.ge(max_events);
