@@ -373,3 +373,26 @@ def test_montecarlo_quick_reports_overhead_and_dask(tmp_path):
         assert r["fused_vs_numpy"] == pytest.approx(r["run_numpy_ns"] / r["fused_ns"])
     if importlib.util.find_spec("distributed") is not None:
         assert "of local" in res.stdout and recs["wall dask"]["dask_rate"] > 0
+
+
+def test_numba_is_compiled_for_carom_level_unless_the_caller_chose():
+    code = (
+        "import os; from carom._bench.peers.report import _numba_cpu_for_carom_level as f; "
+        "print(f(), os.environ.get('NUMBA_CPU_NAME'))"
+    )
+
+    def ask(simd, **env):
+        keep = {k: v for k, v in os.environ.items() if k not in ("CAROM_SIMD", "NUMBA_CPU_NAME")}
+        r = subprocess.run(
+            [sys.executable, "-c", code],
+            env={**keep, "CAROM_SIMD": simd, **env},
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
+        assert r.returncode == 0, r.stderr
+        return r.stdout.split()
+
+    assert ask("portable") == ["x86-64-v2", "x86-64-v2"]
+    assert ask("portable", NUMBA_CPU_NAME="znver3") == ["None", "znver3"]

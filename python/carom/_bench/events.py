@@ -66,7 +66,11 @@ def events_table(args) -> list[dict]:
     off = {x.strip() for x in os.environ.get("CAROM_BENCH_DISABLE", "").split(",")}
     have_numba = "numba" not in off and importlib.util.find_spec("numba") is not None
     have_billiards = "billiards" not in off and importlib.util.find_spec("billiards") is not None
+    numba_cpu = None
     if have_numba:
+        from .peers.report import _numba_cpu_for_carom_level
+
+        numba_cpu = _numba_cpu_for_carom_level()
         from .peers import numba_events as nb
     rows: list[dict] = []
 
@@ -83,6 +87,8 @@ def events_table(args) -> list[dict]:
     for name, have in (("numba", have_numba), ("billiards", have_billiards)):
         if not have:
             print(f"{name}: not installed")
+    if numba_cpu:
+        print(f"numba: compiled for {numba_cpu}, carom's SIMD level")
     print(f"{'system':28s} {'carom':>11s}  {'per core':>14s}  peers")
     for name, make, peer in (
         ("ellipse (a=2, b=1)", lambda: systems.ellipse(n, seed=1), "ellipse"),
