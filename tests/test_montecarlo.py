@@ -470,10 +470,24 @@ def test_the_core_draws_the_stated_laws():
     g = _core_draw(mc.LogUniform([0.1, 1.0], [10.0, 2.0]))
     d, crit = _ks(g[:, 0], lambda t: (np.log(t) - np.log(0.1)) / (np.log(10.0) - np.log(0.1)))
     assert d < crit
+    # Directions: every coordinate of a uniform point of the sphere of R³ is U(−1, 1)
+    # (Archimedes), the angle on the circle is uniform, the sign on the line is even, and
+    # above R³ the second moment is I/m.
     w = _core_draw(mc.Direction(3))
     np.testing.assert_allclose(np.linalg.norm(w, axis=1), 1.0, rtol=1e-15)
-    d, crit = _ks(w[:, 2], lambda t: (t + 1) / 2)
+    for j in range(3):
+        d, crit = _ks(w[:, j], lambda t: (t + 1) / 2)
+        assert d < crit, j
+    c = _core_draw(mc.Direction(2))
+    np.testing.assert_allclose(np.linalg.norm(c, axis=1), 1.0, rtol=1e-15)
+    d, crit = _ks(np.arctan2(c[:, 1], c[:, 0]), lambda t: (t + np.pi) / (2 * np.pi))
     assert d < crit
+    s1 = _core_draw(mc.Direction(1))[:, 0]
+    assert set(np.unique(s1)) == {-1.0, 1.0}
+    assert abs(np.mean(s1)) < 4.0 / np.sqrt(len(s1))
+    h = _core_draw(mc.Direction(5), size=50_000)
+    np.testing.assert_allclose(np.linalg.norm(h, axis=1), 1.0, rtol=1e-15)
+    np.testing.assert_allclose(h.T @ h / len(h), np.eye(5) / 5, atol=0.01)
     p = _core_draw(mc.Direction(6, pair=([0, 1, 2], [3, 4, 5])))
     np.testing.assert_array_equal(p[:, :3], -p[:, 3:])
     d, crit = _ks(p[:, 4], lambda t: (t + 1) / 2)

@@ -4,7 +4,7 @@
 
 use super::stream::Stream;
 use crate::api::Error;
-use crate::simd::elementary::exp;
+use crate::simd::elementary::{cos_sin_2pi, exp};
 use crate::simd::pack::Pack;
 
 /// The law of one operand's entries (`len` of them per sample).
@@ -82,8 +82,8 @@ impl Law {
             Law::Normal { mean, .. } | Law::NormalCov { mean, .. } => pairs(mean.len()),
             Law::Uniform { low, .. } => low.len() as u64,
             Law::LogUniform { a, .. } => a.len() as u64,
-            Law::Direction { m } => pairs(*m),
-            Law::Pair { first, .. } => pairs(first.len()),
+            Law::Direction { m } => unit_words(*m),
+            Law::Pair { first, .. } => unit_words(first.len()),
         }
     }
 
@@ -159,18 +159,43 @@ fn normals<const L: usize>(g: &mut Stream<L>, out: &mut [Pack<L>]) {
     }
 }
 
-/// A uniform point of the unit sphere: a standard normal vector, normalised. (Box–Muller's
-/// pairs are never both 0; a single normal is 0 with probability 2⁻⁵¹, and is then taken as 1.)
+/// Words a uniform point of the unit sphere of `R^d` takes ([`unit`]).
+fn unit_words(d: usize) -> u64 {
+    match d {
+        1 | 2 => 1,
+        3 => 2,
+        _ => 2 * d.div_ceil(2) as u64,
+    }
+}
+
+/// A uniform point of the unit sphere of `R^d`, `d = out.len()`: on the line a sign (the
+/// word's top bit); on the circle the angle `2πu`; on the sphere of `R³` Archimedes' `z = 2u₁ − 1`
+/// (exact) with the angle `2πu₂` about it, at radius `√((1 − z)(1 + z))`; above, a standard
+/// normal vector normalised (Box–Muller's pairs are never both 0; a single normal is 0 with
+/// probability 2⁻⁵¹, and is then taken as 1).
 #[inline(always)]
 fn unit<const L: usize>(g: &mut Stream<L>, out: &mut [Pack<L>]) {
-    normals(g, out);
-    let mut r2 = Pack::splat(0.0);
-    for x in out.iter() {
-        r2 += *x * *x;
-    }
-    let zero = r2.eq(Pack::splat(0.0));
-    let inv = Pack::splat(1.0) / r2.sqrt();
-    for x in out.iter_mut() {
-        *x = zero.select(Pack::splat(1.0), *x * inv);
+    let one = Pack::splat(1.0);
+    match out {
+        [x] => *x = g.uniform().lt(Pack::splat(0.5)).select(-one, one),
+        [x, y] => (*x, *y) = cos_sin_2pi(g.uniform()),
+        [x, y, z] => {
+            let w = Pack::splat(2.0) * g.uniform() - one;
+            let r = ((one - w) * (one + w)).sqrt();
+            let (c, s) = cos_sin_2pi(g.uniform());
+            (*x, *y, *z) = (r * c, r * s, w);
+        }
+        _ => {
+            normals(g, out);
+            let mut r2 = Pack::splat(0.0);
+            for x in out.iter() {
+                r2 += *x * *x;
+            }
+            let zero = r2.eq(Pack::splat(0.0));
+            let inv = one / r2.sqrt();
+            for x in out.iter_mut() {
+                *x = zero.select(one, *x * inv);
+            }
+        }
     }
 }

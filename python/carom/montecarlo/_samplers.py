@@ -226,7 +226,9 @@ class Impacts:
     threads or workers, and no two impacts of a run share a word. Uniforms are the words' top
     52 bits (``k · 2⁻⁵²``); normals are Box–Muller pairs (``√(−2 ln u₁)`` times the cosine and
     sine of ``2πu₂``, ``u₁ = (k + ½) · 2⁻⁵²``: exact in law up to that grid, so they stop at
-    8.57 standard deviations); a direction is a normal vector normalised; log-uniforms are
+    8.57 standard deviations); a direction is a sign on the line, the angle ``2πu`` on the
+    circle, Archimedes' ``z = 2u₁ − 1`` with the angle ``2πu₂`` about it on the sphere of
+    ``R³``, and a normal vector normalised above; log-uniforms are
     ``exp`` of a uniform. The elementary functions are fdlibm's, within an ulp, and give the
     same bits at every SIMD level. Then the chunk is drawn,
     struck and reduced in one pass in the core (the fused path) when nothing asks for the
