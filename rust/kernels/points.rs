@@ -19,7 +19,7 @@ use crate::kernels::formulas::{energy_error, energy_error_head_on, jump, load, r
 use crate::kernels::{BlockResults, Chunk};
 use crate::scalar::real::{needs_escalation, rank_tol, Real};
 use crate::simd::dots::{dot, dot2, dot3};
-use crate::simd::hints::fence;
+use crate::simd::hints::{fence, Streams};
 use crate::simd::isa::vectorize;
 use crate::simd::lanes::{
     abs, add, all_finite, div, eq, gt, in_range, lanes, madd, msub, mul, select, sqrt, sub,
@@ -222,7 +222,18 @@ impl<T: Real, const L: usize> ParticleBlock<T, L> {
                 // Zeroed once per chunk: each block writes every entry it reads first, so
                 // zeroing per block would only add a memset of all nine columns.
                 let mut stack = OnStack::new();
+                // A short call's operands asked for `AHEAD` blocks ahead (the first blocks' at
+                // once): a call of a few thousand impacts, as a Monte Carlo run's blocks are,
+                // is otherwise half over before the caches' own prefetchers find its streams.
+                // A long one is left to them (the prefetches cost it 8 % more instructions).
+                let streams = if v.rows() <= SHORT_CALL {
+                    Streams::new(batch, v)
+                } else {
+                    Streams::none()
+                };
+                streams.ask(ch.start, AHEAD * L);
                 while j + L <= ch.len {
+                    streams.ask(ch.start + j + AHEAD * L, L);
                     // In columns on the stack if there are at most `ON_STACK` coordinates, else in
                     // the block's own.
                     let status = if d.m() <= ON_STACK {
@@ -251,6 +262,11 @@ impl<T: Real, const L: usize> ParticleBlock<T, L> {
         )
     }
 }
+
+/// How many blocks ahead the particle kernel asks for its operands, in calls of at most
+/// `SHORT_CALL` impacts (measured: docs/performance.md).
+const AHEAD: usize = 4;
+const SHORT_CALL: usize = 16_384;
 
 impl<T: Real, const L: usize> Work<'_, T, L> {
     /// Solve impacts `ch.start + j ..` `+ L` in these columns, for `k` bilateral rows, and

@@ -327,7 +327,7 @@ impl Sampler {
         len: usize,
         edges: &[Option<Edges>],
         wide: level::Level,
-    ) -> Result<Block, Error> {
+    ) -> Result<Vec<Block>, Error> {
         let opts = Options {
             threads: 1,
             ..Options::default()
@@ -352,8 +352,9 @@ fn put<const L: usize>(x: &[Pack<L>], buf: &mut [f64], at: usize, len: usize, w:
     }
 }
 
-/// A batch's impacts struck into `out` and reduced: per observable (v, dv, mu, lam when
-/// `k > 0`, energy_error, cond) its columns over the OK impacts, and the status counts.
+/// A batch's impacts struck into `out` (one call of the kernel) and reduced block by block
+/// ([`BLOCK`] rows each, in order): per observable (v, dv, mu, lam when `k > 0`,
+/// energy_error, cond) its columns over the OK impacts, and the status counts.
 fn strike(
     batch: &Batch<'_, f64>,
     v: &Operand<'_, f64>,
@@ -361,38 +362,44 @@ fn strike(
     out: &mut Outcome<f64>,
     edges: &[Option<Edges>],
     wide: level::Level,
-) -> Result<Block, Error> {
+) -> Result<Vec<Block>, Error> {
     let (m, k) = (batch.m, batch.k);
     let len = batch.count(v)?;
     resize(out, len, m, k);
     solve_into(batch, v, opts, out.as_mut())?;
-    // The statistics are over the OK impacts: each observable's reduction moves their rows
-    // to the front of its outputs first.
-    let tally = tally(&out.status);
-    let left = len as u64 - tally[0];
     let o = out.as_mut();
-    let outputs: [(&mut [f64], usize); 6] = [
-        (o.v, m),
-        (o.dv, m),
-        (o.mu, 1),
-        (o.lam, k),
-        (o.energy_error, 1),
-        (o.cond, 1),
-    ];
-    let mut e = edges.iter();
-    let mut res = Vec::with_capacity(edges.len());
-    for (x, d) in outputs {
-        if d == 0 {
-            continue; // lam without bilateral rows
+    let mut blocks = Vec::with_capacity(len.div_ceil(BLOCK));
+    for at in (0..len).step_by(BLOCK) {
+        let r = at..(at + BLOCK).min(len);
+        let status = &o.status[r.clone()];
+        // The statistics are over the OK impacts: each observable's reduction moves their
+        // rows to the front of its outputs first.
+        let tally = tally(status);
+        let left = r.len() as u64 - tally[0];
+        let outputs: [(&mut [f64], usize); 6] = [
+            (&mut o.v[r.start * m..r.end * m], m),
+            (&mut o.dv[r.start * m..r.end * m], m),
+            (&mut o.mu[r.clone()], 1),
+            (&mut o.lam[r.start * k..r.end * k], k),
+            (&mut o.energy_error[r.clone()], 1),
+            (&mut o.cond[r.clone()], 1),
+        ];
+        let mut e = edges.iter();
+        let mut res = Vec::with_capacity(edges.len());
+        for (x, d) in outputs {
+            if d == 0 {
+                continue; // lam without bilateral rows
+            }
+            let e = e.next().expect("edges for every observable").as_ref();
+            res.push(if left > 0 {
+                reduce::block_mut(x, d, status, e, wide)
+            } else {
+                reduce::block(x, d, Kept::All, e, wide)
+            });
         }
-        let e = e.next().expect("edges for every observable").as_ref();
-        res.push(if left > 0 {
-            reduce::block_mut(x, d, o.status, e, wide)
-        } else {
-            reduce::block(x, d, Kept::All, e, wide)
-        });
+        blocks.push((res, tally));
     }
-    Ok((res, tally))
+    Ok(blocks)
 }
 
 /// The observables' widths for `m` coordinates and `k` rows: v, dv, mu, (lam), energy_error,
@@ -426,9 +433,9 @@ fn merged(
     widths: &[usize],
     edges: &[Option<Edges>],
     threads: usize,
-    one: impl Fn(usize) -> Result<Block, Error> + Sync,
+    one: impl Fn(usize) -> Result<Vec<Block>, Error> + Sync,
 ) -> Result<Fused, Error> {
-    let parts: Vec<Result<Block, Error>> = with_threads(threads, |parallel| {
+    let parts: Vec<Result<Vec<Block>, Error>> = with_threads(threads, |parallel| {
         if parallel && blocks > 1 {
             (0..blocks).into_par_iter().map(&one).collect()
         } else {
@@ -441,8 +448,12 @@ fn merged(
         .map(|(&d, e)| vec![Column::empty(e.as_ref().map_or(0, |e| e.bins())); d])
         .collect();
     let mut counts = [0u64; 256];
-    for p in parts {
-        let (cols, t) = p?;
+    for (cols, t) in parts
+        .into_iter()
+        .collect::<Result<Vec<_>, _>>()?
+        .into_iter()
+        .flatten()
+    {
         for (c, part) in columns.iter_mut().zip(&cols) {
             merge_into(c, part);
         }
@@ -455,6 +466,12 @@ fn merged(
         tally: counts,
     })
 }
+
+/// Blocks struck in one call of the kernel by [`struck`]: a call of a few thousand impacts is
+/// half over before the caches' own prefetchers find its operands' streams (one block a call:
+/// the particle impacts' run 1.4× slower; docs/performance.md), and four blocks' outputs fit
+/// the second-level cache for their reductions.
+const STRUCK_BLOCKS: usize = 4;
 
 /// A batch of impacts given as arrays, struck and reduced block by block (the blocks of rows
 /// [`super::reduce`] cuts) while each block is in the caches: the bits of `solve` and then
@@ -473,8 +490,9 @@ pub fn struck(
         threads: 1,
         ..*opts
     };
-    merged(n.div_ceil(BLOCK), &w, &edges, opts.threads, |b| {
-        let r = b * BLOCK..((b + 1) * BLOCK).min(n);
+    let span = STRUCK_BLOCKS * BLOCK;
+    merged(n.div_ceil(span), &w, &edges, opts.threads, |b| {
+        let r = b * span..((b + 1) * span).min(n);
         let (part, v) = (batch.rows_in(r.clone()), v.rows_in(r));
         SCRATCH.with_borrow_mut(|(_, out)| strike(&part, &v, &one_thread, out, &edges, wide))
     })

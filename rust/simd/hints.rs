@@ -67,6 +67,56 @@ impl<T> Operand<'_, T> {
     }
 }
 
+/// The per-impact operands of a batch (velocities included) as streams of rows, set once per
+/// call, so that asking for a block of rows ahead ([`Streams::ask`]) is a few prefetches and
+/// nothing else (no bounds, no shared operands: a hint needs neither).
+pub(crate) struct Streams {
+    first: [*const u8; 4],
+    /// Bytes from one row to the next.
+    row: [usize; 4],
+    count: usize,
+}
+
+impl Streams {
+    /// No streams: [`Streams::ask`] asks for nothing.
+    #[inline(always)]
+    pub(crate) fn none() -> Self {
+        Streams {
+            first: [std::ptr::null(); 4],
+            row: [0; 4],
+            count: 0,
+        }
+    }
+
+    #[inline(always)]
+    pub(crate) fn new<T>(batch: &Batch<'_, T>, v: &Operand<'_, T>) -> Self {
+        let mut s = Self::none();
+        let ops = [
+            Some(batch.mass.operand()),
+            batch.bilateral.as_ref(),
+            Some(&batch.normal),
+            Some(v),
+        ];
+        for x in ops.into_iter().flatten().filter(|x| !x.is_shared()) {
+            s.first[s.count] = x.as_ptr().cast();
+            s.row[s.count] = x.stride() * std::mem::size_of::<T>();
+            s.count += 1;
+        }
+        s
+    }
+
+    /// Ask the caches for rows `start .. start + rows` of every stream.
+    #[inline(always)]
+    pub(crate) fn ask(&self, start: usize, rows: usize) {
+        for s in 0..self.count {
+            prefetch(
+                self.first[s].wrapping_add(start * self.row[s]),
+                rows * self.row[s],
+            );
+        }
+    }
+}
+
 impl<T> Batch<'_, T> {
     /// Ask the caches for entries `[a, b)` of every `parts` of the per-impact operands'
     /// rows of impacts `start..start + count`, velocities `v` included (see
