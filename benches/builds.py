@@ -10,6 +10,13 @@ one thread). Before timing, a digest of the ends of event runs of every kind (la
 scalar loop, elastic and lossy, `t_final`, a bouncing ball, Galperin alone and batched) must
 match between the builds, at the SIMD level ``CAROM_SIMD`` selects. Prints one line per
 system: each build's time per impact and their ratio.
+
+    python benches/builds.py OLD NEW --montecarlo [particles,broadcast,wall] [--rounds 25]
+
+times Monte Carlo runs instead (both cores): per experiment the bare ``carom.impact`` calls on
+pre-drawn chunks, the run's general path on those chunks, and the fused run, each build's in
+turn, and says whether the two builds' fused summaries have the same bits (a change to a
+sampler's law changes them; nothing else should).
 """
 
 from __future__ import annotations
@@ -87,12 +94,59 @@ def job(carom, name: str):
     return lambda: system.simulate(max_events=stop, threads=1)
 
 
+def montecarlo(builds: dict, names: str, rounds: int) -> None:
+    """Each build's bare impacts, general path and fused path on each experiment."""
+    n, chunk = 2_000_000, 1 << 16
+    for c in builds.values():
+        importlib.import_module(c.__name__ + ".montecarlo.experiments")
+    for name in names.split(","):
+        exs = {k: c.montecarlo.experiments.ALL[name]() for k, c in builds.items()}
+        s = exs["new"].sample
+        key = s.key(0)
+        chunks = [s.draw(key, i, min(chunk, n - i)) for i in range(0, n, chunk)]
+        best: dict = {}
+        sums = {}
+        for r in range(rounds):
+            for k in ("old", "new") if r % 2 == 0 else ("new", "old"):
+                c = builds[k]
+                it = iter(chunks)
+                jobs = {
+                    "bare": lambda c=c, chunks=chunks: all(c.impact(**kw) for kw in chunks),
+                    "drawn": lambda c=c, it=it: c.montecarlo.run(
+                        lambda rng, size: next(it), n, chunk=chunk, progress=False
+                    ),
+                    "fused": lambda c=c, sample=exs[k].sample: c.montecarlo.run(
+                        sample, n, chunk=chunk, progress=False
+                    ),
+                }
+                for what, f in jobs.items():
+                    t = time.perf_counter()
+                    out = f()
+                    t = (time.perf_counter() - t) / n * 1e9
+                    best[k, what] = min(best.get((k, what), np.inf), t)
+                    if what == "fused":
+                        sums[k] = out["v"].mean.tobytes()
+        same = "same bits" if sums["old"] == sums["new"] else "different bits"
+        cells = "  ".join(
+            f"{w} {best['old', w]:6.2f} → {best['new', w]:6.2f} ns "
+            f"({best['new', w] / best['old', w]:.3f})"
+            for w in ("bare", "drawn", "fused")
+        )
+        print(f"{name:10s} {cells}  fused summaries: {same}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("old", type=pathlib.Path)
     ap.add_argument("new", type=pathlib.Path)
     ap.add_argument("--systems", default="ellipse,stadium,galperin,disks,galperin1")
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument(
+        "--montecarlo",
+        nargs="?",
+        const="particles,broadcast,wall",
+        help="time Monte Carlo runs of these experiments instead of event runs",
+    )
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         sys.path.insert(0, tmp)
@@ -100,6 +154,10 @@ def main() -> None:
             k: load(getattr(args, k), f"carom_{k}", pathlib.Path(tmp)) for k in ("old", "new")
         }
         level = builds["new"].show_config("dicts")["simd"]["level"]
+        if args.montecarlo:
+            print(f"{level}: old → new, best of {args.rounds} alternated rounds, both cores")
+            montecarlo(builds, args.montecarlo, args.rounds)
+            return
         digests = {k: digest(c) for k, c in builds.items()}
         for k, (n, d) in digests.items():
             print(f"{k}: {level}, {n} impacts, digest {d[:16]}")
