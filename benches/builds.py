@@ -110,8 +110,13 @@ def montecarlo(builds: dict, names: str, rounds: int) -> None:
             for k in ("old", "new") if r % 2 == 0 else ("new", "old"):
                 c = builds[k]
                 it = iter(chunks)
+
+                def bare(c=c, chunks=chunks):
+                    for kw in chunks:
+                        c.impact(**kw)
+
                 jobs = {
-                    "bare": lambda c=c, chunks=chunks: all(c.impact(**kw) for kw in chunks),
+                    "bare": bare,
                     "drawn": lambda c=c, it=it: c.montecarlo.run(
                         lambda rng, size: next(it), n, chunk=chunk, progress=False
                     ),
