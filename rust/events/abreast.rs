@@ -11,6 +11,8 @@
 //! [`run`], which retraces the lanes' steps to the bit and goes on from there.
 
 use crate::scalar::real::Real;
+use crate::simd::isa::vectorize;
+use crate::simd::level::Level;
 use crate::simd::pack::{Lanes, Pack};
 
 use super::batch::{Finals, Outcome, Systems};
@@ -59,8 +61,10 @@ pub(super) fn eligible(sys: &Systems<'_>, log: bool) -> bool {
 
 /// The state storage whose runs go abreast: arrays of a fixed `M`.
 pub(super) trait Abreast: Coords + Sized {
-    /// Systems `range` run `L` abreast (`None`: not for this storage).
-    fn abreast<const L: usize>(
+    /// Systems `range` run abreast in lanes at `level` (`None`: not for this storage, or
+    /// too few systems).
+    fn abreast(
+        level: Level,
         sys: &Systems<'_>,
         tables: &[Table],
         masks: &[u64],
@@ -70,7 +74,8 @@ pub(super) trait Abreast: Coords + Sized {
 }
 
 impl Abreast for Vec<f64> {
-    fn abreast<const L: usize>(
+    fn abreast(
+        _: Level,
         _: &Systems<'_>,
         _: &[Table],
         _: &[u64],
@@ -81,24 +86,57 @@ impl Abreast for Vec<f64> {
     }
 }
 
-impl<const M: usize> Abreast for Fixed<M> {
-    #[inline(always)]
-    fn abreast<const L: usize>(
-        sys: &Systems<'_>,
-        tables: &[Table],
-        masks: &[u64],
-        s: &mut Scratch<Self>,
-        range: std::ops::Range<usize>,
-    ) -> Option<Finals> {
-        // Fewer systems than lanes: one at a time is faster (a lane's step costs the step of
-        // all L).
-        if range.len() < L {
-            return None;
+/// The lanes of a run for each `M` and level (avx512, avx2, portable): two of the level's
+/// registers, one at AVX-512 from six coordinates on. A step is one long chain of dependent
+/// operations (a crossing's division, the impact's, the correction's), which two registers'
+/// lanes, independent of each other, overlap; four, or two at AVX-512 for the larger
+/// systems, measured slower (docs/performance.md).
+macro_rules! abreast {
+    ($($m:literal: $avx512:literal $avx2:literal $portable:literal),*) => {$(
+        impl Abreast for Fixed<$m> {
+            fn abreast(
+                level: Level,
+                sys: &Systems<'_>,
+                tables: &[Table],
+                masks: &[u64],
+                s: &mut Scratch<Self>,
+                range: std::ops::Range<usize>,
+            ) -> Option<Finals> {
+                // Compiled with FMA where the CPU has it, as the scalar loop is.
+                match level {
+                    Level::Avx512 => vectorize::<f64, 8, _>(
+                        #[inline(always)]
+                        || lanes::<$m, $avx512>(sys, tables, masks, s, range),
+                    ),
+                    Level::Avx2 => vectorize::<f64, 4, _>(
+                        #[inline(always)]
+                        || lanes::<$m, $avx2>(sys, tables, masks, s, range),
+                    ),
+                    Level::Portable => lanes::<$m, $portable>(sys, tables, masks, s, range),
+                }
+            }
         }
-        let mut f = Finals::slots(range.len(), M, &Default::default());
-        run_abreast::<M, L>(sys, tables, masks, s, range, &mut f);
-        Some(f)
+    )*};
+}
+abreast!(1: 16 8 4, 2: 16 8 4, 3: 16 8 4, 4: 16 8 4, 6: 8 8 4, 8: 8 8 4);
+
+/// Systems `range` run `L` abreast, if there are as many.
+#[inline(always)]
+fn lanes<const M: usize, const L: usize>(
+    sys: &Systems<'_>,
+    tables: &[Table],
+    masks: &[u64],
+    s: &mut Scratch<Fixed<M>>,
+    range: std::ops::Range<usize>,
+) -> Option<Finals> {
+    // Fewer systems than lanes: one at a time is faster (a lane's step costs the step of
+    // all L).
+    if range.len() < L {
+        return None;
     }
+    let mut f = Finals::slots(range.len(), M, &Default::default());
+    run_abreast::<M, L>(sys, tables, masks, s, range, &mut f);
+    Some(f)
 }
 
 /// Run systems `range` to their ends, `L` at a time, into `f` (slots by system).

@@ -377,7 +377,10 @@ fn run_fixed<const M: usize>(
     opts: &Options,
     n: usize,
     level: Level,
-) -> Result<Vec<Finals>, Error> {
+) -> Result<Vec<Finals>, Error>
+where
+    Fixed<M>: Abreast,
+{
     run_all::<Fixed<M>>(sys, tables, masks, opts, n, level, eligible(sys, opts.log))
 }
 
@@ -396,21 +399,12 @@ fn run_all<V: Coords + Abreast>(
     let size = chunk_size(n);
     // Compiled with FMA where the CPU has it: the fused multiply-adds of the impact's
     // compensated arithmetic are then instructions, not library calls (the same correctly
-    // rounded results, so the same bits at every level); the lanes as wide as the level's.
+    // rounded results, so the same bits at every level); in lanes where the systems can
+    // go abreast ([`Abreast`]).
     let chunk = |s: &mut Scratch<V>, c: usize| {
         let range = c * size..((c + 1) * size).min(n);
         let lanes = if lanes {
-            match level {
-                Level::Avx512 => vectorize::<f64, 8, _>(
-                    #[inline(always)]
-                    || V::abreast::<8>(sys, tables, masks, s, range.clone()),
-                ),
-                Level::Avx2 => vectorize::<f64, 4, _>(
-                    #[inline(always)]
-                    || V::abreast::<4>(sys, tables, masks, s, range.clone()),
-                ),
-                Level::Portable => V::abreast::<2>(sys, tables, masks, s, range.clone()),
-            }
+            V::abreast(level, sys, tables, masks, s, range.clone())
         } else {
             None
         };
@@ -448,8 +442,12 @@ mod tests {
     /// Points in the unit box about a ball (a `Distance` from a centre) and inside an
     /// ellipsoid, some under gravity with dissipative walls: every run's results, log and
     /// states, with the state in arrays of `M` and in vectors.
-    fn same_bits<const M: usize>() {
-        let n = 24;
+    fn same_bits<const M: usize>()
+    where
+        Fixed<M>: Abreast,
+    {
+        // Chunks of more systems than the widest lanes, so that lanes are refilled.
+        let n = 600;
         let mut rng = 0x9e37_79b9_7f4a_7c15u64;
         let mut uniform = || {
             rng ^= rng << 13;
