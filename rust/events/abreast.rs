@@ -120,7 +120,7 @@ macro_rules! abreast {
 }
 abreast!(1: 16 8 4, 2: 16 8 4, 3: 16 8 4, 4: 16 8 4, 6: 8 8 4, 8: 8 8 4);
 
-/// Systems `range` run `L` abreast, if there are as many.
+/// Systems `range` run `L` abreast, if there are half as many at least.
 #[inline(always)]
 fn lanes<const M: usize, const L: usize>(
     sys: &Systems<'_>,
@@ -129,9 +129,9 @@ fn lanes<const M: usize, const L: usize>(
     s: &mut Scratch<Fixed<M>>,
     range: std::ops::Range<usize>,
 ) -> Option<Finals> {
-    // Fewer systems than lanes: one at a time is faster (a lane's step costs the step of
-    // all L).
-    if range.len() < L {
+    // Fewer: one at a time (a lane's step costs the step of all L: one system ran 4 times
+    // slower in lanes than alone, ten in 16 lanes 3 times faster than alone).
+    if range.len() < L / 2 {
         return None;
     }
     let mut f = Finals::slots(range.len(), M, &Default::default());
