@@ -464,14 +464,12 @@ impl Constraint<'_> {
             let b_side = toward_b(&w[..d], sigma[0], sigma[1], uu, rr);
             (!b_side, b_side)
         };
-        let by_b = match time_b {
-            true => piece_entry(self.cap(b, rr, f), rr, &sigma, uu - slack, inf),
-            false => None,
-        };
-        let by_a = match time_a {
-            true => piece_entry(self.cap(a, rr, f), rr, &sigma, -inf, slack),
-            false => None,
-        };
+        let by_b = time_b
+            .then(|| piece_entry(self.cap(b, rr, f), rr, &sigma, uu - slack, inf))
+            .flatten();
+        let by_a = time_a
+            .then(|| piece_entry(self.cap(a, rr, f), rr, &sigma, -inf, slack))
+            .flatten();
         [by_side, by_b, by_a].into_iter().flatten().reduce(f64::min)
     }
 

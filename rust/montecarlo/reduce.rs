@@ -405,8 +405,11 @@ fn one_block<const L: usize>(
         let (first, last) = (e.e[0], e.e[e.bins()]);
         for row in x.chunks_exact(d) {
             for (c, &v) in out.iter_mut().zip(row) {
+                // Not finite: in no bin (counted apart with the moments).
                 if !v.is_finite() {
-                } else if v < first {
+                    continue;
+                }
+                if v < first {
                     c.under += 1;
                 } else if v > last {
                     c.over += 1;
