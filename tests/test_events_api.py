@@ -82,7 +82,7 @@ def _bits(run):
 
 
 def test_the_log_changes_no_bit_of_the_ends():
-    # Without the log, systems run side by side in SIMD lanes; with it, one at a time.
+    # Systems side by side in SIMD lanes, logging each impact or not: the same ends.
     rng = np.random.default_rng(3)
     q, v = rng.uniform(0.1, 0.9, (64, 3)), rng.normal(size=(64, 3))
     walls = [
@@ -113,6 +113,32 @@ def test_the_log_changes_no_bit_of_the_ends():
     kw = dict(q=q, v=v, mass=[1.0, 2.0, 3.0], constraints=[*walls, ball])
     for ends in (dict(max_events=400), dict(t_final=3.0)):
         assert _bits(simulate(**kw, **ends)) == _bits(simulate(**kw, **ends, log=True))
+
+
+def test_a_batch_logs_what_each_system_logs_alone():
+    # A batch runs side by side in SIMD lanes; one system alone runs by itself. Stadium points
+    # (some handed back to the one-at-a-time loop: a cap struck at once) and a lossy box.
+    rng = np.random.default_rng(8)
+    box = [Plane(d, -1.0, restitution=0.8) for d in ([1.0, 0.0], [-1.0, 0.0], [0.0, 1.0])]
+    box.append(Plane([0.0, -1.0], -1.0))
+    runs = [
+        (systems.stadium(37, seed=9).kwargs, systems.stadium(37, seed=9)),
+        (dict(mass=[1.0, 3.0], constraints=box), None),
+    ]
+    for kwargs, s in runs:
+        q, v = (
+            (s.q, s.v)
+            if s is not None
+            else (rng.uniform(-0.9, 0.9, (37, 2)), rng.normal(size=(37, 2)))
+        )
+        batch = simulate(q, v, **kwargs, max_events=300, log="states")
+        assert len(batch.log) > 37 * 100
+        for i in range(len(q)):
+            alone = simulate(q[i], v[i], **kwargs, max_events=300, log="states").log
+            mine = batch.log.of(i)
+            for name in ("time", "constraint", "mu", "status", "q", "v"):
+                got, want = getattr(mine, name), getattr(alone, name)
+                assert got.tobytes() == want.tobytes(), (i, name)
 
 
 def test_a_batch_of_galperin_blocks_ends_free_with_the_digits_of_pi():

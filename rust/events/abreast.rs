@@ -1,8 +1,8 @@
 //! Systems abreast: `L` systems of a batch in the lanes of a [`Pack`], each run by [`run`]'s
 //! loop step for step — the same operations in the same order, so each system ends with
 //! the bits it gets alone — while one instruction serves all `L`. For flights without an
-//! acceleration, point masses without bilateral rows, and no log (which keeps a system's
-//! impacts together). The common event runs in lanes: the crossings timed (or kept), the
+//! acceleration, point masses without bilateral rows; the log, if asked for, kept per system
+//! and joined in the systems' order, as one at a time writes it. The common event runs in lanes: the crossings timed (or kept), the
 //! flight to the earliest, an impact resolved at once by the particle path's arithmetic
 //! with the elastic correction; a lane with no crossing ahead ends free there. A system that
 //! meets anything else — a strike at once, a grazing touch, a flagged impact, dissipative
@@ -10,12 +10,13 @@
 //! case [`super::packed`] leaves to the scalar code — is run again from its start by
 //! [`run`], which retraces the lanes' steps to the bit and goes on from there.
 
+use crate::api::Status;
 use crate::scalar::real::Real;
 use crate::simd::isa::vectorize;
 use crate::simd::level::Level;
 use crate::simd::pack::{Lanes, Pack};
 
-use super::batch::{Finals, Outcome, Systems};
+use super::batch::{Finals, Log, Options, Outcome, Systems};
 use super::constraint::Table;
 use super::packed::{dot, dot2};
 use super::run::{accelerated, point_masses, run, Coords, End, Fixed, Scratch, Start, ZENO_TAIL};
@@ -53,10 +54,10 @@ struct Runs<const M: usize, const L: usize> {
     restitution: Vec<Pack<L>>,
 }
 
-/// Whether a batch's runs can go abreast: without the log, masses diagonal, no bilateral
-/// rows (each system is checked for the rest as it is loaded).
-pub(super) fn eligible(sys: &Systems<'_>, log: bool) -> bool {
-    !log && !sys.dense() && sys.bilateral.is_none()
+/// Whether a batch's runs can go abreast: masses diagonal, no bilateral rows (each system is
+/// checked for the rest as it is loaded).
+pub(super) fn eligible(sys: &Systems<'_>) -> bool {
+    !sys.dense() && sys.bilateral.is_none()
 }
 
 /// The state storage whose runs go abreast: arrays of a fixed `M`.
@@ -68,6 +69,7 @@ pub(super) trait Abreast: Coords + Sized {
         sys: &Systems<'_>,
         tables: &[Table],
         masks: &[u64],
+        opts: &Options,
         s: &mut Scratch<Self>,
         range: std::ops::Range<usize>,
     ) -> Option<Finals>;
@@ -79,6 +81,7 @@ impl Abreast for Vec<f64> {
         _: &Systems<'_>,
         _: &[Table],
         _: &[u64],
+        _: &Options,
         _: &mut Scratch<Self>,
         _: std::ops::Range<usize>,
     ) -> Option<Finals> {
@@ -99,6 +102,7 @@ macro_rules! abreast {
                 sys: &Systems<'_>,
                 tables: &[Table],
                 masks: &[u64],
+                opts: &Options,
                 s: &mut Scratch<Self>,
                 range: std::ops::Range<usize>,
             ) -> Option<Finals> {
@@ -106,13 +110,13 @@ macro_rules! abreast {
                 match level {
                     Level::Avx512 => vectorize::<f64, 8, _>(
                         #[inline(always)]
-                        || lanes::<$m, $avx512>(sys, tables, masks, s, range),
+                        || lanes::<$m, $avx512>(sys, tables, masks, opts, s, range),
                     ),
                     Level::Avx2 => vectorize::<f64, 4, _>(
                         #[inline(always)]
-                        || lanes::<$m, $avx2>(sys, tables, masks, s, range),
+                        || lanes::<$m, $avx2>(sys, tables, masks, opts, s, range),
                     ),
-                    Level::Portable => lanes::<$m, $portable>(sys, tables, masks, s, range),
+                    Level::Portable => lanes::<$m, $portable>(sys, tables, masks, opts, s, range),
                 }
             }
         }
@@ -126,6 +130,7 @@ fn lanes<const M: usize, const L: usize>(
     sys: &Systems<'_>,
     tables: &[Table],
     masks: &[u64],
+    opts: &Options,
     s: &mut Scratch<Fixed<M>>,
     range: std::ops::Range<usize>,
 ) -> Option<Finals> {
@@ -134,17 +139,19 @@ fn lanes<const M: usize, const L: usize>(
     if range.len() < L / 2 {
         return None;
     }
-    let mut f = Finals::slots(range.len(), M, &Default::default());
-    run_abreast::<M, L>(sys, tables, masks, s, range, &mut f);
+    let mut f = Finals::slots(range.len(), M, opts);
+    run_abreast::<M, L>(sys, tables, masks, opts, s, range, &mut f);
     Some(f)
 }
 
-/// Run systems `range` to their ends, `L` at a time, into `f` (slots by system).
+/// Run systems `range` to their ends, `L` at a time, into `f` (slots by system; the log, if
+/// `opts` asks for it, in the systems' order).
 #[inline(always)]
 fn run_abreast<const M: usize, const L: usize>(
     sys: &Systems<'_>,
     tables: &[Table],
     masks: &[u64],
+    opts: &Options,
     s: &mut Scratch<Fixed<M>>,
     range: std::ops::Range<usize>,
     f: &mut Finals,
@@ -173,13 +180,27 @@ fn run_abreast<const M: usize, const L: usize>(
     };
     let first = range.start;
     let mut next = range.start;
-    // Scalar runs, for the systems the lanes do not take or hand back.
-    let alone = |i: usize, s: &mut Scratch<Fixed<M>>, f: &mut Finals| {
-        let mut log = Default::default();
+    // Each system's log, joined in order at the end (none without the log).
+    let mut logs: Vec<Log> = if opts.log {
+        range.clone().map(|_| Log::new(opts)).collect()
+    } else {
+        Vec::new()
+    };
+    // Scalar runs, for the systems the lanes do not take or hand back (from the start: what
+    // the lanes logged of a system handed back is dropped).
+    let alone = |i: usize, s: &mut Scratch<Fixed<M>>, f: &mut Finals, logs: &mut Vec<Log>| {
+        let mut off = Log::default();
+        let log = match logs.get_mut(i - first) {
+            Some(log) => {
+                *log = Log::new(opts);
+                log
+            }
+            None => &mut off,
+        };
         let end = if accelerated(sys, i) {
-            run::<Fixed<M>, true>(sys, tables, masks, i, s, &mut log)
+            run::<Fixed<M>, true>(sys, tables, masks, i, s, log)
         } else {
-            run::<Fixed<M>, false>(sys, tables, masks, i, s, &mut log)
+            run::<Fixed<M>, false>(sys, tables, masks, i, s, log)
         };
         f.set(i - first, s.q(), s.v(), &end);
     };
@@ -206,7 +227,7 @@ fn run_abreast<const M: usize, const L: usize>(
                     if a.load(sys, tables, l, i) {
                         a.live.set(l, true);
                     } else {
-                        alone(i, s, f);
+                        alone(i, s, f, &mut logs);
                     }
                 }
             }
@@ -311,6 +332,9 @@ fn run_abreast<const M: usize, const L: usize>(
             a.v[j] = apply.select(hi, a.v[j]);
             a.lo[j] = apply.select(lo, a.lo[j]);
         }
+        if opts.log && ok.any() {
+            a.log(&mut logs, first, ok, best_c, mu);
+        }
         let lossy = ok & !elastic;
         let half = Pack::splat(0.5);
         a.taken = lossy.select(a.taken + half * (one - e) * mu * nv, a.taken);
@@ -343,10 +367,13 @@ fn run_abreast<const M: usize, const L: usize>(
                     a.retire(sys, l, Outcome::Free, first, f);
                 } else if hand.get(l) || free.get(l) {
                     a.live.set(l, false);
-                    alone(a.system[l], s, f);
+                    alone(a.system[l], s, f, &mut logs);
                 }
             }
         }
+    }
+    for log in logs {
+        f.log.append(log);
     }
 }
 
@@ -423,6 +450,19 @@ impl<const M: usize, const L: usize> Runs<M, L> {
             self.restitution[c][l] = con.restitution.row(i)[0];
         }
         true
+    }
+
+    /// The impacts of lanes `ok` on constraints `c` with `μ` in their systems' logs, as [`run`]
+    /// logs them (`q` at the impact, `v` just after it: its high part).
+    fn log(&self, logs: &mut [Log], first: usize, ok: Lanes<L>, c: Pack<L>, mu: Pack<L>) {
+        for l in 0..L {
+            if ok.get(l) {
+                let q: [f64; M] = std::array::from_fn(|j| self.q[j][l]);
+                let v: [f64; M] = std::array::from_fn(|j| self.v[j][l]);
+                let i = self.system[l];
+                logs[i - first].push(i, self.t[l], c[l] as usize, mu[l], Status::Ok, &q, &v);
+            }
+        }
     }
 
     /// Whether lane `l`'s system, no crossing ahead, is at rest on a boundary.

@@ -191,7 +191,7 @@ pub struct Log {
 }
 
 impl Log {
-    fn new(opts: &Options) -> Self {
+    pub(super) fn new(opts: &Options) -> Self {
         Self {
             on: opts.log,
             states: opts.log && opts.states,
@@ -225,7 +225,7 @@ impl Log {
         }
     }
 
-    fn append(&mut self, other: Log) {
+    pub(super) fn append(&mut self, other: Log) {
         self.system.extend(other.system);
         self.time.extend(other.time);
         self.constraint.extend(other.constraint);
@@ -381,7 +381,7 @@ fn run_fixed<const M: usize>(
 where
     Fixed<M>: Abreast,
 {
-    run_all::<Fixed<M>>(sys, tables, masks, opts, n, level, eligible(sys, opts.log))
+    run_all::<Fixed<M>>(sys, tables, masks, opts, n, level, eligible(sys))
 }
 
 /// Every system's run, in chunks on the pool's threads, each chunk's state in `V`; in lanes
@@ -404,7 +404,7 @@ fn run_all<V: Coords + Abreast>(
     let chunk = |s: &mut Scratch<V>, c: usize| {
         let range = c * size..((c + 1) * size).min(n);
         let lanes = if lanes {
-            V::abreast(level, sys, tables, masks, s, range.clone())
+            V::abreast(level, sys, tables, masks, opts, s, range.clone())
         } else {
             None
         };
@@ -552,24 +552,23 @@ mod tests {
                 bits(&any),
                 "m = {M}, accelerated: {accelerated}"
             );
-            // Abreast in lanes (no log), at every level this CPU runs, against one system at a
-            // time: the same ends.
+            // Abreast in lanes, at every level this CPU runs, against one system at a time:
+            // the same ends, and with the log the same log and states.
             let quiet = Options {
                 threads: 1,
                 ..Options::default()
             };
-            let ends = |lanes: bool, level: Level| {
-                let f = run_all::<Fixed<M>>(&sys, &tables, &masks, &quiet, n, level, lanes);
+            let ends = |lanes: bool, level: Level, opts: &Options| {
+                let f = run_all::<Fixed<M>>(&sys, &tables, &masks, opts, n, level, lanes);
                 bits(&f.unwrap())
             };
-            let alone = ends(false, Level::Portable);
+            let alone = ends(false, Level::Portable, &quiet);
+            let logged = bits(&fixed);
             for level in [Level::Portable, Level::Avx2, Level::Avx512] {
                 if level <= crate::simd::isa::cpu_level() {
-                    assert_eq!(
-                        ends(true, level),
-                        alone,
-                        "m = {M}, {level:?}, {accelerated}"
-                    );
+                    let at = format!("m = {M}, {level:?}, accelerated: {accelerated}");
+                    assert_eq!(ends(true, level, &quiet), alone, "{at}");
+                    assert_eq!(ends(true, level, &opts), logged, "{at}, log");
                 }
             }
         }
