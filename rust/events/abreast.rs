@@ -224,8 +224,15 @@ fn run_abreast<const M: usize, const L: usize>(
                 while !a.live.get(l) && next < range.end {
                     let i = next;
                     next += 1;
+                    // The log of the lane's last system as the size of this one's.
+                    let rows = logs
+                        .get(a.system[l].wrapping_sub(first))
+                        .map_or(0, Log::len);
                     if a.load(sys, tables, l, i) {
                         a.live.set(l, true);
+                        if let Some(log) = logs.get_mut(i - first) {
+                            log.reserve(rows, M);
+                        }
                     } else {
                         alone(i, s, f, &mut logs);
                     }

@@ -225,6 +225,22 @@ impl Log {
         }
     }
 
+    /// Room for `rows` more impacts of `m` coordinates.
+    pub(super) fn reserve(&mut self, rows: usize, m: usize) {
+        if !self.on {
+            return;
+        }
+        self.system.reserve(rows);
+        self.time.reserve(rows);
+        self.constraint.reserve(rows);
+        self.mu.reserve(rows);
+        self.status.reserve(rows);
+        if self.states {
+            self.q.reserve(rows * m);
+            self.v.reserve(rows * m);
+        }
+    }
+
     pub(super) fn append(&mut self, other: Log) {
         self.system.extend(other.system);
         self.time.extend(other.time);
