@@ -2,9 +2,10 @@
 //! loop step for step — the same operations in the same order, so each system ends with
 //! the bits it gets alone — while one instruction serves all `L`. For flights without an
 //! acceleration, point masses without bilateral rows; the log, if asked for, kept per system
-//! and joined in the systems' order, as one at a time writes it. The common event runs in lanes: the crossings timed (or kept), the
-//! flight to the earliest, an impact resolved at once by the particle path's arithmetic
-//! with the elastic correction; a lane with no crossing ahead ends free there. A system that
+//! and joined in the systems' order, as one at a time writes it. The common event runs in
+//! lanes: the crossings timed (or kept), the flight to the earliest, an impact resolved at
+//! once by the particle path's arithmetic with the elastic correction; a lane with no
+//! crossing ahead ends free there. A system that
 //! meets anything else — a strike at once, a grazing touch, a flagged impact, dissipative
 //! impacts after flights too short to see, at rest on a boundary with no crossing ahead, a
 //! case [`super::packed`] leaves to the scalar code — is run again from its start by
@@ -188,7 +189,7 @@ fn run_abreast<const M: usize, const L: usize>(
     };
     // Scalar runs, for the systems the lanes do not take or hand back (from the start: what
     // the lanes logged of a system handed back is dropped).
-    let alone = |i: usize, s: &mut Scratch<Fixed<M>>, f: &mut Finals, logs: &mut Vec<Log>| {
+    let alone = |i: usize, s: &mut Scratch<Fixed<M>>, f: &mut Finals, logs: &mut [Log]| {
         let mut off = Log::default();
         let log = match logs.get_mut(i - first) {
             Some(log) => {
