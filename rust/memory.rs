@@ -35,7 +35,7 @@ macro_rules! pooled {
         }
     )*};
 }
-pooled!(f64, f32, u8);
+pooled!(f64, f32, u8, i64);
 
 fn bytes<T>(v: &Vec<T>) -> usize {
     v.capacity() * std::mem::size_of::<T>()
@@ -167,7 +167,7 @@ pub fn release() -> usize {
         KEPT_BYTES.fetch_sub(b, Ordering::Relaxed);
         b
     }
-    one::<f64>() + one::<f32>() + one::<u8>()
+    one::<f64>() + one::<f32>() + one::<u8>() + one::<i64>()
 }
 
 /// Bytes kept now.

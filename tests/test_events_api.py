@@ -141,6 +141,26 @@ def test_a_batch_logs_what_each_system_logs_alone():
                 assert got.tobytes() == want.tobytes(), (i, name)
 
 
+def test_a_log_in_reused_memory_is_the_log_in_fresh_memory():
+    # The log's columns come from memory an earlier run's log gave back (its stale entries
+    # must all be overwritten): filled with another run's log first, then released.
+    import carom
+
+    s = systems.stadium(64, seed=3)
+    carom.release_buffers()
+    fresh = s.simulate(max_events=200, log="states").log
+    assert len(fresh) * 8 >= 1 << 14  # large enough to be kept for reuse
+    want = {name: getattr(fresh, name).tobytes() for name in vars(fresh)}
+    del fresh
+    other = systems.stadium(64, seed=4).simulate(max_events=200, log="states").log
+    for name in vars(other):
+        getattr(other, name)[...] = 7  # stale contents the next run must overwrite
+    del other
+    again = s.simulate(max_events=200, log="states").log
+    assert {name: getattr(again, name).tobytes() for name in vars(again)} == want
+    assert again.system.dtype == np.intp and again.constraint.dtype == np.intp
+
+
 def test_a_batch_of_galperin_blocks_ends_free_with_the_digits_of_pi():
     s = systems.galperin(4, 33, seed=2)
     run = s.simulate(max_events=10**6)

@@ -1,13 +1,14 @@
 //! `carom.events.simulate`'s entry point: the operands as the Python layer flattened them
 //! (rows per system, or one shared), the constraints as `(kind, first, second, parameters,
-//! restitution)`, run without the GIL; the results handed to NumPy without copying.
+//! restitution)`, run without the GIL; the results handed to NumPy without copying, the
+//! log's columns in memory a later run reuses.
 
 use numpy::{IntoPyArray, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use super::{enter, operand};
+use super::{enter, flat, operand};
 use crate::api::Mass;
 use crate::events::{simulate as run, Constraint, Kind, Options, Systems};
 
@@ -107,14 +108,14 @@ pub(super) fn simulate<'py>(
     d.set_item("energy_error", f.energy_error.into_pyarray(py))?;
     if log {
         let l = f.log;
-        d.set_item("log_system", l.system.into_pyarray(py))?;
-        d.set_item("log_time", l.time.into_pyarray(py))?;
-        d.set_item("log_constraint", l.constraint.into_pyarray(py))?;
-        d.set_item("log_mu", l.mu.into_pyarray(py))?;
-        d.set_item("log_status", l.status.into_pyarray(py))?;
+        d.set_item("log_system", flat(py, l.system)?)?;
+        d.set_item("log_time", flat(py, l.time)?)?;
+        d.set_item("log_constraint", flat(py, l.constraint)?)?;
+        d.set_item("log_mu", flat(py, l.mu)?)?;
+        d.set_item("log_status", flat(py, l.status)?)?;
         if states {
-            d.set_item("log_q", l.q.into_pyarray(py))?;
-            d.set_item("log_v", l.v.into_pyarray(py))?;
+            d.set_item("log_q", flat(py, l.q)?)?;
+            d.set_item("log_v", flat(py, l.v)?)?;
         }
     }
     Ok(d)

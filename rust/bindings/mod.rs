@@ -152,6 +152,7 @@ enum Owned {
     F64(Lines<f64>),
     F32(Lines<f32>),
     U8(Lines<u8>),
+    I64(Lines<i64>),
 }
 
 impl Drop for Recycled {
@@ -160,6 +161,7 @@ impl Drop for Recycled {
             Owned::F64(v) => crate::memory::give(std::mem::take(v)),
             Owned::F32(v) => crate::memory::give(std::mem::take(v)),
             Owned::U8(v) => crate::memory::give(std::mem::take(v)),
+            Owned::I64(v) => crate::memory::give(std::mem::take(v)),
         }
     }
 }
@@ -184,6 +186,12 @@ impl Recyclable for f32 {
 impl Recyclable for u8 {
     fn owned(v: Lines<Self>) -> Owned {
         Owned::U8(v)
+    }
+}
+
+impl Recyclable for i64 {
+    fn owned(v: Lines<Self>) -> Owned {
+        Owned::I64(v)
     }
 }
 

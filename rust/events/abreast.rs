@@ -17,8 +17,9 @@ use crate::simd::isa::vectorize;
 use crate::simd::level::Level;
 use crate::simd::pack::{Lanes, Pack};
 
-use super::batch::{Finals, Log, Options, Outcome, Systems};
+use super::batch::{Finals, Options, Outcome, Systems};
 use super::constraint::Table;
+use super::log::Log;
 use super::packed::{dot, dot2};
 use super::run::{accelerated, point_masses, run, Coords, End, Fixed, Scratch, Start, ZENO_TAIL};
 
@@ -140,7 +141,7 @@ fn lanes<const M: usize, const L: usize>(
     if range.len() < L / 2 {
         return None;
     }
-    let mut f = Finals::slots(range.len(), M, opts);
+    let mut f = Finals::slots(range.len(), M);
     run_abreast::<M, L>(sys, tables, masks, opts, s, range, &mut f);
     Some(f)
 }
@@ -183,7 +184,7 @@ fn run_abreast<const M: usize, const L: usize>(
     let mut next = range.start;
     // Each system's log, joined in order at the end (none without the log).
     let mut logs: Vec<Log> = if opts.log {
-        range.clone().map(|_| Log::new(opts)).collect()
+        range.clone().map(|_| Log::new(true, opts.states)).collect()
     } else {
         Vec::new()
     };
@@ -193,7 +194,7 @@ fn run_abreast<const M: usize, const L: usize>(
         let mut off = Log::default();
         let log = match logs.get_mut(i - first) {
             Some(log) => {
-                *log = Log::new(opts);
+                *log = Log::new(true, opts.states);
                 log
             }
             None => &mut off,
@@ -380,9 +381,7 @@ fn run_abreast<const M: usize, const L: usize>(
             }
         }
     }
-    for log in logs {
-        f.log.append(log);
-    }
+    f.pieces = logs;
 }
 
 /// Whether each of `x` is zero or of a magnitude in the safe range of `point_free_jump`.

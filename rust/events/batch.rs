@@ -4,13 +4,14 @@
 
 use rayon::prelude::*;
 
-use crate::api::{Error, Mass, Operand, Status};
+use crate::api::{Error, Mass, Operand};
 use crate::driver::with_threads;
 use crate::simd::isa::vectorize;
 use crate::simd::level::{self, Level};
 
 use super::abreast::{eligible, Abreast};
 use super::constraint::{Constraint, Table};
+use super::log::{Columns, Log};
 use super::run::{accelerated, run, Coords, End, Fixed, Scratch};
 
 /// How a system's run ended.
@@ -173,92 +174,6 @@ impl Default for Options {
     }
 }
 
-/// The impacts of a run, as columns, by system and then time.
-#[derive(Clone, Debug, Default)]
-pub struct Log {
-    on: bool,
-    states: bool,
-    pub system: Vec<u64>,
-    pub time: Vec<f64>,
-    /// Index into the constraints.
-    pub constraint: Vec<u32>,
-    pub mu: Vec<f64>,
-    /// The impact's status (`Status` as `u8`).
-    pub status: Vec<u8>,
-    /// With states: `q` at the impact and `v` just after it, rows of `m`.
-    pub q: Vec<f64>,
-    pub v: Vec<f64>,
-}
-
-impl Log {
-    pub(super) fn new(opts: &Options) -> Self {
-        Self {
-            on: opts.log,
-            states: opts.log && opts.states,
-            ..Default::default()
-        }
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
-    pub(super) fn push(
-        &mut self,
-        system: usize,
-        time: f64,
-        constraint: usize,
-        mu: f64,
-        status: Status,
-        q: &[f64],
-        v: &[f64],
-    ) {
-        if !self.on {
-            return;
-        }
-        self.system.push(system as u64);
-        self.time.push(time);
-        self.constraint.push(constraint as u32);
-        self.mu.push(mu);
-        self.status.push(status as u8);
-        if self.states {
-            self.q.extend_from_slice(q);
-            self.v.extend_from_slice(v);
-        }
-    }
-
-    /// Room for `rows` more impacts of `m` coordinates.
-    pub(super) fn reserve(&mut self, rows: usize, m: usize) {
-        if !self.on {
-            return;
-        }
-        self.system.reserve(rows);
-        self.time.reserve(rows);
-        self.constraint.reserve(rows);
-        self.mu.reserve(rows);
-        self.status.reserve(rows);
-        if self.states {
-            self.q.reserve(rows * m);
-            self.v.reserve(rows * m);
-        }
-    }
-
-    pub(super) fn append(&mut self, other: Log) {
-        self.system.extend(other.system);
-        self.time.extend(other.time);
-        self.constraint.extend(other.constraint);
-        self.mu.extend(other.mu);
-        self.status.extend(other.status);
-        self.q.extend(other.q);
-        self.v.extend(other.v);
-    }
-
-    pub fn len(&self) -> usize {
-        self.time.len()
-    }
-    pub fn is_empty(&self) -> bool {
-        self.time.is_empty()
-    }
-}
-
 /// The end of every system's run.
 #[derive(Clone, Debug, Default)]
 pub struct Finals {
@@ -274,11 +189,14 @@ pub struct Finals {
     /// `(E_end − E_start + E_restitution)/E_start`: the relative drift of `T + V` beyond
     /// what the impacts' restitution took.
     pub energy_error: Vec<f64>,
-    pub log: Log,
+    /// The log's pieces in the systems' order, while the runs go on.
+    pub(super) pieces: Vec<Log>,
+    /// The log, joined at the end of the run.
+    pub log: Columns,
 }
 
 impl Finals {
-    fn with_capacity(n: usize, m: usize, opts: &Options) -> Self {
+    fn with_capacity(n: usize, m: usize) -> Self {
         Self {
             q: Vec::with_capacity(n * m),
             v: Vec::with_capacity(n * m),
@@ -286,12 +204,13 @@ impl Finals {
             events: Vec::with_capacity(n),
             outcome: Vec::with_capacity(n),
             energy_error: Vec::with_capacity(n),
-            log: Log::new(opts),
+            pieces: Vec::new(),
+            log: Columns::default(),
         }
     }
 
     /// Room for `n` systems' ends, set by system ([`Finals::set`]), in any order.
-    pub(super) fn slots(n: usize, m: usize, opts: &Options) -> Self {
+    pub(super) fn slots(n: usize, m: usize) -> Self {
         Self {
             q: vec![0.0; n * m],
             v: vec![0.0; n * m],
@@ -299,7 +218,8 @@ impl Finals {
             events: vec![0; n],
             outcome: vec![0; n],
             energy_error: vec![0.0; n],
-            log: Log::new(opts),
+            pieces: Vec::new(),
+            log: Columns::default(),
         }
     }
 
@@ -321,7 +241,7 @@ impl Finals {
         self.events.extend(other.events);
         self.outcome.extend(other.outcome);
         self.energy_error.extend(other.energy_error);
-        self.log.append(other.log);
+        self.pieces.extend(other.pieces);
     }
 }
 
@@ -342,15 +262,17 @@ fn run_chunk<V: Coords>(
     s: &mut Scratch<V>,
     range: std::ops::Range<usize>,
 ) -> Finals {
-    let mut f = Finals::slots(range.len(), sys.m, opts);
+    let mut f = Finals::slots(range.len(), sys.m);
+    let mut log = Log::new(opts.log, opts.states);
     for i in range.clone() {
         let end = if accelerated(sys, i) {
-            run::<V, true>(sys, tables, masks, i, s, &mut f.log)
+            run::<V, true>(sys, tables, masks, i, s, &mut log)
         } else {
-            run::<V, false>(sys, tables, masks, i, s, &mut f.log)
+            run::<V, false>(sys, tables, masks, i, s, &mut log)
         };
         f.set(i - range.start, s.q(), s.v(), &end);
     }
+    f.pieces.push(log);
     f
 }
 
@@ -378,9 +300,15 @@ pub fn simulate(sys: &Systems<'_>, opts: &Options) -> Result<Finals, Error> {
         8 => run_fixed::<8>(sys, t, k, opts, n, level),
         _ => run_all::<Vec<f64>>(sys, t, k, opts, n, level, false),
     }?;
-    let mut out = Finals::with_capacity(n, sys.m, opts);
+    let mut out = Finals::with_capacity(n, sys.m);
     for p in parts {
         out.append(p);
+    }
+    if opts.log {
+        let pieces = std::mem::take(&mut out.pieces);
+        out.log = with_threads(opts.threads, |parallel| {
+            Columns::join(&pieces, sys.m, opts.states, parallel)
+        })?;
     }
     Ok(out)
 }
@@ -551,14 +479,19 @@ mod tests {
             let bits = |f: &[Finals]| {
                 let mut out = Vec::new();
                 for p in f {
-                    for x in [&p.q, &p.v, &p.t, &p.energy_error, &p.log.time, &p.log.mu] {
+                    for x in [&p.q, &p.v, &p.t, &p.energy_error] {
                         out.extend(x.iter().map(|x| x.to_bits()));
                     }
-                    out.extend(p.log.q.iter().chain(&p.log.v).map(|x| x.to_bits()));
                     out.extend(p.events.iter().copied());
                     out.extend(p.outcome.iter().map(|&o| o as u64));
-                    out.extend(p.log.constraint.iter().map(|&c| c as u64));
                 }
+                let pieces: Vec<Log> = f.iter().flat_map(|p| p.pieces.clone()).collect();
+                let log = Columns::join(&pieces, M, true, false);
+                for x in [&log.time, &log.mu, &log.q, &log.v] {
+                    out.extend(x.iter().map(|x| x.to_bits()));
+                }
+                out.extend(log.system.iter().chain(&log.constraint).map(|&c| c as u64));
+                out.extend(log.status.iter().map(|&c| c as u64));
                 out
             };
             let events: u64 = fixed.iter().flat_map(|p| &p.events).sum();

@@ -9,9 +9,11 @@
 mod abreast;
 mod batch;
 mod constraint;
+mod log;
 mod packed;
 mod roots;
 mod run;
 
-pub use batch::{simulate, Finals, Log, Options, Outcome, Systems};
+pub use batch::{simulate, Finals, Options, Outcome, Systems};
 pub use constraint::{Constraint, Kind};
+pub use log::{Columns, Log, Row};

@@ -18,8 +18,9 @@ use crate::scalar::dd::DoubleDouble;
 use crate::scalar::real::{dot, dot2, Real};
 use crate::scalar::reflect::point_free_jump;
 
-use super::batch::{Log, Outcome, Systems};
+use super::batch::{Outcome, Systems};
 use super::constraint::{Flight, Kind, Next, Table};
+use super::log::Log;
 
 /// A ball bouncing on a plane under an acceleration into it with `e < 1` makes infinitely
 /// many impacts in finite time. The tail of the bounces from one impact on is exact in

@@ -226,9 +226,9 @@ def simulate(
     if log:
         states = log == "states"
         the_log = Log(
-            out["log_system"].astype(np.intp),
+            out["log_system"].astype(np.intp, copy=False),
             out["log_time"],
-            out["log_constraint"].astype(np.intp),
+            out["log_constraint"].astype(np.intp, copy=False),
             out["log_mu"],
             out["log_status"],
             out["log_q"].reshape(-1, m) if states else None,
