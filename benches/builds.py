@@ -1,6 +1,6 @@
 """Two builds of carom side by side: the same bits, and which is faster.
 
-    python benches/builds.py OLD NEW [--systems stadium,galperin] [--rounds 5]
+    python benches/builds.py OLD NEW [--systems stadium,galperin] [--rounds 5] [--log [states]]
 
 ``OLD`` and ``NEW`` are folders holding a ``carom`` package with its compiled core (a
 worktree's ``python/`` after its ``.so`` is copied in, or a wheel unpacked). Both are loaded
@@ -9,7 +9,8 @@ each event-driven system is timed alternately (old, new, new, old, …; best of 
 one thread). Before timing, a digest of the ends of event runs of every kind (lanes and the
 scalar loop, elastic and lossy, `t_final`, a bouncing ball, Galperin alone and batched) must
 match between the builds, at the SIMD level ``CAROM_SIMD`` selects. Prints one line per
-system: each build's time per impact and their ratio.
+system: each build's time per impact and their ratio. ``--log`` times the runs with their log
+(``--log states``: with the states at each impact too).
 
     python benches/builds.py OLD NEW --montecarlo [particles,broadcast,wall] [--rounds 25]
 
@@ -79,11 +80,11 @@ def digest(carom) -> tuple[int, str]:
     return sum(int(np.sum(r.events)) for r in runs), h.hexdigest()
 
 
-def job(carom, name: str):
-    """A timed run of system ``name`` (one thread) and its impacts."""
+def job(carom, name: str, log: bool | str = False):
+    """A timed run of system ``name`` (one thread, with ``log``) and its impacts."""
     s = carom.events.systems
     if name == "galperin1":
-        return lambda: s.galperin(7).simulate(max_events=10**12)
+        return lambda: s.galperin(7).simulate(max_events=10**12, log=log)
     make, stop = {
         "ellipse": (lambda: s.ellipse(20_000, seed=1), 1000),
         "stadium": (lambda: s.stadium(20_000, seed=1), 1000),
@@ -91,7 +92,7 @@ def job(carom, name: str):
         "disks": (lambda: s.disks_in_box(4, 5000, radius=0.1, seed=1), 500),
     }[name]
     system = make()
-    return lambda: system.simulate(max_events=stop, threads=1)
+    return lambda: system.simulate(max_events=stop, threads=1, log=log)
 
 
 def montecarlo(builds: dict, names: str, rounds: int) -> None:
@@ -146,6 +147,7 @@ def main() -> None:
     ap.add_argument("new", type=pathlib.Path)
     ap.add_argument("--systems", default="ellipse,stadium,galperin,disks,galperin1")
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--log", nargs="?", const="true", choices=("true", "states"))
     ap.add_argument(
         "--montecarlo",
         nargs="?",
@@ -169,7 +171,8 @@ def main() -> None:
         if digests["old"] != digests["new"]:
             sys.exit("the builds give different bits")
         for name in args.systems.split(","):
-            runs = {k: job(c, name) for k, c in builds.items()}
+            log = {None: False, "true": True, "states": "states"}[args.log]
+            runs = {k: job(c, name, log) for k, c in builds.items()}
             best = dict.fromkeys(runs, np.inf)
             for r in range(args.rounds):
                 for k in ("old", "new") if r % 2 == 0 else ("new", "old"):
@@ -178,8 +181,8 @@ def main() -> None:
                     t = time.perf_counter() - t
                     best[k] = min(best[k], t / int(np.sum(out.events)) * 1e9)
             print(
-                f"{level:8s} {name:10s} old {best['old']:8.2f} ns  new {best['new']:8.2f} ns"
-                f"  new/old {best['new'] / best['old']:.3f}"
+                f"{level:8s} {name:10s} log={log!s:6s} old {best['old']:8.2f} ns"
+                f"  new {best['new']:8.2f} ns  new/old {best['new'] / best['old']:.3f}"
             )
 
 

@@ -21,7 +21,9 @@ use super::batch::{Finals, Options, Outcome, Systems};
 use super::constraint::Table;
 use super::log::Log;
 use super::packed::{dot, dot2};
-use super::run::{accelerated, point_masses, run, Coords, End, Fixed, Scratch, Start, ZENO_TAIL};
+use super::run::{
+    accelerated, point_masses, run_alone, Coords, End, Fixed, Scratch, Start, ZENO_TAIL,
+};
 
 /// No constraint: a lane's `last` after a flight.
 const NONE: f64 = -1.0;
@@ -112,13 +114,13 @@ macro_rules! abreast {
                 match level {
                     Level::Avx512 => vectorize::<f64, 8, _>(
                         #[inline(always)]
-                        || lanes::<$m, $avx512>(sys, tables, masks, opts, s, range),
+                        || lanes::<$m, $avx512>(level, sys, tables, masks, opts, s, range),
                     ),
                     Level::Avx2 => vectorize::<f64, 4, _>(
                         #[inline(always)]
-                        || lanes::<$m, $avx2>(sys, tables, masks, opts, s, range),
+                        || lanes::<$m, $avx2>(level, sys, tables, masks, opts, s, range),
                     ),
-                    Level::Portable => lanes::<$m, $portable>(sys, tables, masks, opts, s, range),
+                    Level::Portable => lanes::<$m, $portable>(level, sys, tables, masks, opts, s, range),
                 }
             }
         }
@@ -129,6 +131,7 @@ abreast!(1: 16 8 4, 2: 16 8 4, 3: 16 8 4, 4: 16 8 4, 6: 8 8 4, 8: 8 8 4);
 /// Systems `range` run `L` abreast, if there are half as many at least.
 #[inline(always)]
 fn lanes<const M: usize, const L: usize>(
+    level: Level,
     sys: &Systems<'_>,
     tables: &[Table],
     masks: &[u64],
@@ -142,14 +145,16 @@ fn lanes<const M: usize, const L: usize>(
         return None;
     }
     let mut f = Finals::slots(range.len(), M);
-    run_abreast::<M, L>(sys, tables, masks, opts, s, range, &mut f);
+    run_abreast::<M, L>(level, sys, tables, masks, opts, s, range, &mut f);
     Some(f)
 }
 
 /// Run systems `range` to their ends, `L` at a time, into `f` (slots by system; the log, if
 /// `opts` asks for it, in the systems' order).
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn run_abreast<const M: usize, const L: usize>(
+    level: Level,
     sys: &Systems<'_>,
     tables: &[Table],
     masks: &[u64],
@@ -199,11 +204,7 @@ fn run_abreast<const M: usize, const L: usize>(
             }
             None => &mut off,
         };
-        let end = if accelerated(sys, i) {
-            run::<Fixed<M>, true>(sys, tables, masks, i, s, log)
-        } else {
-            run::<Fixed<M>, false>(sys, tables, masks, i, s, log)
-        };
+        let end = run_alone(level, sys, tables, masks, i, s, log);
         f.set(i - first, s.q(), s.v(), &end);
     };
     let (range_lo, range_hi) = (

@@ -6,13 +6,12 @@ use rayon::prelude::*;
 
 use crate::api::{Error, Mass, Operand};
 use crate::driver::with_threads;
-use crate::simd::isa::vectorize;
 use crate::simd::level::{self, Level};
 
 use super::abreast::{eligible, Abreast};
 use super::constraint::{Constraint, Table};
 use super::log::{Columns, Log};
-use super::run::{accelerated, run, Coords, End, Fixed, Scratch};
+use super::run::{run_alone, Coords, End, Fixed, Scratch};
 
 /// How a system's run ended.
 #[repr(u8)]
@@ -253,8 +252,8 @@ fn chunk_size(n: usize) -> usize {
 }
 
 /// Run systems `range` to their ends, one after another.
-#[inline(always)]
 fn run_chunk<V: Coords>(
+    level: Level,
     sys: &Systems<'_>,
     tables: &[Table],
     masks: &[u64],
@@ -265,11 +264,7 @@ fn run_chunk<V: Coords>(
     let mut f = Finals::slots(range.len(), sys.m);
     let mut log = Log::new(opts.log, opts.states);
     for i in range.clone() {
-        let end = if accelerated(sys, i) {
-            run::<V, true>(sys, tables, masks, i, s, &mut log)
-        } else {
-            run::<V, false>(sys, tables, masks, i, s, &mut log)
-        };
+        let end = run_alone(level, sys, tables, masks, i, s, &mut log);
         f.set(i - range.start, s.q(), s.v(), &end);
     }
     f.pieces.push(log);
@@ -352,16 +347,7 @@ fn run_all<V: Coords + Abreast>(
         } else {
             None
         };
-        lanes.unwrap_or_else(|| {
-            if level >= Level::Avx2 {
-                vectorize::<f64, 4, _>(
-                    #[inline(always)]
-                    || run_chunk(sys, tables, masks, opts, s, range.clone()),
-                )
-            } else {
-                run_chunk(sys, tables, masks, opts, s, range.clone())
-            }
-        })
+        lanes.unwrap_or_else(|| run_chunk(level, sys, tables, masks, opts, s, range))
     };
     let chunks = n.div_ceil(size);
     with_threads(opts.threads, |parallel| {

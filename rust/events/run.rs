@@ -21,6 +21,8 @@ use crate::scalar::reflect::point_free_jump;
 use super::batch::{Outcome, Systems};
 use super::constraint::{Flight, Kind, Next, Table};
 use super::log::Log;
+use crate::simd::isa::vectorize;
+use crate::simd::level::Level;
 
 /// A ball bouncing on a plane under an acceleration into it with `e < 1` makes infinitely
 /// many impacts in finite time. The tail of the bounces from one impact on is exact in
@@ -309,9 +311,46 @@ pub(super) fn accelerated(sys: &Systems<'_>, i: usize) -> bool {
         .is_some_and(|a| a.row(i).iter().any(|&x| x != 0.0))
 }
 
+/// System `i` run to its end by [`run`], compiled with FMA where the CPU has it (`level`
+/// avx2 and up): the one copy of the loop, for each `V`, that a chunk of systems one at a
+/// time and the systems the lanes hand back share.
+#[inline(never)]
+pub(super) fn run_alone<V: Coords>(
+    level: Level,
+    sys: &Systems<'_>,
+    tables: &[Table],
+    masks: &[u64],
+    i: usize,
+    s: &mut Scratch<V>,
+    log: &mut Log,
+) -> End {
+    #[inline(always)]
+    fn either<V: Coords>(
+        sys: &Systems<'_>,
+        tables: &[Table],
+        masks: &[u64],
+        i: usize,
+        s: &mut Scratch<V>,
+        log: &mut Log,
+    ) -> End {
+        if accelerated(sys, i) {
+            run::<V, true>(sys, tables, masks, i, s, log)
+        } else {
+            run::<V, false>(sys, tables, masks, i, s, log)
+        }
+    }
+    if level >= Level::Avx2 {
+        vectorize::<f64, 4, _>(
+            #[inline(always)]
+            || either(sys, tables, masks, i, s, log),
+        )
+    } else {
+        either(sys, tables, masks, i, s, log)
+    }
+}
+
 /// Run system `i` to its end, logging its impacts into `log` if it is on; `ACCEL` is
-/// [`accelerated`]`(sys, i)`. Inlined into the batch's loop (compiled with FMA where the
-/// CPU has it).
+/// [`accelerated`]`(sys, i)`. Inlined into [`run_alone`].
 #[inline(always)]
 pub(super) fn run<V: Coords, const ACCEL: bool>(
     sys: &Systems<'_>,
