@@ -324,28 +324,22 @@ pub(super) fn run_alone<V: Coords>(
     s: &mut Scratch<V>,
     log: &mut Log,
 ) -> End {
-    #[inline(always)]
-    fn either<V: Coords>(
-        sys: &Systems<'_>,
-        tables: &[Table],
-        masks: &[u64],
-        i: usize,
-        s: &mut Scratch<V>,
-        log: &mut Log,
-    ) -> End {
-        if accelerated(sys, i) {
-            run::<V, true>(sys, tables, masks, i, s, log)
-        } else {
-            run::<V, false>(sys, tables, masks, i, s, log)
-        }
-    }
+    let accel = accelerated(sys, i);
     if level >= Level::Avx2 {
         vectorize::<f64, 4, _>(
             #[inline(always)]
-            || either(sys, tables, masks, i, s, log),
+            || {
+                if accel {
+                    run::<V, true>(sys, tables, masks, i, s, log)
+                } else {
+                    run::<V, false>(sys, tables, masks, i, s, log)
+                }
+            },
         )
+    } else if accel {
+        run::<V, true>(sys, tables, masks, i, s, log)
     } else {
-        either(sys, tables, masks, i, s, log)
+        run::<V, false>(sys, tables, masks, i, s, log)
     }
 }
 
