@@ -40,10 +40,10 @@ __version__ = "0.1.0"
 def release_buffers() -> int:
     """Free the result memory carom keeps for reuse; returns the bytes released.
 
-    The larger result arrays of a call (16 KiB and up: impacts' results, event logs), once
-    nothing refers to them any more, are kept (at most 512 MiB in all) so that the next call
-    of about the same size writes into them instead of into fresh memory, whose first touch
-    the operating system makes slow.
+    The larger result arrays of a call (16 KiB and up) — an impact's results, an event run's
+    log — once nothing refers to them any more, are kept (at most 512 MiB in all) so that the
+    next call of about the same size writes into them instead of into fresh memory, whose
+    first touch the operating system makes slow.
     """
     return _core.release_buffers()
 
