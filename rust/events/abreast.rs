@@ -120,7 +120,9 @@ macro_rules! abreast {
                         #[inline(always)]
                         || lanes::<$m, $avx2>(level, sys, tables, masks, opts, s, range),
                     ),
-                    Level::Portable => lanes::<$m, $portable>(level, sys, tables, masks, opts, s, range),
+                    Level::Portable => {
+                        lanes::<$m, $portable>(level, sys, tables, masks, opts, s, range)
+                    }
                 }
             }
         }
