@@ -361,6 +361,21 @@ def test_bad_constraints(make, match):
         make()
 
 
+def test_a_constraint_is_its_parameters_as_they_are_now():
+    # A constraint's table is built once and reused by every run; its parameters are its
+    # own read-only copies, and a parameter set anew builds the table again.
+    normal = np.array([1.0, 0.0])
+    wall = Plane(normal, 0.0)
+    normal[0] = -1.0  # the caller's array, not the constraint's
+    first = simulate([1.0, 0.0], [-1.0, 0.0], constraints=wall, max_events=1)
+    assert first.t == 1.0 and np.array_equal(first.v, [1.0, 0.0])
+    with pytest.raises(ValueError, match="read-only"):
+        wall.offset[...] = 0.5
+    wall.offset = np.array(0.5)
+    moved = simulate([1.0, 0.0], [-1.0, 0.0], constraints=wall, max_events=1)
+    assert moved.t == 0.5 and np.array_equal(moved.q, [0.5, 0.0])
+
+
 def test_out_of_range_coordinates_and_wrong_plane_size():
     with pytest.raises(ValueError, match=r"constraints\[0\].*coordinate 5 out of range"):
         simulate([0.0, 0.0], [1.0, 0.0], constraints=Distance([5], radius=1.0), t_final=1.0)

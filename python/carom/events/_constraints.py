@@ -40,7 +40,9 @@ def _coords(x, name: str) -> tuple[int, ...]:
 
 
 def _real(x, name: str, *, positive: bool = False, unit: bool = False) -> np.ndarray:
-    a = _as_array(x, name).astype(np.float64, copy=False)
+    # A copy of its own, read-only: a constraint's table is built once from its parameters.
+    a = _as_array(x, name).astype(np.float64)
+    a.flags.writeable = False
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be finite")
     if positive and not np.all(a > 0):
@@ -71,8 +73,23 @@ class Constraint:
     def _second(self) -> tuple[int, ...]:
         return ()
 
-    def _params(self, m: int) -> np.ndarray:  # (..., p)
+    def __setattr__(self, name, value):
+        # A parameter set anew: the table is built again from the parameters as they are.
+        self.__dict__.pop("_built", None)
+        object.__setattr__(self, name, value)
+
+    def _build(self) -> np.ndarray:  # (..., p)
         raise NotImplementedError
+
+    def _fits(self, m: int) -> None:
+        """Raise ValueError if the parameters do not fit q of ``m`` coordinates."""
+
+    def _params(self, m: int) -> np.ndarray:  # (..., p), built once
+        self._fits(m)
+        built = self.__dict__.get("_built")
+        if built is None:
+            built = self.__dict__["_built"] = self._build()
+        return built
 
     def _check(self, m: int, index: int) -> None:
         for name, idx in (("point", self._point()), ("second", self._second())):
@@ -102,11 +119,13 @@ class Plane(Constraint):
         self.offset = _real(offset, "Plane offset")
         self.restitution = _real(restitution, "Plane restitution", unit=True)
 
-    def _params(self, m: int) -> np.ndarray:
+    def _fits(self, m: int) -> None:
         if self.normal.shape[-1] != m:
             raise ValueError(
                 f"Plane normal has {self.normal.shape[-1]} entries, q has {m} coordinates"
             )
+
+    def _build(self) -> np.ndarray:
         n, off = np.broadcast_arrays(self.normal, self.offset[..., None])
         return np.concatenate([n, off[..., :1]], axis=-1)
 
@@ -147,7 +166,7 @@ class Distance(Constraint):
     def _second(self):
         return self.second or ()
 
-    def _params(self, m: int) -> np.ndarray:
+    def _build(self) -> np.ndarray:
         c, r = np.broadcast_arrays(self.center, self.radius[..., None])
         return np.concatenate([c, r[..., :1]], axis=-1)
 
@@ -176,7 +195,7 @@ class Inside(Constraint):
     def _point(self):
         return self.point
 
-    def _params(self, m: int) -> np.ndarray:
+    def _build(self) -> np.ndarray:
         c, a = np.broadcast_arrays(self.center, self.semi_axes)
         return np.concatenate([c, a], axis=-1)
 
@@ -207,7 +226,7 @@ class Capsule(Constraint):
     def _point(self):
         return self.point
 
-    def _params(self, m: int) -> np.ndarray:
+    def _build(self) -> np.ndarray:
         a, b, r = np.broadcast_arrays(self.start, self.end, self.radius[..., None])
         return np.concatenate([a, b, r[..., :1]], axis=-1)
 
