@@ -132,7 +132,8 @@ impl Columns {
     /// The pieces joined in order, `m` coordinates a state row (`states`: the pieces hold
     /// them), on the pool's threads if `parallel`.
     pub(super) fn join(pieces: &[Log], m: usize, states: bool, parallel: bool) -> Self {
-        let rows: usize = pieces.iter().map(Log::len).sum();
+        let lens: Vec<usize> = pieces.iter().map(Log::len).collect();
+        let rows: usize = lens.iter().sum();
         let w = if states { m } else { 0 };
         let mut c = Self {
             system: take(rows),
@@ -143,7 +144,6 @@ impl Columns {
             q: take(rows * w),
             v: take(rows * w),
         };
-        let lens: Vec<usize> = pieces.iter().map(Log::len).collect();
         let wide: Vec<usize> = lens.iter().map(|k| k * w).collect();
         let shares = cut(&mut c.system, &lens)
             .zip(cut(&mut c.time, &lens))
