@@ -7,7 +7,7 @@
 use rayon::prelude::*;
 
 use super::laws::Law;
-use super::reduce::{self, merge_into, tally, Column, Edges, Kept, BLOCK};
+use super::reduce::{self, kept_rows, merge_into, tally, Column, Edges, Kept, BLOCK};
 use super::stream::Stream;
 use crate::api::{Batch, Error, Mass, Operand, Options, Outcome};
 use crate::driver::{solve_into, with_threads};
@@ -373,9 +373,15 @@ fn strike(
         let r = at..(at + BLOCK).min(len);
         let status = &o.status[r.clone()];
         // The statistics are over the OK impacts: each observable's reduction moves their
-        // rows to the front of its outputs first.
+        // rows, found once for all of them, to the front of its outputs first.
         let tally = tally(status);
         let left = r.len() as u64 - tally[0];
+        let mut at = [0; BLOCK];
+        let kept = if left > 0 {
+            kept_rows(status, &mut at)
+        } else {
+            0
+        };
         let outputs: [(&mut [f64], usize); 6] = [
             (&mut o.v[r.start * m..r.end * m], m),
             (&mut o.dv[r.start * m..r.end * m], m),
@@ -392,7 +398,7 @@ fn strike(
             }
             let e = e.next().expect("edges for every observable").as_ref();
             res.push(if left > 0 {
-                reduce::block_mut(x, d, status, e, wide)
+                reduce::block_mut(x, d, &at[..kept], e, wide)
             } else {
                 reduce::block(x, d, Kept::All, e, wide)
             });

@@ -253,22 +253,40 @@ pub(crate) fn block(
     wide: Level,
 ) -> Vec<Column> {
     match rows {
-        Kept::Ok(s) if s.iter().any(|&c| c != 0) => block_mut(&mut x.to_vec(), d, s, edges, wide),
+        Kept::Ok(s) if s.iter().any(|&c| c != 0) => {
+            let mut at = [0; BLOCK];
+            let kept = kept_rows(s, &mut at);
+            block_mut(&mut x.to_vec(), d, &at[..kept], edges, wide)
+        }
         _ => kept_block(x, d, edges, wide),
     }
 }
 
-/// As [`block`] over the rows whose `status` is 0, moved to the front of `x` first: the
-/// same bits as those rows alone.
+/// The rows of a block whose status is 0, in order, in the first places of `at`: their
+/// number. Every row is written to the next free place, which moves on past it only if it
+/// is kept: no branch on the status (half a block's impacts may be left out, at random).
+pub(crate) fn kept_rows(status: &[u8], at: &mut [u16; BLOCK]) -> usize {
+    assert!(status.len() <= BLOCK, "a block of at most {BLOCK} rows");
+    let mut j = 0;
+    for (r, &c) in status.iter().enumerate() {
+        // `j <= r < BLOCK`.
+        at[j.min(BLOCK - 1)] = r as u16;
+        j += usize::from(c == 0);
+    }
+    j
+}
+
+/// As [`block`] over the rows `kept` (increasing, from [`kept_rows`]), moved to the front
+/// of `x` first: the same bits as those rows alone.
 pub(crate) fn block_mut(
     x: &mut [f64],
     d: usize,
-    status: &[u8],
+    kept: &[u16],
     edges: Option<&Edges>,
     wide: Level,
 ) -> Vec<Column> {
-    let kept = compact(x, d, status);
-    kept_block(&x[..kept * d], d, edges, wide)
+    compact(x, d, kept);
+    kept_block(&x[..kept.len() * d], d, edges, wide)
 }
 
 /// Every row of `x` kept.
@@ -288,37 +306,39 @@ fn kept_block(x: &[f64], d: usize, edges: Option<&Edges>, wide: Level) -> Vec<Co
     }
 }
 
-/// The rows whose status is 0 moved, in order, to the front of `x`: their number. Every row
-/// is copied to the next free place, which moves on past it only if it is kept: no branch
-/// on the status (half a block's impacts may be left out, at random).
-fn compact(x: &mut [f64], d: usize, status: &[u8]) -> usize {
+/// The rows `kept` (increasing) moved, in order, to the front of `x`: only they are read,
+/// once for every column of the block (a row moves to a place no later than its own, so no
+/// row is overwritten before it is read).
+fn compact(x: &mut [f64], d: usize, kept: &[u16]) {
     match d {
-        1 => compact_rows::<1>(x, status),
-        2 => compact_rows::<2>(x, status),
-        3 => compact_rows::<3>(x, status),
-        4 => compact_rows::<4>(x, status),
-        6 => compact_rows::<6>(x, status),
-        8 => compact_rows::<8>(x, status),
+        1 => compact_rows::<1>(x, kept),
+        2 => compact_rows::<2>(x, kept),
+        3 => compact_rows::<3>(x, kept),
+        4 => compact_rows::<4>(x, kept),
+        6 => compact_rows::<6>(x, kept),
+        8 => compact_rows::<8>(x, kept),
         _ => {
-            let mut j = 0;
-            for (r, &c) in status.iter().enumerate() {
+            for (j, &r) in kept.iter().enumerate() {
+                let r = r as usize;
                 x.copy_within(r * d..(r + 1) * d, j * d);
-                j += usize::from(c == 0);
             }
-            j
         }
     }
 }
 
 #[inline(always)]
-fn compact_rows<const D: usize>(x: &mut [f64], status: &[u8]) -> usize {
-    let mut j = 0;
-    for (r, &c) in status.iter().enumerate() {
+fn compact_rows<const D: usize>(x: &mut [f64], kept: &[u16]) {
+    let rows = x.len() / D;
+    let x = &mut x[..rows * D];
+    assert!(
+        kept.last().is_none_or(|&r| (r as usize) < rows),
+        "a kept row past the block"
+    );
+    for (j, &r) in kept.iter().enumerate() {
+        let r = r as usize;
         let row: [f64; D] = x[r * D..(r + 1) * D].try_into().expect("a row");
         x[j * D..(j + 1) * D].copy_from_slice(&row);
-        j += usize::from(c == 0);
     }
-    j
 }
 
 /// Each column's shift: its first finite value (0 if it has none).
