@@ -97,7 +97,7 @@ def job(carom, name: str, log: bool | str = False):
 
 def montecarlo(builds: dict, names: str, rounds: int) -> None:
     """Each build's bare impacts, general path and fused path on each experiment."""
-    n, chunk = 2_000_000, 1 << 16
+    n, chunk = 2_000_000, 1 << 18  # carom.montecarlo's default chunk
     for c in builds.values():
         importlib.import_module(c.__name__ + ".montecarlo.experiments")
     for name in names.split(","):

@@ -16,6 +16,7 @@ import time
 
 from .. import impact
 from ..montecarlo import experiments, run
+from ..montecarlo._run import CHUNK
 from .timing import interleaved
 
 
@@ -27,7 +28,7 @@ def _presampled(ex, n, chunk):
 def montecarlo_table(args) -> list[dict]:
     quick = args.quick
     n = args.size or (200_000 if quick else 2_000_000)
-    chunk = 1 << 16
+    chunk = CHUNK
     repeat = args.repeat or (3 if quick else 7)
     rows: list[dict] = []
     print(f"\nMonte Carlo runs (carom.montecarlo): n = {n:,}, chunk = {chunk:,}")

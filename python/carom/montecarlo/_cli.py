@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
     p.add_argument("experiment", nargs="?", default="wall", choices=sorted(ALL))
     p.add_argument("--n", type=float, default=1e6, help="samples (default 1e6)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--chunk", type=int, default=None, help="samples per chunk (default 65536)")
+    p.add_argument("--chunk", type=int, default=None, help="samples per chunk (default 262144)")
     p.add_argument("--bins", type=int, default=None, help="histogram bins per observable")
     p.add_argument("--quantiles", action="store_true", help="keep quantile digests")
     p.add_argument("--level", type=float, default=0.95, help="confidence level (default 0.95)")

@@ -12,9 +12,10 @@ from ._progress import progress_for
 from ._statistics import Statistic
 from ._summary import Summary
 
-#: Samples per chunk by default: a chunk's operands and outputs stay in the caches between
-#: the impact and its reduction, and the per-chunk overhead stays a few per cent.
-CHUNK = 1 << 16
+#: Samples per chunk by default: a chunk's fixed cost (its generator, the calls, the merge:
+#: about 0.1 ms) a few per cent of the cheapest impacts' time, and its operands tens of MB
+#: (40 MB for m = 6 point masses).
+CHUNK = 1 << 18
 
 
 def _check_seed(seed):
@@ -112,7 +113,7 @@ def run(
         keyed by ``seed`` and ``j``), and the chunks' statistics merge in chunk order: the
         same ``seed``, ``n`` and ``chunk`` give the same bits on any number of threads,
         locally or on Dask.
-    chunk : int, default 65536
+    chunk : int, default 262144
         Samples per chunk (the last may be shorter).
     bins : int, array or dict, optional
         Histograms: edges shared by every observable (an array), or ``bins`` even bins over
