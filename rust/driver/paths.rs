@@ -387,7 +387,7 @@ pub(super) fn run_broadcast<S: Storage, const L: usize>(
         // Escalating against `twice_shared`: first every impact in the working precision
         // (in blocks), then those solved there again in twice the precision.
         let second = twice_shared.is_some();
-        let one = |ch: &mut Chunk<'_, S>, j: usize| {
+        let mut one = |ch: &mut Chunk<'_, S>, j: usize| {
             let i = ch.start + j;
             let vi = v.row(i);
             let status = shared.solve(vi, batch.restitution.row(i)[0], tol, x);
@@ -397,11 +397,14 @@ pub(super) fn run_broadcast<S: Storage, const L: usize>(
             }
             row.store(ch, j);
         };
-        let block_of = |ch: &mut Chunk<'_, S>, j: usize| {
+        let mut j = 0;
+        if (blocks || second) && ch.len >= L {
             let block = block.get_or_insert_with(|| BroadcastBlock::new(m, k));
-            shared.run(block, v, &batch.restitution, ch, j, tol)
-        };
-        in_blocks(&mut ch, blocks || second, block_of, one);
+            j = shared.run_chunk(block, v, &batch.restitution, &mut ch, tol, &mut one);
+        }
+        for j in j..ch.len {
+            one(&mut ch, j);
+        }
         // The kernel made only where the second pass runs.
         let twice =
             (twice_shared.as_ref()).and_then(|ws| Some((ws, escalation.kernel(m, k, dense)?)));

@@ -115,23 +115,58 @@ impl<T: Real> Shared<T> {
         self.geometry.is_ok() && needs_escalation(self.refl.shared().cond)
     }
 
-    /// Solve impacts `ch.start + j ..` `+ L` and write them to the chunk, but for those
-    /// whose status (returned, `Status` as `u8`) is [`HANDBACK`].
-    pub(crate) fn run<const L: usize>(
+    /// Solve the chunk's whole blocks of `L` impacts, from its first, and write them to the
+    /// chunk, but for the impacts the blocks hand back ([`HANDBACK`]), which `one(ch, j)`
+    /// solves; returns where the blocks end (the chunk's tail, of fewer than `L` impacts, is
+    /// the caller's). One call per chunk: the dispatch on `m` and the calls into the level's
+    /// code are not paid per block.
+    pub(crate) fn run_chunk<const L: usize>(
         &self,
         block: &mut BroadcastBlock<T, L>,
         v: &Operand<'_, T>,
         restitution: &Operand<'_, T>,
         ch: &mut Chunk<'_, T>,
-        j: usize,
         tol: T,
-    ) -> [u8; L] {
-        with_dim!(T, L; self.x.m, d => self.run_in(d, block, v, restitution, ch, j, tol))
+        one: &mut impl FnMut(&mut Chunk<'_, T>, usize),
+    ) -> usize {
+        with_dim!(T, L; self.x.m, d => self.run_chunk_in(d, block, v, restitution, ch, tol, one))
     }
 
     #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    fn run_chunk_in<D: Dim, const L: usize>(
+        &self,
+        d: D,
+        b: &mut BroadcastBlock<T, L>,
+        v: &Operand<'_, T>,
+        restitution: &Operand<'_, T>,
+        ch: &mut Chunk<'_, T>,
+        tol: T,
+        one: &mut impl FnMut(&mut Chunk<'_, T>, usize),
+    ) -> usize {
+        vectorize::<T, L, _>(
+            #[inline(always)]
+            || {
+                let mut j = 0;
+                while j + L <= ch.len {
+                    let status = self.block(d, b, v, restitution, ch, j, tol);
+                    for (l, &s) in status.iter().enumerate() {
+                        if s == HANDBACK {
+                            one(ch, j + l);
+                        }
+                    }
+                    j += L;
+                }
+                j
+            },
+        )
+    }
+
+    /// Solve impacts `ch.start + j ..` `+ L` and write them to the chunk, but for those
+    /// whose status (returned, `Status` as `u8`) is [`HANDBACK`].
+    #[inline(always)]
     #[allow(clippy::too_many_arguments, clippy::eq_op)]
-    fn run_in<D: Dim, const L: usize>(
+    fn block<D: Dim, const L: usize>(
         &self,
         d: D,
         b: &mut BroadcastBlock<T, L>,
@@ -141,122 +176,113 @@ impl<T: Real> Shared<T> {
         j: usize,
         tol: T,
     ) -> [u8; L] {
-        vectorize::<T, L, _>(
-            #[inline(always)]
-            || {
-                let (m, k) = (d.m(), self.x.k);
-                let x = &self.x;
-                let geo = self.refl.shared();
-                let start = ch.start + j;
-                ch.write_ahead(j, L, m, k);
-                // `Loaded::load_v`: v scaled so that its largest entry is in [1, 2).
-                let e: [T; L] = lanes!(l => restitution.row(start + l)[0]);
-                load(m, v, start, &mut b.vin);
-                let scaled = scale_into(&b.vin[..m], &mut b.v[..m]);
-                let sv = scaled.e;
-                let finite = scaled.finite.mask() & eq(sub(e, e), [T::ZERO; L]);
-                let vs = &b.v[..m];
-                // `Reflect::admissible`: 2T = |Lᵀv|² (or vᵀMv), |G_j v| against ‖L⁻¹G_jᵀ‖ ‖Lᵀv‖.
-                let uu: [T; L] = if x.dense {
-                    // `Lᵀv` first, then the sum of its squares in order: the sum's accumulator
-                    // stays in a register (inside the loop of dots it went through memory).
-                    let u = &mut b.u[..m];
-                    for (i, ui) in u.iter_mut().enumerate() {
-                        let col = &geo.l[i * geo.ld + i..i * geo.ld + m];
-                        *ui = dot(m - i, col, &vs[i..]);
-                    }
-                    u.iter().fold([T::ZERO; L], |s, &ui| madd(s, ui, ui))
-                } else {
-                    dot3(m, &x.mass[..m], vs, vs)
-                };
-                let mut inadmissible = Mask(0);
-                let mut cgv = [T::ZERO; L];
-                if k > 0 {
-                    let unorm = sqrt(uu);
-                    for t in 0..k {
-                        let gv: [T; L] = dot(m, &x.g[t * m..(t + 1) * m], vs);
-                        inadmissible = inadmissible | gt(abs(gv), mul([tol * geo.cn[t]; L], unorm));
-                        cgv = madd(cgv, [geo.c[t]; L], gv);
-                    }
+        let (m, k) = (d.m(), self.x.k);
+        let x = &self.x;
+        let geo = self.refl.shared();
+        let start = ch.start + j;
+        ch.write_ahead(j, L, m, k);
+        // `Loaded::load_v`: v scaled so that its largest entry is in [1, 2).
+        let e: [T; L] = lanes!(l => restitution.row(start + l)[0]);
+        load(m, v, start, &mut b.vin);
+        let scaled = scale_into(&b.vin[..m], &mut b.v[..m]);
+        let sv = scaled.e;
+        let finite = scaled.finite.mask() & eq(sub(e, e), [T::ZERO; L]);
+        let vs = &b.v[..m];
+        // `Reflect::admissible`: 2T = |Lᵀv|² (or vᵀMv), |G_j v| against ‖L⁻¹G_jᵀ‖ ‖Lᵀv‖.
+        let uu: [T; L] = if x.dense {
+            // `Lᵀv` first, then the sum of its squares in order: the sum's accumulator
+            // stays in a register (inside the loop of dots it went through memory).
+            let u = &mut b.u[..m];
+            for (i, ui) in u.iter_mut().enumerate() {
+                let col = &geo.l[i * geo.ld + i..i * geo.ld + m];
+                *ui = dot(m - i, col, &vs[i..]);
+            }
+            u.iter().fold([T::ZERO; L], |s, &ui| madd(s, ui, ui))
+        } else {
+            dot3(m, &x.mass[..m], vs, vs)
+        };
+        let mut inadmissible = Mask(0);
+        let mut cgv = [T::ZERO; L];
+        if k > 0 {
+            let unorm = sqrt(uu);
+            for t in 0..k {
+                let gv: [T; L] = dot(m, &x.g[t * m..(t + 1) * m], vs);
+                inadmissible = inadmissible | gt(abs(gv), mul([tol * geo.cn[t]; L], unorm));
+                cgv = madd(cgv, [geo.c[t]; L], gv);
+            }
+        }
+        let nv: [T; L] = dot2(m, &x.n[..m], vs);
+        let (dir, mdir) = (&geo.dir[..m], &geo.mdir[..m]);
+        let (a_r, gamma, beta_r, a1_r) = if k == 0 {
+            (nv, [T::ONE; L], [T::ZERO; L], nv)
+        } else {
+            let mv: [T; L] = dot(m, mdir, vs);
+            let a1_r = add(mv, cgv);
+            let uur = mul(uu, [geo.r2; L]);
+            let (a, g, b) = reflection_size(&a1_r, &nv, &uur);
+            (a, g, mul(b, [geo.r2; L]), a1_r)
+        };
+        let mu = div(mul(add([T::ONE; L], e), a_r), [geo.r2; L]);
+        // `Row::finish`: back to the input's units, each by one exact multiply.
+        let lim = T::MAX_EXP;
+        let smu: [i32; L] = lanes!(l => x.sn - x.sm - sv[l]);
+        let exact: [bool; L] =
+            lanes!(l => scaled.exact[l] & (sv[l].abs() < lim) & (smu[l].abs() < lim));
+        let down: [T; L] = lanes!(l => T::pow2((-sv[l]).clamp(-lim, lim)));
+        let exact = lam_out(&x.sg, x.sm, &geo.c[..k], &mu, &sv, exact, &mut b.lam);
+        let mu_out: [T; L] = lanes!(l => mu[l] * T::pow2(smu[l].clamp(-lim, lim)));
+        // The first that applies of: not finite, not one exact multiply (handed back),
+        // inadmissible, separating; else solved (lowest precedence first).
+        let status = Flags::<T, L>::new(Status::Ok)
+            .set(!gt([T::ZERO; L], nv), Status::Separating as u8)
+            .set(inadmissible, Status::Inadmissible as u8)
+            .set(!exact.mask(), HANDBACK)
+            .set(!finite, Status::NonFinite as u8)
+            .0;
+        // The jump (`Reflect::apply` in the loaded units, then `Row::finish`) for every
+        // lane: `Δv_s = −μ (γ W n + β v_s)`, out `Δv = 2^-sv Δv_s` and `v⁺ = v + Δv`, with
+        // `Σ (v_s⁺ + v_s)ᵢ (γ M W n)ᵢ` (accumulator `i mod 4`) for the energy.
+        let (vin, dv, vp) = (&b.vin[..m], &mut b.dv[..m], &mut b.vp[..m]);
+        // The two forms of the jump compiled apart (one test per block, not per entry).
+        let acc = if k > 0 {
+            jump::<T, D, L, true>(d, vin, vs, dir, mdir, &mu, &gamma, &beta_r, &down, dv, vp)
+        } else {
+            jump::<T, D, L, false>(d, vin, vs, dir, mdir, &mu, &gamma, &beta_r, &down, dv, vp)
+        };
+        let mut en = energy_error(acc, mu, gamma, beta_r, a1_r, uu, e, nv);
+        let (mut mu_out, mut cond) = (mu_out, [geo.cond; L]);
+        // A solved lane with a result beyond the largest finite number is flagged
+        // `Overflow` (`Row::finish`'s test; `v⁺` finite implies `Δv` finite).
+        let fits = all_finite(vp) & all_finite(&b.lam[..k]) & all_finite(&[mu_out, en]);
+        let solved = Flags::<T, L>::of(status).is(Status::Ok as u8);
+        let status = Flags::<T, L>::of(status)
+            .set(solved & !fits, Status::Overflow as u8)
+            .0;
+        // Flagged lanes (rare): `v` unchanged, everything else zero.
+        let zero = T::ZERO;
+        let ok = Flags::<T, L>::of(status).is(Status::Ok as u8);
+        for l in 0..L {
+            if !ok.all() && !ok.get(l) {
+                for i in 0..m {
+                    (vp[i][l], dv[i][l]) = (vin[i][l], zero);
                 }
-                let nv: [T; L] = dot2(m, &x.n[..m], vs);
-                let (dir, mdir) = (&geo.dir[..m], &geo.mdir[..m]);
-                let (a_r, gamma, beta_r, a1_r) = if k == 0 {
-                    (nv, [T::ONE; L], [T::ZERO; L], nv)
-                } else {
-                    let mv: [T; L] = dot(m, mdir, vs);
-                    let a1_r = add(mv, cgv);
-                    let uur = mul(uu, [geo.r2; L]);
-                    let (a, g, b) = reflection_size(&a1_r, &nv, &uur);
-                    (a, g, mul(b, [geo.r2; L]), a1_r)
-                };
-                let mu = div(mul(add([T::ONE; L], e), a_r), [geo.r2; L]);
-                // `Row::finish`: back to the input's units, each by one exact multiply.
-                let lim = T::MAX_EXP;
-                let smu: [i32; L] = lanes!(l => x.sn - x.sm - sv[l]);
-                let exact: [bool; L] =
-                    lanes!(l => scaled.exact[l] & (sv[l].abs() < lim) & (smu[l].abs() < lim));
-                let down: [T; L] = lanes!(l => T::pow2((-sv[l]).clamp(-lim, lim)));
-                let exact = lam_out(&x.sg, x.sm, &geo.c[..k], &mu, &sv, exact, &mut b.lam);
-                let mu_out: [T; L] = lanes!(l => mu[l] * T::pow2(smu[l].clamp(-lim, lim)));
-                // The first that applies of: not finite, not one exact multiply (handed back),
-                // inadmissible, separating; else solved (lowest precedence first).
-                let status = Flags::<T, L>::new(Status::Ok)
-                    .set(!gt([T::ZERO; L], nv), Status::Separating as u8)
-                    .set(inadmissible, Status::Inadmissible as u8)
-                    .set(!exact.mask(), HANDBACK)
-                    .set(!finite, Status::NonFinite as u8)
-                    .0;
-                // The jump (`Reflect::apply` in the loaded units, then `Row::finish`) for every
-                // lane: `Δv_s = −μ (γ W n + β v_s)`, out `Δv = 2^-sv Δv_s` and `v⁺ = v + Δv`, with
-                // `Σ (v_s⁺ + v_s)ᵢ (γ M W n)ᵢ` (accumulator `i mod 4`) for the energy.
-                let (vin, dv, vp) = (&b.vin[..m], &mut b.dv[..m], &mut b.vp[..m]);
-                // The two forms of the jump compiled apart (one test per block, not per entry).
-                let acc = if k > 0 {
-                    jump::<T, D, L, true>(
-                        d, vin, vs, dir, mdir, &mu, &gamma, &beta_r, &down, dv, vp,
-                    )
-                } else {
-                    jump::<T, D, L, false>(
-                        d, vin, vs, dir, mdir, &mu, &gamma, &beta_r, &down, dv, vp,
-                    )
-                };
-                let mut en = energy_error(acc, mu, gamma, beta_r, a1_r, uu, e, nv);
-                let (mut mu_out, mut cond) = (mu_out, [geo.cond; L]);
-                // A solved lane with a result beyond the largest finite number is flagged
-                // `Overflow` (`Row::finish`'s test; `v⁺` finite implies `Δv` finite).
-                let fits = all_finite(vp) & all_finite(&b.lam[..k]) & all_finite(&[mu_out, en]);
-                let solved = Flags::<T, L>::of(status).is(Status::Ok as u8);
-                let status = Flags::<T, L>::of(status)
-                    .set(solved & !fits, Status::Overflow as u8)
-                    .0;
-                // Flagged lanes (rare): `v` unchanged, everything else zero.
-                let zero = T::ZERO;
-                let ok = Flags::<T, L>::of(status).is(Status::Ok as u8);
-                for l in 0..L {
-                    if !ok.all() && !ok.get(l) {
-                        for i in 0..m {
-                            (vp[i][l], dv[i][l]) = (vin[i][l], zero);
-                        }
-                        for lam in b.lam.iter_mut() {
-                            lam[l] = zero;
-                        }
-                        (mu_out[l], en[l], cond[l]) = (zero, zero, zero);
-                    }
+                for lam in b.lam.iter_mut() {
+                    lam[l] = zero;
                 }
-                let out = BlockResults {
-                    v: vp,
-                    dv,
-                    lam: &b.lam[..k],
-                    mu: &mu_out,
-                    status: &status,
-                    energy_error: &en,
-                    cond: &cond,
-                };
-                ch.store_block(j, m, &out, false);
-                status
-            },
-        )
+                (mu_out[l], en[l], cond[l]) = (zero, zero, zero);
+            }
+        }
+        let out = BlockResults {
+            v: vp,
+            dv,
+            lam: &b.lam[..k],
+            mu: &mu_out,
+            status: &status,
+            energy_error: &en,
+            cond: &cond,
+        };
+        ch.store_block(j, m, &out, false);
+        status
     }
 }
 
