@@ -371,7 +371,9 @@ def test_a_constraint_is_its_parameters_as_they_are_now():
     assert first.t == 1.0 and np.array_equal(first.v, [1.0, 0.0])
     with pytest.raises(ValueError, match="read-only"):
         wall.offset[...] = 0.5
-    wall.offset = np.array(0.5)
+    offset = np.array(0.5)
+    wall.offset = offset
+    offset[...] = 0.25  # again the caller's array, not the constraint's
     moved = simulate([1.0, 0.0], [-1.0, 0.0], constraints=wall, max_events=1)
     assert moved.t == 0.5 and np.array_equal(moved.q, [0.5, 0.0])
 

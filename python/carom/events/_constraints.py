@@ -74,7 +74,11 @@ class Constraint:
         return ()
 
     def __setattr__(self, name, value):
-        # A parameter set anew: the table is built again from the parameters as they are.
+        # A parameter set anew: the table is built again from the parameters as they are; an
+        # array the caller may still write to is kept as a read-only copy of its own.
+        if isinstance(value, np.ndarray) and value.flags.writeable:
+            value = value.copy()
+            value.flags.writeable = False
         self.__dict__.pop("_built", None)
         object.__setattr__(self, name, value)
 
