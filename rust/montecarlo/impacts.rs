@@ -369,14 +369,15 @@ fn strike(
     solve_into(batch, v, opts, out.as_mut())?;
     let o = out.as_mut();
     let mut blocks = Vec::with_capacity(len.div_ceil(BLOCK));
-    for at in (0..len).step_by(BLOCK) {
-        let r = at..(at + BLOCK).min(len);
+    // A block's kept rows, listed afresh for each block (only the first `kept` are read).
+    let mut at = [0; BLOCK];
+    for first in (0..len).step_by(BLOCK) {
+        let r = first..(first + BLOCK).min(len);
         let status = &o.status[r.clone()];
         // The statistics are over the OK impacts: each observable's reduction moves their
         // rows, found once for all of them, to the front of its outputs first.
         let tally = tally(status);
         let left = r.len() as u64 - tally[0];
-        let mut at = [0; BLOCK];
         let kept = if left > 0 {
             kept_rows(status, &mut at)
         } else {
