@@ -33,6 +33,14 @@ pub mod montecarlo;
 mod scalar;
 mod simd;
 
+// The integration tests, through the public API, in the unit tests' binary: `cargo test`
+// compiles the core once, not once for the unit tests and again for a test crate.
+#[cfg(test)]
+extern crate self as carom;
+#[cfg(test)]
+#[path = "tests/core.rs"]
+mod integration;
+
 pub use api::{
     Batch, Error, Mass, Method, Operand, Options, Outcome, OutcomeMut, Outputs, Precision, Status,
 };

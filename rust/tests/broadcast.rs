@@ -3,7 +3,7 @@
 
 use carom::{solve, Batch, Lines, Mass, Method, Operand, Options, Outcome, Precision, Status};
 
-use crate::common::*;
+use super::common::*;
 
 /// Velocities for one shared batch, of kinds picked by `kind`: benign, or the cases the
 /// broadcast block must flag or hand back exactly as the per-impact path does.

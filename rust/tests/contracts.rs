@@ -4,7 +4,7 @@
 //! (with `v` unchanged), one that does fit is solved; and `cond` (with it `Method::Auto`'s
 //! escalation) depends on the problem, not on how `M` is given.
 
-use crate::common::{Problem, Rng};
+use super::common::{Problem, Rng};
 use carom::{impact_map, solve, Batch, Mass, Method, Operand, Options, Outcome, Precision, Status};
 use nalgebra::DMatrix;
 

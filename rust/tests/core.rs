@@ -4,8 +4,8 @@
 //! inverses), every status code, shared vs per-impact operands, threads and chunking,
 //! the extended precision and the comparison methods.
 //!
-//! One test target whose files are its modules, by concern: every further target would
-//! compile and optimise the core's generic kernels again.
+//! Compiled into the library's own test binary (`rust/lib.rs`), its files modules by concern:
+//! a test crate apart would compile and optimise the core's kernels a second time.
 
 mod common;
 

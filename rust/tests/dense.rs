@@ -4,7 +4,7 @@
 use carom::{solve, Method, Precision};
 use nalgebra::DVector;
 
-use crate::common::*;
+use super::common::*;
 
 /// An impact with a dense `M` (or point masses) of a kind picked by `kind`: benign (of
 /// varied conditioning), or one of the cases the block kernel must flag or hand back exactly

@@ -8,7 +8,7 @@ use carom::{
 };
 use nalgebra::{DMatrix, DVector};
 
-use crate::common::*;
+use super::common::*;
 
 fn big_batch(rng: &mut Rng, count: usize, m: usize, k: usize, dense: bool) -> Owned {
     let mut ps: Vec<Problem> = (0..count)

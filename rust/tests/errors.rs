@@ -2,7 +2,7 @@
 
 use carom::{solve, Error, Method, Operand, Options, Precision};
 
-use crate::common::*;
+use super::common::*;
 
 #[test]
 fn operand_and_scene_errors() {

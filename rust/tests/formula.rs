@@ -6,7 +6,7 @@ use nalgebra::DVector;
 use proptest::prelude::*;
 
 // `Rng` named: ours, not proptest's.
-use crate::common::{Rng, *};
+use super::common::{Rng, *};
 
 /// Check impact `i` of `out` against the oracle for `p`.
 fn check_against_oracle(out: &Outcome<f64>, i: usize, p: &Problem, tol: f64) -> Result<(), String> {

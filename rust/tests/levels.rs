@@ -8,8 +8,8 @@ use carom::{
     solve, Batch, Mass, Method, Operand, Options, Outcome, Precision, SimdConfig, SimdLevel,
 };
 
-use crate::broadcast::shared_velocity;
-use crate::common::*;
+use super::broadcast::shared_velocity;
+use super::common::*;
 
 fn levels() -> Vec<SimdLevel> {
     let top = SimdConfig::here().cpu_level();

@@ -3,7 +3,7 @@
 
 use carom::{solve, Method, Options, Precision, Status};
 
-use crate::common::*;
+use super::common::*;
 
 #[test]
 fn equal_masses_exchange_velocities() {

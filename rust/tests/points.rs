@@ -2,7 +2,7 @@
 
 use carom::{solve, Method, Precision};
 
-use crate::common::*;
+use super::common::*;
 
 #[test]
 fn particle_blocks_give_the_bits_of_single_impacts() {

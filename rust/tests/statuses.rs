@@ -3,7 +3,7 @@
 
 use carom::{solve, Method, Options, Precision, Status};
 
-use crate::common::*;
+use super::common::*;
 
 /// Spoil impact 1 of a batch of three benign impacts with `f`; check the code and that the
 /// others are the bits of the same impacts solved alone.
