@@ -308,17 +308,24 @@ fn kept_block(x: &[f64], d: usize, edges: Option<&Edges>, wide: Level) -> Vec<Co
 
 /// The rows `kept` (increasing) moved, in order, to the front of `x`: only they are read,
 /// once for every column of the block (a row moves to a place no later than its own, so no
-/// row is overwritten before it is read).
+/// row is overwritten before it is read). The rows already in place stay: all of a block whose
+/// impacts all count.
 fn compact(x: &mut [f64], d: usize, kept: &[u16]) {
+    let skip = kept
+        .iter()
+        .zip(0u16..)
+        .take_while(|(&r, j)| r == *j)
+        .count();
+    let kept = &kept[skip..];
     match d {
-        1 => compact_rows::<1>(x, kept),
-        2 => compact_rows::<2>(x, kept),
-        3 => compact_rows::<3>(x, kept),
-        4 => compact_rows::<4>(x, kept),
-        6 => compact_rows::<6>(x, kept),
-        8 => compact_rows::<8>(x, kept),
+        1 => compact_rows::<1>(x, kept, skip),
+        2 => compact_rows::<2>(x, kept, skip),
+        3 => compact_rows::<3>(x, kept, skip),
+        4 => compact_rows::<4>(x, kept, skip),
+        6 => compact_rows::<6>(x, kept, skip),
+        8 => compact_rows::<8>(x, kept, skip),
         _ => {
-            for (j, &r) in kept.iter().enumerate() {
+            for (j, &r) in (skip..).zip(kept) {
                 let r = r as usize;
                 x.copy_within(r * d..(r + 1) * d, j * d);
             }
@@ -326,15 +333,16 @@ fn compact(x: &mut [f64], d: usize, kept: &[u16]) {
     }
 }
 
+/// Rows `kept` to places `skip`, `skip + 1`, … of `x`.
 #[inline(always)]
-fn compact_rows<const D: usize>(x: &mut [f64], kept: &[u16]) {
+fn compact_rows<const D: usize>(x: &mut [f64], kept: &[u16], skip: usize) {
     let rows = x.len() / D;
     let x = &mut x[..rows * D];
     assert!(
         kept.last().is_none_or(|&r| (r as usize) < rows),
         "a kept row past the block"
     );
-    for (j, &r) in kept.iter().enumerate() {
+    for (j, &r) in (skip..).zip(kept) {
         let r = r as usize;
         let row: [f64; D] = x[r * D..(r + 1) * D].try_into().expect("a row");
         x[j * D..(j + 1) * D].copy_from_slice(&row);
@@ -709,18 +717,24 @@ mod tests {
         let e = Edges::new(&edges).unwrap();
         let top = level::Config::here().cpu_level();
         for d in [1, 3, 5, 6, 7] {
-            for (x, s) in [finite(BLOCK - 5, d), awkward(BLOCK - 5, d)] {
-                let kept: Vec<f64> = x
-                    .chunks_exact(d)
-                    .zip(&s)
-                    .filter(|(_, &c)| c == 0)
-                    .flat_map(|(r, _)| r.to_vec())
-                    .collect();
-                for &l in Level::built().iter().filter(|&&l| l <= top) {
-                    let got = block(&x, d, Kept::Ok(&s), Some(&e), l);
-                    let alone = block(&kept, d, Kept::All, Some(&e), l);
-                    assert_eq!(bits(&got), bits(&alone), "d {d} at {}", l.name());
-                    assert!(got.iter().all(|c| c.moments.count > 0));
+            for (x, drawn) in [finite(BLOCK - 5, d), awkward(BLOCK - 5, d)] {
+                // As drawn; its first thousand rows kept (left in place); every row kept.
+                let mut front = drawn.clone();
+                front[..1000].fill(0);
+                let every = vec![0; drawn.len()];
+                for s in [drawn, front, every] {
+                    let kept: Vec<f64> = x
+                        .chunks_exact(d)
+                        .zip(&s)
+                        .filter(|(_, &c)| c == 0)
+                        .flat_map(|(r, _)| r.to_vec())
+                        .collect();
+                    for &l in Level::built().iter().filter(|&&l| l <= top) {
+                        let got = block(&x, d, Kept::Ok(&s), Some(&e), l);
+                        let alone = block(&kept, d, Kept::All, Some(&e), l);
+                        assert_eq!(bits(&got), bits(&alone), "d {d} at {}", l.name());
+                        assert!(got.iter().all(|c| c.moments.count > 0));
+                    }
                 }
             }
         }
