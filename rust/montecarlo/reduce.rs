@@ -308,8 +308,8 @@ fn kept_block(x: &[f64], d: usize, edges: Option<&Edges>, wide: Level) -> Vec<Co
 
 /// The rows `kept` (increasing) moved, in order, to the front of `x`: only they are read,
 /// once for every column of the block (a row moves to a place no later than its own, so no
-/// row is overwritten before it is read). The rows already in place stay: all of a block whose
-/// impacts all count.
+/// row is overwritten before it is read). The rows before the first one left out are already
+/// in place and stay there (a block with none left out does not come here at all).
 fn compact(x: &mut [f64], d: usize, kept: &[u16]) {
     let skip = kept
         .iter()
@@ -718,7 +718,8 @@ mod tests {
         let top = level::Config::here().cpu_level();
         for d in [1, 3, 5, 6, 7] {
             for (x, drawn) in [finite(BLOCK - 5, d), awkward(BLOCK - 5, d)] {
-                // As drawn; its first thousand rows kept (left in place); every row kept.
+                // As drawn; its first thousand rows kept (left in place); every row kept (no
+                // row moved).
                 let mut front = drawn.clone();
                 front[..1000].fill(0);
                 let every = vec![0; drawn.len()];
